@@ -1,0 +1,34 @@
+# One command sets everything up and runs the main job (make demo); one sets up and runs all
+# tests (make test). Both create .venv from the package index on a fresh machine.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/sdfc --version
+	$(BIN)/sdfc check examples/dataset/gyroid_3d.sdf --json
+	$(BIN)/python -c "import numpy as np; np.save('demo_points.npy', np.random.default_rng(1).uniform(-0.1, 0.1, (8, 3)))"
+	$(BIN)/sdfc eval examples/dataset/gyroid_3d.sdf --points demo_points.npy -o demo_values.npy --set a=6.5
+	$(BIN)/python -c "import numpy as np; print('gyroid_3d at 8 points:', np.load('demo_values.npy'))"
+	@rm -f demo_points.npy demo_values.npy
+
+test: $(STAMP)
+	$(BIN)/ruff check sdflang tests bench
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python bench/frontend.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

@@ -1,0 +1,177 @@
+"""The `sdfc` command line: check and evaluate .sdf programs.
+
+Every user error ends in located diagnostics on stderr and exit status 1, never a
+traceback; output files are written whole or not at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .diagnostics import Diagnostic, SdfError, error
+from .parser import decode_source, read_source
+from .program import Program, load_source, param_json
+
+
+def _read(path: str):
+    if path == "-":
+        return decode_source("<stdin>", sys.stdin.buffer.read())
+    return read_source(path)
+
+
+def _print_diagnostics(diags: list[Diagnostic]) -> None:
+    for d in diags:
+        print(d.render(), file=sys.stderr)
+
+
+def parse_set(items: list[str]) -> dict[str, list[float]]:
+    """`--set NAME=VALUE` options: VALUE is one number or comma-separated numbers."""
+    out: dict[str, list[float]] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise error(f"--set '{item}': expected NAME=VALUE, e.g. --set eta=100 or --set a=7,10,15")
+        try:
+            numbers = [float(x) for x in value.split(",")]
+        except ValueError:
+            raise error(f"--set '{item}': '{value}' is not a number or comma-separated numbers") from None
+        if not all(np.isfinite(numbers)):
+            raise error(f"--set '{item}': values must be finite")
+        out[name] = numbers
+    return out
+
+
+def resolve_params(program: Program, items: list[str]) -> dict[str, list[float]]:
+    """Check --set values against the program's params (names, sizes, ranges)."""
+    values = parse_set(items)
+    flat = program.param_values(values)
+    for name in values:
+        info = program.param(name)
+        if info.lo is None:
+            continue
+        for i, (lo, x, hi) in enumerate(zip(info.lo, flat[name], info.hi)):
+            if not lo <= x <= hi:
+                comp = "" if info.type.size == 1 else f" component {i}"
+                raise error(f"--set {name}:{comp} value {x:g} is outside the declared range [{lo:g}, {hi:g}]")
+    return values
+
+
+def cmd_check(args) -> int:
+    try:
+        program = load_source(_read(args.file))
+    except SdfError as exc:
+        if args.json:
+            print(json.dumps({"file": args.file, "entries": [],
+                              "diagnostics": [d.to_json() for d in exc.diagnostics]}, indent=2))
+        else:
+            _print_diagnostics(exc.diagnostics)
+        return 1
+    if args.json:
+        entries = [{"name": e.name, "lipschitz": None, "params": [param_json(p) for p in program.params]}
+                   for e in program.entries]
+        print(json.dumps({"file": args.file, "entries": entries,
+                          "diagnostics": [d.to_json() for d in program.warnings]}, indent=2))
+        return 0
+    _print_diagnostics(program.warnings)
+    if args.ir:
+        print(program.graph.describe([e.root for e in program.entries]))
+    names = ", ".join(e.name for e in program.entries)
+    n = len(program.params)
+    print(f"{args.file}: ok: {len(program.entries)} entr{'y' if len(program.entries) == 1 else 'ies'} ({names}), "
+          f"{n} param{'s' * (n != 1)}, {len(program.graph)} IR nodes")
+    return 0
+
+
+def _load_points(path: str) -> np.ndarray:
+    try:
+        pts = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise error(f"--points '{path}': no such file") from None
+    except (OSError, ValueError, EOFError) as exc:
+        raise error(f"--points '{path}': not a readable .npy array ({exc})") from None
+    if not isinstance(pts, np.ndarray):
+        raise error(f"--points '{path}': expected a .npy array, not an .npz archive")
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise error(f"--points '{path}': expected an (N, 3) array, got shape {pts.shape}")
+    if pts.dtype not in (np.float32, np.float64):
+        raise error(f"--points '{path}': expected float32 or float64, got {pts.dtype}")
+    return pts
+
+
+def write_atomically(path: str, array: np.ndarray) -> None:
+    """Save an array as .npy so the file appears complete or not at all."""
+    target = Path(path)
+    if target.is_dir():
+        raise error(f"-o '{path}': is a directory")
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise error(f"-o '{path}': directory '{parent}' does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=".sdfc-", suffix=".npy", dir=parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.save(fh, array)
+        os.replace(tmp, target)
+    except OSError as exc:
+        os.unlink(tmp)
+        raise error(f"-o '{path}': cannot write: {exc.strerror or exc}") from None
+
+
+def cmd_eval(args) -> int:
+    program = load_source(_read(args.file))
+    _print_diagnostics(program.warnings)
+    entry = program.entry(args.entry)
+    params = resolve_params(program, args.set)
+    pts = _load_points(args.points)
+    out = program.evaluate(pts, entry=entry.name, params=params, double=args.double)
+    write_atomically(args.output, out.astype(np.float64 if args.double else np.float32))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sdfc", description="The sdflang compiler: check and evaluate .sdf programs.")
+    parser.add_argument("--version", action="version", version=f"sdfc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    check = sub.add_parser("check", help="check a program and report its entries and params")
+    check.add_argument("file", metavar="FILE", help="a .sdf file, or - for standard input")
+    check.add_argument("--json", action="store_true", help="print a JSON report on stdout")
+    check.add_argument("--ir", action="store_true", help="also print the lowered IR")
+    check.set_defaults(func=cmd_check)
+
+    ev = sub.add_parser("eval", help="evaluate an entry at the points of an .npy file")
+    ev.add_argument("file", metavar="FILE")
+    ev.add_argument("--points", required=True, metavar="IN.npy", help="(N, 3) float32 or float64 points")
+    ev.add_argument("-o", "--output", required=True, metavar="OUT.npy", help="(N,) values, float32 (float64 with --double)")
+    ev.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
+    ev.add_argument("--backend", choices=["numpy"], default="numpy", help="the evaluator (default: numpy)")
+    ev.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="set a param: one number, or comma-separated numbers for vec3 (3) and mat3 (9, row-major)")
+    ev.add_argument("--double", action="store_true", help="evaluate in float64")
+    ev.set_defaults(func=cmd_eval)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except SdfError as exc:
+        _print_diagnostics(exc.diagnostics)
+        return 1
+    except KeyboardInterrupt:
+        print("sdfc: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

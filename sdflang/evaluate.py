@@ -1,0 +1,219 @@
+"""The reference evaluator: numpy semantics of every IR op, vectorized over points.
+
+This module is the living definition of what each op means. Constant folding uses the same
+:func:`apply_op`, and every backend is tested against :func:`evaluate`. Float work happens in
+the requested precision (float32 by default, float64 on request); integers are 32-bit and
+wrap around.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from .ir import Graph, Node, Op, Ty, np_dtype
+
+# Offsets of the cells of a neighbourhood, x fastest: (0,0,0), (1,0,0), (0,1,0), (1,1,0), ...
+CELL_OFFSETS = {
+    size: [(i % size, (i // size) % size, i // (size * size)) for i in range(size**3)] for size in (2, 3)
+}
+
+
+def _int_div(x, y, dtype):
+    """C integer division (truncating); division by zero gives 0."""
+    x64, y64 = x.astype(np.int64), y.astype(np.int64)
+    safe = np.where(y64 == 0, 1, y64)
+    q = np.abs(x64) // np.abs(safe) * np.sign(x64) * np.sign(safe)
+    return np.where(y64 == 0, 0, q).astype(np.int64).astype(dtype, casting="unsafe")
+
+
+def _int_rem(x, y, dtype):
+    """C remainder (sign of the dividend); remainder by zero gives 0."""
+    q = _int_div(x, y, np.int64)
+    return (x.astype(np.int64) - q * y.astype(np.int64)).astype(dtype, casting="unsafe")
+
+
+def _smin(a, b, k):
+    """Quadratic smooth minimum: min(a, b) - max(k - |a - b|, 0)^2 / (4k); plain min for k <= 0."""
+    h = np.maximum(k - np.abs(a - b), 0)
+    return np.where(k > 0, np.minimum(a, b) - h * h * 0.25 / k, np.minimum(a, b))
+
+
+def _shift_amount(y):
+    return (y.astype(np.int64) & 31).astype(np.uint32)
+
+
+def _cast(x, src: Ty, dst: Ty, float_dtype):
+    if dst is Ty.B:
+        return x != 0
+    if dst is Ty.F:
+        return x.astype(float_dtype)
+    dtype = np_dtype(dst)
+    if src is Ty.F:
+        # Truncation toward zero; values outside the 32-bit range are unspecified.
+        return np.trunc(x).astype(np.int64).astype(dtype, casting="unsafe")
+    return x.astype(np.int64).astype(dtype, casting="unsafe") if src is Ty.B else x.astype(dtype, casting="unsafe")
+
+
+_FLOAT_UNARY: dict[Op, Callable] = {
+    Op.SIN: np.sin, Op.COS: np.cos, Op.TAN: np.tan, Op.ASIN: np.arcsin, Op.ACOS: np.arccos,
+    Op.ATAN: np.arctan, Op.EXP: np.exp, Op.LOG: np.log, Op.SQRT: np.sqrt, Op.FLOOR: np.floor,
+    Op.CEIL: np.ceil,
+}
+
+_COMPARE: dict[Op, Callable] = {
+    Op.LT: np.less, Op.LE: np.less_equal, Op.GT: np.greater, Op.GE: np.greater_equal,
+    Op.EQ: np.equal, Op.NE: np.not_equal,
+}
+
+
+def apply_op(node: Node, a: list, arg_types: list[Ty], float_dtype=np.float64):
+    """The value of one non-leaf, non-reduction node given its argument arrays."""
+    op, ty = node.op, node.ty
+    if op in _FLOAT_UNARY:
+        return _FLOAT_UNARY[op](a[0])
+    if op in _COMPARE:
+        return _COMPARE[op](a[0], a[1])
+    is_int = ty in (Ty.I, Ty.U)
+    if op is Op.NEG:
+        return (np.zeros_like(a[0]) - a[0]) if is_int else -a[0]
+    if op is Op.ADD:
+        return a[0] + a[1]
+    if op is Op.SUB:
+        return a[0] - a[1]
+    if op is Op.MUL:
+        return a[0] * a[1]
+    if op is Op.DIV:
+        return _int_div(a[0], a[1], np_dtype(ty)) if is_int else a[0] / a[1]
+    if op is Op.REM:
+        return _int_rem(a[0], a[1], np_dtype(ty))
+    if op is Op.MIN:
+        return np.minimum(a[0], a[1])
+    if op is Op.MAX:
+        return np.maximum(a[0], a[1])
+    if op is Op.ABS:
+        return np.abs(a[0])
+    if op is Op.SIGN:
+        return np.sign(a[0])
+    if op is Op.ATAN2:
+        return np.arctan2(a[0], a[1])
+    if op is Op.POW:
+        return np.power(a[0], a[1])
+    if op is Op.MOD:
+        return a[0] - a[1] * np.floor(a[0] / a[1])
+    if op is Op.FMOD:
+        return np.fmod(a[0], a[1])
+    if op is Op.SMIN:
+        return _smin(a[0], a[1], a[2])
+    if op is Op.LENGTH:
+        total = a[0] * a[0]
+        for x in a[1:]:
+            total = total + x * x
+        return np.sqrt(total)
+    if op is Op.AND:
+        return np.logical_and(a[0], a[1])
+    if op is Op.OR:
+        return np.logical_or(a[0], a[1])
+    if op is Op.NOT:
+        return np.logical_not(a[0])
+    if op is Op.SELECT:
+        return np.where(a[0], a[1], a[2])
+    if op is Op.BAND:
+        return a[0] & a[1]
+    if op is Op.BOR:
+        return a[0] | a[1]
+    if op is Op.BXOR:
+        return a[0] ^ a[1]
+    if op is Op.BNOT:
+        return ~a[0]
+    if op is Op.SHL:
+        return (a[0].astype(np.uint32) << _shift_amount(a[1])).astype(np_dtype(ty), casting="unsafe")
+    if op is Op.SHR:
+        return (a[0] >> _shift_amount(a[1]).astype(a[0].dtype)).astype(np_dtype(ty), casting="unsafe")
+    if op is Op.CAST:
+        return _cast(a[0], arg_types[0], ty, float_dtype)
+    raise AssertionError(f"no reference semantics for {op}")
+
+
+REFERENCE_OPS = {op for op in Op if op not in (Op.CONST, Op.PARAM, Op.POINT, Op.CELL, Op.REDUCE)}
+
+_REDUCE_COMBINE = {"min": np.minimum, "max": np.maximum, "sum": np.add}
+
+
+class _Run:
+    """One evaluation: the arrays computed so far and the current cell of each reduction."""
+
+    def __init__(self, graph: Graph, points, params: dict, float_dtype):
+        self.g = graph
+        self.points = points
+        self.params = params
+        self.fdt = float_dtype
+        self.cell_index: dict[int, int] = {}
+        self._body_cache: dict[int, list[int]] = {}
+
+    def leaf(self, node: Node):
+        if node.op is Op.CONST:
+            return np.array([node.attr], dtype=np_dtype(node.ty, self.fdt))
+        if node.op is Op.POINT:
+            return self.points[:, node.attr]
+        if node.op is Op.PARAM:
+            name, index = node.attr
+            return np.array([self.params[name][index]], dtype=self.fdt)
+        raise AssertionError(node.op)
+
+    def run(self, ids: list[int], env: dict, active: frozenset[int]) -> None:
+        for nid in ids:
+            if nid in env or not self.g.reductions_of(nid) <= active:
+                continue
+            node = self.g.nodes[nid]
+            if node.op is Op.REDUCE:
+                env[nid] = self.reduce(nid, env, active)
+            elif node.op is Op.CELL:
+                rid, size, axis = node.attr
+                env[nid] = env[node.args[0]] + np.int32(CELL_OFFSETS[size][self.cell_index[rid]][axis])
+            elif node.op in (Op.CONST, Op.POINT, Op.PARAM):
+                env[nid] = self.leaf(node)
+            else:
+                args = [env[a] for a in node.args]
+                env[nid] = apply_op(node, args, [self.g.nodes[a].ty for a in node.args], self.fdt)
+
+    def reduce(self, nid: int, env: dict, active: frozenset[int]):
+        node = self.g.nodes[nid]
+        kind, rid, size = node.attr
+        value, cond, fallback = node.args
+        body = self._body_cache.get(nid)
+        if body is None:
+            body = [m for m in self.g.reachable(node.args) if rid in self.g.reductions_of(m)]
+            self._body_cache[nid] = body
+        inner = active | {rid}
+        acc = None
+        hit = None
+        for k in range(size**3):
+            self.cell_index[rid] = k
+            local = dict(env)
+            self.run(body, local, inner)
+            v, c = local[value], local[cond]
+            if acc is None:
+                acc, hit = np.where(c, v, fallback_identity(kind, v.dtype)), c
+            else:
+                acc = np.where(c, _REDUCE_COMBINE[kind](acc, v), acc)
+                hit = np.logical_or(hit, c)
+        return np.where(hit, acc, env[fallback])
+
+
+def fallback_identity(kind: str, dtype):
+    """The neutral element of a reduction kind."""
+    return {"min": np.array(np.inf, dtype), "max": np.array(-np.inf, dtype), "sum": np.array(0, dtype)}[kind]
+
+
+def evaluate_nodes(graph: Graph, roots: list[int], points, params: dict, float_dtype=np.float32) -> list:
+    """Evaluate the given root nodes at N points; returns one (N,) array per root."""
+    pts = np.asarray(points, dtype=float_dtype)
+    run = _Run(graph, pts, params, float_dtype)
+    env: dict = {}
+    ids = graph.reachable(roots)
+    with np.errstate(all="ignore"):
+        run.run(ids, env, frozenset())
+    n = pts.shape[0]
+    return [np.broadcast_to(env[r], (n,)).copy() for r in roots]

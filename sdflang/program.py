@@ -1,0 +1,185 @@
+"""Loading a program: imports, checking, lowering; and the public Program object.
+
+``load(path)`` reads a file and everything it imports, checks it and lowers it to one IR
+graph. Module imports (``import shapes;``) are searched in the directories of the
+``SDFLANG_PATH`` environment variable, then in the standard library; file imports
+(``import "lib/x.sdf";``) are relative to the importing file.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import ast
+from .checker import EntryInfo, ParamInfo, check_modules
+from .diagnostics import Diagnostic, SdfError, Source, did_you_mean, error
+from .evaluate import evaluate_nodes
+from .ir import Graph
+from .parser import decode_source, parse_source, read_source
+from .types import Type
+
+
+def stdlib_dirs() -> list[Path]:
+    """Where `import NAME;` looks: SDFLANG_PATH entries, then the standard library."""
+    dirs = [Path(p) for p in os.environ.get("SDFLANG_PATH", "").split(os.pathsep) if p]
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "stdlib", here.parent / "stdlib"):
+        if candidate.is_dir():
+            dirs.append(candidate)
+            break
+    return dirs
+
+
+@dataclass
+class Program:
+    """A checked program: its IR graph, params, entries and any warnings."""
+
+    path: str
+    graph: Graph
+    params: list[ParamInfo]
+    entries: list[EntryInfo]
+    warnings: list[Diagnostic] = field(default_factory=list)
+
+    def entry(self, name: str | None = None) -> EntryInfo:
+        """The named entry, or the first (default) one."""
+        if name is None:
+            return self.entries[0]
+        for e in self.entries:
+            if e.name == name:
+                return e
+        names = [e.name for e in self.entries]
+        raise error(f"no sdf entry '{name}' in {self.path}{did_you_mean(name, names)} "
+                    f"(entries: {', '.join(names)})")
+
+    def param(self, name: str) -> ParamInfo:
+        for p in self.params:
+            if p.name == name:
+                return p
+        names = [p.name for p in self.params]
+        raise error(f"no param '{name}' in {self.path}{did_you_mean(name, names)}"
+                    + (f" (params: {', '.join(names)})" if names else " (it declares no params)"))
+
+    def param_values(self, overrides: dict | None = None) -> dict[str, tuple[float, ...]]:
+        """Flat component tuples for every param: defaults, replaced by overrides."""
+        values = {p.name: p.default for p in self.params}
+        for name, value in (overrides or {}).items():
+            info = self.param(name)
+            flat = tuple(float(x) for x in np.asarray(value, dtype=np.float64).reshape(-1))
+            if len(flat) != info.type.size:
+                raise error(f"param '{name}' is a {info.type} ({info.type.size} number"
+                            f"{'s' * (info.type.size > 1)}), got {len(flat)}")
+            values[name] = flat
+        return values
+
+    def evaluate(self, points, entry: str | None = None, params: dict | None = None, double: bool = False):
+        """The entry's values at an (N, 3) array of points (float32, or float64 with double)."""
+        pts = np.asarray(points)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise error(f"points must be an (N, 3) array, got shape {pts.shape}")
+        dtype = np.float64 if double else np.float32
+        root = self.entry(entry).root
+        (out,) = evaluate_nodes(self.graph, [root], pts, self.param_values(params), dtype)
+        return out
+
+
+class _Loader:
+    """Parses a main file and its imports, depth first, detecting cycles."""
+
+    def __init__(self) -> None:
+        self.modules: list[ast.Module] = []
+        self.by_key: dict[str, ast.Module] = {}
+        self.active: list[str] = []
+
+    def load(self, src: Source, key: str) -> ast.Module:
+        mod = parse_source(src)
+        self.by_key[key] = mod
+        self.active.append(key)
+        problems: list[Diagnostic] = []
+        for imp in mod.imports:
+            try:
+                self._import(imp, src)
+            except SdfError as exc:
+                problems.extend(exc.diagnostics)
+        self.active.pop()
+        self.modules.append(mod)
+        if problems:
+            raise SdfError(problems)
+        return mod
+
+    def _import(self, imp: ast.Import, importer: Source) -> None:
+        if imp.is_file:
+            base = Path(importer.path).parent if importer.path not in ("<input>", "-") else Path.cwd()
+            target = (base / imp.path)
+            if not target.is_file():
+                raise error(f"cannot import '{imp.path}': no such file (looked for {target})", imp.span)
+        else:
+            target = self._find_module(imp)
+        key = str(target.resolve())
+        if key in self.active:
+            chain = self.active[self.active.index(key):] + [key]
+            names = " -> ".join(Path(k).name for k in chain)
+            raise error(f"import cycle: {names}", imp.span)
+        if key in self.by_key:
+            return
+        try:
+            src = read_source(target, shown=_shown_path(target))
+        except SdfError as exc:
+            raise error(f"cannot import '{imp.path}': {exc.diagnostics[0].message}", imp.span) from None
+        self.load(src, key)
+
+    def _find_module(self, imp: ast.Import) -> Path:
+        rel = Path(*imp.path.split(".")).with_suffix(".sdf")
+        dirs = stdlib_dirs()
+        for d in dirs:
+            if (d / rel).is_file():
+                return d / rel
+        known = sorted({p.relative_to(d).with_suffix("").as_posix().replace("/", ".")
+                        for d in dirs for p in d.rglob("*.sdf")})
+        raise error(f"cannot find module '{imp.path}'{did_you_mean(imp.path, known)}"
+                    + (f" (available: {', '.join(known)})" if known else ""), imp.span)
+
+
+def _shown_path(path: Path) -> str:
+    try:
+        return os.path.relpath(path)
+    except ValueError:
+        return str(path)
+
+
+def load_source(src: Source) -> Program:
+    """Check and lower a program given as a Source (its imports are read from disk)."""
+    loader = _Loader()
+    key = str(Path(src.path).resolve()) if src.path not in ("<input>", "-") else "<input>"
+    main = loader.load(src, key)
+    elab = check_modules(main, loader.modules)
+    params = [elab.params[name] for name in elab.param_decls]
+    warnings = [d for d in elab.diags if d.severity == "warning"]
+    return Program(src.path, elab.g, params, elab.entries, warnings)
+
+
+def load(path: str | Path) -> Program:
+    """Read, check and lower a .sdf file; raises SdfError with located diagnostics."""
+    return load_source(read_source(path))
+
+
+def loads(text: str, path: str = "<input>") -> Program:
+    """Check and lower program text (file imports are relative to the current directory)."""
+    return load_source(decode_source(path, text.encode("utf-8")))
+
+
+def param_json(p: ParamInfo) -> dict:
+    """The `sdfc check --json` description of a param."""
+    lo = hi = None
+    if p.lo is not None:
+        if p.scalar_range:
+            lo, hi = p.lo[0], p.hi[0]
+        else:
+            lo, hi = p.shaped(p.lo), p.shaped(p.hi)
+    return {"name": p.name, "type": str(p.type), "default": p.shaped(p.default), "min": lo, "max": hi}
+
+
+__all__ = ["Program", "load", "loads", "load_source", "param_json", "stdlib_dirs", "Type"]
