@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 from . import ast
-from .builtins import BUILTINS, BUILTIN_CONSTANTS
+from .builtins import BUILTIN_CONSTANTS, BUILTINS
 from .diagnostics import Diagnostic, SdfError, Span, did_you_mean
 from .hashing import multilinear_hash, random01
 from .ir import Graph, Op, Ty
@@ -101,7 +101,7 @@ class Elaborator:
     # --- top level -------------------------------------------------------------------------------
     def run(self) -> None:
         self._collect_definitions()
-        for name, decl in self.param_decls.items():
+        for decl in self.param_decls.values():
             self._declare_param(decl)
         for fn in self.functions.values():
             self._check_function_alone(fn)
@@ -209,7 +209,7 @@ class Elaborator:
                     self.error(f"default {_num(d)} of param '{decl.name}'{comp} is outside its range "
                                f"[{_num(a)}, {_num(z)}]", decl.default.span)
                     return
-        for i, d in enumerate(info.default):
+        for d in info.default:
             if not math.isfinite(d):
                 self.error(f"default of param '{decl.name}' is not finite", decl.default.span)
                 return
@@ -295,7 +295,7 @@ class Elaborator:
             node = self.g.nodes[nid]
             if node.op is Op.PARAM:
                 used.add(node.attr[0])
-        for name, info in self.params.items():
+        for name in self.params:
             if name not in used:
                 self.warning(f"param '{name}' does not affect any sdf entry", self.param_decls[name].name_span)
 
