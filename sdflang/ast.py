@@ -176,6 +176,7 @@ class Module:
     """One parsed file."""
 
     path: str
+    source: object = None
     imports: list[Import] = field(default_factory=list)
     params: list[Param] = field(default_factory=list)
     consts: list[Const] = field(default_factory=list)

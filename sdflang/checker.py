@@ -105,10 +105,12 @@ class Elaborator:
             self._declare_param(decl)
         for fn in self.functions.values():
             self._check_function_alone(fn)
+        for name, decl in self.consts.items():
+            self._const_value(name, decl.name_span)
         if not self.main.entries:
-            src = self.main.order[0].span if self.main.order else None
+            src = self.main.source
             self.error("no 'sdf' entry: a program needs at least one, e.g. 'sdf shape(p) = length(p) - 1.0;'",
-                       Span(src.source, 0, 1) if src else None)
+                       Span(src, 0, 1) if src is not None else None)
         seen_entries: dict[str, ast.Entry] = {}
         for entry in self.main.entries:
             if entry.name in seen_entries:
@@ -275,7 +277,7 @@ class Elaborator:
             t = self._resolve_type(fn.ret_type, fn.ret_span)
             if t is None:
                 return ERR
-            return self.coerce(result, t, fn.body.span, f"the result of '{fn.name}'")
+            return self.coerce(result, t, result_span(fn.body), f"the result of '{fn.name}'")
         return result
 
     def _lower_entry(self, entry: ast.Entry) -> None:
@@ -285,7 +287,7 @@ class Elaborator:
         v = self.expr(entry.body, [{entry.point: point}])
         if not v.ok:
             return
-        v = self.coerce(v, Type.FLOAT, entry.body.span, f"sdf entry '{entry.name}'")
+        v = self.coerce(v, Type.FLOAT, result_span(entry.body), f"sdf entry '{entry.name}'")
         if v.ok:
             self.entries.append(EntryInfo(entry.name, v.ids[0], entry.span))
 
@@ -394,6 +396,9 @@ class Elaborator:
             return self.error(f"the condition of '?:' must be bool, but this is {test.type}", e.test.span)
         if not (test.ok and a.ok and b.ok):
             return ERR
+        for v, side in ((a, e.then), (b, e.other)):
+            if v.type is Type.CELL:
+                return self.error("a cell cannot be selected with '?:'; use its fields", side.span)
         t = unify_scalars(a.type, b.type) if a.type.is_numeric_scalar and b.type.is_numeric_scalar else None
         if t is not None:
             a, b = self.cast_to(a, t), self.cast_to(b, t)
@@ -406,6 +411,8 @@ class Elaborator:
         return v if v.type is t else self.cast(v, t)
 
     def _e_Unary(self, e: ast.Unary, scope) -> Val:
+        if e.op == "-" and isinstance(e.operand, ast.IntLit) and not e.operand.unsigned and e.operand.value == INT_MAX + 1:
+            return Val(Type.INT, (self.g.const(Ty.I, INT_MIN),))
         v = self.expr(e.operand, scope)
         if not v.ok:
             return ERR
@@ -456,7 +463,9 @@ class Elaborator:
         if e.name == "hash":
             return Val(Type.UINT, (multilinear_hash(self.g, ix, iy, iz),))
         if e.name in CELL_METHODS:
-            return self.error(f"'{e.name}' is a method of cells: write {e.name}(K)", e.name_span)
+            base = e.base.name if isinstance(e.base, ast.Var) else "c"
+            return self.error(f"'{e.name}' is a method of cells: write {base}.{e.name}(k) with an integer k",
+                              e.name_span)
         return self.error(f"a cell has no field '{e.name}'{did_you_mean(e.name, CELL_FIELDS + CELL_METHODS)}; "
                           f"it has {', '.join(CELL_FIELDS)} and rand(k), rand3(k)", e.name_span)
 
@@ -536,7 +545,7 @@ class Elaborator:
             cond = w.ids[0]
         value = self.expr(e.body, inner)
         if value.ok:
-            value = self.coerce(value, Type.FLOAT, e.body.span, f"the body of a '{e.kind}' reduction")
+            value = self.coerce(value, Type.FLOAT, result_span(e.body), f"the body of a '{e.kind}' reduction")
         if e.fallback is None:
             if e.where is not None and e.kind != "sum":
                 return self.error(f"a '{e.kind}' reduction with 'where' needs 'else VALUE' for points where no "
@@ -553,6 +562,13 @@ class Elaborator:
         if not value.ok:
             return ERR
         return Val(Type.FLOAT, (self.g.add(Op.REDUCE, Ty.F, (value.ids[0], cond, fallback), (e.kind, rid, size), e.span),))
+
+
+def result_span(e: ast.Expr) -> Span:
+    """The span of the expression that gives a (possibly block) expression its value."""
+    while isinstance(e, ast.Block):
+        e = e.result
+    return e.span
 
 
 def unify_scalars(a: Type, b: Type) -> Type:

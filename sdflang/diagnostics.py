@@ -138,4 +138,4 @@ def error(message: str, span: Span | None = None, notes: list[Diagnostic] | None
 def did_you_mean(name: str, candidates) -> str:
     """A ` (did you mean 'x'?)` suffix, or '' when nothing is close."""
     close = difflib.get_close_matches(name, sorted(set(candidates)), n=1, cutoff=0.6)
-    return f"; did you mean '{close[0]}'?" if close else ""
+    return f" (did you mean '{close[0]}'?)" if close else ""

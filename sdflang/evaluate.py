@@ -187,24 +187,19 @@ class _Run:
             body = [m for m in self.g.reachable(node.args) if rid in self.g.reductions_of(m)]
             self._body_cache[nid] = body
         inner = active | {rid}
-        acc = None
-        hit = None
+        acc = hit = None
         for k in range(size**3):
             self.cell_index[rid] = k
             local = dict(env)
             self.run(body, local, inner)
             v, c = local[value], local[cond]
             if acc is None:
-                acc, hit = np.where(c, v, fallback_identity(kind, v.dtype)), c
+                acc, hit = v, c
             else:
-                acc = np.where(c, _REDUCE_COMBINE[kind](acc, v), acc)
+                # The first passing cell starts the accumulator, so no identity (+-inf) is needed.
+                acc = np.where(c, np.where(hit, _REDUCE_COMBINE[kind](acc, v), v), acc)
                 hit = np.logical_or(hit, c)
         return np.where(hit, acc, env[fallback])
-
-
-def fallback_identity(kind: str, dtype):
-    """The neutral element of a reduction kind."""
-    return {"min": np.array(np.inf, dtype), "max": np.array(-np.inf, dtype), "sum": np.array(0, dtype)}[kind]
 
 
 def evaluate_nodes(graph: Graph, roots: list[int], points, params: dict, float_dtype=np.float32) -> list:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from pathlib import Path
 
 from lark import Lark, Token, Transformer, v_args
@@ -36,6 +38,7 @@ def get_parser() -> Lark:
         _PARSER = Lark(
             _GRAMMAR.read_text(encoding="utf-8"),
             parser="lalr",
+            lexer="basic",  # keywords are reserved everywhere, not only where the grammar expects them
             propagate_positions=True,
             maybe_placeholders=True,
         )
@@ -57,7 +60,7 @@ def decode_source(path: str, data: bytes) -> Source:
         rest = data[exc.start :].decode("utf-8", errors="replace")
         src = Source(path, good + rest)
         off = len(good)
-        raise error(f"file is not valid UTF-8: byte 0x{data[exc.start]:02x} cannot start a character here", Span(src, off, off + 1)) from None
+        raise error(f"file is not valid UTF-8: invalid byte sequence starting with 0x{data[exc.start]:02x}", Span(src, off, off + 1)) from None
     if text.startswith("\ufeff"):
         text = text[1:]
     return Source(path, text)
@@ -75,21 +78,41 @@ def read_source(path: str | Path, shown: str | None = None) -> Source:
     return decode_source(name, data)
 
 
+_EXPR_START = {"UNARY_OP", "ADD_OP", "LPAR", "NAME", "TRUE", "FALSE", "LBRACE", "FLOAT", "INT"}
+_KEYWORDS = {"import", "param", "const", "fn", "sdf", "let", "in", "where", "else", "true", "false"}
+
+
+def _terminal_word(name: str, patterns) -> str:
+    if name in _TERMINAL_WORDS:
+        return _TERMINAL_WORDS[name]
+    if name in patterns and patterns[name].type == "str":
+        return f"'{patterns[name].value}'"
+    return name.lower()
+
+
 def _describe_expected(expected) -> str:
+    """Readable 'expected ...' text: operators and expression starts are summarized."""
     parser = get_parser()
     patterns = {t.name: t.pattern for t in parser.terminals}
+    rest = set(expected)
     words = []
-    for name in sorted(expected):
-        if name in _TERMINAL_WORDS:
-            words.append(_TERMINAL_WORDS[name])
-        elif name in patterns and patterns[name].type == "str":
-            words.append(f"'{patterns[name].value}'")
-        else:
-            words.append(name.lower())
-    words = sorted(set(words))
-    if len(words) > 8:
-        return ", ".join(words[:8]) + ", ..."
-    return " or ".join(words) if len(words) <= 2 else ", ".join(words[:-1]) + " or " + words[-1]
+    if _EXPR_START <= rest:
+        rest -= _EXPR_START
+        words.append("an expression")
+    operators = {t for t in rest if t in patterns and patterns[t].type == "str" and not patterns[t].value.isalpha()
+                 and patterns[t].value in _OPERATOR_TEXT} | (rest & {"EQ_OP", "REL_OP", "SHIFT_OP", "ADD_OP", "MUL_OP"})
+    rest -= operators
+    words = sorted({_terminal_word(t, patterns) for t in rest}) + words
+    if operators:
+        words.append("an operator")
+    if len(words) > 6:
+        words = words[:6] + ["..."]
+    if len(words) <= 2:
+        return " or ".join(words)
+    return ", ".join(words[:-1]) + " or " + words[-1]
+
+
+_OPERATOR_TEXT = {"||", "&&", "|", "^", "&", "?", "."}
 
 
 def _token_text(tok: Token) -> str:
@@ -98,27 +121,58 @@ def _token_text(tok: Token) -> str:
     return f"'{tok.value}'"
 
 
+def _accepted(exc: UnexpectedToken) -> set[str]:
+    """The terminals really acceptable at the error (LALR's lookahead sets are too generous)."""
+    try:
+        return set(exc.interactive_parser.accepts())
+    except Exception:  # noqa: BLE001 - fall back to lark's own (larger) set
+        return set(exc.expected)
+
+
+def unterminated_comment(text: str) -> int | None:
+    """The offset of a block comment that never closes, if any (skipping // comments and strings)."""
+    i, n = 0, len(text)
+    while i < n:
+        if text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif text[i] == '"':
+            j = text.find('"', i + 1)
+            k = text.find("\n", i + 1)
+            i = (n if j < 0 else j) if k < 0 or (0 <= j < k) else k
+            i += 1
+        elif text.startswith("/*", i):
+            j = text.find("*/", i + 2)
+            if j < 0:
+                return i
+            i = j + 2
+        else:
+            i += 1
+    return None
+
+
 def _syntax_error(src: Source, exc: UnexpectedInput) -> SdfError:
+    comment = unterminated_comment(src.text)
+    if comment is not None:
+        return error("unterminated block comment: '/*' has no closing '*/'", Span(src, comment, comment + 2))
     if isinstance(exc, UnexpectedToken):
         tok = exc.token
+        accepted = _accepted(exc)
         if tok.type == "$END":
-            off = len(src.text.rstrip()) or 0
-            return error(f"unexpected end of file; expected {_describe_expected(exc.expected)}", Span(src, off, off + 1))
+            off = len(src.text.rstrip())
+            return error(f"unexpected end of file; expected {_describe_expected(accepted)}", Span(src, off, off + 1))
         start = tok.start_pos if tok.start_pos is not None else 0
-        msg = f"unexpected {_token_text(tok)}; expected {_describe_expected(exc.expected)}"
-        return error(msg, Span(src, start, start + max(1, len(str(tok.value)))))
+        span = Span(src, start, start + max(1, len(str(tok.value))))
+        if str(tok.value) in _KEYWORDS and "NAME" in accepted and not _EXPR_START <= accepted:
+            return error(f"'{tok.value}' is a reserved word and cannot be used as a name", span)
+        return error(f"unexpected {_token_text(tok)}; expected {_describe_expected(accepted)}", span)
     if isinstance(exc, UnexpectedCharacters):
         off = exc.pos_in_stream
         ch = src.text[off] if off < len(src.text) else ""
         if ch == '"':
             return error("unterminated string: a path must close with '\"' on the same line", Span(src, off, off + 1))
-        if src.text.startswith("/*", off):
-            return error("unterminated block comment", Span(src, off, off + 2))
         shown = repr(ch)[1:-1] if ch.isprintable() else f"U+{ord(ch):04X}" if ch else "?"
-        msg = f"unexpected character '{shown}'"
-        if exc.allowed:
-            msg += f"; expected {_describe_expected(exc.allowed)}"
-        return error(msg, Span(src, off, off + 1))
+        return error(f"unexpected character '{shown}'", Span(src, off, off + 1))
     if isinstance(exc, UnexpectedEOF):
         off = len(src.text.rstrip())
         return error(f"unexpected end of file; expected {_describe_expected(exc.expected)}", Span(src, off, off + 1))
@@ -134,11 +188,31 @@ def parse_source(src: Source) -> ast.Module:
     except UnexpectedInput as exc:
         raise _syntax_error(src, exc) from None
     try:
-        return _ToAst(src).transform(tree)
+        with deep_recursion():
+            return _ToAst(src).transform(tree)
     except VisitError as exc:
         if isinstance(exc.orig_exc, SdfError):
             raise exc.orig_exc from None
+        if isinstance(exc.orig_exc, RecursionError):
+            raise too_deep(src) from None
         raise
+    except RecursionError:
+        raise too_deep(src) from None
+
+
+def too_deep(src: Source) -> SdfError:
+    return error("expression nested too deeply for the compiler (split it with let bindings)", Span(src, 0, 1))
+
+
+@contextlib.contextmanager
+def deep_recursion(limit: int = 20000):
+    """Raise the recursion limit for walks whose depth follows the nesting of the source."""
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, limit))
+    try:
+        yield
+    finally:
+        sys.setrecursionlimit(old)
 
 
 def _join_spans(*spans: Span) -> Span:
@@ -162,9 +236,16 @@ class _ToAst(Transformer):
     def _tok(self, tok: Token) -> Span:
         return Span(self.src, tok.start_pos, tok.end_pos)
 
+    def _bind(self, tok: Token) -> Token:
+        """A name being defined: '_' at the start and '__' are reserved for generated code."""
+        if tok.value.startswith("_") or "__" in tok.value:
+            raise error(f"'{tok.value}': names may not start with '_' or contain '__' (reserved for generated code)",
+                        self._tok(tok))
+        return tok
+
     # --- top level -----------------------------------------------------------------------------
     def start(self, meta, items):
-        mod = ast.Module(self.src.path)
+        mod = ast.Module(self.src.path, source=self.src)
         for item in items:
             mod.order.append(item)
             if isinstance(item, ast.Import):
@@ -192,6 +273,7 @@ class _ToAst(Transformer):
 
     def param_decl(self, meta, children):
         name, type_tok, default, rng = children
+        self._bind(name)
         lo, hi = rng if rng is not None else (None, None)
         return ast.Param(self._span(meta), name.value, self._tok(name), type_tok.value, self._tok(type_tok), default, lo, hi)
 
@@ -200,6 +282,7 @@ class _ToAst(Transformer):
 
     def const_decl(self, meta, children):
         name, type_tok, value = children
+        self._bind(name)
         return ast.Const(
             self._span(meta), name.value, self._tok(name),
             type_tok.value if type_tok else None, self._tok(type_tok) if type_tok else None, value,
@@ -207,6 +290,7 @@ class _ToAst(Transformer):
 
     def fn_decl(self, meta, children):
         name, *rest = children
+        self._bind(name)
         body = rest[-1]
         ret = rest[-2]
         params = [p for p in rest[:-2] if p is not None]
@@ -217,6 +301,7 @@ class _ToAst(Transformer):
 
     def fn_param(self, meta, children):
         name, type_tok = children
+        self._bind(name)
         return ast.FnParam(name.value, self._tok(name), type_tok.value, self._tok(type_tok))
 
     def ret_type(self, meta, children):
@@ -224,6 +309,8 @@ class _ToAst(Transformer):
 
     def sdf_decl(self, meta, children):
         name, point, type_tok, body = children
+        self._bind(name)
+        self._bind(point)
         return ast.Entry(
             self._span(meta), name.value, self._tok(name), point.value, self._tok(point),
             type_tok.value if type_tok else None, self._tok(type_tok) if type_tok else None, body,
@@ -236,6 +323,7 @@ class _ToAst(Transformer):
 
     def let_stmt(self, meta, children):
         name, type_tok, value = children
+        self._bind(name)
         return ast.Let(
             name.value, self._tok(name),
             type_tok.value if type_tok else None, self._tok(type_tok) if type_tok else None, value,
@@ -307,6 +395,7 @@ class _ToAst(Transformer):
 
     def reduction(self, meta, children):
         kind, var, hood, center, where, body, fallback = children
+        self._bind(var)
         return ast.Reduction(
             self._span(meta), kind.value, self._tok(kind), var.value, self._tok(var),
             hood.value, self._tok(hood), center, where, body, fallback,

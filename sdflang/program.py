@@ -19,7 +19,7 @@ from .checker import EntryInfo, ParamInfo, check_modules
 from .diagnostics import Diagnostic, SdfError, Source, did_you_mean, error
 from .evaluate import evaluate_nodes
 from .ir import Graph
-from .parser import decode_source, parse_source, read_source
+from .parser import decode_source, deep_recursion, parse_source, read_source, too_deep
 from .types import Type
 
 
@@ -155,7 +155,11 @@ def load_source(src: Source) -> Program:
     loader = _Loader()
     key = str(Path(src.path).resolve()) if src.path not in ("<input>", "-") else "<input>"
     main = loader.load(src, key)
-    elab = check_modules(main, loader.modules)
+    try:
+        with deep_recursion():
+            elab = check_modules(main, loader.modules)
+    except RecursionError:
+        raise too_deep(src) from None
     params = [elab.params[name] for name in elab.param_decls]
     warnings = [d for d in elab.diags if d.severity == "warning"]
     return Program(src.path, elab.g, params, elab.entries, warnings)
