@@ -126,18 +126,52 @@ def write_atomically(path: str, array: np.ndarray) -> None:
 
 
 def cmd_eval(args) -> int:
+    from .backends import runners
+
     program = load_source(_read(args.file))
     _print_diagnostics(program.warnings)
     entry = program.entry(args.entry)
     params = resolve_params(program, args.set)
     pts = _load_points(args.points)
-    out = program.evaluate(pts, entry=entry.name, params=params, double=args.double)
+    out = runners.evaluate(args.backend, program, pts, entry=entry.name, params=params, double=args.double)
     write_atomically(args.output, out.astype(np.float64 if args.double else np.float32))
     return 0
 
 
+def write_text_atomically(path: str, text: str) -> None:
+    """Write a text file so it appears complete or not at all."""
+    target = Path(path)
+    if target.is_dir():
+        raise error(f"-o '{path}': is a directory")
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise error(f"-o '{path}': directory '{parent}' does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=".sdfc-", dir=parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, target)
+    except OSError as exc:
+        os.unlink(tmp)
+        raise error(f"-o '{path}': cannot write: {exc.strerror or exc}") from None
+
+
+def cmd_compile(args) -> int:
+    from .backends import Options, emit
+
+    program = load_source(_read(args.file))
+    _print_diagnostics(program.warnings)
+    opts = Options(args.target, prefix=args.prefix, double=args.double, glsl_version=args.glsl_version)
+    text = emit(program, args.entry, opts)
+    if args.output in (None, "-"):
+        sys.stdout.write(text)
+    else:
+        write_text_atomically(args.output, text)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sdfc", description="The sdflang compiler: check and evaluate .sdf programs.")
+    parser = argparse.ArgumentParser(prog="sdfc", description="The sdflang compiler: check, evaluate and compile .sdf programs.")
     parser.add_argument("--version", action="version", version=f"sdfc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -153,11 +187,24 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--points", required=True, metavar="IN.npy", help="(N, 3) float32 or float64 points")
     ev.add_argument("-o", "--output", required=True, metavar="OUT.npy", help="(N,) values, float32 (float64 with --double)")
     ev.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
-    ev.add_argument("--backend", choices=["numpy"], default="numpy", help="the evaluator (default: numpy)")
+    ev.add_argument("--backend", choices=["numpy", "c", "opencl", "glsl"], default="numpy",
+                    help="the evaluator: the numpy reference (default) or generated code run through the system C "
+                    "compiler, OpenCL (SDFLANG_CL_DEVICE picks the device) or a GLSL compute shader")
     ev.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="set a param: one number, or comma-separated numbers for vec3 (3) and mat3 (9, row-major)")
     ev.add_argument("--double", action="store_true", help="evaluate in float64")
     ev.set_defaults(func=cmd_eval)
+
+    comp = sub.add_parser("compile", help="generate OpenCL C, GLSL or C for an entry")
+    comp.add_argument("file", metavar="FILE")
+    comp.add_argument("--target", required=True, choices=["opencl", "glsl", "c"], help="the target language")
+    comp.add_argument("-o", "--output", metavar="OUT", help="the output file (default: standard output)")
+    comp.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
+    comp.add_argument("--prefix", metavar="PREFIX", help="the prefix of every generated symbol (default: the entry name)")
+    comp.add_argument("--double", action="store_true", help="double precision (C and OpenCL)")
+    comp.add_argument("--glsl-version", choices=["450", "300es"], default="450",
+                      help="GLSL: '#version 450 core' (default) or '#version 300 es' (WebGL2)")
+    comp.set_defaults(func=cmd_compile)
     return parser
 
 

@@ -1,0 +1,59 @@
+/* sdflang C prelude: what C99 lacks for sdflang's semantics (sdflang/evaluate.py is the
+ * reference). Integer helpers give 32-bit wrap-around and a zero result for a zero divisor;
+ * float helpers exist in float (suffix f) and double precision. Header-only, C99 and C++. */
+#ifndef SDFLANG_PRELUDE_H
+#define SDFLANG_PRELUDE_H
+
+#include <math.h>
+#include <stdint.h>
+#include <stdbool.h>
+
+static inline float sdf_modf(float x, float y) { return x - y * floorf(x / y); }
+static inline double sdf_mod(double x, double y) { return x - y * floor(x / y); }
+
+static inline float sdf_signf(float x) { return x > 0.0f ? 1.0f : (x < 0.0f ? -1.0f : x); }
+static inline double sdf_sign(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : x); }
+
+/* min(a, b) - max(k - |a - b|, 0)^2 / (4 k); plain min for k <= 0. */
+static inline float sdf_sminf(float a, float b, float k) {
+    float h = fmaxf(k - fabsf(a - b), 0.0f);
+    return k > 0.0f ? fminf(a, b) - h * h * 0.25f / k : fminf(a, b);
+}
+static inline double sdf_smin(double a, double b, double k) {
+    double h = fmax(k - fabs(a - b), 0.0);
+    return k > 0.0 ? fmin(a, b) - h * h * 0.25 / k : fmin(a, b);
+}
+
+/* Truncation toward zero, then the low 32 bits (negative values wrap like the reference). */
+static inline uint32_t sdf_f2uf(float x) { return (uint32_t)(int64_t)x; }
+static inline uint32_t sdf_f2u(double x) { return (uint32_t)(int64_t)x; }
+
+static inline int32_t sdf_wrap(uint32_t u) { return u <= 0x7FFFFFFFu ? (int32_t)u : (int32_t)(u - 0x80000000u) - 0x7FFFFFFF - 1; }
+static inline int32_t sdf_iadd(int32_t a, int32_t b) { return sdf_wrap((uint32_t)a + (uint32_t)b); }
+static inline int32_t sdf_isub(int32_t a, int32_t b) { return sdf_wrap((uint32_t)a - (uint32_t)b); }
+static inline int32_t sdf_imul(int32_t a, int32_t b) { return sdf_wrap((uint32_t)a * (uint32_t)b); }
+static inline int32_t sdf_ineg(int32_t a) { return sdf_wrap(0u - (uint32_t)a); }
+static inline int32_t sdf_iabs(int32_t a) { return a < 0 ? sdf_ineg(a) : a; }
+static inline int32_t sdf_isign(int32_t a) { return (a > 0) - (a < 0); }
+static inline int32_t sdf_idiv(int32_t a, int32_t b) {
+    if (b == 0) return 0;
+    if (b == -1) return sdf_ineg(a);
+    return a / b;
+}
+static inline int32_t sdf_irem(int32_t a, int32_t b) { return (b == 0 || b == -1) ? 0 : a % b; }
+static inline int32_t sdf_imin(int32_t a, int32_t b) { return a < b ? a : b; }
+static inline int32_t sdf_imax(int32_t a, int32_t b) { return a > b ? a : b; }
+static inline int32_t sdf_ishl(int32_t a, int32_t b) { return sdf_wrap((uint32_t)a << ((uint32_t)b & 31u)); }
+/* Arithmetic shift right, written out so it does not rely on implementation-defined >>. */
+static inline int32_t sdf_ishr(int32_t a, int32_t b) {
+    uint32_t s = (uint32_t)b & 31u, u = (uint32_t)a;
+    return a < 0 ? sdf_wrap(~(~u >> s)) : (int32_t)(u >> s);
+}
+static inline uint32_t sdf_udiv(uint32_t a, uint32_t b) { return b == 0u ? 0u : a / b; }
+static inline uint32_t sdf_urem(uint32_t a, uint32_t b) { return b == 0u ? 0u : a % b; }
+static inline uint32_t sdf_umin(uint32_t a, uint32_t b) { return a < b ? a : b; }
+static inline uint32_t sdf_umax(uint32_t a, uint32_t b) { return a > b ? a : b; }
+static inline uint32_t sdf_ushl(uint32_t a, uint32_t b) { return a << (b & 31u); }
+static inline uint32_t sdf_ushr(uint32_t a, uint32_t b) { return a >> (b & 31u); }
+
+#endif /* SDFLANG_PRELUDE_H */

@@ -1,0 +1,194 @@
+"""The per-target tables of the C-like emitter: how each target spells types, literals and ops.
+
+A dialect is data: the emitter in :mod:`sdflang.backends.emitter` is shared. Each op maps to a
+template over its argument expressions; a template may depend on the node's scalar type
+(float/int/uint/bool) and, for float functions, on the precision (C spells ``sinf`` and ``sin``).
+Everything a target lacks natively lives in its prelude file, written in that language.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sdflang.ir import Op, Ty
+
+HERE = Path(__file__).resolve().parent
+
+# Float functions with the same name in every target (C adds an `f` suffix in float precision).
+_MATH = {
+    Op.SIN: "sin", Op.COS: "cos", Op.TAN: "tan", Op.ASIN: "asin", Op.ACOS: "acos", Op.ATAN: "atan",
+    Op.EXP: "exp", Op.LOG: "log", Op.SQRT: "sqrt", Op.FLOOR: "floor", Op.CEIL: "ceil",
+}
+_INFIX = {
+    Op.ADD: "+", Op.SUB: "-", Op.MUL: "*", Op.DIV: "/", Op.LT: "<", Op.LE: "<=", Op.GT: ">",
+    Op.GE: ">=", Op.EQ: "==", Op.NE: "!=", Op.AND: "&&", Op.OR: "||", Op.BAND: "&", Op.BOR: "|",
+    Op.BXOR: "^",
+}
+
+
+@dataclass
+class Dialect:
+    """What differs between targets. `ops[(op, scalar type)]` or `ops[op]` is a format template."""
+
+    name: str
+    prelude: str
+    types: dict[Ty, str]
+    double_types: dict[Ty, str]
+    ops: dict
+    float_suffix: str = "f"
+    math_suffix_float: str = ""
+    infinity: str = "INFINITY"
+    nan: str = "NAN"
+    keywords: frozenset[str] = field(default_factory=frozenset)
+
+    def type_name(self, ty: Ty, double: bool) -> str:
+        return (self.double_types if double else self.types)[ty]
+
+    def template(self, op: Op, ty: Ty, arg_ty: Ty | None, double: bool) -> str:
+        """The format template of an op at a node type (and, for casts, the argument type)."""
+        for key in ((op, ty, arg_ty), (op, ty), op):
+            if key in self.ops:
+                t = self.ops[key]
+                break
+        else:
+            raise AssertionError(f"{self.name}: no spelling for {op} at {ty}")
+        sfx = "" if double else self.math_suffix_float
+        return t.replace("$f", sfx).replace("$real", self.type_name(Ty.F, double))
+
+
+def _common_ops(math_fmt: str) -> dict:
+    ops: dict = {}
+    for op, name in _MATH.items():
+        ops[op] = math_fmt.format(name=name)
+    for op, sym in _INFIX.items():
+        ops[op] = "({0} " + sym + " {1})"
+    ops[Op.NOT] = "(!{0})"
+    ops[Op.BNOT] = "(~{0})"
+    ops[Op.SELECT] = "({0} ? {1} : {2})"
+    ops[Op.NEG] = "(-{0})"
+    return ops
+
+
+def _c_like_int_ops(prefix: str) -> dict:
+    """Integer ops through prelude helpers that give wrap-around and zero-divisor semantics."""
+    ops = {}
+    for op, name in [(Op.ADD, "add"), (Op.SUB, "sub"), (Op.MUL, "mul"), (Op.DIV, "div"), (Op.REM, "rem"),
+                     (Op.MIN, "min"), (Op.MAX, "max"), (Op.SHL, "shl"), (Op.SHR, "shr")]:
+        ops[(op, Ty.I)] = f"{prefix}i{name}({{0}}, {{1}})"
+        ops[(op, Ty.U)] = f"{prefix}u{name}({{0}}, {{1}})"
+    for op in (Op.ADD, Op.SUB, Op.MUL):  # unsigned arithmetic wraps natively
+        ops[(op, Ty.U)] = "({0} " + _INFIX[op] + " {1})"
+    ops[(Op.NEG, Ty.I)] = f"{prefix}ineg({{0}})"
+    ops[(Op.NEG, Ty.U)] = "(0u - {0})"
+    ops[(Op.ABS, Ty.I)] = f"{prefix}iabs({{0}})"
+    ops[(Op.SIGN, Ty.I)] = f"{prefix}isign({{0}})"
+    return ops
+
+
+_C_KEYWORDS = """auto break case char const continue default do double else enum extern float for goto if
+inline int long register restrict return short signed sizeof static struct switch typedef union unsigned
+void volatile while bool true false _Bool _Complex _Imaginary alignas alignof and and_eq asm bitand bitor
+catch char8_t char16_t char32_t class compl concept consteval constexpr constinit const_cast co_await
+co_return co_yield decltype delete dynamic_cast explicit export friend mutable namespace new noexcept not
+not_eq nullptr operator or or_eq private protected public reinterpret_cast requires static_assert
+static_cast template this thread_local throw try typeid typename using virtual wchar_t xor xor_eq
+NULL INFINITY NAN int8_t int16_t int32_t int64_t uint8_t uint16_t uint32_t uint64_t size_t main"""
+_CL_KEYWORDS = """kernel __kernel global __global local __local constant __constant private __private
+read_only write_only read_write __read_only __write_only __read_write half uchar ushort uint ulong
+float2 float3 float4 float8 float16 double2 double3 double4 int2 int3 int4 uint2 uint3 uint4 image2d_t
+image3d_t sampler_t event_t bool2 vector"""
+_GLSL_KEYWORDS = """attribute const uniform varying buffer shared coherent volatile restrict readonly writeonly
+atomic_uint layout centroid flat smooth noperspective patch sample break continue do for while switch
+case default if else subroutine in out inout float double int void bool true false invariant precise
+discard return mat2 mat3 mat4 dmat2 dmat3 dmat4 mat2x2 mat2x3 mat2x4 mat3x2 mat3x3 mat3x4 mat4x2 mat4x3
+mat4x4 vec2 vec3 vec4 ivec2 ivec3 ivec4 bvec2 bvec3 bvec4 dvec2 dvec3 dvec4 uint uvec2 uvec3 uvec4 lowp
+mediump highp precision sampler1D sampler2D sampler3D samplerCube sampler2DShadow struct common partition
+active asm class union enum typedef template this resource goto inline noinline public static extern
+external interface long short half fixed unsigned superp input output hvec2 hvec3 hvec4 fvec2 fvec3
+fvec4 sampler3DRect filter image1D image2D image3D imageCube iimage1D iimage2D iimage3D uimage1D uimage2D
+uimage3D sizeof cast namespace using texture main"""
+
+KEYWORDS = frozenset((_C_KEYWORDS + " " + _CL_KEYWORDS + " " + _GLSL_KEYWORDS).split())
+
+
+def _read(rel: str) -> str:
+    return (HERE / rel).read_text(encoding="utf-8")
+
+
+def c_dialect() -> Dialect:
+    ops = _common_ops("{name}$f({{0}})")
+    ops.update(_c_like_int_ops("sdf_"))
+    ops.update({
+        (Op.MIN, Ty.F): "fmin$f({0}, {1})", (Op.MAX, Ty.F): "fmax$f({0}, {1})",
+        (Op.ABS, Ty.F): "fabs$f({0})", (Op.SIGN, Ty.F): "sdf_sign$f({0})",
+        Op.ATAN2: "atan2$f({0}, {1})", Op.POW: "pow$f({0}, {1})", Op.MOD: "sdf_mod$f({0}, {1})",
+        Op.FMOD: "fmod$f({0}, {1})", Op.SMIN: "sdf_smin$f({0}, {1}, {2})",
+        (Op.CAST, Ty.F, Ty.B): "({0} ? ($real)1 : ($real)0)",
+        (Op.CAST, Ty.F): "(($real){0})",
+        (Op.CAST, Ty.I, Ty.F): "((int32_t){0})", (Op.CAST, Ty.U, Ty.F): "sdf_f2u$f({0})",
+        (Op.CAST, Ty.I): "((int32_t){0})", (Op.CAST, Ty.U): "((uint32_t){0})",
+        (Op.CAST, Ty.B): "({0} != 0)",
+    })
+    return Dialect(
+        name="c", prelude=_read("c/prelude.h"),
+        types={Ty.F: "float", Ty.I: "int32_t", Ty.U: "uint32_t", Ty.B: "bool"},
+        double_types={Ty.F: "double", Ty.I: "int32_t", Ty.U: "uint32_t", Ty.B: "bool"},
+        ops=ops, math_suffix_float="f", keywords=KEYWORDS,
+    )
+
+
+def opencl_dialect() -> Dialect:
+    ops = _common_ops("{name}({{0}})")
+    ops.update(_c_like_int_ops("sdf_"))
+    ops.update({
+        (Op.MIN, Ty.F): "fmin({0}, {1})", (Op.MAX, Ty.F): "fmax({0}, {1})",
+        (Op.ABS, Ty.F): "fabs({0})", (Op.SIGN, Ty.F): "sign({0})",
+        Op.ATAN2: "atan2({0}, {1})", Op.POW: "pow({0}, {1})", Op.MOD: "sdf_mod({0}, {1})",
+        Op.FMOD: "fmod({0}, {1})", Op.SMIN: "sdf_smin({0}, {1}, {2})",
+        (Op.CAST, Ty.F, Ty.B): "({0} ? ($real)1 : ($real)0)",
+        (Op.CAST, Ty.F): "(($real){0})",
+        (Op.CAST, Ty.I, Ty.F): "((int){0})", (Op.CAST, Ty.U, Ty.F): "((uint)(long){0})",
+        (Op.CAST, Ty.I): "((int){0})", (Op.CAST, Ty.U): "((uint){0})",
+        (Op.CAST, Ty.B): "({0} != 0)",
+    })
+    return Dialect(
+        name="opencl", prelude=_read("opencl/prelude.cl"),
+        types={Ty.F: "float", Ty.I: "int", Ty.U: "uint", Ty.B: "bool"},
+        double_types={Ty.F: "double", Ty.I: "int", Ty.U: "uint", Ty.B: "bool"},
+        ops=ops, keywords=KEYWORDS,
+    )
+
+
+def glsl_dialect() -> Dialect:
+    ops = _common_ops("{name}({{0}})")
+    ops.update({
+        (Op.MIN, Ty.F): "min({0}, {1})", (Op.MAX, Ty.F): "max({0}, {1})",
+        (Op.MIN, Ty.I): "min({0}, {1})", (Op.MAX, Ty.I): "max({0}, {1})",
+        (Op.MIN, Ty.U): "min({0}, {1})", (Op.MAX, Ty.U): "max({0}, {1})",
+        (Op.ABS, Ty.F): "abs({0})", (Op.SIGN, Ty.F): "sign({0})",
+        (Op.ABS, Ty.I): "sdf_iabs({0})", (Op.SIGN, Ty.I): "sign({0})",
+        (Op.ADD, Ty.I): "int(uint({0}) + uint({1}))", (Op.SUB, Ty.I): "int(uint({0}) - uint({1}))",
+        (Op.MUL, Ty.I): "int(uint({0}) * uint({1}))", (Op.NEG, Ty.I): "int(0u - uint({0}))",
+        (Op.NEG, Ty.U): "(0u - {0})",
+        (Op.DIV, Ty.I): "sdf_idiv({0}, {1})", (Op.DIV, Ty.U): "sdf_udiv({0}, {1})",
+        (Op.REM, Ty.I): "sdf_irem({0}, {1})", (Op.REM, Ty.U): "sdf_urem({0}, {1})",
+        (Op.SHL, Ty.I): "({0} << ({1} & 31))", (Op.SHL, Ty.U): "({0} << ({1} & 31u))",
+        (Op.SHR, Ty.I): "({0} >> ({1} & 31))", (Op.SHR, Ty.U): "({0} >> ({1} & 31u))",
+        Op.ATAN2: "atan({0}, {1})", Op.POW: "sdf_pow({0}, {1})", Op.MOD: "sdf_mod({0}, {1})",
+        Op.FMOD: "sdf_fmod({0}, {1})", Op.SMIN: "sdf_smin({0}, {1}, {2})",
+        (Op.CAST, Ty.F): "float({0})", (Op.CAST, Ty.I): "int({0})",
+        (Op.CAST, Ty.U, Ty.F): "uint(int({0}))", (Op.CAST, Ty.U): "uint({0})",
+        (Op.CAST, Ty.B, Ty.F): "({0} != 0.0)", (Op.CAST, Ty.B, Ty.I): "({0} != 0)",
+        (Op.CAST, Ty.B, Ty.U): "({0} != 0u)",
+    })
+    return Dialect(
+        name="glsl", prelude=_read("glsl/prelude.glsl"),
+        types={Ty.F: "float", Ty.I: "int", Ty.U: "uint", Ty.B: "bool"},
+        double_types={},
+        ops=ops, float_suffix="", infinity="uintBitsToFloat(0x7F800000u)", nan="uintBitsToFloat(0x7FC00000u)",
+        keywords=KEYWORDS,
+    )
+
+
+DIALECTS = {"c": c_dialect, "opencl": opencl_dialect, "glsl": glsl_dialect}

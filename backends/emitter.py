@@ -1,0 +1,333 @@
+"""The C-like emitter shared by every target: IR graph -> source text, via a Dialect table.
+
+The emitter walks the nodes an entry needs in id order (a topological order), giving each
+non-leaf node one `const` variable `vN`; constants become literals, params become struct
+field accesses, the point is the function's arguments. A ``REDUCE`` node becomes a loop over
+its cells whose body holds exactly the nodes that depend on the loop's cell (see
+:meth:`sdflang.ir.Graph.reductions_of`). Output is a pure function of the program text and
+the options, so it is byte-identical on every run and machine.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sdflang import __version__
+from sdflang.checker import ParamInfo
+from sdflang.diagnostics import error
+from sdflang.ir import Node, Op, Ty
+from sdflang.program import Program
+from sdflang.types import Type
+
+from .dialects import DIALECTS, Dialect
+
+TARGETS = ("c", "opencl", "glsl")
+GLSL_VERSIONS = ("450", "300es")
+_PREFIX_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+_REDUCE_OP = {"min": Op.MIN, "max": Op.MAX}
+
+
+@dataclass(frozen=True)
+class Options:
+    """What to generate: the target, the symbol prefix, precision and GLSL version."""
+
+    target: str = "c"
+    prefix: str | None = None
+    double: bool = False
+    glsl_version: str = "450"
+
+
+def check_prefix(prefix: str) -> str:
+    """A prefix must be a plain identifier that no target reserves."""
+    if not _PREFIX_RE.match(prefix) or "__" in prefix or prefix.startswith("gl_"):
+        raise error(f"--prefix '{prefix}': a prefix is a letter followed by letters, digits and single '_' "
+                    "(not starting with 'gl_')")
+    return prefix
+
+
+def default_prefix(entry_name: str) -> str:
+    """The symbol prefix for an entry: its name, unless a target reserves it."""
+    return ("sdf_" + entry_name) if entry_name.startswith("gl_") else entry_name
+
+
+def field_names(params: list[ParamInfo]) -> dict[str, str]:
+    """Struct field names for params: the param's name, with `_` appended to reserved words."""
+    from .dialects import KEYWORDS
+
+    names = {p.name: (p.name + "_" if p.name in KEYWORDS else p.name) for p in params}
+    seen: dict[str, str] = {}
+    for param, mangled in names.items():
+        if mangled in seen:
+            raise error(f"params '{seen[mangled]}' and '{param}' both become the struct field '{mangled}' "
+                        "(a reserved word gets a '_' appended); rename one")
+        seen[mangled] = param
+    return names
+
+
+def float_literal(value: float, dialect: Dialect, double: bool) -> str:
+    """A literal that reads back as exactly the value at the target precision."""
+    if np.isnan(value):
+        return dialect.nan
+    if np.isinf(value):
+        return dialect.infinity if value > 0 else f"(-{dialect.infinity})"
+    text = repr(float(value)) if double else str(np.float32(value))
+    if "e" not in text and "." not in text and "inf" not in text:
+        text += ".0"
+    if "e" in text and "." not in text.split("e")[0]:
+        mant, exp = text.split("e")
+        text = f"{mant}.0e{exp}"
+    text = text if double else text + dialect.float_suffix
+    return f"({text})" if text.startswith("-") else text
+
+
+def int_literal(value: int, ty: Ty) -> str:
+    if ty is Ty.U:
+        return f"{value}u"
+    if value == -(2**31):
+        return "(-2147483647 - 1)"
+    return f"({value})" if value < 0 else str(value)
+
+
+class _Emitter:
+    def __init__(self, program: Program, entry: str | None, opts: Options):
+        if opts.target not in DIALECTS:
+            raise error(f"unknown target '{opts.target}'; choose one of {', '.join(TARGETS)}")
+        if opts.target == "glsl" and opts.double:
+            raise error("--double is not available for GLSL: its output is float only (GLSL ES has no double)")
+        if opts.target == "glsl" and opts.glsl_version not in GLSL_VERSIONS:
+            raise error(f"--glsl-version '{opts.glsl_version}': choose 450 or 300es")
+        self.p = program
+        self.entry = program.entry(entry)
+        self.opts = opts
+        self.d = DIALECTS[opts.target]()
+        self.prefix = check_prefix(opts.prefix) if opts.prefix else default_prefix(self.entry.name)
+        self.fields = field_names(program.params)
+        self.g = program.graph
+        self.lines: list[str] = []
+        self.expr: dict[int, str] = {}
+        self.glsl = opts.target == "glsl"
+
+    # --- names and types -------------------------------------------------------------------------
+    def tname(self, ty: Ty) -> str:
+        return self.d.type_name(ty, self.opts.double)
+
+    @property
+    def real(self) -> str:
+        return self.tname(Ty.F)
+
+    def param_access(self, name: str, k: int) -> str:
+        info = self.p.param(name)
+        f = self.fields[name]
+        if self.glsl:
+            if info.type is Type.FLOAT:
+                return f"params.{f}"
+            if info.type is Type.MAT3:
+                return f"params.{f}[{k % 3}][{k // 3}]"  # GLSL matrices are indexed [column][row]
+            return f"params.{f}.{'xyz'[k]}"
+        if info.type is Type.FLOAT:
+            return f"params->{f}"
+        return f"params->{f}[{k}]"
+
+    def leaf(self, node: Node) -> str:
+        if node.op is Op.CONST:
+            if node.ty is Ty.F:
+                return float_literal(node.attr, self.d, self.opts.double)
+            if node.ty is Ty.B:
+                return "true" if node.attr else "false"
+            return int_literal(node.attr, node.ty)
+        if node.op is Op.POINT:
+            return f"p.{'xyz'[node.attr]}" if self.glsl else f"p{'xyz'[node.attr]}"
+        if node.op is Op.PARAM:
+            return self.param_access(*node.attr)
+        raise AssertionError(node.op)
+
+    # --- body ------------------------------------------------------------------------------------
+    def emit_body(self) -> list[str]:
+        root = self.entry.root
+        ids = self.g.reachable([root])
+        body: list[str] = []
+        self._scope(ids, frozenset(), body, 1)
+        body.append(f"    return {self.expr[root]};")
+        return body
+
+    def _scope(self, ids: list[int], active: frozenset[int], out: list[str], depth: int) -> None:
+        pad = "    " * depth
+        for nid in ids:
+            if self.g.reductions_of(nid) != active or nid in self.expr:
+                continue
+            node = self.g.nodes[nid]
+            if node.op in (Op.CONST, Op.POINT, Op.PARAM):
+                self.expr[nid] = self.leaf(node)
+            elif node.op is Op.REDUCE:
+                self._reduce(nid, node, ids, active, out, depth)
+            elif node.op is Op.CELL:
+                rid, size, axis = node.attr
+                k = f"k{rid}"
+                offset = {0: f"({k} % {size})", 1: f"(({k} / {size}) % {size})", 2: f"({k} / {size * size})"}[axis]
+                self._define(nid, node.ty, self._apply(Op.ADD, Ty.I, [self.expr[node.args[0]], offset]), out, pad)
+            else:
+                args = [self.expr[a] for a in node.args]
+                arg_ty = self.g.nodes[node.args[0]].ty if node.args else None
+                self._define(nid, node.ty, self._apply(node.op, node.ty, args, arg_ty), out, pad)
+
+    def _apply(self, op: Op, ty: Ty, args: list[str], arg_ty: Ty | None = None) -> str:
+        if op is Op.LENGTH:
+            squares = " + ".join(f"{a} * {a}" for a in args)
+            inner = f"({squares})"
+            return self.d.template(Op.SQRT, Ty.F, None, self.opts.double).format(inner)
+        if op in (Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE, Op.CAST):
+            return self.d.template(op, ty, arg_ty, self.opts.double).format(*args)
+        return self.d.template(op, ty, None, self.opts.double).format(*args)
+
+    def _define(self, nid: int, ty: Ty, text: str, out: list[str], pad: str) -> None:
+        name = f"v{nid}"
+        const = "" if self.glsl else "const "
+        out.append(f"{pad}{const}{self.tname(ty)} {name} = {text};")
+        self.expr[nid] = name
+
+    def _reduce(self, nid: int, node: Node, ids: list[int], active, out: list[str], depth: int) -> None:
+        kind, rid, size = node.attr
+        value, cond, fallback = node.args
+        pad = "    " * depth
+        acc, hit, k = f"a{nid}", f"h{nid}", f"k{rid}"
+        int_t = self.tname(Ty.I)
+        out.append(f"{pad}{self.real} {acc} = {float_literal(0.0, self.d, self.opts.double)};")
+        out.append(f"{pad}bool {hit} = false;")
+        out.append(f"{pad}for ({int_t} {k} = 0; {k} < {size ** 3}; ++{k}) {{")
+        inner = active | {rid}
+        self._scope([m for m in ids if rid in self.g.reductions_of(m)], inner, out, depth + 1)
+        v, c = self.expr[value], self.expr[cond]
+        combine = (self._apply(_REDUCE_OP[kind], Ty.F, [acc, v]) if kind in _REDUCE_OP else f"({acc} + {v})")
+        out.append(f"{pad}    {acc} = {c} ? ({hit} ? {combine} : {v}) : {acc};")
+        out.append(f"{pad}    {hit} = {hit} || {c};")
+        out.append(f"{pad}}}")
+        self._define(nid, Ty.F, f"{hit} ? {acc} : {self.expr[fallback]}", out, pad)
+
+    # --- the whole file --------------------------------------------------------------------------
+    def struct_fields(self) -> list[str]:
+        lines = []
+        for p in self.p.params:
+            f = self.fields[p.name]
+            rng = "" if p.lo is None else f", range [{_fmt_range(p, 'lo')}, {_fmt_range(p, 'hi')}]"
+            note = f"{p.type} param '{p.name}', default {_fmt_default(p)}{rng}"
+            if self.glsl:
+                decl = f"{p.type} {f};"
+            elif p.type is Type.FLOAT:
+                decl = f"{self.real} {f};"
+            else:
+                layout = " (row-major)" if p.type is Type.MAT3 else ""
+                decl = f"{self.real} {f}[{p.type.size}];"
+                note += layout
+            lines.append(f"    {decl:<24} {self._comment(note)}")
+        if not lines:
+            lines.append(f"    {self.tname(Ty.I)} sdf_unused_;  {self._comment('this entry has no params')}")
+        return lines
+
+    def _comment(self, text: str) -> str:
+        return f"// {text}" if self.glsl else f"/* {text} */"
+
+    def defaults_initializer(self) -> str:
+        parts = []
+        for p in self.p.params:
+            lits = [float_literal(x, self.d, self.opts.double) for x in p.default]
+            if self.glsl:
+                if p.type is Type.FLOAT:
+                    parts.append(lits[0])
+                elif p.type is Type.MAT3:  # the GLSL constructor takes columns
+                    cols = [lits[r * 3 + c] for c in range(3) for r in range(3)]
+                    parts.append(f"mat3({', '.join(cols)})")
+                else:
+                    parts.append(f"{p.type}({', '.join(lits)})")
+            else:
+                parts.append(lits[0] if p.type is Type.FLOAT else "{ " + ", ".join(lits) + " }")
+        return ", ".join(parts) if parts else "0"
+
+    def header(self) -> list[str]:
+        src = Path(self.p.path).name
+        kind = {"c": "C99 header", "opencl": "OpenCL C 1.2", "glsl": f"GLSL {self.opts.glsl_version}"}[self.opts.target]
+        prec = "double" if self.opts.double else "float"
+        text = [
+            f"Generated by sdfc {__version__} from {src}, entry '{self.entry.name}': {kind}, {prec} precision.",
+            f"Interface (spec/abi.md): {self.prefix}_params, {self.prefix}_defaults(), {self.prefix}_eval().",
+            "Do not edit: regenerate with sdfc compile.",
+        ]
+        if self.glsl:
+            return ["// " + t for t in text]
+        return ["/* " + text[0]] + [" * " + t for t in text[1:]] + [" */"]
+
+    def render(self) -> str:
+        body = self.emit_body()
+        return {"c": self._render_c, "opencl": self._render_opencl, "glsl": self._render_glsl}[self.opts.target](body)
+
+    def _render_c(self, body: list[str]) -> str:
+        P, R = self.prefix, self.real
+        guard = f"SDFLANG_{P.upper()}_{'D' if self.opts.double else 'F'}_H"
+        out = self.header() + [f"#ifndef {guard}", f"#define {guard}", "", self.d.prelude.rstrip(), ""]
+        out += [f"typedef struct {P}_params {{"] + self.struct_fields() + [f"}} {P}_params;", ""]
+        out += [f"static inline {P}_params {P}_defaults(void) {{",
+                f"    {P}_params params = {{ {self.defaults_initializer()} }};", "    return params;", "}", ""]
+        out += [f"static inline {R} {P}_eval({R} px, {R} py, {R} pz, const {P}_params *params) {{",
+                "    (void)px; (void)py; (void)pz; (void)params;"] + body + ["}", "", f"#endif /* {guard} */", ""]
+        return "\n".join(out)
+
+    def _render_opencl(self, body: list[str]) -> str:
+        P, R = self.prefix, self.real
+        out = self.header()
+        if self.opts.double:
+            out += ["#pragma OPENCL EXTENSION cl_khr_fp64 : enable", "#define SDFLANG_DOUBLE"]
+        out += ["#pragma OPENCL FP_CONTRACT OFF", "", self.d.prelude.rstrip(), ""]
+        out += ["typedef struct {"] + self.struct_fields() + [f"}} {P}_params;", ""]
+        out += [f"{P}_params {P}_defaults(void) {{", f"    {P}_params params = {{ {self.defaults_initializer()} }};",
+                "    return params;", "}", ""]
+        out += [f"{R} {P}_eval({R} px, {R} py, {R} pz, const {P}_params *params) {{"] + body + ["}", ""]
+        out += ["/* Evaluates n points (x, y, z interleaved) into n values. */",
+                f"__kernel void {P}_kernel(__global const {R} *points, __global {R} *values,",
+                f"                         const {P}_params params, const uint n) {{",
+                "    const uint i = (uint)get_global_id(0);",
+                "    if (i >= n) {", "        return;", "    }",
+                f"    values[i] = {P}_eval(points[3 * i], points[3 * i + 1], points[3 * i + 2], &params);", "}", ""]
+        return "\n".join(out)
+
+    def _render_glsl(self, body: list[str]) -> str:
+        P = self.prefix
+        version = ["#version 450 core"] if self.opts.glsl_version == "450" else [
+            "#version 300 es", "precision highp float;", "precision highp int;"]
+        out = version + self.header() + ["", self.d.prelude.rstrip(), ""]
+        out += [f"struct {P}_params {{"] + self.struct_fields() + ["};", ""]
+        out += [f"{P}_params {P}_defaults() {{", f"    return {P}_params({self.defaults_initializer()});", "}", ""]
+        out += [f"uniform {P}_params {P}_u;", ""]
+        out += [f"float {P}_eval(vec3 p, {P}_params params) {{"] + body + ["}", ""]
+        out += [f"float {P}(vec3 p) {{", f"    return {P}_eval(p, {P}_u);", "}", ""]
+        return "\n".join(out)
+
+
+def _fmt_default(p: ParamInfo) -> str:
+    shaped = p.shaped(tuple(_g(x) for x in p.default))
+    return str(shaped).replace("'", "")
+
+
+def _fmt_range(p: ParamInfo, which: str) -> str:
+    flat = p.lo if which == "lo" else p.hi
+    if p.scalar_range:
+        return _g(flat[0])
+    return str(p.shaped(tuple(_g(x) for x in flat))).replace("'", "")
+
+
+def _g(x: float) -> str:
+    return repr(float(x)) if not float(x).is_integer() else str(int(x))
+
+
+def emit(program: Program, entry: str | None = None, opts: Options | None = None) -> str:
+    """Generate the source text of one entry for a target."""
+    return _Emitter(program, entry, opts or Options()).render()
+
+
+def param_layout(program: Program) -> list[tuple[str, ParamInfo]]:
+    """The host-side layout of the params struct in C and OpenCL: fields in declaration order,
+    each one float (or double) per component, mat3 row-major, no padding."""
+    names = field_names(program.params)
+    return [(names[p.name], p) for p in program.params]

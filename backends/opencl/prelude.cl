@@ -1,0 +1,41 @@
+/* sdflang OpenCL C prelude: what OpenCL C 1.2 lacks for sdflang's semantics
+ * (sdflang/evaluate.py is the reference). Integer helpers give 32-bit wrap-around and a zero
+ * result for a zero divisor. `sdf_real` is float, or double when cl_khr_fp64 is enabled by
+ * the generated file (SDFLANG_DOUBLE). */
+#ifndef SDFLANG_PRELUDE_CL
+#define SDFLANG_PRELUDE_CL
+
+#ifdef SDFLANG_DOUBLE
+typedef double sdf_real;
+#else
+typedef float sdf_real;
+#endif
+
+sdf_real sdf_mod(sdf_real x, sdf_real y) { return x - y * floor(x / y); }
+
+/* min(a, b) - max(k - |a - b|, 0)^2 / (4 k); plain min for k <= 0. */
+sdf_real sdf_smin(sdf_real a, sdf_real b, sdf_real k) {
+    sdf_real h = fmax(k - fabs(a - b), (sdf_real)0);
+    return k > (sdf_real)0 ? fmin(a, b) - h * h * (sdf_real)0.25 / k : fmin(a, b);
+}
+
+int sdf_iadd(int a, int b) { return as_int(as_uint(a) + as_uint(b)); }
+int sdf_isub(int a, int b) { return as_int(as_uint(a) - as_uint(b)); }
+int sdf_imul(int a, int b) { return as_int(as_uint(a) * as_uint(b)); }
+int sdf_ineg(int a) { return as_int(0u - as_uint(a)); }
+int sdf_iabs(int a) { return a < 0 ? sdf_ineg(a) : a; }
+int sdf_isign(int a) { return (a > 0) - (a < 0); }
+int sdf_idiv(int a, int b) { return b == 0 ? 0 : (b == -1 ? sdf_ineg(a) : a / b); }
+int sdf_irem(int a, int b) { return (b == 0 || b == -1) ? 0 : a % b; }
+int sdf_imin(int a, int b) { return min(a, b); }
+int sdf_imax(int a, int b) { return max(a, b); }
+int sdf_ishl(int a, int b) { return as_int(as_uint(a) << (as_uint(b) & 31u)); }
+int sdf_ishr(int a, int b) { return a >> (b & 31); }
+uint sdf_udiv(uint a, uint b) { return b == 0u ? 0u : a / b; }
+uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
+uint sdf_umin(uint a, uint b) { return min(a, b); }
+uint sdf_umax(uint a, uint b) { return max(a, b); }
+uint sdf_ushl(uint a, uint b) { return a << (b & 31u); }
+uint sdf_ushr(uint a, uint b) { return a >> (b & 31u); }
+
+#endif
