@@ -23,7 +23,7 @@ from sdflang.diagnostics import SdfError, error
 from sdflang.program import Program
 from sdflang.types import Type
 
-from .emitter import Options, default_prefix, emit, param_layout
+from .emitter import Options, default_prefix, emit, param_layout, symbol
 
 BACKENDS = ("numpy", "c", "opencl", "glsl")
 C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
@@ -76,9 +76,9 @@ def compile_c(source: str, symbol_prefix: str, double: bool) -> ctypes.CDLL:
     """Compile a generated header plus a batch wrapper into a shared library (cached by hash)."""
     real = "double" if double else "float"
     wrapper = (f'#include "gen.h"\n'
-               f"void sdf_batch(const {real} *pts, {real} *out, long n, const {symbol_prefix}_params *params) {{\n"
+               f"void sdf_batch(const {real} *pts, {real} *out, long n, const {symbol(symbol_prefix, 'params')} *params) {{\n"
                f"    for (long i = 0; i < n; ++i) {{\n"
-               f"        out[i] = {symbol_prefix}_eval(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2], params);\n"
+               f"        out[i] = {symbol(symbol_prefix, 'eval')}(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2], params);\n"
                f"    }}\n}}\n")
     cc = c_compiler()
     key = hashlib.sha256((cc + "\0" + " ".join(C_FLAGS) + "\0" + source + wrapper).encode()).hexdigest()[:24]
@@ -185,7 +185,7 @@ def run_opencl(program: Program, pts, entry, values, double) -> np.ndarray:
     struct = flat_params(program, values, dtype)
     if not program.params:
         struct = np.zeros(1, dtype=np.int32)
-    kernel = getattr(prog, f"{prefix}_kernel")
+    kernel = getattr(prog, symbol(prefix, "kernel"))
     kernel(queue, (n,), None, pbuf, obuf, struct.tobytes(), np.uint32(n))
     cl.enqueue_copy(queue, out, obuf)
     queue.finish()
@@ -206,7 +206,7 @@ void main() {{
         return;
     }}
     vec3 p = vec3(sdf_points[3u * i], sdf_points[3u * i + 1u], sdf_points[3u * i + 2u]);
-    sdf_values[i] = {prefix}_eval(p, {prefix}_u);
+    sdf_values[i] = {eval}(p, {u});
 }}
 """
 
@@ -238,7 +238,7 @@ def run_glsl(program: Program, pts, entry, values, double) -> np.ndarray:
     e = program.entry(entry)
     prefix = default_prefix(e.name)
     ctx = gl_context()
-    source = emit(program, e.name, Options("glsl", glsl_version="450")) + COMPUTE_MAIN.format(prefix=prefix)
+    source = emit(program, e.name, Options("glsl", glsl_version="450")) + COMPUTE_MAIN.format(eval=symbol(prefix, "eval"), u=symbol(prefix, "u"))
     shaders = _GL["shaders"]
     if source not in shaders:
         shaders[source] = ctx.compute_shader(source)
@@ -248,7 +248,7 @@ def run_glsl(program: Program, pts, entry, values, double) -> np.ndarray:
     if n == 0:
         return np.empty(0, dtype=np.float32)
     for info in program.params:
-        name = f"{prefix}_u.{_glsl_field(program, info.name)}"
+        name = f"{symbol(prefix, 'u')}.{_glsl_field(program, info.name)}"
         if name not in shader:
             continue  # an unused uniform is optimized away
         flat = values[info.name]
@@ -289,7 +289,7 @@ def glslang_validator() -> str:
 def validate_glsl(source: str, prefix: str, version: str) -> str:
     """Run glslangValidator on generated GLSL wrapped in a fragment shader; returns its output."""
     main = ("\nlayout(location = 0) out vec4 sdf_color;\nvoid main() {\n"
-            f"    sdf_color = vec4({prefix}(gl_FragCoord.xyz));\n}}\n")
+            f"    sdf_color = vec4({symbol(prefix, 'sdf')}(gl_FragCoord.xyz));\n}}\n")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "shader.frag"
         path.write_text(source + main, encoding="utf-8")
