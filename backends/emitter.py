@@ -174,10 +174,20 @@ class _Emitter:
                 k = f"k{rid}"
                 offset = {0: f"({k} % {size})", 1: f"(({k} / {size}) % {size})", 2: f"({k} / {size * size})"}[axis]
                 self._define(nid, node.ty, self._apply(Op.ADD, Ty.I, [self.expr[node.args[0]], offset]), out, pad)
+            elif node.op in (Op.SHL, Op.SHR) and node.ty is Ty.U and self._const_shift(node) is not None:
+                # uint shifts by a constant below 32 need no masking helper
+                op = "<<" if node.op is Op.SHL else ">>"
+                self._define(nid, node.ty, f"({self.expr[node.args[0]]} {op} {self._const_shift(node)})", out, pad)
             else:
                 args = [self.expr[a] for a in node.args]
                 arg_ty = self.g.nodes[node.args[0]].ty if node.args else None
                 self._define(nid, node.ty, self._apply(node.op, node.ty, args, arg_ty), out, pad)
+
+    def _const_shift(self, node: Node) -> str | None:
+        amount = self.g.nodes[node.args[1]]
+        if amount.op is not Op.CONST or not 0 <= amount.attr < 32:
+            return None
+        return f"{amount.attr}u"
 
     def _apply(self, op: Op, ty: Ty, args: list[str], arg_ty: Ty | None = None) -> str:
         if op is Op.LENGTH:
@@ -207,8 +217,12 @@ class _Emitter:
         self._scope([m for m in ids if rid in self.g.reductions_of(m)], inner, out, depth + 1)
         v, c = self.expr[value], self.expr[cond]
         combine = (self._apply(_REDUCE_OP[kind], Ty.F, [acc, v]) if kind in _REDUCE_OP else f"({acc} + {v})")
-        out.append(f"{pad}    {acc} = {c} ? ({hit} ? {combine} : {v}) : {acc};")
-        out.append(f"{pad}    {hit} = {hit} || {c};")
+        if self.g.nodes[cond].op is Op.CONST and self.g.nodes[cond].attr:
+            out.append(f"{pad}    {acc} = {hit} ? {combine} : {v};")
+            out.append(f"{pad}    {hit} = true;")
+        else:
+            out.append(f"{pad}    {acc} = {c} ? ({hit} ? {combine} : {v}) : {acc};")
+            out.append(f"{pad}    {hit} = {hit} || {c};")
         out.append(f"{pad}}}")
         self._define(nid, Ty.F, f"{hit} ? {acc} : {self.expr[fallback]}", out, pad)
 
@@ -272,8 +286,8 @@ class _Emitter:
         return {"c": self._render_c, "opencl": self._render_opencl, "glsl": self._render_glsl}[self.opts.target](body)
 
     def _render_c(self, body: list[str]) -> str:
-        P, R, N = self.prefix, self.real, self.names()
-        guard = f"SDFLANG_{P.upper()}_{'D' if self.opts.double else 'F'}_H"
+        R, N = self.real, self.names()
+        guard = f"SDFLANG_{self.prefix.upper()}_{'D' if self.opts.double else 'F'}_H"
         out = self.header() + [f"#ifndef {guard}", f"#define {guard}", "", self.d.prelude.rstrip(), ""]
         out += [f"typedef struct {N['params']} {{"] + self.struct_fields() + [f"}} {N['params']};", ""]
         out += [f"static inline {N['params']} {N['defaults']}(void) {{",
@@ -283,7 +297,7 @@ class _Emitter:
         return "\n".join(out)
 
     def _render_opencl(self, body: list[str]) -> str:
-        P, R, N = self.prefix, self.real, self.names()
+        R, N = self.real, self.names()
         out = self.header()
         if self.opts.double:
             out += ["#pragma OPENCL EXTENSION cl_khr_fp64 : enable", "#define SDFLANG_DOUBLE"]

@@ -185,8 +185,13 @@ def run_opencl(program: Program, pts, entry, values, double) -> np.ndarray:
     struct = flat_params(program, values, dtype)
     if not program.params:
         struct = np.zeros(1, dtype=np.int32)
-    kernel = getattr(prog, symbol(prefix, "kernel"))
-    kernel(queue, (n,), None, pbuf, obuf, struct.tobytes(), np.uint32(n))
+    kernels = _CL.setdefault("kernels", {})
+    key = (id(prog), prefix)
+    if key not in kernels:
+        kernels[key] = cl.Kernel(prog, symbol(prefix, "kernel"))
+    kernel = kernels[key]
+    kernel.set_args(pbuf, obuf, struct.tobytes(), np.uint32(n))
+    cl.enqueue_nd_range_kernel(queue, kernel, (n,), None)
     cl.enqueue_copy(queue, out, obuf)
     queue.finish()
     return out

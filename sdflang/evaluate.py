@@ -31,7 +31,8 @@ def _int_div(x, y, dtype):
 def _int_rem(x, y, dtype):
     """C remainder (sign of the dividend); remainder by zero gives 0."""
     q = _int_div(x, y, np.int64)
-    return (x.astype(np.int64) - q * y.astype(np.int64)).astype(dtype, casting="unsafe")
+    r = x.astype(np.int64) - q * y.astype(np.int64)
+    return np.where(y.astype(np.int64) == 0, 0, r).astype(dtype, casting="unsafe")
 
 
 def _smin(a, b, k):
