@@ -72,21 +72,24 @@ def c_compiler() -> str:
     return cc
 
 
-def compile_c(source: str, symbol_prefix: str, double: bool) -> ctypes.CDLL:
-    """Compile a generated header plus a batch wrapper into a shared library (cached by hash)."""
+def _c_wrapper(header: str, prefix: str, double: bool, fn: str) -> str:
     real = "double" if double else "float"
-    wrapper = (f'#include "gen.h"\n'
-               f"void sdf_batch(const {real} *pts, {real} *out, long n, const {symbol(symbol_prefix, 'params')} *params) {{\n"
-               f"    for (long i = 0; i < n; ++i) {{\n"
-               f"        out[i] = {symbol(symbol_prefix, 'eval')}(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2], params);\n"
-               f"    }}\n}}\n")
+    return (f"{header}\n"
+            f"void {fn}(const {real} *pts, {real} *out, long n, const {symbol(prefix, 'params')} *params);\n"
+            f"void {fn}(const {real} *pts, {real} *out, long n, const {symbol(prefix, 'params')} *params) {{\n"
+            f"    for (long i = 0; i < n; ++i) {{\n"
+            f"        out[i] = {symbol(prefix, 'eval')}(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2], params);\n"
+            f"    }}\n}}\n")
+
+
+def compile_c_source(source: str) -> ctypes.CDLL:
+    """Compile C source into a shared library with the warning-free flags (cached by hash)."""
     cc = c_compiler()
-    key = hashlib.sha256((cc + "\0" + " ".join(C_FLAGS) + "\0" + source + wrapper).encode()).hexdigest()[:24]
+    key = hashlib.sha256((cc + "\0" + " ".join(C_FLAGS) + "\0" + source).encode()).hexdigest()[:24]
     lib = _cache_dir() / f"c-{key}.so"
     if not lib.exists():
         work = Path(tempfile.mkdtemp(dir=_cache_dir()))
-        (work / "gen.h").write_text(source, encoding="utf-8")
-        (work / "batch.c").write_text(wrapper, encoding="utf-8")
+        (work / "batch.c").write_text(source, encoding="utf-8")
         proc = subprocess.run([cc, *C_FLAGS, "-o", str(work / "lib.so"), str(work / "batch.c"), "-lm"],
                               capture_output=True, text=True)
         if proc.returncode != 0:
@@ -95,18 +98,46 @@ def compile_c(source: str, symbol_prefix: str, double: bool) -> ctypes.CDLL:
     return ctypes.CDLL(str(lib))
 
 
+def compile_c(header: str, prefix: str, double: bool) -> ctypes.CDLL:
+    """A generated header plus a batch loop `sdf_batch(points, values, n, params)`, compiled."""
+    return compile_c_source(_c_wrapper(header, prefix, double, "sdf_batch"))
+
+
+_C_PREPARED: dict = {}
+
+
+def prepare_c(items) -> None:
+    """Compile many (program, entry, double) at once into one library, so that later run_c calls
+    for them need no compiler run (each gets its own prefix inside the library)."""
+    parts, names = [], []
+    for i, (program, entry, double) in enumerate(items):
+        prefix, fn = f"t{i}", f"sdf_batch_t{i}"
+        parts.append(_c_wrapper(emit(program, entry, Options("c", prefix=prefix, double=double)), prefix, double, fn))
+        names.append(((id(program), program.entry(entry).name, double), fn))
+    if parts:
+        lib = compile_c_source("".join(parts))
+        for key, fn in names:
+            _C_PREPARED[key] = (lib, fn)
+
+
 def run_c(program: Program, pts, entry, values, double) -> np.ndarray:
     dtype = np.float64 if double else np.float32
     e = program.entry(entry)
-    prefix = default_prefix(e.name)
-    lib = compile_c(emit(program, e.name, Options("c", double=double)), prefix, double)
+    found = _C_PREPARED.get((id(program), e.name, double))
+    if found is None:
+        prefix = default_prefix(e.name)
+        lib, fn = compile_c_source(_c_wrapper(emit(program, e.name, Options("c", double=double)), prefix, double,
+                                              "sdf_batch")), "sdf_batch"
+    else:
+        lib, fn = found
+    batch = getattr(lib, fn)
     p = np.ascontiguousarray(pts, dtype=dtype)
     out = np.empty(len(p), dtype=dtype)
     struct = flat_params(program, values, dtype)
     ptr = ctypes.c_void_p
-    lib.sdf_batch.argtypes = [ptr, ptr, ctypes.c_long, ptr]
-    lib.sdf_batch.restype = None
-    lib.sdf_batch(p.ctypes.data, out.ctypes.data, len(p), struct.ctypes.data)
+    batch.argtypes = [ptr, ptr, ctypes.c_long, ptr]
+    batch.restype = None
+    batch(p.ctypes.data, out.ctypes.data, len(p), struct.ctypes.data)
     return out
 
 
@@ -164,16 +195,36 @@ def build_opencl(source: str):
     return programs[source]
 
 
+_CL_PREPARED: dict = {}
+
+
+def prepare_opencl(items) -> None:
+    """Build many (program, entry, double) as one OpenCL program per precision, so later
+    run_opencl calls for them need no build."""
+    for double in (False, True):
+        chosen = [(i, prog, entry) for i, (prog, entry, d) in enumerate(items) if d == double]
+        if not chosen:
+            continue
+        source = "\n".join(emit(prog, entry, Options("opencl", prefix=f"t{i}", double=double)) for i, prog, entry in chosen)
+        built = build_opencl(source)
+        for i, prog, entry in chosen:
+            _CL_PREPARED[(id(prog), prog.entry(entry).name, double)] = (built, f"t{i}")
+
+
 def run_opencl(program: Program, pts, entry, values, double) -> np.ndarray:
     import pyopencl as cl
 
     dtype = np.float64 if double else np.float32
     e = program.entry(entry)
-    prefix = default_prefix(e.name)
     ctx, queue = opencl_context()
     if double and "cl_khr_fp64" not in ctx.devices[0].extensions:
         raise BackendUnavailable(f"the OpenCL device {opencl_device_name()} has no double precision (cl_khr_fp64)")
-    prog = build_opencl(emit(program, e.name, Options("opencl", double=double)))
+    found = _CL_PREPARED.get((id(program), e.name, double))
+    if found is None:
+        prefix = default_prefix(e.name)
+        prog = build_opencl(emit(program, e.name, Options("opencl", double=double)))
+    else:
+        prog, prefix = found
     p = np.ascontiguousarray(pts, dtype=dtype)
     n = len(p)
     out = np.empty(n, dtype=dtype)

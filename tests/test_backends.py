@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sdflang.backends import Options, emit, runners
-from sdflang.backends.emitter import default_prefix
 
 import sdflang
+from sdflang.backends import Options, emit, runners
+from sdflang.backends.emitter import default_prefix
 from sdflang.diagnostics import SdfError
 
 ROOT = Path(__file__).resolve().parent.parent

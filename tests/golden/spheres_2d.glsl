@@ -25,6 +25,49 @@ float sdf_pow(float x, float y) {
     return (floor(y * 0.5) * 2.0 == y) ? r : -r;
 }
 
+// atan, atan2, asin and acos written out: GLSL lets implementations approximate them loosely
+// (Mesa's llvmpipe is off by 5e-4), so sdflang uses Cephes' atanf polynomial (about 2 ulp)
+// and C's conventions for atan2 at zeros and signed zeros.
+float sdf_atan(float x) {
+    float ax = abs(x);
+    float base = 0.0;
+    float z = ax;
+    if (ax > 2.414213562373095) {
+        base = 1.5707963267948966;
+        z = -1.0 / ax;
+    } else if (ax > 0.4142135623730950) {
+        base = 0.7853981633974483;
+        z = (ax - 1.0) / (ax + 1.0);
+    }
+    float zz = z * z;
+    float r = base + ((((8.05374449538e-2 * zz - 1.38776856032e-1) * zz + 1.99777106478e-1) * zz
+                       - 3.33329491539e-1) * zz * z + z);
+    return x < 0.0 ? -r : r;
+}
+
+float sdf_atan2(float y, float x) {
+    bool y_negative = (floatBitsToUint(y) >> 31) != 0u;
+    bool x_negative = (floatBitsToUint(x) >> 31) != 0u;
+    if (x != x || y != y) {
+        return x + y;
+    }
+    if (y == 0.0) {
+        float r = x_negative ? 3.141592653589793 : 0.0;
+        return y_negative ? -r : r;
+    }
+    if (x == 0.0) {
+        return y_negative ? -1.5707963267948966 : 1.5707963267948966;
+    }
+    float a = sdf_atan(y / x);
+    if (x < 0.0) {
+        a += y_negative ? -3.141592653589793 : 3.141592653589793;
+    }
+    return a;
+}
+
+float sdf_asin(float x) { return sdf_atan2(x, sqrt((1.0 - x) * (1.0 + x))); }
+float sdf_acos(float x) { return sdf_atan2(sqrt((1.0 - x) * (1.0 + x)), x); }
+
 // min(a, b) - max(k - |a - b|, 0)^2 / (4 k); plain min for k <= 0.
 float sdf_smin(float a, float b, float k) {
     float h = max(k - abs(a - b), 0.0);
