@@ -78,6 +78,7 @@ class Elaborator:
         self._const_busy: list[str] = []
         self.stack: list[str] = []
         self.entries: list[EntryInfo] = []
+        self._constant_what: str | None = None  # set while elaborating a compile-time constant
 
     # --- diagnostics -----------------------------------------------------------------------------
     def error(self, message: str, span: Span | None, notes: list[Diagnostic] | None = None) -> Val:
@@ -170,7 +171,11 @@ class Elaborator:
 
     def constant(self, expr: ast.Expr, what: str) -> Val:
         """Elaborate an expression that must fold to constants (defaults, ranges, consts)."""
-        v = self.expr(expr, [])
+        saved, self._constant_what = self._constant_what, what
+        try:
+            v = self.expr(expr, [])
+        finally:
+            self._constant_what = saved
         if v.ok and not all(self.g.nodes[i].op is Op.CONST for i in v.ids):
             return self.error(f"{what} must be a constant expression (no params or points)", expr.span)
         return v
@@ -358,6 +363,9 @@ class Elaborator:
         if e.name in self.consts:
             return self._const_value(e.name, e.span)
         if e.name in self.param_decls:
+            if self._constant_what is not None:
+                return self.error(f"{self._constant_what} must be a constant expression, but '{e.name}' is a param "
+                                  "(params are runtime inputs)", e.span)
             info = self.params.get(e.name)
             if info is None:
                 return ERR
@@ -452,7 +460,7 @@ class Elaborator:
                 return self.error(f"'{e.name}' is not a swizzle of a {base.type} (use 1 to 3 of "
                                   f"{', '.join(letters)})", e.name_span)
             return Val(VECTOR_OF_SIZE[len(e.name)], tuple(base.ids[SWIZZLE[ch]] for ch in e.name))
-        return self.error(f"a {base.type} has no field '{e.name}'", e.name_span)
+        return self.error(f"{article(base.type)} {base.type} has no field '{e.name}'", e.name_span)
 
     def _cell_field(self, cell: CellVar, e: ast.Field) -> Val:
         ix, iy, iz = cell.coords
@@ -475,7 +483,8 @@ class Elaborator:
         if not base.ok or not all(a.ok for a in args):
             return ERR
         if base.type is not Type.CELL:
-            return self.error(f"a {base.type} has no methods; only cells have (rand, rand3)", e.name_span)
+            return self.error(f"{article(base.type)} {base.type} has no methods; only cells have (rand, rand3)",
+                              e.name_span)
         if e.name not in CELL_METHODS:
             if e.name in CELL_FIELDS:
                 return self.error(f"'{e.name}' is a field of cells, not a method: write c.{e.name}", e.name_span)
@@ -562,6 +571,10 @@ class Elaborator:
         if not value.ok:
             return ERR
         return Val(Type.FLOAT, (self.g.add(Op.REDUCE, Ty.F, (value.ids[0], cond, fallback), (e.kind, rid, size), e.span),))
+
+
+def article(t: Type) -> str:
+    return "an" if str(t) == "int" else "a"
 
 
 def result_span(e: ast.Expr) -> Span:

@@ -61,16 +61,23 @@ def resolve_params(program: Program, items: list[str]) -> dict[str, list[float]]
         for i, (lo, x, hi) in enumerate(zip(info.lo, flat[name], info.hi)):
             if not lo <= x <= hi:
                 comp = "" if info.type.size == 1 else f" component {i}"
-                raise error(f"--set {name}:{comp} value {x:g} is outside the declared range [{lo:g}, {hi:g}]")
+                raise error(f"--set {name}:{comp} value {_num(x)} is outside the declared range "
+                            f"[{_num(lo)}, {_num(hi)}]")
     return values
 
 
+def _num(x: float) -> str:
+    """A number as written: integers without '.0', others in full (round-trip) precision."""
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(float(x))
+
+
 def cmd_check(args) -> int:
+    shown = "<stdin>" if args.file == "-" else args.file
     try:
         program = load_source(_read(args.file))
     except SdfError as exc:
         if args.json:
-            print(json.dumps({"file": args.file, "entries": [],
+            print(json.dumps({"file": shown, "entries": [],
                               "diagnostics": [d.to_json() for d in exc.diagnostics]}, indent=2))
         else:
             _print_diagnostics(exc.diagnostics)
@@ -78,7 +85,7 @@ def cmd_check(args) -> int:
     if args.json:
         entries = [{"name": e.name, "lipschitz": None, "params": [param_json(p) for p in program.params]}
                    for e in program.entries]
-        print(json.dumps({"file": args.file, "entries": entries,
+        print(json.dumps({"file": shown, "entries": entries,
                           "diagnostics": [d.to_json() for d in program.warnings]}, indent=2))
         return 0
     _print_diagnostics(program.warnings)
@@ -86,7 +93,7 @@ def cmd_check(args) -> int:
         print(program.graph.describe([e.root for e in program.entries]))
     names = ", ".join(e.name for e in program.entries)
     n = len(program.params)
-    print(f"{args.file}: ok: {len(program.entries)} entr{'y' if len(program.entries) == 1 else 'ies'} ({names}), "
+    print(f"{shown}: ok: {len(program.entries)} entr{'y' if len(program.entries) == 1 else 'ies'} ({names}), "
           f"{n} param{'s' * (n != 1)}, {len(program.graph)} IR nodes")
     return 0
 
@@ -97,14 +104,15 @@ def _load_points(path: str) -> np.ndarray:
     except FileNotFoundError:
         raise error(f"--points '{path}': no such file") from None
     except (OSError, ValueError, EOFError) as exc:
-        raise error(f"--points '{path}': not a readable .npy array ({exc})") from None
+        detail = "not a .npy file" if "pickle" in str(exc) or "magic" in str(exc).lower() else str(exc)
+        raise error(f"--points '{path}': not a readable .npy array ({detail})") from None
     if not isinstance(pts, np.ndarray):
         raise error(f"--points '{path}': expected a .npy array, not an .npz archive")
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise error(f"--points '{path}': expected an (N, 3) array, got shape {pts.shape}")
-    if pts.dtype not in (np.float32, np.float64):
+    if pts.dtype.kind != "f" or pts.dtype.itemsize not in (4, 8):
         raise error(f"--points '{path}': expected float32 or float64, got {pts.dtype}")
-    return pts
+    return pts.astype(pts.dtype.newbyteorder("="), copy=False)
 
 
 def write_atomically(path: str, array: np.ndarray) -> None:

@@ -171,7 +171,7 @@ def _syntax_error(src: Source, exc: UnexpectedInput) -> SdfError:
         ch = src.text[off] if off < len(src.text) else ""
         if ch == '"':
             return error("unterminated string: a path must close with '\"' on the same line", Span(src, off, off + 1))
-        shown = repr(ch)[1:-1] if ch.isprintable() else f"U+{ord(ch):04X}" if ch else "?"
+        shown = ch if ch.isprintable() else f"U+{ord(ch):04X}" if ch else "?"
         return error(f"unexpected character '{shown}'", Span(src, off, off + 1))
     if isinstance(exc, UnexpectedEOF):
         off = len(src.text.rstrip())

@@ -114,8 +114,10 @@ class _Loader:
         if imp.is_file:
             base = Path(importer.path).parent if importer.path not in ("<input>", "-") else Path.cwd()
             target = (base / imp.path)
-            if not target.is_file():
+            if not target.exists():
                 raise error(f"cannot import '{imp.path}': no such file (looked for {target})", imp.span)
+            if not target.is_file():
+                raise error(f"cannot import '{imp.path}': not a regular file", imp.span)
         else:
             target = self._find_module(imp)
         key = str(target.resolve())

@@ -264,3 +264,27 @@ def test_sdfc_eval_backend(tmp_path, backend):
                  "--backend", backend, "--entry", "ball", "--set", "radius=0.5"]) == 0
     got = np.load(tmp_path / "v.npy")
     np.testing.assert_allclose(got, np.linalg.norm(pts.astype(np.float64), axis=1) - 0.5, atol=1e-6)
+
+
+def test_missing_toolchains_are_clear_errors(monkeypatch, tmp_path, capsys):
+    """No OpenCL platform, no EGL, no compiler: `sdfc: error: ...` and exit 1, never a traceback."""
+    pytest.importorskip("pyopencl", reason="pyopencl is needed to simulate a machine without platforms")
+    import pyopencl
+
+    from sdflang.cli import main
+
+    np.save(tmp_path / "p.npy", np.zeros((4, 3), np.float32))
+    args = ["eval", str(ROOT / "examples/dataset/gyroid_1d.sdf"), "--points", str(tmp_path / "p.npy"),
+            "-o", str(tmp_path / "v.npy")]
+    monkeypatch.setattr(runners, "_CL", {})
+    monkeypatch.setattr(pyopencl, "get_platforms", lambda: [])
+    assert main([*args, "--backend", "opencl"]) == 1
+    monkeypatch.setattr(runners, "_GL", {})
+    monkeypatch.setattr(runners, "_C_PREPARED", {})
+    monkeypatch.setenv("CC", "")
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    assert main([*args, "--backend", "c"]) == 1
+    err = capsys.readouterr().err
+    assert "sdfc: error: no OpenCL platform found" in err
+    assert "sdfc: error: the C backend needs a C compiler" in err
+    assert "Traceback" not in err and not (tmp_path / "v.npy").exists()
