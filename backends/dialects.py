@@ -126,7 +126,7 @@ def c_dialect() -> Dialect:
         Op.FMOD: "fmod$f({0}, {1})", Op.SMIN: "sdf_smin$f({0}, {1}, {2})",
         (Op.CAST, Ty.F, Ty.B): "({0} ? ($real)1 : ($real)0)",
         (Op.CAST, Ty.F): "(($real){0})",
-        (Op.CAST, Ty.I, Ty.F): "((int32_t){0})", (Op.CAST, Ty.U, Ty.F): "sdf_f2u$f({0})",
+        (Op.CAST, Ty.I, Ty.F): "sdf_f2i$f({0})", (Op.CAST, Ty.U, Ty.F): "sdf_f2u$f({0})",
         (Op.CAST, Ty.I): "((int32_t){0})", (Op.CAST, Ty.U): "((uint32_t){0})",
         (Op.CAST, Ty.B): "({0} != 0)",
     })
@@ -148,7 +148,7 @@ def opencl_dialect() -> Dialect:
         Op.FMOD: "fmod({0}, {1})", Op.SMIN: "sdf_smin({0}, {1}, {2})",
         (Op.CAST, Ty.F, Ty.B): "({0} ? ($real)1 : ($real)0)",
         (Op.CAST, Ty.F): "(($real){0})",
-        (Op.CAST, Ty.I, Ty.F): "((int){0})", (Op.CAST, Ty.U, Ty.F): "((uint)(long){0})",
+        (Op.CAST, Ty.I, Ty.F): "convert_int_sat_rtz({0})", (Op.CAST, Ty.U, Ty.F): "convert_uint_sat_rtz({0})",
         (Op.CAST, Ty.I): "((int){0})", (Op.CAST, Ty.U): "((uint){0})",
         (Op.CAST, Ty.B): "({0} != 0)",
     })
@@ -178,8 +178,8 @@ def glsl_dialect() -> Dialect:
         Op.ATAN2: "sdf_atan2({0}, {1})", Op.ATAN: "sdf_atan({0})", Op.ASIN: "sdf_asin({0})",
         Op.ACOS: "sdf_acos({0})", Op.POW: "sdf_pow({0}, {1})", Op.MOD: "sdf_mod({0}, {1})",
         Op.FMOD: "sdf_fmod({0}, {1})", Op.SMIN: "sdf_smin({0}, {1}, {2})",
-        (Op.CAST, Ty.F): "float({0})", (Op.CAST, Ty.I): "int({0})",
-        (Op.CAST, Ty.U, Ty.F): "uint(int({0}))", (Op.CAST, Ty.U): "uint({0})",
+        (Op.CAST, Ty.F): "float({0})", (Op.CAST, Ty.I, Ty.F): "sdf_f2i({0})", (Op.CAST, Ty.I): "int({0})",
+        (Op.CAST, Ty.U, Ty.F): "sdf_f2u({0})", (Op.CAST, Ty.U): "uint({0})",
         (Op.CAST, Ty.B, Ty.F): "({0} != 0.0)", (Op.CAST, Ty.B, Ty.I): "({0} != 0)",
         (Op.CAST, Ty.B, Ty.U): "({0} != 0u)",
     })

@@ -37,8 +37,8 @@ def _int_rem(x, y, dtype):
 
 def _smin(a, b, k):
     """Quadratic smooth minimum: min(a, b) - max(k - |a - b|, 0)^2 / (4k); plain min for k <= 0."""
-    h = np.maximum(k - np.abs(a - b), 0)
-    return np.where(k > 0, np.minimum(a, b) - h * h * 0.25 / k, np.minimum(a, b))
+    h = np.fmax(k - np.abs(a - b), 0)
+    return np.where(k > 0, np.fmin(a, b) - h * h * 0.25 / k, np.fmin(a, b))
 
 
 def _shift_amount(y):
@@ -52,8 +52,11 @@ def _cast(x, src: Ty, dst: Ty, float_dtype):
         return x.astype(float_dtype)
     dtype = np_dtype(dst)
     if src is Ty.F:
-        # Truncation toward zero; values outside the 32-bit range are unspecified.
-        return np.trunc(x).astype(np.int64).astype(dtype, casting="unsafe")
+        # Truncation toward zero, saturating at the ends of the target's range; NaN gives 0
+        # (OpenCL's convert_int_sat_rtz). Clipping happens in float64, where the bounds are exact.
+        lo, hi = (-(2.0**31), 2.0**31 - 1) if dst is Ty.I else (0.0, 2.0**32 - 1)
+        t = np.clip(np.trunc(x.astype(np.float64)), lo, hi)
+        return np.where(np.isnan(t), 0, t).astype(np.int64).astype(dtype)
     return x.astype(np.int64).astype(dtype, casting="unsafe") if src is Ty.B else x.astype(dtype, casting="unsafe")
 
 
@@ -90,9 +93,9 @@ def apply_op(node: Node, a: list, arg_types: list[Ty], float_dtype=np.float64):
     if op is Op.REM:
         return _int_rem(a[0], a[1], np_dtype(ty))
     if op is Op.MIN:
-        return np.minimum(a[0], a[1])
+        return np.fmin(a[0], a[1])  # C fmin: a NaN operand is ignored
     if op is Op.MAX:
-        return np.maximum(a[0], a[1])
+        return np.fmax(a[0], a[1])
     if op is Op.ABS:
         return np.abs(a[0])
     if op is Op.SIGN:
@@ -139,7 +142,7 @@ def apply_op(node: Node, a: list, arg_types: list[Ty], float_dtype=np.float64):
 
 REFERENCE_OPS = {op for op in Op if op not in (Op.CONST, Op.PARAM, Op.POINT, Op.CELL, Op.REDUCE)}
 
-_REDUCE_COMBINE = {"min": np.minimum, "max": np.maximum, "sum": np.add}
+_REDUCE_COMBINE = {"min": np.fmin, "max": np.fmax, "sum": np.add}
 
 
 class _Run:

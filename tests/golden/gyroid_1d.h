@@ -31,9 +31,19 @@ static inline double sdf_smin(double a, double b, double k) {
     return k > 0.0 ? fmin(a, b) - h * h * 0.25 / k : fmin(a, b);
 }
 
-/* Truncation toward zero, then the low 32 bits (negative values wrap like the reference). */
-static inline uint32_t sdf_f2uf(float x) { return (uint32_t)(int64_t)x; }
-static inline uint32_t sdf_f2u(double x) { return (uint32_t)(int64_t)x; }
+/* Float to integer: truncation toward zero, saturating at the ends of the range, NaN -> 0. */
+static inline int32_t sdf_f2if(float x) {
+    return x != x ? 0 : (x >= 2147483647.0f ? INT32_MAX : (x <= -2147483648.0f ? INT32_MIN : (int32_t)x));
+}
+static inline int32_t sdf_f2i(double x) {
+    return x != x ? 0 : (x >= 2147483647.0 ? INT32_MAX : (x <= -2147483648.0 ? INT32_MIN : (int32_t)x));
+}
+static inline uint32_t sdf_f2uf(float x) {
+    return (x != x || x <= 0.0f) ? 0u : (x >= 4294967295.0f ? UINT32_MAX : (uint32_t)x);
+}
+static inline uint32_t sdf_f2u(double x) {
+    return (x != x || x <= 0.0) ? 0u : (x >= 4294967295.0 ? UINT32_MAX : (uint32_t)x);
+}
 
 static inline int32_t sdf_wrap(uint32_t u) { return u <= 0x7FFFFFFFu ? (int32_t)u : (int32_t)(u - 0x80000000u) - 0x7FFFFFFF - 1; }
 static inline int32_t sdf_iadd(int32_t a, int32_t b) { return sdf_wrap((uint32_t)a + (uint32_t)b); }

@@ -31,9 +31,19 @@ static inline double sdf_smin(double a, double b, double k) {
     return k > 0.0 ? fmin(a, b) - h * h * 0.25 / k : fmin(a, b);
 }
 
-/* Truncation toward zero, then the low 32 bits (negative values wrap like the reference). */
-static inline uint32_t sdf_f2uf(float x) { return (uint32_t)(int64_t)x; }
-static inline uint32_t sdf_f2u(double x) { return (uint32_t)(int64_t)x; }
+/* Float to integer: truncation toward zero, saturating at the ends of the range, NaN -> 0. */
+static inline int32_t sdf_f2if(float x) {
+    return x != x ? 0 : (x >= 2147483647.0f ? INT32_MAX : (x <= -2147483648.0f ? INT32_MIN : (int32_t)x));
+}
+static inline int32_t sdf_f2i(double x) {
+    return x != x ? 0 : (x >= 2147483647.0 ? INT32_MAX : (x <= -2147483648.0 ? INT32_MIN : (int32_t)x));
+}
+static inline uint32_t sdf_f2uf(float x) {
+    return (x != x || x <= 0.0f) ? 0u : (x >= 4294967295.0f ? UINT32_MAX : (uint32_t)x);
+}
+static inline uint32_t sdf_f2u(double x) {
+    return (x != x || x <= 0.0) ? 0u : (x >= 4294967295.0 ? UINT32_MAX : (uint32_t)x);
+}
 
 static inline int32_t sdf_wrap(uint32_t u) { return u <= 0x7FFFFFFFu ? (int32_t)u : (int32_t)(u - 0x80000000u) - 0x7FFFFFFF - 1; }
 static inline int32_t sdf_iadd(int32_t a, int32_t b) { return sdf_wrap((uint32_t)a + (uint32_t)b); }
@@ -83,13 +93,13 @@ static inline float mesoscale_eval(float px, float py, float pz, const mesoscale
     const float v15 = (py / params->w);
     const float v16 = (pz / params->w);
     const float v17 = floorf(v14);
-    const int32_t v18 = ((int32_t)v17);
+    const int32_t v18 = sdf_f2if(v17);
     const int32_t v20 = sdf_isub(v18, 1);
     const float v21 = floorf(v15);
-    const int32_t v22 = ((int32_t)v21);
+    const int32_t v22 = sdf_f2if(v21);
     const int32_t v23 = sdf_isub(v22, 1);
     const float v24 = floorf(v16);
-    const int32_t v25 = ((int32_t)v24);
+    const int32_t v25 = sdf_f2if(v24);
     const int32_t v26 = sdf_isub(v25, 1);
     float a170 = 0.0f;
     bool h170 = false;

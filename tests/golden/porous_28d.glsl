@@ -74,6 +74,10 @@ float sdf_smin(float a, float b, float k) {
     return k > 0.0 ? min(a, b) - h * h * 0.25 / k : min(a, b);
 }
 
+// Float to integer: truncation toward zero, saturating at the ends of the range, NaN -> 0.
+int sdf_f2i(float x) { return x != x ? 0 : (x >= 2147483647.0 ? 2147483647 : (x <= -2147483648.0 ? (-2147483647 - 1) : int(x))); }
+uint sdf_f2u(float x) { return (x != x || x <= 0.0) ? 0u : (x >= 4294967295.0 ? 4294967295u : uint(x)); }
+
 int sdf_iabs(int a) { return a < 0 ? int(0u - uint(a)) : a; }
 int sdf_idiv(int a, int b) { return b == 0 ? 0 : (b == -1 ? int(0u - uint(a)) : a / b); }
 int sdf_irem(int a, int b) { return (b == 0 || b == -1) ? 0 : a - (a / b) * b; }

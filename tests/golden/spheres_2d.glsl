@@ -74,6 +74,10 @@ float sdf_smin(float a, float b, float k) {
     return k > 0.0 ? min(a, b) - h * h * 0.25 / k : min(a, b);
 }
 
+// Float to integer: truncation toward zero, saturating at the ends of the range, NaN -> 0.
+int sdf_f2i(float x) { return x != x ? 0 : (x >= 2147483647.0 ? 2147483647 : (x <= -2147483648.0 ? (-2147483647 - 1) : int(x))); }
+uint sdf_f2u(float x) { return (x != x || x <= 0.0) ? 0u : (x >= 4294967295.0 ? 4294967295u : uint(x)); }
+
 int sdf_iabs(int a) { return a < 0 ? int(0u - uint(a)) : a; }
 int sdf_idiv(int a, int b) { return b == 0 ? 0 : (b == -1 ? int(0u - uint(a)) : a / b); }
 int sdf_irem(int a, int b) { return (b == 0 || b == -1) ? 0 : a - (a / b) * b; }
@@ -99,15 +103,15 @@ float spheres_2d_eval(vec3 p, spheres_2d_params params) {
     float v12 = (params.eta * p.z);
     float v13 = (v10 + 0.5);
     float v14 = floor(v13);
-    int v15 = int(v14);
+    int v15 = sdf_f2i(v14);
     int v17 = int(uint(v15) - uint(1));
     float v18 = (v11 + 0.5);
     float v19 = floor(v18);
-    int v20 = int(v19);
+    int v20 = sdf_f2i(v19);
     int v21 = int(uint(v20) - uint(1));
     float v22 = (v12 + 0.5);
     float v23 = floor(v22);
-    int v24 = int(v23);
+    int v24 = sdf_f2i(v23);
     int v25 = int(uint(v24) - uint(1));
     float a123 = 0.0;
     bool h123 = false;

@@ -31,9 +31,19 @@ static inline double sdf_smin(double a, double b, double k) {
     return k > 0.0 ? fmin(a, b) - h * h * 0.25 / k : fmin(a, b);
 }
 
-/* Truncation toward zero, then the low 32 bits (negative values wrap like the reference). */
-static inline uint32_t sdf_f2uf(float x) { return (uint32_t)(int64_t)x; }
-static inline uint32_t sdf_f2u(double x) { return (uint32_t)(int64_t)x; }
+/* Float to integer: truncation toward zero, saturating at the ends of the range, NaN -> 0. */
+static inline int32_t sdf_f2if(float x) {
+    return x != x ? 0 : (x >= 2147483647.0f ? INT32_MAX : (x <= -2147483648.0f ? INT32_MIN : (int32_t)x));
+}
+static inline int32_t sdf_f2i(double x) {
+    return x != x ? 0 : (x >= 2147483647.0 ? INT32_MAX : (x <= -2147483648.0 ? INT32_MIN : (int32_t)x));
+}
+static inline uint32_t sdf_f2uf(float x) {
+    return (x != x || x <= 0.0f) ? 0u : (x >= 4294967295.0f ? UINT32_MAX : (uint32_t)x);
+}
+static inline uint32_t sdf_f2u(double x) {
+    return (x != x || x <= 0.0) ? 0u : (x >= 4294967295.0 ? UINT32_MAX : (uint32_t)x);
+}
 
 static inline int32_t sdf_wrap(uint32_t u) { return u <= 0x7FFFFFFFu ? (int32_t)u : (int32_t)(u - 0x80000000u) - 0x7FFFFFFF - 1; }
 static inline int32_t sdf_iadd(int32_t a, int32_t b) { return sdf_wrap((uint32_t)a + (uint32_t)b); }
@@ -82,15 +92,15 @@ static inline float spheres_2d_eval(float px, float py, float pz, const spheres_
     const float v12 = (params->eta * pz);
     const float v13 = (v10 + 0.5f);
     const float v14 = floorf(v13);
-    const int32_t v15 = ((int32_t)v14);
+    const int32_t v15 = sdf_f2if(v14);
     const int32_t v17 = sdf_isub(v15, 1);
     const float v18 = (v11 + 0.5f);
     const float v19 = floorf(v18);
-    const int32_t v20 = ((int32_t)v19);
+    const int32_t v20 = sdf_f2if(v19);
     const int32_t v21 = sdf_isub(v20, 1);
     const float v22 = (v12 + 0.5f);
     const float v23 = floorf(v22);
-    const int32_t v24 = ((int32_t)v23);
+    const int32_t v24 = sdf_f2if(v23);
     const int32_t v25 = sdf_isub(v24, 1);
     float a123 = 0.0f;
     bool h123 = false;

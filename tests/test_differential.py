@@ -1,0 +1,66 @@
+"""Differential test: random programs (the generator of test_fuzz) on all four evaluators.
+
+In float64, the numpy reference, C and OpenCL must agree at every point (up to the last bits
+that their math libraries may differ in). In float32, C, OpenCL and GLSL must agree with the
+float32 reference at nearly every point: a random program may amplify a one-ulp difference of
+a math function (floor of a large value, a cast, a comparison, a cell choice), so a small
+fraction of points may legitimately differ; the test bounds that fraction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, note
+from hypothesis import strategies as st
+from test_backends import require
+from test_fuzz import fuzz_settings, param_overrides, programs
+
+import sdflang
+from sdflang.backends import runners
+
+FLOAT32_AGREEMENT = 0.9  # the fraction of points at which a float32 backend must match
+
+
+@pytest.fixture(scope="module")
+def backends_ready():
+    for backend in ("c", "opencl", "glsl"):
+        require(backend)
+
+
+def _scale(values: np.ndarray) -> float:
+    finite = np.abs(values[np.isfinite(values)])
+    return max(1.0, float(finite.max())) if finite.size else 1.0
+
+
+def _agree(got: np.ndarray, want: np.ndarray, rtol: float, atol: float) -> np.ndarray:
+    both_nan = np.isnan(got) & np.isnan(want)
+    same_inf = np.isinf(got) & np.isinf(want) & (np.sign(got) == np.sign(want))
+    with np.errstate(all="ignore"):
+        close = np.abs(got - want) <= atol + rtol * np.abs(want)
+    return both_nan | same_inf | close
+
+
+@fuzz_settings(25, shrink=False)
+@given(gp=programs(), data=st.data())
+def test_all_evaluators_agree_on_random_programs(backends_ready, gp, data):
+    note(gp.text)
+    prog = sdflang.loads(gp.text, path="<generated>")
+    seed = data.draw(st.integers(0, 2**32 - 1), label="seed")
+    pts = np.random.default_rng(seed).uniform(-2, 2, (48, 3)).astype(np.float32).astype(np.float64)
+    params = param_overrides(data.draw, gp.params)
+    note(f"params={params}")
+    for entry in gp.entries:
+        ref64 = prog.evaluate(pts, entry=entry, params=params, double=True)
+        for backend in ("c", "opencl"):
+            got = runners.evaluate(backend, prog, pts, entry=entry, params=params, double=True)
+            ok = _agree(got, ref64, 1e-6, 1e-9 * _scale(ref64))
+            assert ok.all(), f"{backend} float64, entry {entry}: {np.flatnonzero(~ok)}: {got[~ok]} vs {ref64[~ok]}"
+        ref32 = prog.evaluate(pts, entry=entry, params=params).astype(np.float64)
+        for backend in ("c", "opencl", "glsl"):
+            got = runners.evaluate(backend, prog, pts, entry=entry, params=params).astype(np.float64)
+            ok = _agree(got, ref32, 1e-3, 1e-4 * _scale(ref32))
+            if backend == "glsl":  # GLSL leaves NaN through min/max to the implementation
+                ok |= np.isnan(got) | np.isnan(ref32)
+            assert ok.mean() >= FLOAT32_AGREEMENT, (
+                f"{backend} float32, entry {entry}: {np.flatnonzero(~ok)}: {got[~ok]} vs {ref32[~ok]}")
