@@ -7,6 +7,7 @@ traceback; output files are written whole or not at all.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import sys
@@ -115,22 +116,28 @@ def _load_points(path: str) -> np.ndarray:
     return pts.astype(pts.dtype.newbyteorder("="), copy=False)
 
 
-def write_atomically(path: str, array: np.ndarray) -> None:
-    """Save an array as .npy so the file appears complete or not at all."""
+def write_atomically(path: str, data: bytes) -> None:
+    """Write a file so that it appears complete or not at all (a temp file, then a rename)."""
     target = Path(path)
     if target.is_dir():
         raise error(f"-o '{path}': is a directory")
     parent = target.parent if str(target.parent) else Path(".")
     if not parent.is_dir():
         raise error(f"-o '{path}': directory '{parent}' does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".sdfc-", suffix=".npy", dir=parent)
+    fd, tmp = tempfile.mkstemp(prefix=".sdfc-", dir=parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.save(fh, array)
+            fh.write(data)
         os.replace(tmp, target)
     except OSError as exc:
         os.unlink(tmp)
         raise error(f"-o '{path}': cannot write: {exc.strerror or exc}") from None
+
+
+def npy_bytes(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
 
 
 def cmd_eval(args) -> int:
@@ -142,26 +149,8 @@ def cmd_eval(args) -> int:
     params = resolve_params(program, args.set)
     pts = _load_points(args.points)
     out = runners.evaluate(args.backend, program, pts, entry=entry.name, params=params, double=args.double)
-    write_atomically(args.output, out.astype(np.float64 if args.double else np.float32))
+    write_atomically(args.output, npy_bytes(out.astype(np.float64 if args.double else np.float32)))
     return 0
-
-
-def write_text_atomically(path: str, text: str) -> None:
-    """Write a text file so it appears complete or not at all."""
-    target = Path(path)
-    if target.is_dir():
-        raise error(f"-o '{path}': is a directory")
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        raise error(f"-o '{path}': directory '{parent}' does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".sdfc-", dir=parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, target)
-    except OSError as exc:
-        os.unlink(tmp)
-        raise error(f"-o '{path}': cannot write: {exc.strerror or exc}") from None
 
 
 def cmd_compile(args) -> int:
@@ -174,7 +163,7 @@ def cmd_compile(args) -> int:
     if args.output in (None, "-"):
         sys.stdout.write(text)
     else:
-        write_text_atomically(args.output, text)
+        write_atomically(args.output, text.encode("utf-8"))
     return 0
 
 
