@@ -181,7 +181,7 @@ class _Emitter:
             else:
                 args = [self.expr[a] for a in node.args]
                 arg_ty = self.g.nodes[node.args[0]].ty if node.args else None
-                self._define(nid, node.ty, self._apply(node.op, node.ty, args, arg_ty), out, pad)
+                self._define(nid, node.ty, self._apply(node.op, node.ty, args, arg_ty, node.attr), out, pad)
 
     def _const_shift(self, node: Node) -> str | None:
         amount = self.g.nodes[node.args[1]]
@@ -189,7 +189,10 @@ class _Emitter:
             return None
         return f"{amount.attr}u"
 
-    def _apply(self, op: Op, ty: Ty, args: list[str], arg_ty: Ty | None = None) -> str:
+    def _apply(self, op: Op, ty: Ty, args: list[str], arg_ty: Ty | None = None, attr=None) -> str:
+        if op is Op.REACH:
+            sfx = "" if self.opts.double or self.opts.target != "c" else "f"
+            return f"sdf_reach{attr}{sfx}({', '.join(args)})"
         if op is Op.LENGTH:
             squares = " + ".join(f"{a} * {a}" for a in args)
             inner = f"({squares})"

@@ -570,7 +570,15 @@ class Elaborator:
             fallback = fb.ids[0]
         if not value.ok:
             return ERR
-        return Val(Type.FLOAT, (self.g.add(Op.REDUCE, Ty.F, (value.ids[0], cond, fallback), (e.kind, rid, size), e.span),))
+        result = self.g.add(Op.REDUCE, Ty.F, (value.ids[0], cond, fallback), (e.kind, rid, size), e.span)
+        if e.kind == "min":
+            # Clamp to the neighbourhood's reach (and, with a filter, to the fallback) so that the
+            # field is continuous where the neighbourhood changes and never exceeds the distance
+            # to the particles of cells outside it (spec/language.md, Sec. 7).
+            result = self.g.add(Op.MIN, Ty.F, (result, self.g.add(Op.REACH, Ty.F, center.ids, size)))
+            if e.where is not None:
+                result = self.g.add(Op.MIN, Ty.F, (result, fallback))
+        return Val(Type.FLOAT, (result,))
 
 
 def article(t: Type) -> str:

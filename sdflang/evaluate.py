@@ -41,6 +41,21 @@ def _smin(a, b, k):
     return np.where(k > 0, np.fmin(a, b) - h * h * 0.25 / k, np.fmin(a, b))
 
 
+def reach(x, y, z, size: int):
+    """Distance from a point (in cell units) to the nearest cell outside its neighbourhood:
+    cells2 covers [C - 1, C + 1]^3 around C = floor(x + 0.5), cells3 covers [F - 1, F + 2]^3
+    around F = floor(x)."""
+    out = None
+    for c in (x, y, z):
+        if size == 2:
+            d = 1 - np.abs(c - np.floor(c + 0.5))
+        else:
+            f = np.floor(c)
+            d = np.fmin(c - f + 1, f + 2 - c)
+        out = d if out is None else np.fmin(out, d)
+    return out
+
+
 def _shift_amount(y):
     return (y.astype(np.int64) & 31).astype(np.uint32)
 
@@ -137,6 +152,8 @@ def apply_op(node: Node, a: list, arg_types: list[Ty], float_dtype=np.float64):
         return (a[0] >> _shift_amount(a[1]).astype(a[0].dtype)).astype(np_dtype(ty), casting="unsafe")
     if op is Op.CAST:
         return _cast(a[0], arg_types[0], ty, float_dtype)
+    if op is Op.REACH:
+        return reach(a[0], a[1], a[2], node.attr)
     raise AssertionError(f"no reference semantics for {op}")
 
 

@@ -89,6 +89,8 @@ class Op(enum.Enum):
     SHR = "shr"          # arithmetic for int, logical for uint
     CAST = "cast"        # to the node's type
     REDUCE = "reduce"    # attr: (kind, reduction id, size); args (value, cond, fallback)
+    REACH = "reach"      # attr: neighbourhood size; args: the centre (x, y, z). The distance from the
+    #                      centre to the nearest cell outside its neighbourhood (see spec, Sec. 7)
 
 
 LEAVES = {Op.CONST, Op.PARAM, Op.POINT, Op.CELL}

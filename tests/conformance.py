@@ -177,8 +177,20 @@ def neighbourhood(x, size: int) -> list[np.ndarray]:
     return cells
 
 
+def np_reach(x, size: int) -> np.ndarray:
+    """Distance from x (N, 3) to the nearest cell outside its neighbourhood, per the spec:
+    cells2 covers [C - 1, C + 1]^3 with C = floor(x + 0.5); cells3 covers [F - 1, F + 2]^3."""
+    if size == 2:
+        per_axis = 1.0 - np.abs(x - np.floor(x + 0.5))
+    else:
+        f = np.floor(x)
+        per_axis = np.minimum(x - f + 1.0, f + 2.0 - x)
+    return per_axis.min(axis=1)
+
+
 def reduce_ref(kind: str, x, size: int, body, where=None, fallback=None) -> np.ndarray:
-    """A cell reduction by enumeration: body(q) and where(q) take the (N, 3) int cells."""
+    """A cell reduction by enumeration: body(q) and where(q) take the (N, 3) int cells.
+    A min reduction is clamped to the reach (and, with a filter, to the fallback)."""
     acc = None
     hit = np.zeros(len(x), dtype=bool)
     for q in neighbourhood(x, size):
@@ -195,7 +207,12 @@ def reduce_ref(kind: str, x, size: int, body, where=None, fallback=None) -> np.n
         hit |= c
     if fallback is None:
         fallback = 0.0
-    return np.where(hit, acc, fallback)
+    out = np.where(hit, acc, fallback)
+    if kind == "min":
+        out = np.minimum(out, np_reach(x, size))
+        if where is not None:
+            out = np.minimum(out, fallback)
+    return out
 
 
 def smin_ref(a, b, k):
@@ -555,7 +572,8 @@ CASES: list[Case] = [
          lambda P: reduce_ref("sum", P, 3, lambda q: q[:, 0] + 100.0 * q[:, 1] + 10000.0 * q[:, 2]), points="wide",
          rtol32=1e-6),
     case("cells2_min_max_coords", "(min c in cells2(p) { c.cell.x + 100.0 * c.cell.y }) + 10000.0 * (max c in cells2(p) { float(c.iz) })",
-         lambda P: np.floor(X(P) + 0.5) - 1 + 100.0 * (np.floor(Y(P) + 0.5) - 1) + 10000.0 * np.floor(Z(P) + 0.5),
+         lambda P: np.minimum(np.floor(X(P) + 0.5) - 1 + 100.0 * (np.floor(Y(P) + 0.5) - 1), np_reach(P, 2))
+         + 10000.0 * np.floor(Z(P) + 0.5),
          points="grid"),
     case("cells3_hash_field", "sum c in cells3(p * 1.5) { float(c.hash % 1024u) - float(hash3(c.ix, c.iy, c.iz) % 1024u) + float(c.hash / 4194304u) }",
          lambda P: reduce_ref("sum", P * 1.5, 3, lambda q: (np_hash3(q[:, 0], q[:, 1], q[:, 2]) // 4194304).astype(float)),
@@ -581,14 +599,15 @@ CASES: list[Case] = [
          lambda P: reduce_ref("min", P, 2, lambda q: reduce_ref(
              "max", P + q * 0.5, 2, lambda r: np.linalg.norm(r - q - P, axis=1))), points="wide", atol32=1e-5),
     case("reduction_in_expression", "2.0 * (sum c in cells2(p) { 1.0 }) + (min c in cells3(p) { float(c.ix) })",
-         lambda P: 16.0 + np.floor(X(P)) - 1.0, points="wide"),
-    case("else_extends_right", "min c in cells3(p) where c.ix > 1000 { 1.0 } else 0.5 + p.x", lambda P: 0.5 + X(P)),
+         lambda P: 16.0 + np.minimum(np.floor(X(P)) - 1.0, np_reach(P, 3)), points="wide"),
+    case("else_extends_right", "min c in cells3(p) where c.ix > 1000 { 1.0 } else 0.5 + p.x",
+         lambda P: np.minimum(0.5 + X(P), np_reach(P, 3))),
     Case("reduction_in_function_twice", "fn near(x: vec3) = min c in cells2(x) { length(c.cell + c.rand3(0) - x) };\n"
          "sdf f(p) = near(p * 2.0) + 10.0 * near(p * 3.0);\n",
          lambda P: sum(w * reduce_ref("min", P * s, 2, lambda q, s=s: np.linalg.norm(q + np_rand3(q) - P * s, axis=1))
                        for w, s in ((1.0, 2.0), (10.0, 3.0))), points="wide", atol32=1e-4),
     case("reduction_constant_center", "(min c in cells2(vec3(0.2, 1.7, -0.6)) { length(c.cell) }) + p.x",
-         lambda P: np.sqrt(2.0) + X(P)),
+         lambda P: min(np.sqrt(2.0), 0.6) + X(P)),  # clamped to the reach at the centre: 0.6
     # lexical forms; signed zeros are distinct constants
     Case("literals_and_comments", "// a comment\nsdf f(p) = 1. + .5 /* block\n comment */ + 1e-3 + 2.5E+1 + 3e0 * p.x;\n",
          lambda P: 1.0 + 0.5 + 1e-3 + 25.0 + 3.0 * X(P)),
@@ -629,7 +648,7 @@ CASES: list[Case] = [
          "sdf f(p) = dot(p.xy, v) * k;\n", lambda P: (X(P) * 0.5 + Y(P) * 2.0) * -1.5, params={"k": -1.5}),
     Case("param_in_reduction", "param scale: float = 2.0;\nparam r: float = 0.1;\n"
          "sdf f(p) = min c in cells2(p * scale) { length(c.cell + c.rand3(0) - p * scale) - r };\n",
-         lambda P: reduce_ref("min", P * 3.5, 2, lambda q: np.linalg.norm(q + np_rand3(q) - P * 3.5, axis=1)) - 0.2,
+         lambda P: reduce_ref("min", P * 3.5, 2, lambda q: np.linalg.norm(q + np_rand3(q) - P * 3.5, axis=1) - 0.2),
          params={"scale": 3.5, "r": 0.2}, points="wide", atol32=1e-5),
     # the standard library
     case("stdlib_sd_sphere", "sd_sphere(p, 0.5)", lambda P: np.linalg.norm(P, axis=1) - 0.5,

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conformance import neighbourhood, np_hash3, np_rnd
+from conformance import neighbourhood, np_hash3, np_reach, np_rnd
 
 import sdflang
 from sdflang.ir import Op
@@ -52,7 +52,8 @@ def gyroid_5d(P, eta, a, t):
 
 def spheres_2d(P, eta, r):
     """eq. 21-24: (min_l ||q_l + PRNG(t_l(q_l)) - eta x|| - r) / eta over the 8 cells around the
-    nearest cell corner, t_l the multilinear hash of q_l, PRNG three uniforms of the stream t_l."""
+    nearest cell corner, t_l the multilinear hash of q_l, PRNG three uniforms of the stream t_l;
+    the min is clamped to the reach of the neighbourhood (spec/language.md, Sec. 7)."""
     x = eta * P
     best = np.full(len(P), np.inf)
     for q in neighbourhood(x, 2):
@@ -60,6 +61,7 @@ def spheres_2d(P, eta, r):
         t = np_hash3(q[:, 0], q[:, 1], q[:, 2])
         centre = q + np.stack([np_rnd(t, 0), np_rnd(t, 1), np_rnd(t, 2)], axis=1)
         best = np.minimum(best, np.linalg.norm(centre - x, axis=1))
+    best = np.minimum(best, np_reach(x, 2))
     return (best - r) / eta
 
 
@@ -235,8 +237,8 @@ def test_float32_matches_the_seed(programs, name, which):
 
 def test_spheres_nearest_corner_cells_find_every_near_sphere(programs):
     """Wherever the nearest sphere centre lies within 0.5 cells, the 2x2x2 cells around the
-    nearest corner find it: the value equals a brute force over 5x5x5 cells; elsewhere it is
-    never below the true distance."""
+    nearest corner find it: the value equals a brute force over 5x5x5 cells; elsewhere the
+    clamp to the reach keeps it from exceeding the true distance."""
     for values in ({}, INITIAL["spheres_2d"], OTHER["spheres_2d"]):
         full = _full("spheres_2d", values)
         got = programs["spheres_2d"].evaluate(PTS, params=values or None, double=True)
@@ -244,7 +246,7 @@ def test_spheres_nearest_corner_cells_find_every_near_sphere(programs):
         near = nearest < 0.5
         assert near.sum() > 100
         np.testing.assert_allclose(got[near], truth[near], rtol=1e-12, atol=1e-14)
-        assert np.all(got >= truth - 1e-12)
+        assert np.all(got <= truth + 1e-12)
 
 
 def test_spheres_seed_floor_cells_would_differ(programs):

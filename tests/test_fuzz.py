@@ -806,7 +806,7 @@ FORMS = [
     ("float(-7 % 3)", -1.0), ("float(7u % 4)", 3.0), ("1 < 2 == 3 > 2 ? 1.0 : 0.0", 1.0), ("p.x - -p.y", -0.5),
     ("(p.x > 0.0 && !(p.y > 0.0) || false) ? 1 : 2u", 1.0), ("vec2(p.x, 2).yx.y", 0.5), ("(mat3(2.0) * p).x", 1.0),
     ("(p * rotate_z(0.0)).x", 0.5), ("(mat3(1,2,3, 4,5,6, 7,8,9) * vec3(1, 0, 0)).y", 4.0), ("{ let a: float = 1; a / 2 }", 0.5),
-    ("sum c in cells2(p) { 1 }", 8.0), ("min c in cells3(p) where c.ix > 100 { 1.0 } else 2", 2.0),
+    ("sum c in cells2(p) { 1 }", 8.0), ("min c in cells3(p) where c.ix > 100 { 1.0 } else 0.5", 0.5),
 ]
 
 

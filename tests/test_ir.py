@@ -11,7 +11,7 @@ import sdflang
 from sdflang.evaluate import REFERENCE_OPS, apply_op
 from sdflang.ir import LEAVES, Graph, Node, Op, Ty
 
-ARITY = {Op.SMIN: 3, Op.SELECT: 3, Op.LENGTH: 3}
+ARITY = {Op.SMIN: 3, Op.SELECT: 3, Op.LENGTH: 3, Op.REACH: 3}
 UNARY = {Op.NEG, Op.ABS, Op.SIGN, Op.SIN, Op.COS, Op.TAN, Op.ASIN, Op.ACOS, Op.ATAN, Op.EXP, Op.LOG,
          Op.SQRT, Op.FLOOR, Op.CEIL, Op.NOT, Op.BNOT, Op.CAST}
 

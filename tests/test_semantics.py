@@ -184,7 +184,8 @@ def test_rnd_never_reaches_one_even_in_float32():
 
 
 def test_cells2_rounds_halves_up():
-    prog = sdflang.loads("sdf lo(p) = min c in cells2(p) { float(c.ix) };\nsdf hi(p) = max c in cells2(p) { float(c.ix) };\n")
+    # lo via max of -ix: a min reduction would be clamped to the reach
+    prog = sdflang.loads("sdf lo(p) = -(max c in cells2(p) { -float(c.ix) });\nsdf hi(p) = max c in cells2(p) { float(c.ix) };\n")
     pts = np.array([[0.5, 0, 0], [-0.5, 0, 0], [0.49, 0, 0], [1.5, 0, 0], [-1.5, 0, 0], [2.0, 0, 0]])
     np.testing.assert_array_equal(prog.evaluate(pts, entry="lo"), [0, -1, -1, 1, -2, 1])
     np.testing.assert_array_equal(prog.evaluate(pts, entry="hi"), [1, 0, 0, 2, -1, 2])

@@ -24,6 +24,17 @@ static inline double sdf_smin(double a, double b, double k) {
     return k > 0.0 ? fmin(a, b) - h * h * 0.25 / k : fmin(a, b);
 }
 
+/* The distance from a point (cell units) to the nearest cell outside its 2x2x2 (around the
+ * nearest corner) or 3x3x3 neighbourhood: the clamp of min reductions. */
+static inline float sdf_reach_axis2f(float c) { return 1.0f - fabsf(c - floorf(c + 0.5f)); }
+static inline float sdf_reach_axis3f(float c) { float f = floorf(c); return fminf(c - f + 1.0f, f + 2.0f - c); }
+static inline double sdf_reach_axis2(double c) { return 1.0 - fabs(c - floor(c + 0.5)); }
+static inline double sdf_reach_axis3(double c) { double f = floor(c); return fmin(c - f + 1.0, f + 2.0 - c); }
+static inline float sdf_reach2f(float x, float y, float z) { return fminf(fminf(sdf_reach_axis2f(x), sdf_reach_axis2f(y)), sdf_reach_axis2f(z)); }
+static inline float sdf_reach3f(float x, float y, float z) { return fminf(fminf(sdf_reach_axis3f(x), sdf_reach_axis3f(y)), sdf_reach_axis3f(z)); }
+static inline double sdf_reach2(double x, double y, double z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
+static inline double sdf_reach3(double x, double y, double z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
+
 /* Float to integer: truncation toward zero, saturating at the ends of the range, NaN -> 0. */
 static inline int32_t sdf_f2if(float x) {
     return x != x ? 0 : (x >= 2147483647.0f ? INT32_MAX : (x <= -2147483648.0f ? INT32_MIN : (int32_t)x));

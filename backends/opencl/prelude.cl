@@ -19,6 +19,13 @@ sdf_real sdf_smin(sdf_real a, sdf_real b, sdf_real k) {
     return k > (sdf_real)0 ? fmin(a, b) - h * h * (sdf_real)0.25 / k : fmin(a, b);
 }
 
+/* The distance from a point (cell units) to the nearest cell outside its 2x2x2 (around the
+ * nearest corner) or 3x3x3 neighbourhood: the clamp of min reductions. */
+sdf_real sdf_reach_axis2(sdf_real c) { return (sdf_real)1 - fabs(c - floor(c + (sdf_real)0.5)); }
+sdf_real sdf_reach_axis3(sdf_real c) { sdf_real f = floor(c); return fmin(c - f + (sdf_real)1, f + (sdf_real)2 - c); }
+sdf_real sdf_reach2(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
+sdf_real sdf_reach3(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
+
 int sdf_iadd(int a, int b) { return as_int(as_uint(a) + as_uint(b)); }
 int sdf_isub(int a, int b) { return as_int(as_uint(a) - as_uint(b)); }
 int sdf_imul(int a, int b) { return as_int(as_uint(a) * as_uint(b)); }

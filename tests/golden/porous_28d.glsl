@@ -74,6 +74,13 @@ float sdf_smin(float a, float b, float k) {
     return k > 0.0 ? min(a, b) - h * h * 0.25 / k : min(a, b);
 }
 
+// The distance from a point (cell units) to the nearest cell outside its 2x2x2 (around the
+// nearest corner) or 3x3x3 neighbourhood: the clamp of min reductions.
+float sdf_reach_axis2(float c) { return 1.0 - abs(c - floor(c + 0.5)); }
+float sdf_reach_axis3(float c) { float f = floor(c); return min(c - f + 1.0, f + 2.0 - c); }
+float sdf_reach2(float x, float y, float z) { return min(min(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
+float sdf_reach3(float x, float y, float z) { return min(min(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
+
 // Float to integer: truncation toward zero, saturating at the ends of the range, NaN -> 0.
 int sdf_f2i(float x) { return x != x ? 0 : (x >= 2147483647.0 ? 2147483647 : (x <= -2147483648.0 ? (-2147483647 - 1) : int(x))); }
 uint sdf_f2u(float x) { return (x != x || x <= 0.0) ? 0u : (x >= 4294967295.0 ? 4294967295u : uint(x)); }

@@ -25,6 +25,13 @@ sdf_real sdf_smin(sdf_real a, sdf_real b, sdf_real k) {
     return k > (sdf_real)0 ? fmin(a, b) - h * h * (sdf_real)0.25 / k : fmin(a, b);
 }
 
+/* The distance from a point (cell units) to the nearest cell outside its 2x2x2 (around the
+ * nearest corner) or 3x3x3 neighbourhood: the clamp of min reductions. */
+sdf_real sdf_reach_axis2(sdf_real c) { return (sdf_real)1 - fabs(c - floor(c + (sdf_real)0.5)); }
+sdf_real sdf_reach_axis3(sdf_real c) { sdf_real f = floor(c); return fmin(c - f + (sdf_real)1, f + (sdf_real)2 - c); }
+sdf_real sdf_reach2(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
+sdf_real sdf_reach3(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
+
 int sdf_iadd(int a, int b) { return as_int(as_uint(a) + as_uint(b)); }
 int sdf_isub(int a, int b) { return as_int(as_uint(a) - as_uint(b)); }
 int sdf_imul(int a, int b) { return as_int(as_uint(a) * as_uint(b)); }
@@ -152,9 +159,11 @@ float spheres_2d_eval(float px, float py, float pz, const spheres_2d_params *par
         h123 = true;
     }
     const float v123 = h123 ? a123 : 0.0f;
-    const float v125 = (v123 - params->r);
-    const float v126 = (v125 / params->eta);
-    return v126;
+    const float v124 = sdf_reach2(v10, v11, v12);
+    const float v125 = fmin(v123, v124);
+    const float v127 = (v125 - params->r);
+    const float v128 = (v127 / params->eta);
+    return v128;
 }
 
 /* Evaluates n points (x, y, z interleaved) into n values. */
