@@ -336,7 +336,11 @@ class Elaborator:
     # --- expressions -----------------------------------------------------------------------------
     def expr(self, e: ast.Expr, scope: list[dict]) -> Val:
         method = getattr(self, "_e_" + type(e).__name__)
-        return method(e, scope)
+        saved, self.g.current_span = self.g.current_span, e.span
+        try:
+            return method(e, scope)
+        finally:
+            self.g.current_span = saved
 
     def _e_IntLit(self, e: ast.IntLit, scope) -> Val:
         if e.unsigned:

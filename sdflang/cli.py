@@ -83,19 +83,31 @@ def cmd_check(args) -> int:
         else:
             _print_diagnostics(exc.diagnostics)
         return 1
+    from .lipschitz import analyze
+
+    bounds = {e.name: analyze(program, e.name) for e in program.entries}
+    notes = [Diagnostic("note", f"entry '{name}' has no Lipschitz bound: {b.reason}", b.reason_span)
+             for name, b in bounds.items() if b.lipschitz is None]
     if args.json:
-        entries = [{"name": e.name, "lipschitz": None, "params": [param_json(p) for p in program.params]}
-                   for e in program.entries]
+        entries = [{"name": e.name, "lipschitz": bounds[e.name].lipschitz,
+                    "params": [param_json(p) for p in program.params]} for e in program.entries]
         print(json.dumps({"file": shown, "entries": entries,
-                          "diagnostics": [d.to_json() for d in program.warnings]}, indent=2))
+                          "diagnostics": [d.to_json() for d in program.warnings + notes]}, indent=2))
         return 0
-    _print_diagnostics(program.warnings)
+    _print_diagnostics(program.warnings + notes)
+    if args.explain:
+        for e in program.entries:
+            print(f"entry '{e.name}':")
+            print(bounds[e.name].explain())
     if args.ir:
         print(program.graph.describe([e.root for e in program.entries]))
     names = ", ".join(e.name for e in program.entries)
     n = len(program.params)
     print(f"{shown}: ok: {len(program.entries)} entr{'y' if len(program.entries) == 1 else 'ies'} ({names}), "
           f"{n} param{'s' * (n != 1)}, {len(program.graph)} IR nodes")
+    for name, b in bounds.items():
+        print(f"  {name}: Lipschitz bound {b.lipschitz:.6g} at the default params" if b.lipschitz is not None
+              else f"  {name}: no Lipschitz bound ({b.reason})")
     return 0
 
 
@@ -177,6 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("file", metavar="FILE", help="a .sdf file, or - for standard input")
     check.add_argument("--json", action="store_true", help="print a JSON report on stdout")
     check.add_argument("--ir", action="store_true", help="also print the lowered IR")
+    check.add_argument("--explain", action="store_true",
+                       help="print the derivation of each entry's Lipschitz bound: which rule bounded which expression")
     check.set_defaults(func=cmd_check)
 
     ev = sub.add_parser("eval", help="evaluate an entry at the points of an .npy file")

@@ -131,6 +131,7 @@ class Graph:
         self._index: dict[tuple, int] = {}
         self._rids: list[frozenset[int]] = []
         self._next_rid = 0
+        self.current_span: Span | None = None  # the span given to nodes built without one
 
     def __len__(self) -> int:
         return len(self.nodes)
@@ -162,7 +163,7 @@ class Graph:
             return found
         nid = len(self.nodes)
         self.nodes.append(node)
-        self.spans.append(span)
+        self.spans.append(span if span is not None else self.current_span)
         self._index[key] = nid
         rids = frozenset().union(*(self._rids[a] for a in node.args)) if node.args else frozenset()
         if node.op is Op.CELL:

@@ -21,6 +21,7 @@ import pytest
 
 import sdflang
 from sdflang.cli import main
+from sdflang.lipschitz import analyze
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -177,11 +178,14 @@ def test_check_ok_summary(capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
     rc, out, err = sdfc(capsys, "check", "examples/hello.sdf")
     assert rc == 0
-    assert re.fullmatch(r"examples/hello\.sdf: ok: 2 entries \(shell, ball\), 3 params, \d+ IR nodes\n", out), out
+    assert re.fullmatch(r"examples/hello\.sdf: ok: 2 entries \(shell, ball\), 3 params, \d+ IR nodes\n"
+                        r"  shell: Lipschitz bound [0-9.]+ at the default params\n"
+                        r"  ball: Lipschitz bound 1 at the default params\n", out), out
     assert err == ""
     rc, out, err = sdfc(capsys, "check", "examples/dataset/gyroid_1d.sdf")
     assert rc == 0
-    assert re.fullmatch(r"examples/dataset/gyroid_1d\.sdf: ok: 1 entry \(gyroid_1d\), 1 param, \d+ IR nodes\n", out), out
+    assert re.fullmatch(r"examples/dataset/gyroid_1d\.sdf: ok: 1 entry \(gyroid_1d\), 1 param, \d+ IR nodes\n"
+                        r"  gyroid_1d: Lipschitz bound 1\.73205 at the default params\n", out), out
 
 
 @pytest.mark.parametrize("path", ALL_EXAMPLES, ids=lambda p: p.name)
@@ -241,7 +245,8 @@ def test_check_json_schema_for_every_example(capsys):
         assert isinstance(report["diagnostics"], list)
         for entry in report["entries"]:
             assert set(entry) == {"name", "lipschitz", "params"}
-            assert entry["lipschitz"] is None
+            bound = analyze(prog, entry["name"]).lipschitz
+            assert entry["lipschitz"] == bound and (bound is None or bound > 0)
             assert [p["name"] for p in entry["params"]] == [p.name for p in prog.params]
             for p, info in zip(entry["params"], prog.params):
                 assert set(p) == {"name", "type", "default", "min", "max"}
@@ -256,7 +261,7 @@ def test_check_json_porous_28d_mat3_is_row_major(capsys):
     rc, out, err = sdfc(capsys, "check", POROUS_28D, "--json")
     assert rc == 0
     (entry,) = json.loads(out)["entries"]
-    assert entry["name"] == "porous_28d" and entry["lipschitz"] is None
+    assert entry["name"] == "porous_28d" and entry["lipschitz"] > 0
     params = {p["name"]: p for p in entry["params"]}
     assert list(params) == ["eta", "T1", "T2", "T3"]
     assert params["eta"] == {"name": "eta", "type": "float", "default": 30.0, "min": 1.0, "max": 100.0}
@@ -272,6 +277,8 @@ def test_check_json_vec3_default_is_a_list(capsys):
     rc, out, err = sdfc(capsys, "check", GYROID_5D, "--json")
     assert rc == 0
     report = json.loads(out)
+    assert report["entries"][0]["lipschitz"] > 0
+    report["entries"][0]["lipschitz"] = None
     assert report == {
         "file": str(GYROID_5D),
         "entries": [{"name": "gyroid_5d", "lipschitz": None, "params": [
@@ -376,8 +383,8 @@ def test_installed_console_script(tmp_path):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert report["file"] == "examples/dataset/gyroid_1d.sdf"
-    assert report["entries"] == [{"name": "gyroid_1d", "lipschitz": None, "params": [
-        {"name": "eta", "type": "float", "default": 100.0, "min": 1.0, "max": 500.0}]}]
+    assert report["entries"] == [{"name": "gyroid_1d", "lipschitz": analyze(sdflang.load(ROOT / "examples/dataset/gyroid_1d.sdf")).lipschitz,
+                                  "params": [{"name": "eta", "type": "float", "default": 100.0, "min": 1.0, "max": 500.0}]}]
     proc = subprocess.run([exe, "check", str(tmp_path / "missing.sdf")], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1
     assert proc.stderr.startswith("sdfc: error: cannot read") and "Traceback" not in proc.stderr

@@ -1,0 +1,476 @@
+"""Static Lipschitz bounds: sup |grad f| over all points, with the derivation.
+
+Three analyses run together over the IR of an entry, node by node in id order:
+
+- **ranges**: the interval of every node over all points (each coordinate ranges over the
+  real line) and over the params' declared ranges, or at given param values;
+- **gradients** (forward mode): an interval for each partial derivative of every float node;
+  the bound is ``sqrt(sum_j max |d_j f|^2)``;
+- **structural rules**: one number per node, by the rules of sums, products, composition,
+  min/max/abs/smooth min, and linear maps by their spectral norm (a constant Jacobian is known
+  exactly; the norm of a vector (``length``) is bounded by the spectral norm of its Jacobian).
+
+The bound reported is the smaller of the two, inflated by 1e-9 relative to cover rounding.
+
+Discontinuities: floor, ceil, sign, casts to integers, comparisons, mod and fmod of values that
+depend on the point make the field jump, so no Lipschitz bound exists; the analysis then says
+which expression (with its span) is responsible. The one exception is the cell machinery of a
+``min`` reduction: it is clamped to its neighbourhood's reach (spec/language.md, Sec. 7), which
+makes it continuous provided each cell's body is at least the distance from the centre to that
+cell; its bound is then the larger of its body's bound (cell quantities are constant within a
+cell) and that of the reach.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .diagnostics import Span
+from .intervals import FULL, INF, ZERO, Interval, apply_rule, cos_range, sin_range, square
+from .ir import Graph, Node, Op, Ty
+
+Grad = tuple[Interval, Interval, Interval]
+NO_GRAD: Grad = (ZERO, ZERO, ZERO)
+INFLATE = 1e-9
+# Ops whose value jumps wherever their argument varies with the point.
+JUMPING = {Op.FLOOR, Op.CEIL, Op.SIGN, Op.MOD, Op.FMOD, Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE}
+_JUMP_WHY = {
+    Op.FLOOR: "floor", Op.CEIL: "ceil", Op.SIGN: "sign", Op.MOD: "mod", Op.FMOD: "fmod",
+    Op.CAST: "a conversion to an integer", Op.LT: "a comparison", Op.LE: "a comparison",
+    Op.GT: "a comparison", Op.GE: "a comparison", Op.EQ: "a comparison", Op.NE: "a comparison",
+}
+
+
+@dataclass
+class NodeBound:
+    """What the analysis knows about one node."""
+
+    range: Interval
+    grad: Grad = NO_GRAD
+    struct: float = 0.0
+    rule: str = ""
+    jumps: frozenset[int] = frozenset()
+
+    @property
+    def grad_bound(self) -> float:
+        return math.sqrt(sum(g.mag ** 2 for g in self.grad))
+
+    @property
+    def bound(self) -> float:
+        return min(self.grad_bound, self.struct)
+
+
+@dataclass
+class Bound:
+    """The result for one entry: the bound (None when the field may jump) and how it was found."""
+
+    lipschitz: float | None
+    gradient_bound: float
+    structural_bound: float
+    reason: str | None = None
+    reason_span: Span | None = None
+    nodes: dict[int, NodeBound] = field(default_factory=dict)
+    graph: Graph | None = None
+    root: int = -1
+
+    def explain(self) -> str:
+        """The derivation: which rule bounded which subexpression, in source order."""
+        return explain(self)
+
+
+def _grad_add(a: Grad, b: Grad) -> Grad:
+    return tuple(x + y for x, y in zip(a, b))  # type: ignore[return-value]
+
+
+def _grad_scale(k: Interval, a: Grad) -> Grad:
+    return tuple(k * x for x in a)  # type: ignore[return-value]
+
+
+def _grad_hull(a: Grad, b: Grad) -> Grad:
+    return tuple(x.hull(y) for x, y in zip(a, b))  # type: ignore[return-value]
+
+
+def _is_zero(g: Grad) -> bool:
+    return all(x.lo == 0.0 and x.hi == 0.0 for x in g)
+
+
+def _sym(m: float) -> Interval:
+    return Interval(-m, m)
+
+
+def _deriv(op: Op, r: Interval) -> tuple[Interval, str]:
+    """The range of f' over r for a unary float function, and the rule's name."""
+    if op is Op.SIN:
+        return cos_range(r), "sin: |cos| <= 1"
+    if op is Op.COS:
+        return -sin_range(r), "cos: |sin| <= 1"
+    if op is Op.EXP:
+        return apply_rule(Node(Op.EXP, Ty.F), [r], [Ty.F]), "exp: exp over the argument's range"
+    if op is Op.LOG:
+        return (Interval.point(1.0) / r if r.lo > 0 else FULL), "log: 1/x over the argument's range"
+    if op is Op.SQRT:
+        if r.lo > 0:
+            return Interval(0.0, 0.5 / math.sqrt(r.lo)), "sqrt: 1/(2 sqrt x) over the argument's range"
+        return Interval(0.0, INF), "sqrt: unbounded derivative at 0 (use length() for norms)"
+    if op is Op.ATAN:
+        return Interval(1.0 / (1.0 + square(r).hi) if math.isfinite(square(r).hi) else 0.0, 1.0 / (1.0 + square(r).lo)), \
+            "atan: 1/(1+x^2)"
+    if op in (Op.ASIN, Op.ACOS):
+        if -1.0 < r.lo and r.hi < 1.0:
+            m = 1.0 / math.sqrt(1.0 - r.mag ** 2)
+            return (Interval(0.0, m) if op is Op.ASIN else Interval(-m, 0.0)), f"{op.value}: 1/sqrt(1-x^2)"
+        return FULL, f"{op.value}: unbounded derivative at +-1"
+    if op is Op.TAN:
+        return FULL, "tan: unbounded derivative at its poles"
+    raise AssertionError(op)
+
+
+class _Analysis:
+    def __init__(self, graph: Graph, params: dict[str, tuple[Interval, ...]]):
+        self.g = graph
+        self.params = params
+        self.nodes: dict[int, NodeBound] = {}
+        self.base_floor: dict[int, tuple[int, str]] = {}  # FLOOR node -> (rid, kind) of its reduction
+        self.centres: dict[int, tuple[int, ...]] = {}  # rid -> the centre's node ids (from its REACH)
+        self.escapes: dict[int, tuple | None] = {}  # min REDUCE nodes whose particles may leave their cells
+
+    def run(self, root: int) -> None:
+        ids = self.g.reachable([root])
+        self._find_reduction_floors(ids)
+        for nid in ids:
+            self.nodes[nid] = self.node(nid)
+
+    def _find_reduction_floors(self, ids: list[int]) -> None:
+        kinds = {self.g.nodes[i].attr[1]: self.g.nodes[i].attr[0] for i in ids if self.g.nodes[i].op is Op.REDUCE}
+        for i in ids:  # the checker clamps every min reduction: MIN(REDUCE, REACH(centre))
+            n = self.g.nodes[i]
+            if n.op is Op.MIN and self.g.nodes[n.args[0]].op is Op.REDUCE and self.g.nodes[n.args[1]].op is Op.REACH:
+                self.centres[self.g.nodes[n.args[0]].attr[1]] = self.g.nodes[n.args[1]].args
+        for i in ids:
+            n = self.g.nodes[i]
+            if n.op is not Op.CELL:
+                continue
+            base = self.g.nodes[n.args[0]]  # base = int(floor(centre [+ 0.5])) - 1, built by the checker
+            if base.op is Op.SUB:
+                cast = self.g.nodes[base.args[0]]
+                if cast.op is Op.CAST and self.g.nodes[cast.args[0]].op is Op.FLOOR:
+                    self.base_floor[cast.args[0]] = (n.attr[0], kinds.get(n.attr[0], "min"))
+
+    def node(self, nid: int) -> NodeBound:
+        n = self.g.nodes[nid]
+        if n.op is Op.CONST:
+            return NodeBound(Interval.point(float(n.attr)), rule="constant")
+        if n.op is Op.PARAM:
+            return NodeBound(self.params[n.attr[0]][n.attr[1]], rule="param (constant in p)")
+        if n.op is Op.POINT:
+            g = [ZERO, ZERO, ZERO]
+            g[n.attr] = Interval.point(1.0)
+            return NodeBound(FULL, tuple(g), 1.0, f"p.{'xyz'[n.attr]}")  # type: ignore[arg-type]
+        args = [self.nodes[a] for a in n.args]
+        jumps = frozenset().union(*(a.jumps for a in args))
+        if n.op is Op.CELL:
+            r = args[0].range + Interval(0.0, float(n.attr[1] - 1))
+            return NodeBound(r, rule="cell coordinate (constant within a cell)", jumps=jumps)
+        if n.op is Op.REDUCE:
+            return self._reduce(nid, n, args, jumps)
+        rng = apply_rule(n, [a.range for a in args], [self.g.nodes[a].ty for a in n.args])
+        if n.ty is not Ty.F or n.op in JUMPING or n.op is Op.CAST and n.ty is not Ty.F:
+            varies = any(not _is_zero(a.grad) or a.struct > 0 for a in args)
+            if n.op in JUMPING or (n.op is Op.CAST and self.g.nodes[n.args[0]].ty is Ty.F):
+                if varies:
+                    jumps = jumps | {nid}
+            if n.ty is not Ty.F:
+                return NodeBound(rng, rule="integer or bool (piecewise constant)", jumps=jumps)
+            if n.op in (Op.MOD, Op.FMOD):  # x - y * q with q piecewise constant: slope of x a.e.
+                return NodeBound(rng, args[0].grad, args[0].struct, f"{n.op.value}: slope 1 between its jumps", jumps)
+            return NodeBound(rng, NO_GRAD, 0.0, f"{n.op.value}: piecewise constant", jumps)
+        grad, struct, rule = self._float_rule(n, args)
+        return NodeBound(rng, grad, struct, rule, jumps)
+
+    def _reduce(self, nid: int, n: Node, args: list[NodeBound], jumps: frozenset[int]) -> NodeBound:
+        kind, rid, size = n.attr
+        value, _cond, fallback = args
+        if kind == "min":
+            box = self.particle_box(n.args[0], rid)
+            inside = box is not None and all(b.lo >= 0.0 and b.hi <= 1.0 for b in box)
+            if inside:
+                jumps = frozenset(j for j in jumps if self.base_floor.get(j, (None,))[0] != rid)
+            else:
+                self.escapes[nid] = box
+                jumps = jumps | {nid}
+        rng = value.range.hull(fallback.range)
+        grad = _grad_hull(value.grad, fallback.grad)
+        struct = max(value.struct, fallback.struct)
+        rule = f"{kind} over cells{size}: the larger of the body's and the fallback's bounds"
+        if kind == "sum":
+            count = float(size ** 3)
+            rng = Interval(min(0.0, value.range.lo) * count, max(0.0, value.range.hi) * count).hull(fallback.range)
+            grad = _grad_hull(_grad_scale(Interval(0.0, count), value.grad), fallback.grad)
+            struct = max(count * value.struct, fallback.struct)
+            rule = f"sum over cells{size}: {size ** 3} times the body's bound"
+        elif kind == "min":
+            rule += " (clamped to the reach: continuous)"
+        return NodeBound(rng, grad, struct, rule, jumps)
+
+    # --- particles stay in their cells -----------------------------------------------------------
+    def particle_box(self, nid: int, rid: int) -> tuple[Interval, Interval, Interval] | None:
+        """A box B (relative to the cell's corner) such that the body is at least the distance from
+        the centre to a set inside the cell + B, when it can be shown; None otherwise. The clamp to
+        the reach makes a min reduction continuous when B lies within [0, 1]^3."""
+        n = self.g.nodes[nid]
+        if n.op is Op.LENGTH and len(n.args) == 3:
+            return self._centre_box(n.args, rid)
+        if n.op in (Op.ADD, Op.SUB):
+            for i, j in ((0, 1), (1, 0)) if n.op is Op.ADD else ((0, 1),):
+                if self._cell_constant(n.args[j]):
+                    box = self.particle_box(n.args[i], rid)
+                    if box is None:
+                        return None
+                    k = self.nodes[n.args[j]].range
+                    shrink = -k.lo if n.op is Op.ADD else k.hi  # b + k >= b - max(0, -k)
+                    grow = max(0.0, shrink)
+                    return tuple(Interval(b.lo - grow, b.hi + grow) for b in box)  # type: ignore[return-value]
+            return None
+        if n.op is Op.MUL:
+            for i, j in ((0, 1), (1, 0)):
+                k = self.nodes[n.args[j]].range
+                if self._cell_constant(n.args[j]) and k.lo >= 1.0:
+                    return self.particle_box(n.args[i], rid)
+            return None
+        if n.op is Op.MIN:
+            boxes = [self.particle_box(a, rid) for a in n.args]
+            if any(b is None for b in boxes):
+                return None
+            return tuple(x.hull(y) for x, y in zip(*boxes))  # type: ignore[return-value]
+        if n.op is Op.MAX:
+            boxes = [b for b in (self.particle_box(a, rid) for a in n.args) if b is not None]
+            return boxes[0] if boxes else None
+        return None
+
+    def _centre_box(self, comps, rid: int):
+        centre = self.centres.get(rid)
+        if centre is None:
+            return None
+        box = []
+        for axis, c in enumerate(comps):
+            n = self.g.nodes[c]
+            if n.op is not Op.SUB:
+                return None
+            if n.args[1] == centre[axis]:
+                offset = self._cell_offset(n.args[0], rid, axis)
+            elif n.args[0] == centre[axis]:
+                offset = self._cell_offset(n.args[1], rid, axis)
+            else:
+                return None
+            if offset is None:
+                return None
+            box.append(offset)
+        return tuple(box)
+
+    def _cell_offset(self, nid: int, rid: int, axis: int) -> Interval | None:
+        """The range of (node - the cell's coordinate on axis) when the node is that coordinate
+        plus terms that are constant within the cell."""
+        n = self.g.nodes[nid]
+        if n.op is Op.CAST and n.ty is Ty.F:
+            cell = self.g.nodes[n.args[0]]
+            if cell.op is Op.CELL and cell.attr[0] == rid and cell.attr[2] == axis:
+                return Interval(0.0, 0.0)
+            return None
+        if n.op in (Op.ADD, Op.SUB):
+            for i, j in ((0, 1), (1, 0)) if n.op is Op.ADD else ((0, 1),):
+                if self._cell_constant(n.args[j]):
+                    inner = self._cell_offset(n.args[i], rid, axis)
+                    if inner is not None:
+                        k = self.nodes[n.args[j]].range
+                        return inner + k if n.op is Op.ADD else inner - k
+        return None
+
+    def _cell_constant(self, nid: int) -> bool:
+        nb = self.nodes[nid]
+        return _is_zero(nb.grad) and nb.struct == 0.0 and all(
+            math.isfinite(x) for x in (nb.range.lo, nb.range.hi))
+
+    def _float_rule(self, n: Node, a: list[NodeBound]) -> tuple[Grad, float, str]:
+        op = n.op
+        if op in (Op.ADD, Op.SUB):
+            sign = Interval.point(1.0 if op is Op.ADD else -1.0)
+            return _grad_add(a[0].grad, _grad_scale(sign, a[1].grad)), a[0].struct + a[1].struct, \
+                "sum: the bounds add"
+        if op is Op.NEG:
+            return _grad_scale(Interval.point(-1.0), a[0].grad), a[0].struct, "negation keeps the bound"
+        if op is Op.MUL:
+            grad = _grad_add(_grad_scale(a[0].range, a[1].grad), _grad_scale(a[1].range, a[0].grad))
+            struct = _prod(a[0].range.mag, a[1].struct) + _prod(a[1].range.mag, a[0].struct)
+            kind = "scaling by a constant" if a[0].struct == 0 or a[1].struct == 0 else "product"
+            return grad, struct, f"{kind}: sup|f| L(g) + sup|g| L(f)"
+        if op is Op.DIV:
+            den = a[1].range
+            if den.contains(0.0) and a[1].struct + a[0].struct > 0:
+                return (FULL, FULL, FULL), INF, "quotient: the denominator's range contains 0"
+            inv = Interval.point(1.0) / den
+            grad = _grad_add(_grad_scale(inv, a[0].grad), _grad_scale(-(a[0].range * inv * inv), a[1].grad))
+            m = inv.mag
+            struct = _prod(m, a[0].struct) + _prod(a[0].range.mag * m * m, a[1].struct)
+            return grad, struct, "quotient: (L(f) sup|g| + sup|f| L(g)) / inf|g|^2"
+        if op in (Op.MIN, Op.MAX):
+            return _grad_hull(a[0].grad, a[1].grad), max(a[0].struct, a[1].struct), f"{op.value}: the larger bound"
+        if op is Op.SMIN:
+            grad = _grad_add(_grad_hull(a[0].grad, a[1].grad), _grad_scale(Interval(-0.25, 0.0), a[2].grad))
+            return grad, max(a[0].struct, a[1].struct) + 0.25 * a[2].struct, "smooth min: the larger bound"
+        if op is Op.ABS:
+            r = a[0].range
+            grad = a[0].grad if r.lo >= 0 else (_grad_scale(Interval.point(-1.0), a[0].grad) if r.hi <= 0 else
+                                                tuple(_sym(g.mag) for g in a[0].grad))
+            return grad, a[0].struct, "abs keeps the bound"  # type: ignore[return-value]
+        if op is Op.SELECT:
+            return _grad_hull(a[1].grad, a[2].grad), max(a[1].struct, a[2].struct), "select: the larger bound"
+        if op is Op.LENGTH:
+            return self._length(a)
+        if op is Op.REACH:
+            grad = tuple(_sym(max(x.grad[j].mag for x in a)) for j in range(3))
+            return grad, max(x.struct for x in a), "reach: 1-Lipschitz in the centre"  # type: ignore[return-value]
+        if op is Op.CAST:  # to float, from an integer or bool: piecewise constant
+            return NO_GRAD, 0.0, "conversion of an integer: piecewise constant"
+        if op is Op.POW:
+            return self._pow(a)
+        if op is Op.ATAN2:
+            y, x = a[0], a[1]
+            r2 = square(x.range) + square(y.range)
+            if r2.lo <= 0:
+                if _is_zero(x.grad) and _is_zero(y.grad):
+                    return NO_GRAD, 0.0, "atan2 of constants"
+                return (FULL, FULL, FULL), INF, "atan2: unbounded derivative at the origin"
+            inv = Interval.point(1.0) / r2
+            grad = _grad_add(_grad_scale(x.range * inv, y.grad), _grad_scale(-(y.range * inv), x.grad))
+            m = 1.0 / math.sqrt(r2.lo)
+            return grad, m * math.hypot(x.struct, y.struct), "atan2: 1/|(x, y)|"
+        d, rule = _deriv(op, a[0].range)
+        if _is_zero(a[0].grad) and a[0].struct == 0:
+            return NO_GRAD, 0.0, "function of a constant"
+        return _grad_scale(d, a[0].grad), _prod(d.mag, a[0].struct), f"composition with {rule}"
+
+    def _pow(self, a: list[NodeBound]) -> tuple[Grad, float, str]:
+        x, y = a
+        if _is_zero(x.grad) and _is_zero(y.grad) and x.struct == 0 and y.struct == 0:
+            return NO_GRAD, 0.0, "pow of constants"
+        if _is_zero(y.grad) and y.struct == 0:
+            dx = apply_rule(Node(Op.POW, Ty.F), [x.range, y.range - Interval.point(1.0)], [Ty.F, Ty.F]) * y.range
+            return _grad_scale(dx, x.grad), _prod(dx.mag, x.struct), "pow with a constant exponent: y x^(y-1)"
+        if x.range.lo > 0:
+            xy = apply_rule(Node(Op.POW, Ty.F), [x.range, y.range], [Ty.F, Ty.F])
+            dx = apply_rule(Node(Op.POW, Ty.F), [x.range, y.range - Interval.point(1.0)], [Ty.F, Ty.F]) * y.range
+            dy = xy * apply_rule(Node(Op.LOG, Ty.F), [x.range], [Ty.F])
+            grad = _grad_add(_grad_scale(dx, x.grad), _grad_scale(dy, y.grad))
+            return grad, _prod(dx.mag, x.struct) + _prod(dy.mag, y.struct), "pow: y x^(y-1) dx + ln(x) x^y dy"
+        return (FULL, FULL, FULL), INF, "pow of a base that may be <= 0 with a varying exponent"
+
+    def _length(self, a: list[NodeBound]) -> tuple[Grad, float, str]:
+        grad = tuple(_sym(sum(x.grad[j].mag for x in a)) for j in range(3))
+        frob = math.sqrt(sum(x.struct ** 2 for x in a))
+        exact = all(g.lo == g.hi for x in a for g in x.grad)
+        if exact:
+            J = np.array([[g.lo for g in x.grad] for x in a])
+            spectral = float(np.linalg.norm(J, 2))
+            rule = "length of a linear map of p: its spectral norm"
+        else:
+            M = np.array([[g.mag for g in x.grad] for x in a])
+            spectral = float(np.linalg.norm(M, 2)) if np.all(np.isfinite(M)) else INF
+            rule = "length: the spectral norm of the Jacobian's bounds"
+        if frob < spectral:
+            rule = "length: sqrt of the sum of the components' squared bounds"
+        return grad, min(frob, spectral), rule  # type: ignore[return-value]
+
+
+def _prod(m: float, L: float) -> float:
+    return 0.0 if m == 0.0 or L == 0.0 else m * L
+
+
+def param_intervals(program, values: dict | None, use_ranges: bool) -> dict[str, tuple[Interval, ...]]:
+    """Each param as intervals: its value (default or given), or its declared range."""
+    out = {}
+    flat = program.param_values(values)
+    for p in program.params:
+        if use_ranges and p.lo is not None:
+            out[p.name] = tuple(Interval(lo, hi) for lo, hi in zip(p.lo, p.hi))
+        else:
+            out[p.name] = tuple(Interval.point(v) for v in flat[p.name])
+    return out
+
+
+def analyze(program, entry: str | None = None, params: dict | None = None, over_ranges: bool = False) -> Bound:
+    """The Lipschitz bound of an entry at given param values (default: the defaults), or valid
+    for every param value in the declared ranges (over_ranges=True; unranged params use their
+    value)."""
+    e = program.entry(entry)
+    a = _Analysis(program.graph, param_intervals(program, params, over_ranges))
+    a.run(e.root)
+    top = a.nodes[e.root]
+    grad_bound, struct = top.grad_bound, top.struct
+    bound = Bound(None, grad_bound, struct, nodes=a.nodes, graph=program.graph, root=e.root)
+    if top.jumps:
+        origin = min(top.jumps, key=lambda j: (j not in a.escapes, _pos(program.graph, j), j))
+        bound.reason_span = program.graph.spans[origin]
+        if origin in a.escapes:
+            box = a.escapes[origin]
+            if box is None:
+                bound.reason = ("cannot show that each cell's particle stays inside its cell, which the clamp of a "
+                                "min reduction needs to be continuous: write the body as length(c.cell + u - x) - r "
+                                "with u and r constant in the cell (and divide or offset outside the reduction)")
+            else:
+                shown = ", ".join(f"[{b.lo:.4g}, {b.hi:.4g}]" for b in box)
+                bound.reason = (f"the particles of this min reduction may reach outside their cells (their extent "
+                                f"relative to the cell is {shown}; it must lie within [0, 1] on every axis), so the "
+                                "field can jump where the neighbourhood changes")
+        elif origin in a.base_floor:
+            bound.reason = (f"a {a.base_floor[origin][1]} reduction jumps where its neighbourhood changes "
+                            "(only min reductions are clamped to their reach)")
+        else:
+            what = _JUMP_WHY.get(program.graph.nodes[origin].op, program.graph.nodes[origin].op.value)
+            bound.reason = f"{what} of a value that varies with the point makes the field jump"
+        return bound
+    best = min(grad_bound, struct)
+    if not math.isfinite(best):
+        worst = [i for i, nb in a.nodes.items() if not math.isfinite(nb.bound)]
+        origin = min(worst, key=lambda j: (j,))
+        bound.reason_span = program.graph.spans[origin]
+        bound.reason = f"unbounded: {a.nodes[origin].rule}"
+        return bound
+    bound.lipschitz = best * (1.0 + INFLATE)
+    return bound
+
+
+def _pos(g: Graph, nid: int) -> int:
+    s = g.spans[nid]
+    return s.start if s is not None else 1 << 60
+
+
+def explain(b: Bound) -> str:
+    """One line per source expression (the outermost node of each span), in source order."""
+    g = b.graph
+    best: dict[tuple, int] = {}
+    for nid in b.nodes:
+        span = g.spans[nid]
+        if span is None or g.nodes[nid].ty is not Ty.F or g.nodes[nid].op in (Op.CONST, Op.PARAM):
+            continue
+        key = (span.source.path, span.start, span.end)
+        best[key] = max(best.get(key, -1), nid)
+    lines = []
+    for key in sorted(best, key=lambda k: (k[0], k[1], -k[2])):
+        nid = best[key]
+        nb = b.nodes[nid]
+        span = g.spans[nid]
+        text = " ".join(span.source.text[span.start:span.end].split())
+        if len(text) > 60:
+            text = text[:57] + "..."
+        bound = "jumps" if nb.jumps else (f"{nb.bound:.6g}" if math.isfinite(nb.bound) else "unbounded")
+        lines.append(f"{span.source.path}:{span.line}:{span.column}: L <= {bound}  [{nb.rule}; gradient "
+                     f"{nb.grad_bound:.6g}, rules {nb.struct:.6g}]  `{text}`")
+    if b.lipschitz is not None:
+        lines.append(f"bound: {b.lipschitz:.9g} (gradient intervals {b.gradient_bound:.9g}, structural rules "
+                     f"{b.structural_bound:.9g}: the smaller, inflated by {INFLATE:g} for rounding)")
+    else:
+        lines.append(f"no bound: {b.reason}")
+    return "\n".join(lines)

@@ -1,0 +1,202 @@
+"""The static Lipschitz bounds: exact where the true value is known, sound on random programs,
+sound for cell reductions against brute force, explained with spans."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conformance import np_hash3, np_rnd
+from hypothesis import given, note
+from hypothesis import strategies as st
+from test_fuzz import fuzz_settings, param_overrides, programs
+
+import sdflang
+from sdflang.cli import main
+from sdflang.lipschitz import analyze
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = sorted(ROOT.glob("examples/**/*.sdf"))
+
+
+def test_gyroid_1d_gets_sqrt3_not_the_sum_rule():
+    b = analyze(sdflang.load(ROOT / "examples/dataset/gyroid_1d.sdf"))
+    assert b.structural_bound == pytest.approx(3.0)
+    assert b.lipschitz == pytest.approx(math.sqrt(3.0), rel=1e-8)
+    assert b.lipschitz >= math.sqrt(3.0)
+
+
+@pytest.mark.parametrize("source,want", [
+    ("sdf s(p) = length(p) - 1.0;", 1.0),
+    ("sdf s(p) = length(p - vec3(1, 2, 3)) * 2.0;", 2.0),
+    ("sdf s(p) = length(rotate_y(0.7) * p) - 0.5;", 1.0),  # an isometry: spectral norm 1
+    ("sdf s(p) = length(mat3(3, 0, 0, 0, 1, 0, 0, 0, 2) * p);", 3.0),  # anisotropic scaling: max c
+    ("sdf s(p) = length(mat3(1, 1, 0, 0, 1, 0, 0, 0, 1) * p);", (1 + math.sqrt(5)) / 2),  # spectral, not eigenvalue 1
+    ("sdf s(p) = min(length(p) - 1.0, p.y + 0.5);", 1.0),
+    ("sdf s(p) = abs(p.x) * 3.0;", 3.0),
+    ("sdf s(p) = dot(p, vec3(1, 2, 2));", 3.0),
+])
+def test_known_bounds(source, want):
+    b = analyze(sdflang.loads(source))
+    assert want <= b.lipschitz <= want * (1 + 1e-6)
+
+
+def test_bound_depends_on_params():
+    prog = sdflang.load(ROOT / "examples/dataset/gyroid_3d.sdf")
+    small = analyze(prog, params={"a": 14.0}).lipschitz
+    large = analyze(prog, params={"a": 7.0}).lipschitz
+    assert small == pytest.approx(large / 2.0, rel=1e-9)  # the bound scales with k = 2 pi / a
+    assert analyze(prog, over_ranges=True).lipschitz >= analyze(prog, params={"a": 1.0}).lipschitz
+
+
+def _finite_difference_max(prog, entry, pts, h=1e-6):
+    f0 = prog.evaluate(pts, entry=entry, double=True)
+    grads = []
+    for axis in range(3):
+        d = np.zeros(3)
+        d[axis] = h
+        grads.append((prog.evaluate(pts + d, entry=entry, double=True) - prog.evaluate(pts - d, entry=entry, double=True))
+                     / (2 * h))
+    norms = np.linalg.norm(np.stack(grads, axis=1), axis=1)
+    return float(np.nanmax(norms[np.isfinite(f0)]))
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.stem)
+def test_examples_have_sound_finite_bounds(path):
+    prog = sdflang.load(path)
+    pts = np.random.default_rng(4).uniform(-1, 1, (4000, 3))
+    for e in prog.entries:
+        b = analyze(prog, e.name)
+        assert b.lipschitz is not None and math.isfinite(b.lipschitz), b.reason
+        assert _finite_difference_max(prog, e.name, pts) <= b.lipschitz * (1 + 1e-4)
+
+
+def test_check_json_reports_the_bound_at_default_params(capsys):
+    path = ROOT / "examples/dataset/gyroid_1d.sdf"
+    assert main(["check", str(path), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["entries"][0]["lipschitz"] == pytest.approx(math.sqrt(3.0), rel=1e-8)
+
+
+def test_explain_names_rules_and_spans(capsys):
+    path = ROOT / "examples/dataset/gyroid_1d.sdf"
+    assert main(["check", str(path), "--explain"]) == 0
+    out = capsys.readouterr().out
+    assert "gyroid_1d.sdf:5:20: L <= 100" in out and "composition with sin" in out
+    assert "sin(p.x * eta)" in out and "bound: 1.73205081" in out
+
+
+@pytest.mark.parametrize("source,why,col", [
+    ("sdf s(p) = floor(p.x) + p.y;", "floor of a value that varies with the point", 12),
+    ("sdf s(p) = p.x < 0.0 ? -p.x : p.y;", "a comparison", 12),
+    ("sdf s(p) = max c in cells2(p) { length(c.cell - p) };", "a max reduction jumps", 12),
+    ("sdf s(p) = mod(p.x, 2.0);", "mod of a value", 12),
+])
+def test_unbounded_fields_say_why_with_a_span(source, why, col, tmp_path, capsys):
+    b = analyze(sdflang.loads(source))
+    assert b.lipschitz is None and why in b.reason and b.reason_span.column == col
+    path = tmp_path / "s.sdf"
+    path.write_text(source)
+    assert main(["check", str(path)]) == 0  # a field without a bound is still a valid program
+    captured = capsys.readouterr()
+    assert f"s.sdf:1:{col}: note: entry 's' has no Lipschitz bound: " in captured.err
+    assert "s: no Lipschitz bound" in captured.out
+
+
+def test_piecewise_constant_uses_of_params_are_fine():
+    b = analyze(sdflang.loads("param k: float = 2.5; sdf s(p) = p.x * floor(k) + fract(k);"))
+    assert b.lipschitz == pytest.approx(2.0)
+
+
+# --- soundness ---------------------------------------------------------------------------------
+def _pairs(rng, n):
+    a = rng.uniform(-3, 3, (n, 3))
+    near = a + rng.normal(0, 1e-3, (n, 3))
+    far = rng.uniform(-3, 3, (n, 3))
+    return np.concatenate([a, a]), np.concatenate([near, far])
+
+
+def _check_pairs(prog, entry, L, a, b, params=None):
+    fa = prog.evaluate(a, entry=entry, params=params, double=True)
+    fb = prog.evaluate(b, entry=entry, params=params, double=True)
+    ok = np.isfinite(fa) & np.isfinite(fb)
+    dist = np.linalg.norm(a - b, axis=1)
+    slack = 1e-12 * max(1.0, float(np.max(np.abs(np.concatenate([fa[ok], fb[ok]])), initial=0.0)))
+    bad = np.abs(fa - fb)[ok] > L * dist[ok] * (1 + 1e-6) + slack
+    assert not bad.any(), f"|f(a) - f(b)| > L |a - b| at {np.flatnonzero(bad)[:5]}"
+
+
+@fuzz_settings(120, shrink=False)
+@given(gp=programs(), data=st.data())
+def test_bound_holds_on_random_programs(gp, data):
+    note(gp.text)
+    prog = sdflang.loads(gp.text, path="<generated>")
+    params = param_overrides(data.draw, gp.params)
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed"))
+    a, b = _pairs(rng, 200)
+    for entry in gp.entries:
+        bound = analyze(prog, entry, params=params)
+        if bound.lipschitz is None or not math.isfinite(bound.lipschitz):
+            assert bound.reason
+            continue
+        _check_pairs(prog, entry, bound.lipschitz, a, b, params)
+
+
+def test_bound_holds_on_smooth_random_programs():
+    """Programs built only from smooth ops, so the property test above cannot pass by
+    declaring everything unbounded."""
+    rng = np.random.default_rng(11)
+    terms = ["sin({a} * p.x + {b} * p.y)", "cos({a} * p.z) * sin({b} * p.x)", "length(p - vec3({a}, {b}, 0.5))",
+             "smin(p.x * {a}, p.y - {b}, 0.3)", "abs(p.z * {a} - {b})", "exp(-abs(p.x * {a})) * {b}",
+             "atan(p.y * {a}) + {b}"]
+    bounded = 0
+    for _ in range(60):
+        k = rng.integers(2, 5)
+        parts = [terms[rng.integers(len(terms))].format(a=round(rng.uniform(-3, 3), 3), b=round(rng.uniform(-3, 3), 3))
+                 for _ in range(k)]
+        src = f"sdf s(p) = {' + '.join(parts[:-1])} - min({parts[-1]}, 0.25);"
+        prog = sdflang.loads(src)
+        b = analyze(prog)
+        assert b.lipschitz is not None, (src, b.reason)
+        bounded += 1
+        _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 300))
+    assert bounded == 60
+
+
+def test_cell_reduction_never_exceeds_the_true_distance_and_keeps_its_bound():
+    src = ("param eta: float = 4.0;\nparam r: float = 0.1;\n"
+           "sdf s(p) { let x = eta * p;\n"
+           "  (min c in cells2(x) { length(c.cell + 0.2 + 0.6 * c.rand3(0) - x) - r * c.rand(3) } ) / eta }\n")
+    prog = sdflang.loads(src.replace("0.1;", "0.2;"))  # radius up to 0.2 around centres in [0.2, 0.8]: inside
+    pts = np.random.default_rng(2).uniform(-2, 2, (3000, 3))
+    got = prog.evaluate(pts, double=True)
+    # the true distance to every particle (centre q + rand3, radius r * rand(3)) of a 7x7x7 block
+    x = 4.0 * pts
+    base = np.floor(x).astype(np.int64)
+    best = np.full(len(pts), np.inf)
+    for dz in range(-3, 4):
+        for dy in range(-3, 4):
+            for dx in range(-3, 4):
+                q = base + np.array([dx, dy, dz])
+                t = np_hash3(q[:, 0], q[:, 1], q[:, 2])
+                centre = q + 0.2 + 0.6 * np.stack([np_rnd(t, j) for j in range(3)], axis=1)
+                best = np.minimum(best, np.linalg.norm(centre - x, axis=1) - 0.2 * np_rnd(t, 3))
+    truth = best / 4.0
+    assert np.all(got <= truth + 1e-12)
+    near = np.abs(got - truth) < 1e-12
+    assert near.mean() > 0.5  # where the nearest particle is within reach, the field is exact
+    L = analyze(prog).lipschitz
+    assert L == pytest.approx(1.0, rel=1e-6)
+    _check_pairs(prog, None, L, *_pairs(np.random.default_rng(3), 3000))
+
+
+def test_particles_reaching_outside_their_cells_are_reported():
+    b = analyze(sdflang.loads("sdf s(p) = min c in cells2(p) { length(c.cell + c.rand3(0) - p) - 0.2 };"))
+    assert b.lipschitz is None and "may reach outside their cells" in b.reason and "[-0.2, 1.2]" in b.reason
+    moved = analyze(sdflang.loads("sdf s(p) = (min c in cells2(p) { length(c.cell + c.rand3(0) - p) }) - 0.2;"))
+    assert moved.lipschitz == pytest.approx(1.0)
+    b = analyze(sdflang.loads("sdf s(p) = min c in cells2(p) { float(c.ix) };"))
+    assert b.lipschitz is None and "cannot show that each cell's particle stays inside its cell" in b.reason
