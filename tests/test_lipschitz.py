@@ -200,3 +200,27 @@ def test_particles_reaching_outside_their_cells_are_reported():
     assert moved.lipschitz == pytest.approx(1.0)
     b = analyze(sdflang.loads("sdf s(p) = min c in cells2(p) { float(c.ix) };"))
     assert b.lipschitz is None and "cannot show that each cell's particle stays inside its cell" in b.reason
+
+
+def test_warps_are_not_isometries():
+    """The seed treats p + h(p) as an isometry (bound 1); its bound is 1 + L(h)."""
+    prog = sdflang.loads("sdf s(p) = length(p + 0.5 * sin(p * 2.0)) - 1.0;")
+    L = analyze(prog).lipschitz
+    a, b = np.array([[0.0, 0.0, 0.0]]), np.array([[1e-6, 0.0, 0.0]])
+    slope = abs(prog.evaluate(b, double=True)[0] - prog.evaluate(a, double=True)[0]) / 1e-6
+    assert slope == pytest.approx(2.0, rel=1e-4)  # 1 + L(h): the seed's bound 1 would be unsound
+    assert L >= slope
+
+
+def test_point_dependent_matrices_include_their_derivative():
+    """p' = p T(p) with the seed's turbulence matrix T = A D(p) (A all ones): the seed bounds it by 3,
+    but d(p T(p)) includes p dT, so over all of space there is no bound at all."""
+    src = ("sdf s(p) { let D = mat3(sin(p.y), sin(p.z), sin(p.x), sin(p.z), sin(p.x), sin(p.y),"
+           " sin(p.x), sin(p.y), sin(p.z)); let T = mat3(1.0) * 0.0 + mat3(1, 1, 1, 1, 1, 1, 1, 1, 1) * D;"
+           " (p * T).x }")
+    prog = sdflang.loads(src)
+    b = analyze(prog)
+    assert b.lipschitz is None and "unbounded" in b.reason
+    x = np.array([[10.0, 10.0, 10.0]])
+    g = [(prog.evaluate(x + d, double=True) - prog.evaluate(x - d, double=True))[0] / 2e-6 for d in np.eye(3) * 1e-6]
+    assert np.linalg.norm(g) > 3.0
