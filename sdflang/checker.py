@@ -18,7 +18,7 @@ from .builtins import BUILTIN_CONSTANTS, BUILTINS
 from .diagnostics import Diagnostic, SdfError, Span, did_you_mean
 from .hashing import multilinear_hash, random01
 from .ir import Graph, Op, Ty
-from .types import ERR, SCALAR_OF, TYPE_NAMES, VECTOR_OF_SIZE, CellVar, Type, Val
+from .types import ERR, TYPE_NAMES, VECTOR_OF_SIZE, CellVar, Type, Val, unify_scalars
 
 PARAM_TYPES = (Type.FLOAT, Type.VEC2, Type.VEC3, Type.MAT3)
 REDUCTION_KINDS = ("min", "max", "sum")
@@ -596,15 +596,6 @@ def result_span(e: ast.Expr) -> Span:
     return e.span
 
 
-def unify_scalars(a: Type, b: Type) -> Type:
-    """The common type of two numeric scalars: float beats uint beats int."""
-    if Type.FLOAT in (a, b):
-        return Type.FLOAT
-    if Type.UINT in (a, b):
-        return Type.UINT
-    return Type.INT
-
-
 def _num(x: float) -> str:
     return repr(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(x)
 
@@ -617,5 +608,3 @@ def check_modules(main: ast.Module, modules: list[ast.Module]) -> Elaborator:
         raise SdfError(elab.diags)
     return elab
 
-
-__all__ = ["Elaborator", "EntryInfo", "ParamInfo", "check_modules", "unify_scalars", "SCALAR_OF"]

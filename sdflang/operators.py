@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 from . import ast
 from .ir import Op, Ty
-from .types import ERR, Type, Val
+from .types import Type, Val, unify_scalars
 
 if TYPE_CHECKING:
     from .checker import Elaborator
@@ -34,8 +34,6 @@ def binary(elab: Elaborator, e: ast.Binary, a: Val, b: Val) -> Val:
 
 
 def _compare(elab: Elaborator, e: ast.Binary, a: Val, b: Val) -> Val:
-    from .checker import unify_scalars
-
     op = COMPARE[e.op]
     if a.type is Type.BOOL and b.type is Type.BOOL and op in (Op.EQ, Op.NE):
         return Val(Type.BOOL, (elab.g.add(op, Ty.B, (a.ids[0], b.ids[0])),))
@@ -62,8 +60,6 @@ def _bitwise(elab: Elaborator, e: ast.Binary, a: Val, b: Val) -> Val:
 
 
 def _arith(elab: Elaborator, e: ast.Binary, a: Val, b: Val) -> Val:
-    from .checker import unify_scalars
-
     op = ARITH[e.op]
     for v, side in ((a, e.left), (b, e.right)):
         if v.type is Type.BOOL:
@@ -127,5 +123,3 @@ def dot(g, xs, ys) -> int:
         total = g.add(Op.ADD, Ty.F, (total, g.add(Op.MUL, Ty.F, (x, y))))
     return total
 
-
-__all__ = ["binary", "dot", "ERR"]

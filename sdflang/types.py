@@ -70,3 +70,13 @@ class Val:
 
 
 ERR = Val(Type.ERROR, ())
+
+
+def unify_scalars(a: Type, b: Type) -> Type:
+    """The common type of two numeric scalars: float beats uint beats int."""
+    if Type.FLOAT in (a, b):
+        return Type.FLOAT
+    if Type.UINT in (a, b):
+        return Type.UINT
+    return Type.INT
+
