@@ -75,6 +75,7 @@ class Bound:
     nodes: dict[int, NodeBound] = field(default_factory=dict)
     graph: Graph | None = None
     root: int = -1
+    cell_floors: frozenset[int] = frozenset()  # the floors that pick each reduction's cells
 
     def explain(self) -> str:
         """The derivation: which rule bounded which subexpression, in source order."""
@@ -409,7 +410,8 @@ def analyze(program, entry: str | None = None, params: dict | None = None, over_
     a.run(e.root)
     top = a.nodes[e.root]
     grad_bound, struct = top.grad_bound, top.struct
-    bound = Bound(None, grad_bound, struct, nodes=a.nodes, graph=program.graph, root=e.root)
+    bound = Bound(None, grad_bound, struct, nodes=a.nodes, graph=program.graph, root=e.root,
+                  cell_floors=frozenset(a.base_floor))
     if top.jumps:
         origin = min(top.jumps, key=lambda j: (j not in a.escapes, _pos(program.graph, j), j))
         bound.reason_span = program.graph.spans[origin]
@@ -457,7 +459,7 @@ def explain(b: Bound) -> str:
             continue
         key = (span.source.path, span.start, span.end)
         best[key] = max(best.get(key, -1), nid)
-    lines = []
+    lines: list[str] = []
     for key in sorted(best, key=lambda k: (k[0], k[1], -k[2])):
         nid = best[key]
         nb = b.nodes[nid]
@@ -465,9 +467,13 @@ def explain(b: Bound) -> str:
         text = " ".join(span.source.text[span.start:span.end].split())
         if len(text) > 60:
             text = text[:57] + "..."
-        bound = "jumps" if nb.jumps else (f"{nb.bound:.6g}" if math.isfinite(nb.bound) else "unbounded")
-        lines.append(f"{span.source.path}:{span.line}:{span.column}: L <= {bound}  [{nb.rule}; gradient "
-                     f"{nb.grad_bound:.6g}, rules {nb.struct:.6g}]  `{text}`")
+        bound = f"{nb.bound:.6g}" if math.isfinite(nb.bound) else "unbounded"
+        if nb.jumps:
+            bound = f"{bound} within each cell" if nb.jumps <= b.cell_floors else "jumps"
+        line = (f"{span.source.path}:{span.line}:{span.column}: L <= {bound}  [{nb.rule}; gradient "
+                f"{nb.grad_bound:.6g}, rules {nb.struct:.6g}]  `{text}`")
+        if not lines or lines[-1] != line:  # a block and its result expression can print alike
+            lines.append(line)
     if b.lipschitz is not None:
         lines.append(f"bound: {b.lipschitz:.9g} (gradient intervals {b.gradient_bound:.9g}, structural rules "
                      f"{b.structural_bound:.9g}: the smaller, inflated by {INFLATE:g} for rounding)")
