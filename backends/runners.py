@@ -8,6 +8,7 @@ toolchain is missing raises :class:`BackendUnavailable` (an SdfError) saying wha
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import hashlib
 import os
@@ -38,9 +39,11 @@ class BackendUnavailable(SdfError):
 
 
 def _cache_dir() -> Path:
+    """A per-process directory for compiled libraries, removed when the process exits."""
     global _CACHE_DIR
     if _CACHE_DIR is None:
         _CACHE_DIR = Path(tempfile.mkdtemp(prefix="sdflang-"))
+        atexit.register(shutil.rmtree, _CACHE_DIR, ignore_errors=True)
     return _CACHE_DIR
 
 
