@@ -143,7 +143,7 @@ def opencl_dialect() -> Dialect:
     ops.update(_c_like_int_ops("sdf_"))
     ops.update({
         (Op.MIN, Ty.F): "fmin({0}, {1})", (Op.MAX, Ty.F): "fmax({0}, {1})",
-        (Op.ABS, Ty.F): "fabs({0})", (Op.SIGN, Ty.F): "sign({0})",
+        (Op.ABS, Ty.F): "fabs({0})", (Op.SIGN, Ty.F): "sdf_sign({0})",
         Op.ATAN2: "atan2({0}, {1})", Op.POW: "pow({0}, {1})", Op.MOD: "sdf_mod({0}, {1})",
         Op.FMOD: "fmod({0}, {1})", Op.SMIN: "sdf_smin({0}, {1}, {2})",
         (Op.CAST, Ty.F, Ty.B): "({0} ? ($real)1 : ($real)0)",
@@ -166,7 +166,7 @@ def glsl_dialect() -> Dialect:
         (Op.MIN, Ty.F): "min({0}, {1})", (Op.MAX, Ty.F): "max({0}, {1})",
         (Op.MIN, Ty.I): "min({0}, {1})", (Op.MAX, Ty.I): "max({0}, {1})",
         (Op.MIN, Ty.U): "min({0}, {1})", (Op.MAX, Ty.U): "max({0}, {1})",
-        (Op.ABS, Ty.F): "abs({0})", (Op.SIGN, Ty.F): "sign({0})",
+        (Op.ABS, Ty.F): "abs({0})", (Op.SIGN, Ty.F): "sdf_sign({0})",
         (Op.ABS, Ty.I): "sdf_iabs({0})", (Op.SIGN, Ty.I): "sign({0})",
         (Op.ADD, Ty.I): "int(uint({0}) + uint({1}))", (Op.SUB, Ty.I): "int(uint({0}) - uint({1}))",
         (Op.MUL, Ty.I): "int(uint({0}) * uint({1}))", (Op.NEG, Ty.I): "int(0u - uint({0}))",

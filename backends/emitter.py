@@ -75,6 +75,9 @@ def field_names(params: list[ParamInfo]) -> dict[str, str]:
 
 def float_literal(value: float, dialect: Dialect, double: bool) -> str:
     """A literal that reads back as exactly the value at the target precision."""
+    if not double:
+        with np.errstate(over="ignore"):
+            value = float(np.float32(value))  # what the target holds (may overflow to infinity)
     if np.isnan(value):
         return dialect.nan
     if np.isinf(value):

@@ -65,6 +65,8 @@ def componentwise(name: str, nargs: int, build: Callable, int_op: Op | None = No
         if not _arity(elab, call, args, nargs):
             return ERR
         it = _int_args(args) if int_op is not None else None
+        if it is Type.UINT and int_op is Op.ABS:
+            return elab.cast_to(args[0], Type.UINT)  # a uint is its own absolute value
         if it is not None and not (int_op is Op.SIGN and it is Type.UINT):
             ids = [elab.cast_to(v, it).ids[0] for v in args]
             return Val(it, (_int_build(elab, int_op, it, ids),))

@@ -204,6 +204,9 @@ class Elaborator:
                 if not b.ok:
                     return
                 flat = tuple(float(x) for x in self._flat_consts(b))
+                if not all(math.isfinite(x) for x in flat):
+                    self.error("a range bound must be finite", expr.span)
+                    return
                 bounds.append(flat * t.size if len(flat) == 1 else flat)
                 info.scalar_range = info.scalar_range and len(flat) == 1
             info.lo, info.hi = bounds

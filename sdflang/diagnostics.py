@@ -96,10 +96,16 @@ class Diagnostic:
             width = (end_col - col + 1) if end_line == line and self.span.end > self.span.start else 1
             width = max(1, min(width, len(text) - col + 1 if len(text) >= col else 1))
             shown = text.expandtabs(1) if "\t" in text else text
+            caret_at = col - 1
+            if len(shown) > 160:  # show a window of a very long line around the caret
+                start = max(0, caret_at - 60)
+                shown = ("..." if start else "") + shown[start:start + 120] + ("..." if start + 120 < len(shown) else "")
+                caret_at = caret_at - start + (3 if start else 0)
+                width = min(width, 120 - (caret_at - (3 if start else 0)))
             lines = [
                 f"{src.path}:{line}:{col}: {self.severity}: {self.message}",
                 f"    {shown}",
-                "    " + " " * (col - 1) + "^" * width,
+                "    " + " " * caret_at + "^" * max(1, width),
             ]
         out = "\n".join(lines)
         for note in self.notes:

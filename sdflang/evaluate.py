@@ -114,6 +114,8 @@ def apply_op(node: Node, a: list, arg_types: list[Ty], float_dtype=np.float64):
     if op is Op.ABS:
         return np.abs(a[0])
     if op is Op.SIGN:
+        if ty is Ty.F:  # 1 or -1, and x itself for zeros and NaN (so -0 and NaN survive)
+            return np.where(a[0] > 0, 1, np.where(a[0] < 0, -1, a[0])).astype(a[0].dtype)
         return np.sign(a[0])
     if op is Op.ATAN2:
         return np.arctan2(a[0], a[1])

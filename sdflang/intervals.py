@@ -120,7 +120,7 @@ def cos_range(x: Interval) -> Interval:
 
 def square(x: Interval) -> Interval:
     m = x.mag
-    return Interval(x.mig ** 2, m * m if not math.isinf(m) else INF)
+    return Interval(x.mig * x.mig, m * m)
 
 
 def sqrt_range(x: Interval) -> Interval:
@@ -184,11 +184,31 @@ def _fmod(a: list[Interval]) -> Interval:
     return Interval(lo, hi)
 
 
+def _exp(t: float) -> float:
+    if t == -INF:
+        return 0.0
+    try:
+        return math.exp(t)
+    except OverflowError:
+        return INF
+
+
+def _log(b: float) -> float:
+    return INF if b == INF else (-INF if b <= 0.0 else math.log(b))
+
+
+def _powi(m: float, n: int) -> float:
+    try:
+        return m**n
+    except OverflowError:
+        return INF
+
+
 def _pow(a: list[Interval]) -> Interval:
+    """x^y = exp(y ln x) is monotone in each argument for x > 0: its extremes are at corners."""
     x, y = a
     if x.lo > 0:
-        corners = [_safe(lambda t: math.exp(t), _mul(e, _safe(math.log, b, -INF)), INF)
-                   for b in (x.lo, x.hi) for e in (y.lo, y.hi)]
+        corners = [_exp(_mul(e, _log(b))) for b in (x.lo, x.hi) for e in (y.lo, y.hi)]
         return Interval(min(corners), max(corners)) if all(not math.isnan(c) for c in corners) else FULL
     if y.lo == y.hi and float(y.lo).is_integer() and y.lo >= 0:
         n = int(y.lo)
@@ -196,8 +216,8 @@ def _pow(a: list[Interval]) -> Interval:
             return Interval.point(1.0)
         if n % 2 == 0:
             m = x.mag
-            return Interval(x.mig ** n, INF if math.isinf(m) else m**n)
-        return monotone(lambda t: t**n, x)
+            return Interval(_powi(x.mig, n), _powi(m, n))
+        return Interval(-_powi(-x.lo, n) if x.lo < 0 else _powi(x.lo, n), _powi(x.hi, n) if x.hi > 0 else -_powi(-x.hi, n))
     return FULL
 
 

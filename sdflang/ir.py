@@ -205,6 +205,10 @@ class Graph:
             return args[0]
         elif op is Op.DIV and const_of(1) == 1 and _is_one(self.nodes[args[1]]):
             return args[0]
+        elif op is Op.DIV and ty is Ty.F and const_of(1) == 0:
+            # x / +-0 is x * +-inf exactly in IEEE arithmetic; targets (GLSL) need not divide by zero
+            inf = math.copysign(math.inf, self.nodes[args[1]].attr)
+            return self.add(Op.MUL, Ty.F, (args[0], self.const(Ty.F, inf)))
         elif op in (Op.AND, Op.OR):
             for i in (0, 1):
                 c = const_of(i)

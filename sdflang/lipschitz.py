@@ -56,7 +56,7 @@ class NodeBound:
 
     @property
     def grad_bound(self) -> float:
-        return math.sqrt(sum(g.mag ** 2 for g in self.grad))
+        return math.sqrt(sum(g.mag * g.mag for g in self.grad))
 
     @property
     def bound(self) -> float:
@@ -75,7 +75,7 @@ class Bound:
     nodes: dict[int, NodeBound] = field(default_factory=dict)
     graph: Graph | None = None
     root: int = -1
-    cell_floors: frozenset[int] = frozenset()  # the floors that pick each reduction's cells
+
 
     def explain(self) -> str:
         """The derivation: which rule bounded which subexpression, in source order."""
@@ -121,7 +121,7 @@ def _deriv(op: Op, r: Interval) -> tuple[Interval, str]:
             "atan: 1/(1+x^2)"
     if op in (Op.ASIN, Op.ACOS):
         if -1.0 < r.lo and r.hi < 1.0:
-            m = 1.0 / math.sqrt(1.0 - r.mag ** 2)
+            m = 1.0 / math.sqrt(1.0 - r.mag * r.mag)
             return (Interval(0.0, m) if op is Op.ASIN else Interval(-m, 0.0)), f"{op.value}: 1/sqrt(1-x^2)"
         return FULL, f"{op.value}: unbounded derivative at +-1"
     if op is Op.TAN:
@@ -134,7 +134,8 @@ class _Analysis:
         self.g = graph
         self.params = params
         self.nodes: dict[int, NodeBound] = {}
-        self.base_floor: dict[int, tuple[int, str]] = {}  # FLOOR node -> (rid, kind) of its reduction
+        self.cell_floors: dict[int, set[int]] = {}  # rid -> the FLOOR nodes that pick its cells
+        self.kinds: dict[int, str] = {}  # rid -> min, max or sum
         self.centres: dict[int, tuple[int, ...]] = {}  # rid -> the centre's node ids (from its REACH)
         self.escapes: dict[int, tuple | None] = {}  # min REDUCE nodes whose particles may leave their cells
 
@@ -145,7 +146,7 @@ class _Analysis:
             self.nodes[nid] = self.node(nid)
 
     def _find_reduction_floors(self, ids: list[int]) -> None:
-        kinds = {self.g.nodes[i].attr[1]: self.g.nodes[i].attr[0] for i in ids if self.g.nodes[i].op is Op.REDUCE}
+        self.kinds = {self.g.nodes[i].attr[1]: self.g.nodes[i].attr[0] for i in ids if self.g.nodes[i].op is Op.REDUCE}
         for i in ids:  # the checker clamps every min reduction: MIN(REDUCE, REACH(centre))
             n = self.g.nodes[i]
             if n.op is Op.MIN and self.g.nodes[n.args[0]].op is Op.REDUCE and self.g.nodes[n.args[1]].op is Op.REACH:
@@ -158,7 +159,7 @@ class _Analysis:
             if base.op is Op.SUB:
                 cast = self.g.nodes[base.args[0]]
                 if cast.op is Op.CAST and self.g.nodes[cast.args[0]].op is Op.FLOOR:
-                    self.base_floor[cast.args[0]] = (n.attr[0], kinds.get(n.attr[0], "min"))
+                    self.cell_floors.setdefault(n.attr[0], set()).add(cast.args[0])
 
     def node(self, nid: int) -> NodeBound:
         n = self.g.nodes[nid]
@@ -173,14 +174,17 @@ class _Analysis:
         args = [self.nodes[a] for a in n.args]
         jumps = frozenset().union(*(a.jumps for a in args))
         if n.op is Op.CELL:
+            # The cell's choice is its own jump origin (cleared by a clamped min reduction); the
+            # floor that picks the base is not, since the user's code may share that node.
             r = args[0].range + Interval(0.0, float(n.attr[1] - 1))
-            return NodeBound(r, rule="cell coordinate (constant within a cell)", jumps=jumps)
+            own = self.cell_floors.get(n.attr[0], set())
+            return NodeBound(r, rule="cell coordinate (constant within a cell)", jumps=(jumps - own) | {nid})
         if n.op is Op.REDUCE:
             return self._reduce(nid, n, args, jumps)
         rng = apply_rule(n, [a.range for a in args], [self.g.nodes[a].ty for a in n.args])
         if n.ty is not Ty.F or n.op in JUMPING or n.op is Op.CAST and n.ty is not Ty.F:
             varies = any(not _is_zero(a.grad) or a.struct > 0 for a in args)
-            if n.op in JUMPING or (n.op is Op.CAST and self.g.nodes[n.args[0]].ty is Ty.F):
+            if n.op in JUMPING or (n.op is Op.CAST and self.g.nodes[n.args[0]].ty is Ty.F):  # noqa: SIM102
                 if varies:
                     jumps = jumps | {nid}
             if n.ty is not Ty.F:
@@ -189,6 +193,9 @@ class _Analysis:
                 return NodeBound(rng, args[0].grad, args[0].struct, f"{n.op.value}: slope 1 between its jumps", jumps)
             return NodeBound(rng, NO_GRAD, 0.0, f"{n.op.value}: piecewise constant", jumps)
         grad, struct, rule = self._float_rule(n, args)
+        if n.op is Op.ATAN2 and args[1].range.lo < 0 and args[0].range.contains(0.0) and (
+                not _is_zero(args[0].grad) or not _is_zero(args[1].grad)):
+            jumps = jumps | {nid}  # the branch cut at y = 0, x < 0: the angle jumps by 2 pi
         return NodeBound(rng, grad, struct, rule, jumps)
 
     def _reduce(self, nid: int, n: Node, args: list[NodeBound], jumps: frozenset[int]) -> NodeBound:
@@ -198,7 +205,7 @@ class _Analysis:
             box = self.particle_box(n.args[0], rid)
             inside = box is not None and all(b.lo >= 0.0 and b.hi <= 1.0 for b in box)
             if inside:
-                jumps = frozenset(j for j in jumps if self.base_floor.get(j, (None,))[0] != rid)
+                jumps = frozenset(j for j in jumps if not self._cell_of(j, rid))
             else:
                 self.escapes[nid] = box
                 jumps = jumps | {nid}
@@ -215,6 +222,10 @@ class _Analysis:
         elif kind == "min":
             rule += " (clamped to the reach: continuous)"
         return NodeBound(rng, grad, struct, rule, jumps)
+
+    def _cell_of(self, nid: int, rid: int) -> bool:
+        n = self.g.nodes[nid]
+        return n.op is Op.CELL and n.attr[0] == rid
 
     # --- particles stay in their cells -----------------------------------------------------------
     def particle_box(self, nid: int, rid: int) -> tuple[Interval, Interval, Interval] | None:
@@ -370,7 +381,7 @@ class _Analysis:
 
     def _length(self, a: list[NodeBound]) -> tuple[Grad, float, str]:
         grad = tuple(_sym(sum(x.grad[j].mag for x in a)) for j in range(3))
-        frob = math.sqrt(sum(x.struct ** 2 for x in a))
+        frob = math.sqrt(sum(x.struct * x.struct for x in a))
         exact = all(g.lo == g.hi for x in a for g in x.grad)
         if exact:
             J = np.array([[g.lo for g in x.grad] for x in a])
@@ -410,10 +421,10 @@ def analyze(program, entry: str | None = None, params: dict | None = None, over_
     a.run(e.root)
     top = a.nodes[e.root]
     grad_bound, struct = top.grad_bound, top.struct
-    bound = Bound(None, grad_bound, struct, nodes=a.nodes, graph=program.graph, root=e.root,
-                  cell_floors=frozenset(a.base_floor))
+    bound = Bound(None, grad_bound, struct, nodes=a.nodes, graph=program.graph, root=e.root)
     if top.jumps:
-        origin = min(top.jumps, key=lambda j: (j not in a.escapes, _pos(program.graph, j), j))
+        origin = min(top.jumps, key=lambda j: (j not in a.escapes, program.graph.nodes[j].op is Op.CELL,
+                                               _pos(program.graph, j), j))
         bound.reason_span = program.graph.spans[origin]
         if origin in a.escapes:
             box = a.escapes[origin]
@@ -426,9 +437,12 @@ def analyze(program, entry: str | None = None, params: dict | None = None, over_
                 bound.reason = (f"the particles of this min reduction may reach outside their cells (their extent "
                                 f"relative to the cell is {shown}; it must lie within [0, 1] on every axis), so the "
                                 "field can jump where the neighbourhood changes")
-        elif origin in a.base_floor:
-            bound.reason = (f"a {a.base_floor[origin][1]} reduction jumps where its neighbourhood changes "
+        elif program.graph.nodes[origin].op is Op.CELL:
+            kind = a.kinds.get(program.graph.nodes[origin].attr[0], "max")
+            bound.reason = (f"a {kind} reduction jumps where its neighbourhood changes "
                             "(only min reductions are clamped to their reach)")
+        elif program.graph.nodes[origin].op is Op.ATAN2:
+            bound.reason = "atan2 jumps by 2 pi across its branch cut (y = 0 with x < 0), which this field crosses"
         else:
             what = _JUMP_WHY.get(program.graph.nodes[origin].op, program.graph.nodes[origin].op.value)
             bound.reason = f"{what} of a value that varies with the point makes the field jump"
@@ -469,7 +483,8 @@ def explain(b: Bound) -> str:
             text = text[:57] + "..."
         bound = f"{nb.bound:.6g}" if math.isfinite(nb.bound) else "unbounded"
         if nb.jumps:
-            bound = f"{bound} within each cell" if nb.jumps <= b.cell_floors else "jumps"
+            cells_only = all(g.nodes[j].op is Op.CELL for j in nb.jumps)
+            bound = f"{bound} within each cell" if cells_only else "jumps"
         line = (f"{span.source.path}:{span.line}:{span.column}: L <= {bound}  [{nb.rule}; gradient "
                 f"{nb.grad_bound:.6g}, rules {nb.struct:.6g}]  `{text}`")
         if not lines or lines[-1] != line:  # a block and its result expression can print alike

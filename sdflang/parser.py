@@ -372,6 +372,8 @@ class _ToAst(Transformer):
         text = tok.value
         unsigned = text[-1] in "uU"
         digits = text[:-1] if unsigned else text
+        if len(digits.lstrip("0xX")) > 20:  # far beyond 32 bits; keeps int() away from huge inputs
+            raise error(f"integer literal {digits[:12]}... does not fit in 32 bits", self._tok(tok))
         value = int(digits, 16) if digits[:2].lower() == "0x" else int(digits)
         return ast.IntLit(self._tok(tok), value, unsigned)
 

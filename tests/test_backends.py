@@ -288,3 +288,31 @@ def test_missing_toolchains_are_clear_errors(monkeypatch, tmp_path, capsys):
     assert "sdfc: error: no OpenCL platform found" in err
     assert "sdfc: error: the C backend needs a C compiler" in err
     assert "Traceback" not in err and not (tmp_path / "v.npy").exists()
+
+
+SPECIAL = """
+sdf f_fmod(p) = fmod(p.x, p.y);
+sdf f_pow(p) = pow(p.x, p.y);
+sdf f_atan2(p) = atan2(p.x, p.y);
+sdf f_sign(p) = sign(p.x / p.y);
+sdf f_div0(p) = smoothstep(0.0, 0.0, p.x) + p.y / 0.0;
+sdf f_misc(p) = min(p.x, 1e39) + float(abs(uint(p.y)));
+"""
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_special_values_agree(backend):
+    """Zeros, signed zeros, infinities, NaN, exact multiples: the same values as the reference
+    (GLSL: the sign of a zero result may differ, and fmod is exact only for quotients below 2^24)."""
+    require(backend)
+    prog = sdflang.loads(SPECIAL)
+    vals = [0.0, -0.0, 1.0, -1.0, 0.1, -0.1, 0.3, 3.0, -3.0, 2.5, 7.3, 100.1, np.inf, -np.inf, np.nan, -2.0]
+    pts = np.array([[a, b, 0.0] for a in vals for b in vals], dtype=np.float32).astype(np.float64)
+    for e in prog.entries:
+        ref = prog.evaluate(pts, entry=e.name).astype(np.float64)
+        got = runners.evaluate(backend, prog, pts, entry=e.name).astype(np.float64)
+        same = np.isclose(got, ref, rtol=1e-5, atol=1e-6) | (np.isnan(got) & np.isnan(ref)) | (got == ref)
+        if backend != "glsl":
+            same &= (np.signbit(got) == np.signbit(ref)) | np.isnan(ref)
+        bad = np.flatnonzero(~same)
+        assert not bad.size, f"{e.name}: {[(pts[i, 0], pts[i, 1], ref[i], got[i]) for i in bad[:5]]}"

@@ -224,3 +224,27 @@ def test_point_dependent_matrices_include_their_derivative():
     x = np.array([[10.0, 10.0, 10.0]])
     g = [(prog.evaluate(x + d, double=True) - prog.evaluate(x - d, double=True))[0] / 2e-6 for d in np.eye(3) * 1e-6]
     assert np.linalg.norm(g) > 3.0
+
+
+@pytest.mark.parametrize("source,why", [
+    ("sdf f(p) = atan2(p.y, -1.0);", "branch cut"),
+    ("sdf f(p) = min c in cells2(p) { length(c.cell + 0.5 - p) - 0.3 + 0.1 * sin(floor(p.x + 0.5)) };", "floor"),
+    ("sdf f(p) = min c in cells2(p) where floor(p.x + 0.5) > 1.0 { length(c.cell + 0.5 - p) - 0.3 } else 0.5;",
+     "floor"),
+    ("sdf f(p) = sum c in cells3(p) { float(c.ix) };", "a sum reduction jumps"),
+])
+def test_jumps_found_in_review(source, why):
+    """A user's floor that CSE shares with a reduction's own cell choice still jumps; atan2's cut jumps."""
+    b = analyze(sdflang.loads(source))
+    assert b.lipschitz is None and why in b.reason
+
+
+def test_review_regressions_for_soundness_and_overflow():
+    # pow(2, x) has an unbounded derivative over all of space: no bound, not 0
+    b = analyze(sdflang.loads("sdf f(p) = 1.0 / (1.0 + pow(2.0, p.x)) + p.y;"))
+    assert b.lipschitz is None or b.lipschitz >= 1.0138
+    # huge constants: a huge bound, no OverflowError
+    assert analyze(sdflang.loads("sdf f(p) = length(p * 1e200);")).lipschitz == pytest.approx(1e200, rel=1e-6)
+    # two min reductions over the same centre share their floor nodes but each is clamped
+    src = "sdf f(p) = (min c in cells2(p) { length(c.cell + 0.5 - p) }) + (min c in cells2(p) { length(c.cell + 0.4 - p) });"
+    assert analyze(sdflang.loads(src)).lipschitz == pytest.approx(2.0)

@@ -3,21 +3,75 @@
 #ifndef SDFLANG_PRELUDE_GLSL
 #define SDFLANG_PRELUDE_GLSL
 
+// 1 or -1, and x itself for zeros and NaN.
+float sdf_sign(float x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : x); }
+
 // Written out (not GLSL's mod) so every implementation computes the same expression.
 float sdf_mod(float x, float y) { return x - y * floor(x / y); }
-// C's fmod: the remainder of truncated division, with the sign of x.
-float sdf_fmod(float x, float y) { return x - y * trunc(x / y); }
+// C's fmod: the remainder of truncated division, with the sign of x. One fused step and a
+// correction give the exact result while the quotient is below 2^24 (beyond that the last
+// bits of a float32 quotient are lost, and this can differ from C's exact fmod).
+float sdf_fmod(float x, float y) {
+    if (x != x || y != y || isinf(x) || y == 0.0) {
+        return uintBitsToFloat(0x7FC00000u);
+    }
+    if (isinf(y) || x == 0.0) {
+        return x;
+    }
+    float n = trunc(x / y);
+#if __VERSION__ >= 400
+    // x - n * y with n * y split exactly into hi + lo (Dekker); `precise` keeps the compiler
+    // from re-associating it.
+    precise float cn = 4097.0 * n;
+    precise float nh = cn - (cn - n);
+    precise float nl = n - nh;
+    precise float cy = 4097.0 * y;
+    precise float yh = cy - (cy - y);
+    precise float yl = y - yh;
+    precise float hi = n * y;
+    precise float lo = ((nh * yh - hi) + nh * yl + nl * yh) + nl * yl;
+    precise float r = (x - hi) - lo;
+#else
+    float r = x - n * y;
+#endif
+    float ay = abs(y);
+    float s = x < 0.0 ? -ay : ay;
+    if (r != 0.0 && (r < 0.0) != (x < 0.0)) {
+        r += s;
+    }
+    if (abs(r) >= ay) {
+        r -= s;
+    }
+    return r;
+}
 
-// C's pow for negative bases with integral exponents (GLSL leaves pow(x < 0, y) undefined).
+// C's pow for negative bases with integral exponents, signed zeros and NaN (GLSL leaves
+// pow(x < 0, y) and pow(0, y) undefined).
 float sdf_pow(float x, float y) {
-    if (x >= 0.0) {
-        return x == 0.0 ? (y == 0.0 ? 1.0 : (y > 0.0 ? 0.0 : uintBitsToFloat(0x7F800000u))) : pow(x, y);
+    if (x == 1.0 || y == 0.0 || (x == -1.0 && isinf(y))) {
+        return 1.0;
+    }
+    if (x != x || y != y) {
+        return (y == 0.0 || x == 1.0) ? 1.0 : uintBitsToFloat(0x7FC00000u);
+    }
+    bool odd = floor(y) == y && floor(y * 0.5) * 2.0 != y;
+    bool negative_base = (floatBitsToUint(x) >> 31) != 0u;
+    if (x == 0.0) {
+        float r = y == 0.0 ? 1.0 : (y > 0.0 ? 0.0 : uintBitsToFloat(0x7F800000u));
+        return (negative_base && odd) ? -r : r;
+    }
+    if (x > 0.0) {
+        return pow(x, y);
+    }
+    if (isinf(x)) {
+        float r = y > 0.0 ? uintBitsToFloat(0x7F800000u) : 0.0;
+        return odd ? -r : r;
     }
     if (floor(y) != y) {
         return uintBitsToFloat(0x7FC00000u);
     }
     float r = pow(-x, y);
-    return (floor(y * 0.5) * 2.0 == y) ? r : -r;
+    return odd ? -r : r;
 }
 
 // atan, atan2, asin and acos written out: GLSL lets implementations approximate them loosely
@@ -45,6 +99,10 @@ float sdf_atan2(float y, float x) {
     bool x_negative = (floatBitsToUint(x) >> 31) != 0u;
     if (x != x || y != y) {
         return x + y;
+    }
+    if (isinf(x) && isinf(y)) {
+        float r = x < 0.0 ? 2.356194490192345 : 0.7853981633974483;
+        return y_negative ? -r : r;
     }
     if (y == 0.0) {
         float r = x_negative ? 3.141592653589793 : 0.0;

@@ -19,6 +19,9 @@ typedef float sdf_real;
 
 sdf_real sdf_mod(sdf_real x, sdf_real y) { return x - y * floor(x / y); }
 
+/* 1 or -1, and x itself for zeros and NaN (OpenCL's sign gives 0 for NaN). */
+sdf_real sdf_sign(sdf_real x) { return x > (sdf_real)0 ? (sdf_real)1 : (x < (sdf_real)0 ? (sdf_real)-1 : x); }
+
 /* min(a, b) - max(k - |a - b|, 0)^2 / (4 k); plain min for k <= 0. */
 sdf_real sdf_smin(sdf_real a, sdf_real b, sdf_real k) {
     sdf_real h = fmax(k - fabs(a - b), (sdf_real)0);
