@@ -79,6 +79,7 @@ class Elaborator:
         self.stack: list[str] = []
         self.entries: list[EntryInfo] = []
         self._constant_what: str | None = None  # set while elaborating a compile-time constant
+        self.checked: set[str] = set()  # functions whose body has been elaborated at least once
 
     # --- diagnostics -----------------------------------------------------------------------------
     def error(self, message: str, span: Span | None, notes: list[Diagnostic] | None = None) -> Val:
@@ -104,8 +105,6 @@ class Elaborator:
         self._collect_definitions()
         for decl in self.param_decls.values():
             self._declare_param(decl)
-        for fn in self.functions.values():
-            self._check_function_alone(fn)
         for name, decl in self.consts.items():
             self._const_value(name, decl.name_span)
         if not self.main.entries:
@@ -119,6 +118,14 @@ class Elaborator:
                 continue
             seen_entries[entry.name] = entry
             self._lower_entry(entry)
+        # Functions no entry inlined are checked on their own, those no other function calls
+        # first (so a chain of calls is walked once): a function inlined anywhere was checked there.
+        called = {name for fn in self.functions.values() for name in _called_names(fn.body)}
+        order = sorted(self.functions.values(), key=lambda fn: fn.name in called)
+        for fn in order:
+            if fn.name not in self.checked:
+                self._check_function_alone(fn)
+        self.diags.sort(key=_diagnostic_order)
         if not self.has_errors:
             self._warn_unused_params()
 
@@ -277,6 +284,7 @@ class Elaborator:
             t = TYPE_NAMES.get(prm.type_name)
             scope[prm.name] = self.coerce(arg, t, span, f"argument '{prm.name}' of '{fn.name}'") if t else ERR
         self.stack.append(fn.name)
+        self.checked.add(fn.name)
         try:
             result = self.expr(fn.body, [scope])
         finally:
@@ -586,6 +594,28 @@ class Elaborator:
             if e.where is not None:
                 result = self.g.add(Op.MIN, Ty.F, (result, fallback))
         return Val(Type.FLOAT, (result,))
+
+
+def _called_names(e) -> set[str]:
+    """The names of the functions an expression calls (an AST walk)."""
+    out: set[str] = set()
+    stack = [e]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.Call):
+            out.add(node.name)
+        if isinstance(node, list):
+            stack.extend(node)
+        elif hasattr(node, "__dataclass_fields__"):
+            stack.extend(getattr(node, f) for f in node.__dataclass_fields__ if f not in ("span",))
+    return out
+
+
+def _diagnostic_order(d: Diagnostic):
+    """Report in source order (files in the order they were read, then position)."""
+    if d.span is None:
+        return (1, "", 0)
+    return (0, d.span.source.path, d.span.start)
 
 
 def article(t: Type) -> str:

@@ -56,7 +56,7 @@ class NodeBound:
 
     @property
     def grad_bound(self) -> float:
-        return math.sqrt(sum(g.mag * g.mag for g in self.grad))
+        return math.hypot(*(g.mag for g in self.grad))  # no overflow or underflow of the squares
 
     @property
     def bound(self) -> float:
@@ -381,7 +381,7 @@ class _Analysis:
 
     def _length(self, a: list[NodeBound]) -> tuple[Grad, float, str]:
         grad = tuple(_sym(sum(x.grad[j].mag for x in a)) for j in range(3))
-        frob = math.sqrt(sum(x.struct * x.struct for x in a))
+        frob = math.hypot(*(x.struct for x in a))
         exact = all(g.lo == g.hi for x in a for g in x.grad)
         if exact:
             J = np.array([[g.lo for g in x.grad] for x in a])

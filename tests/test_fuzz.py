@@ -906,7 +906,7 @@ def check_error(exc: sdflang.SdfError) -> None:
     for d in exc.diagnostics:
         json.dumps(d.to_json())
         assert d.message and "\n" not in d.message, repr(d.message)
-        assert not LEAKS.search(d.message), d.message
+        assert not LEAKS.search(re.sub(r"'[^']*'", "''", d.message)), d.message  # quoted user text may say anything
         if d.severity != "error":
             continue
         rendered = d.render()

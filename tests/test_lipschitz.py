@@ -125,7 +125,7 @@ def _check_pairs(prog, entry, L, a, b, params=None):
     ok = np.isfinite(fa) & np.isfinite(fb)
     dist = np.linalg.norm(a - b, axis=1)
     slack = 1e-12 * max(1.0, float(np.max(np.abs(np.concatenate([fa[ok], fb[ok]])), initial=0.0)))
-    bad = np.abs(fa - fb)[ok] > L * dist[ok] * (1 + 1e-6) + slack
+    bad = np.abs(fa[ok] - fb[ok]) > L * dist[ok] * (1 + 1e-6) + slack
     assert not bad.any(), f"|f(a) - f(b)| > L |a - b| at {np.flatnonzero(bad)[:5]}"
 
 
@@ -248,3 +248,9 @@ def test_review_regressions_for_soundness_and_overflow():
     # two min reductions over the same centre share their floor nodes but each is clamped
     src = "sdf f(p) = (min c in cells2(p) { length(c.cell + 0.5 - p) }) + (min c in cells2(p) { length(c.cell + 0.4 - p) });"
     assert analyze(sdflang.loads(src)).lipschitz == pytest.approx(2.0)
+
+
+def test_tiny_bounds_do_not_underflow_to_zero():
+    src = "fn h(x: float) = x * 1e-160;\nsdf f(p) = h(h(p.x));\n"
+    b = analyze(sdflang.loads(src))
+    assert b.lipschitz == pytest.approx(1e-320, rel=1e-3) and b.lipschitz > 0
