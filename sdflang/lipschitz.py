@@ -447,6 +447,9 @@ def analyze(program, entry: str | None = None, params: dict | None = None, over_
             what = _JUMP_WHY.get(program.graph.nodes[origin].op, program.graph.nodes[origin].op.value)
             bound.reason = f"{what} of a value that varies with the point makes the field jump"
         return bound
+    refined = refine_over_angles(program.graph, e.root, a.nodes)
+    if refined is not None and refined < grad_bound:
+        grad_bound = bound.gradient_bound = refined
     best = min(grad_bound, struct)
     if not math.isfinite(best):
         worst = [i for i, nb in a.nodes.items() if not math.isfinite(nb.bound)]
@@ -495,3 +498,131 @@ def explain(b: Bound) -> str:
     else:
         lines.append(f"no bound: {b.reason}")
     return "\n".join(lines)
+
+
+# --- refinement over the angles of periodic terms -------------------------------------------------
+# Intervals lose the correlation between the factors of sums of trigonometric products such as
+# the gyroid's sin(a) cos(b) + sin(b) cos(c) + sin(c) cos(a). When every sin/cos takes an angle
+# that is linear in p (so its range is the whole line), f's gradient depends on p only through
+# those few angles (mod 2 pi) and through linear terms. Treating the angles as independent and
+# covering [0, 2 pi)^m with a grid of small boxes, evaluated all at once with numpy, bounds the
+# gradient over each box far more tightly; the maximum over the boxes is still a sound bound
+# (independence only enlarges the set of angle combinations considered).
+_REFINABLE = {Op.CONST, Op.PARAM, Op.POINT, Op.ADD, Op.SUB, Op.MUL, Op.NEG, Op.DIV, Op.SIN, Op.COS,
+              Op.MIN, Op.MAX, Op.ABS}
+MAX_BOXES = 6859  # 19^3: tight enough for the TPMS (<= 1.5x), within the 20 ms budget
+
+
+def _v_mul(alo, ahi, blo, bhi):
+    def m(x, y):
+        with np.errstate(invalid="ignore", over="ignore"):
+            return np.where((x == 0) | (y == 0), 0.0, x * y)
+    p = [m(alo, blo), m(alo, bhi), m(ahi, blo), m(ahi, bhi)]
+    return np.minimum.reduce(p), np.maximum.reduce(p)
+
+
+def _v_sin(lo, hi):
+    """The range of sin over [lo, hi] (widths below 2 pi), elementwise."""
+    a, b = np.sin(lo), np.sin(hi)
+    out_lo, out_hi = np.minimum(a, b), np.maximum(a, b)
+    has_max = np.floor((hi - math.pi / 2) / TWO_PI_) >= np.ceil((lo - math.pi / 2) / TWO_PI_)
+    has_min = np.floor((hi + math.pi / 2) / TWO_PI_) >= np.ceil((lo + math.pi / 2) / TWO_PI_)
+    out_hi = np.where(has_max, 1.0, np.minimum(1.0, out_hi + 1e-15))
+    out_lo = np.where(has_min, -1.0, np.maximum(-1.0, out_lo - 1e-15))
+    return out_lo, out_hi
+
+
+TWO_PI_ = 2.0 * math.pi
+
+
+def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> float | None:
+    """A tighter gradient bound for a sum of trigonometric products, or None when not applicable."""
+    ids = graph.reachable([root])
+    angles: list[int] = []
+    for i in ids:
+        n = graph.nodes[i]
+        if n.op not in _REFINABLE or (n.ty is not Ty.F):
+            return None
+        if n.op in (Op.SIN, Op.COS):
+            a = nodes[n.args[0]]
+            if math.isinf(a.range.lo) and all(g.lo == g.hi for g in a.grad):
+                if n.args[0] not in angles:
+                    angles.append(n.args[0])
+            elif not a.range.hi - a.range.lo < TWO_PI_:
+                return None
+        if n.op is Op.DIV and nodes[n.args[1]].range.contains(0.0):
+            return None
+    m = len(angles)
+    if m < 2 or m > 4:
+        return None
+    s = round(MAX_BOXES ** (1.0 / m))
+    while s**m > MAX_BOXES:
+        s -= 1
+    edges = np.linspace(0.0, TWO_PI_, s + 1)
+    grid = np.meshgrid(*([np.arange(s)] * m), indexing="ij")
+    box = {a: (edges[g.ravel()], edges[g.ravel() + 1]) for a, g in zip(angles, grid)}
+    count = s ** m
+    ones = np.ones(count)
+    rng: dict[int, tuple] = {}
+    grad: dict[int, list] = {}
+    for i in ids:
+        n = graph.nodes[i]
+        nb = nodes[i]
+        if n.op in (Op.CONST, Op.PARAM, Op.POINT):
+            rng[i] = (nb.range.lo * ones, nb.range.hi * ones)
+            grad[i] = [(g.lo * ones, g.hi * ones) for g in nb.grad]
+            continue
+        ar = [rng[a] for a in n.args]
+        ag = [grad[a] for a in n.args]
+        if n.op in (Op.ADD, Op.SUB):
+            sign = 1.0 if n.op is Op.ADD else -1.0
+            b_lo, b_hi = (ar[1][0], ar[1][1]) if sign > 0 else (-ar[1][1], -ar[1][0])
+            with np.errstate(invalid="ignore"):
+                rng[i] = (ar[0][0] + b_lo, ar[0][1] + b_hi)
+                grad[i] = [(x[0] + (y[0] if sign > 0 else -y[1]), x[1] + (y[1] if sign > 0 else -y[0]))
+                           for x, y in zip(ag[0], ag[1])]
+            rng[i] = tuple(np.nan_to_num(v, nan=-np.inf if k == 0 else np.inf) for k, v in enumerate(rng[i]))
+        elif n.op is Op.NEG:
+            rng[i] = (-ar[0][1], -ar[0][0])
+            grad[i] = [(-g[1], -g[0]) for g in ag[0]]
+        elif n.op is Op.MUL:
+            rng[i] = _v_mul(*ar[0], *ar[1])
+            grad[i] = []
+            for ga, gb in zip(ag[0], ag[1]):
+                p = _v_mul(*ar[0], *gb)
+                q = _v_mul(*ar[1], *ga)
+                grad[i].append((p[0] + q[0], p[1] + q[1]))
+        elif n.op is Op.DIV:
+            inv = (1.0 / ar[1][1], 1.0 / ar[1][0])
+            rng[i] = _v_mul(*ar[0], *inv)
+            inv2 = _v_mul(*inv, *inv)
+            coef = _v_mul(*ar[0], *inv2)
+            grad[i] = []
+            for ga, gb in zip(ag[0], ag[1]):
+                p = _v_mul(*inv, *ga)
+                q = _v_mul(*coef, *gb)
+                grad[i].append((p[0] - q[1], p[1] - q[0]))
+        elif n.op in (Op.SIN, Op.COS):
+            lo, hi = box[n.args[0]] if n.args[0] in box else ar[0]
+            shift = 0.0 if n.op is Op.SIN else math.pi / 2
+            rng[i] = _v_sin(lo + shift, hi + shift)
+            d = _v_sin(lo + math.pi / 2, hi + math.pi / 2) if n.op is Op.SIN else (
+                lambda t: (-t[1], -t[0]))(_v_sin(lo, hi))
+            grad[i] = [_v_mul(*d, *g) for g in ag[0]]
+        elif n.op in (Op.MIN, Op.MAX):
+            f = np.minimum if n.op is Op.MIN else np.maximum
+            rng[i] = (f(ar[0][0], ar[1][0]), f(ar[0][1], ar[1][1]))
+            grad[i] = [(np.minimum(x[0], y[0]), np.maximum(x[1], y[1])) for x, y in zip(ag[0], ag[1])]
+        elif n.op is Op.ABS:
+            lo, hi = ar[0]
+            rng[i] = (np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(abs(lo), abs(hi))), np.maximum(abs(lo), abs(hi)))
+            grad[i] = []
+            for g in ag[0]:
+                mag = np.maximum(abs(g[0]), abs(g[1]))
+                grad[i].append((np.where(lo >= 0, g[0], np.where(hi <= 0, -g[1], -mag)),
+                                np.where(lo >= 0, g[1], np.where(hi <= 0, -g[0], mag))))
+    mags = [np.maximum(abs(g[0]), abs(g[1])) for g in grad[root]]
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.hypot(np.hypot(mags[0], mags[1]), mags[2])
+    best = float(np.max(norms))
+    return best if math.isfinite(best) else None

@@ -254,3 +254,17 @@ def test_tiny_bounds_do_not_underflow_to_zero():
     src = "fn h(x: float) = x * 1e-160;\nsdf f(p) = h(h(p.x));\n"
     b = analyze(sdflang.loads(src))
     assert b.lipschitz == pytest.approx(1e-320, rel=1e-3) and b.lipschitz > 0
+
+
+@pytest.mark.parametrize("source,true_max", [
+    # gyroid: sup |grad| = sqrt(3) k (at points such as x = y = z = pi/4 / k)
+    ("sdf s(p) { let q = p * 3.0; (sin(q.x) * cos(q.y) + sin(q.y) * cos(q.z) + sin(q.z) * cos(q.x)) / 3.0 }",
+     math.sqrt(3.0)),
+    ("sdf s(p) = sin(p.x) * sin(p.y) * sin(p.z) + sin(p.x) * cos(p.y) * cos(p.z)"
+     " + cos(p.x) * sin(p.y) * cos(p.z) + cos(p.x) * cos(p.y) * sin(p.z);", math.sqrt(3.0)),
+])
+def test_angle_refinement_is_sound_and_tight(source, true_max):
+    prog = sdflang.loads(source)
+    b = analyze(prog)
+    assert true_max <= b.lipschitz <= 1.5 * true_max
+    _check_pairs(prog, None, b.lipschitz, *_pairs(np.random.default_rng(8), 4000))
