@@ -510,7 +510,7 @@ def explain(b: Bound) -> str:
 # (independence only enlarges the set of angle combinations considered).
 _REFINABLE = {Op.CONST, Op.PARAM, Op.POINT, Op.ADD, Op.SUB, Op.MUL, Op.NEG, Op.DIV, Op.SIN, Op.COS,
               Op.MIN, Op.MAX, Op.ABS}
-MAX_BOXES = 6859  # 19^3: tight enough for the TPMS (<= 1.5x), within the 20 ms budget
+MAX_BOXES = 5832  # 18^3: tight enough for the TPMS (<= 1.5x), within the 20 ms budget
 
 
 def _v_mul(alo, ahi, blo, bhi):
