@@ -509,7 +509,7 @@ def explain(b: Bound) -> str:
 # gradient over each box far more tightly; the maximum over the boxes is still a sound bound
 # (independence only enlarges the set of angle combinations considered).
 _REFINABLE = {Op.CONST, Op.PARAM, Op.POINT, Op.ADD, Op.SUB, Op.MUL, Op.NEG, Op.DIV, Op.SIN, Op.COS,
-              Op.MIN, Op.MAX, Op.ABS}
+              Op.MIN, Op.MAX, Op.ABS, Op.LENGTH}
 MAX_BOXES = 5832  # 18^3: tight enough for the TPMS (<= 1.5x), within the 20 ms budget
 
 
@@ -621,6 +621,15 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> 
                 mag = np.maximum(abs(g[0]), abs(g[1]))
                 grad[i].append((np.where(lo >= 0, g[0], np.where(hi <= 0, -g[1], -mag)),
                                 np.where(lo >= 0, g[1], np.where(hi <= 0, -g[0], mag))))
+        elif n.op is Op.LENGTH:
+            mig = [np.where((r[0] <= 0) & (r[1] >= 0), 0.0, np.minimum(abs(r[0]), abs(r[1]))) for r in ar]
+            mag = [np.maximum(abs(r[0]), abs(r[1])) for r in ar]
+            with np.errstate(over="ignore"):
+                rng[i] = (np.sqrt(sum(x * x for x in mig)), np.sqrt(sum(x * x for x in mag)))
+            grad[i] = []
+            for j in range(3):  # d_j |u| = sum_i (u_i / |u|) d_j u_i with |u_i / |u|| <= 1
+                m = sum(np.maximum(abs(g[j][0]), abs(g[j][1])) for g in ag)
+                grad[i].append((-m, m))
     mags = [np.maximum(abs(g[0]), abs(g[1])) for g in grad[root]]
     with np.errstate(over="ignore", invalid="ignore"):
         norms = np.hypot(np.hypot(mags[0], mags[1]), mags[2])
