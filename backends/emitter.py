@@ -39,6 +39,7 @@ class Options:
     prefix: str | None = None
     double: bool = False
     glsl_version: str = "450"
+    bound_leaves: int = 16  # boxes of the k-d tree of the runtime Lipschitz bound (sdflang.bounds)
 
 
 def check_prefix(prefix: str) -> str:
@@ -285,7 +286,38 @@ class _Emitter:
         return ["/* " + text[0]] + [" * " + t for t in text[1:]] + [" */"]
 
     def names(self) -> dict[str, str]:
-        return {k: symbol(self.prefix, k) for k in ("params", "defaults", "eval", "kernel", "u", "sdf")}
+        return {k: symbol(self.prefix, k) for k in ("params", "defaults", "eval", "kernel", "u", "sdf", "lipschitz",
+                                                     "normalized")}
+
+    def bound_body(self) -> list[str]:
+        from sdflang import bounds
+
+        from .bound import BoundEmitter
+
+        fn = bounds.build(self.p, self.entry.name, self.opts.bound_leaves)
+        return BoundEmitter(self, fn).body()
+
+    def bound_functions(self) -> list[str]:
+        """P_lipschitz(params) and the normalized entry f / L (spec/abi.md)."""
+        R, N, zero = self.real, self.names(), float_literal(0.0, self.d, self.opts.double)
+        doc = [f"{self._comment('A Lipschitz bound of ' + N['eval'] + ' at these params (spec/lipschitz.md); +inf: none known.')}"]
+        norm_doc = [self._comment(f"{N['eval']} / {N['lipschitz']}: a field with Lipschitz bound 1 (unchanged where the bound is 0).")]
+        body = self.bound_body()
+        if self.glsl:
+            sig = f"float {N['lipschitz']}({N['params']} params)"
+            out = doc + [sig + " {"] + body + ["}", ""]
+            out += norm_doc + [f"float {N['normalized']}(vec3 p, {N['params']} params) {{",
+                               f"    float L = {N['lipschitz']}(params);",
+                               f"    float d = {N['eval']}(p, params);",
+                               f"    return L > {zero} ? d / L : d;", "}", ""]
+            return out
+        static = "static inline " if self.opts.target == "c" else ""
+        out = doc + [f"{static}{R} {N['lipschitz']}(const {N['params']} *params) {{", "    (void)params;"] + body + ["}", ""]
+        out += norm_doc + [f"{static}{R} {N['normalized']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{",
+                           f"    const {R} L = {N['lipschitz']}(params);",
+                           f"    const {R} d = {N['eval']}(px, py, pz, params);",
+                           f"    return L > {zero} ? d / L : d;", "}", ""]
+        return out
 
     def render(self) -> str:
         body = self.emit_body()
@@ -299,7 +331,8 @@ class _Emitter:
         out += [f"static inline {N['params']} {N['defaults']}(void) {{",
                 f"    {N['params']} params = {{ {self.defaults_initializer()} }};", "    return params;", "}", ""]
         out += [f"static inline {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{",
-                "    (void)px; (void)py; (void)pz; (void)params;"] + body + ["}", "", f"#endif /* {guard} */", ""]
+                "    (void)px; (void)py; (void)pz; (void)params;"] + body + ["}", ""]
+        out += self.bound_functions() + [f"#endif /* {guard} */", ""]
         return "\n".join(out)
 
     def _render_opencl(self, body: list[str]) -> str:
@@ -312,6 +345,7 @@ class _Emitter:
         out += [f"{N['params']} {N['defaults']}(void) {{", f"    {N['params']} params = {{ {self.defaults_initializer()} }};",
                 "    return params;", "}", ""]
         out += [f"{R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{"] + body + ["}", ""]
+        out += self.bound_functions()
         out += ["/* Evaluates n points (x, y, z interleaved) into n values. */",
                 f"__kernel void {N['kernel']}(__global const {R} *points, __global {R} *values,",
                 f"                         const {N['params']} params, const uint n) {{",
@@ -329,6 +363,7 @@ class _Emitter:
         out += [f"{N['params']} {N['defaults']}() {{", f"    return {N['params']}({self.defaults_initializer()});", "}", ""]
         out += [f"uniform {N['params']} {N['u']};", ""]
         out += [f"float {N['eval']}(vec3 p, {N['params']} params) {{"] + body + ["}", ""]
+        out += self.bound_functions()
         out += [f"float {N['sdf']}(vec3 p) {{", f"    return {N['eval']}(p, {N['u']});", "}", ""]
         return "\n".join(out)
 

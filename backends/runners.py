@@ -53,18 +53,35 @@ def flat_params(program: Program, values: dict, dtype) -> np.ndarray:
     return np.array(flat if flat else [0.0], dtype=dtype)
 
 
+FUNCTIONS = ("eval", "normalized", "lipschitz")
+
+
 def evaluate(backend: str, program: Program, points, entry: str | None = None,
-             params: dict | None = None, double: bool = False) -> np.ndarray:
-    """Evaluate an entry with the named backend (numpy, c, opencl or glsl)."""
+             params: dict | None = None, double: bool = False, function: str = "eval") -> np.ndarray:
+    """Evaluate an entry with the named backend (numpy, c, opencl or glsl) at each point.
+
+    ``function`` picks the generated function: the entry (``eval``), the normalized entry
+    ``f / L`` or the runtime Lipschitz bound (the same value at every point); numpy models both
+    with :mod:`sdflang.bounds`."""
+    if function not in FUNCTIONS:
+        raise error(f"unknown function '{function}'; choose one of {', '.join(FUNCTIONS)}")
     if backend == "numpy":
-        return program.evaluate(points, entry=entry, params=params, double=double)
+        values = program.evaluate(points, entry=entry, params=params, double=double)
+        if function == "eval":
+            return values
+        from sdflang import bounds
+
+        L = bounds.build(program, entry)(program.param_values(params))
+        if function == "lipschitz":
+            return np.full(len(values), L, dtype=values.dtype)
+        return values / values.dtype.type(L) if L > 0 else values
     runner = {"c": run_c, "opencl": run_opencl, "glsl": run_glsl}.get(backend)
     if runner is None:
         raise error(f"unknown backend '{backend}'; choose one of {', '.join(BACKENDS)}")
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise error(f"points must be an (N, 3) array, got shape {pts.shape}")
-    return runner(program, pts, entry, program.param_values(params), double)
+    return runner(program, pts, entry, program.param_values(params), double, function)
 
 
 # --- C ---------------------------------------------------------------------------------------------
@@ -75,13 +92,21 @@ def c_compiler() -> str:
     return cc
 
 
-def _c_wrapper(header: str, prefix: str, double: bool, fn: str) -> str:
+def _call(prefix: str, function: str, x: str, y: str, z: str, params: str) -> str:
+    if function == "lipschitz":
+        return f"{symbol(prefix, 'lipschitz')}({params})"
+    return f"{symbol(prefix, function)}({x}, {y}, {z}, {params})"
+
+
+def _c_wrapper(header: str, prefix: str, double: bool, fn: str, function: str = "eval") -> str:
     real = "double" if double else "float"
+    call = _call(prefix, function, "pts[3 * i]", "pts[3 * i + 1]", "pts[3 * i + 2]", "params")
     return (f"{header}\n"
             f"void {fn}(const {real} *pts, {real} *out, long n, const {symbol(prefix, 'params')} *params);\n"
             f"void {fn}(const {real} *pts, {real} *out, long n, const {symbol(prefix, 'params')} *params) {{\n"
+            f"    (void)pts;\n"
             f"    for (long i = 0; i < n; ++i) {{\n"
-            f"        out[i] = {symbol(prefix, 'eval')}(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2], params);\n"
+            f"        out[i] = {call};\n"
             f"    }}\n}}\n")
 
 
@@ -123,14 +148,14 @@ def prepare_c(items) -> None:
             _C_PREPARED[key] = (lib, fn)
 
 
-def run_c(program: Program, pts, entry, values, double) -> np.ndarray:
+def run_c(program: Program, pts, entry, values, double, function: str = "eval") -> np.ndarray:
     dtype = np.float64 if double else np.float32
     e = program.entry(entry)
-    found = _C_PREPARED.get((id(program), e.name, double))
+    found = _C_PREPARED.get((id(program), e.name, double)) if function == "eval" else None
     if found is None:
         prefix = default_prefix(e.name)
         lib, fn = compile_c_source(_c_wrapper(emit(program, e.name, Options("c", double=double)), prefix, double,
-                                              "sdf_batch")), "sdf_batch"
+                                              "sdf_batch", function)), "sdf_batch"
     else:
         lib, fn = found
     batch = getattr(lib, fn)
@@ -214,7 +239,7 @@ def prepare_opencl(items) -> None:
             _CL_PREPARED[(id(prog), prog.entry(entry).name, double)] = (built, f"t{i}")
 
 
-def run_opencl(program: Program, pts, entry, values, double) -> np.ndarray:
+def run_opencl(program: Program, pts, entry, values, double, function: str = "eval") -> np.ndarray:
     import pyopencl as cl
 
     dtype = np.float64 if double else np.float32
@@ -222,10 +247,19 @@ def run_opencl(program: Program, pts, entry, values, double) -> np.ndarray:
     ctx, queue = opencl_context()
     if double and "cl_khr_fp64" not in ctx.devices[0].extensions:
         raise BackendUnavailable(f"the OpenCL device {opencl_device_name()} has no double precision (cl_khr_fp64)")
-    found = _CL_PREPARED.get((id(program), e.name, double))
+    found = _CL_PREPARED.get((id(program), e.name, double)) if function == "eval" else None
+    kernel_name = None
     if found is None:
         prefix = default_prefix(e.name)
-        prog = build_opencl(emit(program, e.name, Options("opencl", double=double)))
+        source = emit(program, e.name, Options("opencl", double=double))
+        if function != "eval":
+            real = "double" if double else "float"
+            kernel_name = "sdf_test_kernel"
+            call = _call(prefix, function, "points[3 * i]", "points[3 * i + 1]", "points[3 * i + 2]", "&params")
+            source += (f"__kernel void {kernel_name}(__global const {real} *points, __global {real} *values,\n"
+                       f"    const {symbol(prefix, 'params')} params, const uint n) {{\n"
+                       f"    const uint i = (uint)get_global_id(0);\n    if (i < n) {{ values[i] = {call}; }}\n}}\n")
+        prog = build_opencl(source)
     else:
         prog, prefix = found
     p = np.ascontiguousarray(pts, dtype=dtype)
@@ -240,9 +274,10 @@ def run_opencl(program: Program, pts, entry, values, double) -> np.ndarray:
     if not program.params:
         struct = np.zeros(1, dtype=np.int32)
     kernels = _CL.setdefault("kernels", {})
-    key = (id(prog), prefix)
+    kernel_name = kernel_name or symbol(prefix, "kernel")
+    key = (id(prog), kernel_name)
     if key not in kernels:
-        kernels[key] = cl.Kernel(prog, symbol(prefix, "kernel"))
+        kernels[key] = cl.Kernel(prog, kernel_name)
     kernel = kernels[key]
     kernel.set_args(pbuf, obuf, struct.tobytes(), np.uint32(n))
     cl.enqueue_nd_range_kernel(queue, kernel, (n,), None)
@@ -265,7 +300,7 @@ void main() {{
         return;
     }}
     vec3 p = vec3(sdf_points[3u * i], sdf_points[3u * i + 1u], sdf_points[3u * i + 2u]);
-    sdf_values[i] = {eval}(p, {u});
+    sdf_values[i] = {call};
 }}
 """
 
@@ -291,13 +326,15 @@ def gl_renderer() -> str:
     return gl_context().info["GL_RENDERER"]
 
 
-def run_glsl(program: Program, pts, entry, values, double) -> np.ndarray:
+def run_glsl(program: Program, pts, entry, values, double, function: str = "eval") -> np.ndarray:
     if double:
         raise error("the GLSL backend is float only (no --double)")
     e = program.entry(entry)
     prefix = default_prefix(e.name)
     ctx = gl_context()
-    source = emit(program, e.name, Options("glsl", glsl_version="450")) + COMPUTE_MAIN.format(eval=symbol(prefix, "eval"), u=symbol(prefix, "u"))
+    source = emit(program, e.name, Options("glsl", glsl_version="450")) + COMPUTE_MAIN.format(
+        call=f"{symbol(prefix, 'lipschitz')}({symbol(prefix, 'u')})" if function == "lipschitz"
+        else f"{symbol(prefix, function)}(p, {symbol(prefix, 'u')})")
     shaders = _GL["shaders"]
     if source not in shaders:
         shaders[source] = ctx.compute_shader(source)

@@ -281,7 +281,7 @@ class Elaborator:
         for prm, arg, span in zip(fn.params, args, arg_spans):
             if prm.name in scope:
                 self.error(f"parameter '{prm.name}' is defined twice", prm.name_span)
-            t = TYPE_NAMES.get(prm.type_name)
+            t = self._resolve_type(prm.type_name, prm.type_span, tuple(TYPE_NAMES.values()), "parameter type")
             scope[prm.name] = self.coerce(arg, t, span, f"argument '{prm.name}' of '{fn.name}'") if t else ERR
         self.stack.append(fn.name)
         self.checked.add(fn.name)

@@ -160,7 +160,8 @@ def cmd_eval(args) -> int:
     entry = program.entry(args.entry)
     params = resolve_params(program, args.set)
     pts = _load_points(args.points)
-    out = runners.evaluate(args.backend, program, pts, entry=entry.name, params=params, double=args.double)
+    out = runners.evaluate(args.backend, program, pts, entry=entry.name, params=params, double=args.double,
+                           function=args.function)
     write_atomically(args.output, npy_bytes(out.astype(np.float64 if args.double else np.float32)))
     return 0
 
@@ -170,7 +171,10 @@ def cmd_compile(args) -> int:
 
     program = load_source(_read(args.file))
     _print_diagnostics(program.warnings)
-    opts = Options(args.target, prefix=args.prefix, double=args.double, glsl_version=args.glsl_version)
+    if not 1 <= args.bound_leaves <= 4096:
+        raise error(f"--bound-leaves {args.bound_leaves}: choose from 1 to 4096")
+    opts = Options(args.target, prefix=args.prefix, double=args.double, glsl_version=args.glsl_version,
+                   bound_leaves=args.bound_leaves)
     text = emit(program, args.entry, opts)
     if args.output in (None, "-"):
         sys.stdout.write(text)
@@ -204,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="set a param: one number, or comma-separated numbers for vec3 (3) and mat3 (9, row-major)")
     ev.add_argument("--double", action="store_true", help="evaluate in float64")
+    ev.add_argument("--function", choices=["eval", "normalized", "lipschitz"], default="eval",
+                    help="the generated function: the entry (default), the normalized entry f / L, or the runtime "
+                    "Lipschitz bound L(params) (repeated for every point)")
     ev.set_defaults(func=cmd_eval)
 
     comp = sub.add_parser("compile", help="generate OpenCL C, GLSL or C for an entry")
@@ -215,6 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--double", action="store_true", help="double precision (C and OpenCL)")
     comp.add_argument("--glsl-version", choices=["450", "300es"], default="450",
                       help="GLSL: '#version 450 core' (default) or '#version 300 es' (WebGL2)")
+    comp.add_argument("--bound-leaves", type=int, default=16, metavar="N",
+                      help="boxes of the param-range table of the runtime Lipschitz bound, for entries that "
+                      "cannot use the interval code (default 16; spec/lipschitz.md)")
     comp.set_defaults(func=cmd_compile)
     return parser
 

@@ -380,7 +380,8 @@ class _Analysis:
         return (FULL, FULL, FULL), INF, "pow of a base that may be <= 0 with a varying exponent"
 
     def _length(self, a: list[NodeBound]) -> tuple[Grad, float, str]:
-        grad = tuple(_sym(sum(x.grad[j].mag for x in a)) for j in range(3))
+        # d_j |u| = sum_i w_i d_j u_i with |w| <= 1, so |d_j |u|| <= |(d_j u_i)_i| (Cauchy-Schwarz)
+        grad = tuple(_sym(math.hypot(*(x.grad[j].mag for x in a))) for j in range(3))
         frob = math.hypot(*(x.struct for x in a))
         exact = all(g.lo == g.hi for x in a for g in x.grad)
         if exact:
@@ -416,8 +417,14 @@ def analyze(program, entry: str | None = None, params: dict | None = None, over_
     """The Lipschitz bound of an entry at given param values (default: the defaults), or valid
     for every param value in the declared ranges (over_ranges=True; unranged params use their
     value)."""
+    return analyze_box(program, entry, param_intervals(program, params, over_ranges))
+
+
+def analyze_box(program, entry: str | None, intervals: dict[str, tuple[Interval, ...]]) -> Bound:
+    """The Lipschitz bound of an entry valid for every param value in the given intervals (one
+    per component of each param)."""
     e = program.entry(entry)
-    a = _Analysis(program.graph, param_intervals(program, params, over_ranges))
+    a = _Analysis(program.graph, intervals)
     a.run(e.root)
     top = a.nodes[e.root]
     grad_bound, struct = top.grad_bound, top.struct
@@ -447,7 +454,7 @@ def analyze(program, entry: str | None = None, params: dict | None = None, over_
             what = _JUMP_WHY.get(program.graph.nodes[origin].op, program.graph.nodes[origin].op.value)
             bound.reason = f"{what} of a value that varies with the point makes the field jump"
         return bound
-    refined = refine_over_angles(program.graph, e.root, a.nodes)
+    refined = refine_tree(program.graph, e.root, a.nodes)
     if refined is not None and refined < grad_bound:
         grad_bound = bound.gradient_bound = refined
     best = min(grad_bound, struct)
@@ -511,22 +518,27 @@ def explain(b: Bound) -> str:
 _REFINABLE = {Op.CONST, Op.PARAM, Op.POINT, Op.ADD, Op.SUB, Op.MUL, Op.NEG, Op.DIV, Op.SIN, Op.COS,
               Op.MIN, Op.MAX, Op.ABS, Op.LENGTH}
 MAX_BOXES = 5832  # 18^3: tight enough for the TPMS (<= 1.5x), within the 20 ms budget
+WORK_NODES = 27  # entries (or branches together) larger than this get proportionally fewer boxes
 
 
 def _v_mul(alo, ahi, blo, bhi):
-    def m(x, y):
-        with np.errstate(invalid="ignore", over="ignore"):
-            return np.where((x == 0) | (y == 0), 0.0, x * y)
-    p = [m(alo, blo), m(alo, bhi), m(ahi, blo), m(ahi, bhi)]
-    return np.minimum.reduce(p), np.maximum.reduce(p)
+    """Interval products, elementwise; 0 * inf is 0 (the only NaN a product of ends can give)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        p = np.stack(np.broadcast_arrays(alo * blo, alo * bhi, ahi * blo, ahi * bhi))
+    p[np.isnan(p)] = 0.0
+    return p.min(axis=0), p.max(axis=0)
 
 
 def _v_sin(lo, hi):
     """The range of sin over [lo, hi] (widths below 2 pi), elementwise."""
-    a, b = np.sin(lo), np.sin(hi)
+    with np.errstate(invalid="ignore"):
+        a, b = np.sin(lo), np.sin(hi)
     out_lo, out_hi = np.minimum(a, b), np.maximum(a, b)
-    has_max = np.floor((hi - math.pi / 2) / TWO_PI_) >= np.ceil((lo - math.pi / 2) / TWO_PI_)
-    has_min = np.floor((hi + math.pi / 2) / TWO_PI_) >= np.ceil((lo + math.pi / 2) / TWO_PI_)
+    with np.errstate(invalid="ignore", over="ignore"):
+        has_max = np.floor((hi - math.pi / 2) / TWO_PI_) >= np.ceil((lo - math.pi / 2) / TWO_PI_)
+        has_min = np.floor((hi + math.pi / 2) / TWO_PI_) >= np.ceil((lo + math.pi / 2) / TWO_PI_)
+        wide = ~(hi - lo < TWO_PI_)  # also infinite or NaN ends
+    has_max, has_min = has_max | wide, has_min | wide
     out_hi = np.where(has_max, 1.0, np.minimum(1.0, out_hi + 1e-15))
     out_lo = np.where(has_min, -1.0, np.maximum(-1.0, out_lo - 1e-15))
     return out_lo, out_hi
@@ -535,29 +547,108 @@ def _v_sin(lo, hi):
 TWO_PI_ = 2.0 * math.pi
 
 
-def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> float | None:
-    """A tighter gradient bound for a sum of trigonometric products, or None when not applicable."""
-    ids = graph.reachable([root])
+def select_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> list[int] | None:
+    """The arguments of sin/cos whose range is the whole line (the angles the refinement boxes),
+    or None when the entry uses an op the refinement does not model."""
     angles: list[int] = []
-    for i in ids:
+    for i in graph.reachable([root]):
         n = graph.nodes[i]
         if n.op not in _REFINABLE or (n.ty is not Ty.F):
             return None
-        if n.op in (Op.SIN, Op.COS):
-            a = nodes[n.args[0]]
-            if math.isinf(a.range.lo) and all(g.lo == g.hi for g in a.grad):
-                if n.args[0] not in angles:
-                    angles.append(n.args[0])
-            elif not a.range.hi - a.range.lo < TWO_PI_:
-                return None
-        if n.op is Op.DIV and nodes[n.args[1]].range.contains(0.0):
+        if n.op in (Op.SIN, Op.COS) and math.isinf(nodes[n.args[0]].range.lo) and n.args[0] not in angles:
+            angles.append(n.args[0])  # each point has one angle, in one box: sound for any gradient
+    return angles
+
+
+def _gradient_free(nb: NodeBound) -> bool:
+    return all(g.lo == 0.0 and g.hi == 0.0 for g in nb.grad) and not nb.jumps
+
+
+def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes: int = MAX_BOXES) -> float | None:
+    """The angle refinement applied branch by branch: |grad min(a, b)| and |grad max(a, b)| are at
+    most the larger of |grad a| and |grad b| (almost everywhere, and the field is continuous),
+    and a factor constant in p scales the bound; each branch then boxes its own (at most 4)
+    angles, where the whole entry may have more. The smaller of this and the plain gradient
+    bound of each node is kept."""
+    def leaves(nid: int) -> list[int]:
+        n = graph.nodes[nid]
+        if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F:
+            return leaves(n.args[0]) + leaves(n.args[1])
+        if n.op is Op.NEG:
+            return leaves(n.args[0])
+        if n.op is Op.MUL and n.ty is Ty.F and any(_gradient_free(nodes[x]) for x in n.args):
+            return leaves(n.args[1] if _gradient_free(nodes[n.args[0]]) else n.args[0])
+        if n.op is Op.DIV and _gradient_free(nodes[n.args[1]]) and nodes[n.args[1]].range.mig > 0:
+            return leaves(n.args[0])
+        angles = select_angles(graph, nid, nodes)
+        return [nid] if angles and len(angles) <= 6 else []
+
+    # The branches share a budget of box-nodes (boxes times the nodes evaluated per box), so the
+    # cost stays that of one refinement of a gyroid-sized entry.
+    work = max_boxes * WORK_NODES
+    refined = sorted(set(leaves(root)))
+    total = sum(len(graph.reachable([i])) for i in refined)
+    share = max(1, min(max_boxes, work // max(1, total)))
+
+    def go(nid: int) -> float:
+        n = graph.nodes[nid]
+        plain = nodes[nid].grad_bound
+        out = None
+        if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F:
+            out = max(go(n.args[0]), go(n.args[1]))
+        elif n.op is Op.NEG:
+            out = go(n.args[0])
+        elif n.op is Op.MUL and n.ty is Ty.F and any(_gradient_free(nodes[x]) for x in n.args):
+            k, other = (n.args if _gradient_free(nodes[n.args[0]]) else n.args[::-1])
+            out = _prod(nodes[k].range.mag, go(other))
+        elif n.op is Op.DIV and _gradient_free(nodes[n.args[1]]) and nodes[n.args[1]].range.mig > 0:
+            out = go(n.args[0]) / nodes[n.args[1]].range.mig
+        else:
+            angles = select_angles(graph, nid, nodes)
+            if angles and len(angles) <= 6:  # with many more angles than boxed ones it rarely pays
+                out = refine_over_angles(graph, nid, nodes, angles=_most_used(graph, nid, angles), max_boxes=share)
+        return plain if out is None or not out < plain else out
+
+    best = go(root)
+    return best if math.isfinite(best) else None
+
+
+def _most_used(graph: Graph, root: int, angles: list[int], keep: int = 4) -> list[int]:
+    """The (at most) ``keep`` angles taken by the most sin/cos nodes; boxing any subset is sound."""
+    if len(angles) <= keep:
+        return angles
+    uses = {a: 0 for a in angles}
+    for i in graph.reachable([root]):
+        n = graph.nodes[i]
+        if n.op in (Op.SIN, Op.COS) and n.args[0] in uses:
+            uses[n.args[0]] += 1
+    return sorted(sorted(angles, key=lambda a: -uses[a])[:keep])
+
+
+def box_side(m: int, max_boxes: int) -> int:
+    """Boxes per angle when m angles share a grid of at most max_boxes boxes."""
+    if m == 0:
+        return 1
+    s = round(max_boxes ** (1.0 / m))
+    while s**m > max_boxes:
+        s -= 1
+    return max(s, 1)
+
+
+def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int] | None = None,
+                       max_boxes: int = MAX_BOXES) -> float | None:
+    """A tighter gradient bound for a sum of trigonometric products, or None when not applicable.
+
+    With ``angles`` given (at most 4), those nodes are boxed whatever their count: the runtime
+    bound of the generated code (:mod:`backends.bound`) is this computation at the params' values.
+    """
+    ids = graph.reachable([root])
+    if angles is None:
+        angles = select_angles(graph, root, nodes)
+        if angles is None or not 2 <= len(angles) <= 4:
             return None
     m = len(angles)
-    if m < 2 or m > 4:
-        return None
-    s = round(MAX_BOXES ** (1.0 / m))
-    while s**m > MAX_BOXES:
-        s -= 1
+    s = box_side(m, max_boxes)
     edges = np.linspace(0.0, TWO_PI_, s + 1)
     grid = np.meshgrid(*([np.arange(s)] * m), indexing="ij")
     box = {a: (edges[g.ravel()], edges[g.ravel() + 1]) for a, g in zip(angles, grid)}
@@ -593,7 +684,9 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> 
                 q = _v_mul(*ar[1], *ga)
                 grad[i].append((p[0] + q[0], p[1] + q[1]))
         elif n.op is Op.DIV:
-            inv = (1.0 / ar[1][1], 1.0 / ar[1][0])
+            with np.errstate(divide="ignore"):
+                zero = (ar[1][0] <= 0) & (ar[1][1] >= 0)
+                inv = (np.where(zero, -np.inf, 1.0 / ar[1][1]), np.where(zero, np.inf, 1.0 / ar[1][0]))
             rng[i] = _v_mul(*ar[0], *inv)
             inv2 = _v_mul(*inv, *inv)
             coef = _v_mul(*ar[0], *inv2)
@@ -627,8 +720,8 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> 
             with np.errstate(over="ignore"):
                 rng[i] = (np.sqrt(sum(x * x for x in mig)), np.sqrt(sum(x * x for x in mag)))
             grad[i] = []
-            for j in range(3):  # d_j |u| = sum_i (u_i / |u|) d_j u_i with |u_i / |u|| <= 1
-                m = sum(np.maximum(abs(g[j][0]), abs(g[j][1])) for g in ag)
+            for j in range(3):  # d_j |u| = sum_i w_i d_j u_i with |w| <= 1: Cauchy-Schwarz
+                m = np.sqrt(sum(np.maximum(abs(g[j][0]), abs(g[j][1])) ** 2 for g in ag))
                 grad[i].append((-m, m))
     mags = [np.maximum(abs(g[0]), abs(g[1])) for g in grad[root]]
     with np.errstate(over="ignore", invalid="ignore"):

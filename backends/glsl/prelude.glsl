@@ -144,4 +144,20 @@ int sdf_irem(int a, int b) { return (b == 0 || b == -1) ? 0 : a - (a / b) * b; }
 uint sdf_udiv(uint a, uint b) { return b == 0u ? 0u : a / b; }
 uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
 
+// Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+// generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
+// line, and the ends of the range of sin over [lo, hi], widened for rounding (the argument is
+// reduced first: GPU sin is inaccurate at large arguments).
+float sdf_ivp(float x, float y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
+float sdf_ivlo(float x) { return isnan(x) ? -uintBitsToFloat(0x7F800000u) : x; }
+float sdf_ivhi(float x) { return isnan(x) ? uintBitsToFloat(0x7F800000u) : x; }
+float sdf_ivsinhi(float lo, float hi) {
+    if (!(hi - lo < 6.2831853)) return 1.0;
+    float k = floor(lo / 6.28318530718) * 6.28318530718;
+    lo -= k; hi -= k;
+    if (floor((hi - 1.5707963268) / 6.28318530718) >= ceil((lo - 1.5707963268) / 6.28318530718)) return 1.0;
+    return min(1.0, max(sin(lo), sin(hi)) + 1e-4);
+}
+float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, hi + 3.14159265359); }
+
 #endif

@@ -48,4 +48,27 @@ uint sdf_umax(uint a, uint b) { return max(a, b); }
 uint sdf_ushl(uint a, uint b) { return a << (b & 31u); }
 uint sdf_ushr(uint a, uint b) { return a >> (b & 31u); }
 
+/* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+ * generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
+ * line, and the ends of the range of sin over [lo, hi], widened for rounding. */
+sdf_real sdf_ivp(sdf_real x, sdf_real y) { return (x == (sdf_real)0 || y == (sdf_real)0) ? (sdf_real)0 : x * y; }
+sdf_real sdf_ivlo(sdf_real x) { return isnan(x) ? -INFINITY : x; }
+sdf_real sdf_ivhi(sdf_real x) { return isnan(x) ? INFINITY : x; }
+sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
+    const sdf_real two_pi = (sdf_real)6.283185307179586, half_pi = (sdf_real)1.5707963267948966;
+    if (!(hi - lo < two_pi)) return (sdf_real)1;
+    sdf_real k = floor(lo / two_pi) * two_pi;
+    lo -= k; hi -= k;
+    if (floor((hi - half_pi) / two_pi) >= ceil((lo - half_pi) / two_pi)) return (sdf_real)1;
+#ifdef SDFLANG_DOUBLE
+    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
+#else
+    return fmin(1.0f, fmax(sin(lo), sin(hi)) + 1e-5f);
+#endif
+}
+sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
+    const sdf_real pi = (sdf_real)3.141592653589793;
+    return -sdf_ivsinhi(lo + pi, hi + pi);
+}
+
 #endif

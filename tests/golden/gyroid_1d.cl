@@ -54,6 +54,29 @@ uint sdf_umax(uint a, uint b) { return max(a, b); }
 uint sdf_ushl(uint a, uint b) { return a << (b & 31u); }
 uint sdf_ushr(uint a, uint b) { return a >> (b & 31u); }
 
+/* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+ * generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
+ * line, and the ends of the range of sin over [lo, hi], widened for rounding. */
+sdf_real sdf_ivp(sdf_real x, sdf_real y) { return (x == (sdf_real)0 || y == (sdf_real)0) ? (sdf_real)0 : x * y; }
+sdf_real sdf_ivlo(sdf_real x) { return isnan(x) ? -INFINITY : x; }
+sdf_real sdf_ivhi(sdf_real x) { return isnan(x) ? INFINITY : x; }
+sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
+    const sdf_real two_pi = (sdf_real)6.283185307179586, half_pi = (sdf_real)1.5707963267948966;
+    if (!(hi - lo < two_pi)) return (sdf_real)1;
+    sdf_real k = floor(lo / two_pi) * two_pi;
+    lo -= k; hi -= k;
+    if (floor((hi - half_pi) / two_pi) >= ceil((lo - half_pi) / two_pi)) return (sdf_real)1;
+#ifdef SDFLANG_DOUBLE
+    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
+#else
+    return fmin(1.0f, fmax(sin(lo), sin(hi)) + 1e-5f);
+#endif
+}
+sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
+    const sdf_real pi = (sdf_real)3.141592653589793;
+    return -sdf_ivsinhi(lo + pi, hi + pi);
+}
+
 #endif
 
 typedef struct {
@@ -78,6 +101,83 @@ float gyroid_1d_eval(float px, float py, float pz, const gyroid_1d_params *param
     const float v16 = (v15 / params->eta);
     const float v17 = (v13 + v16);
     return v17;
+}
+
+/* A Lipschitz bound of gyroid_1d_eval at these params (spec/lipschitz.md); +inf: none known. */
+float gyroid_1d_lipschitz(const gyroid_1d_params *params) {
+    (void)params;
+    if (params->eta == 100.0f) {
+        return 1.7320508f;  /* the bound at the default params */
+    }
+    const float b4 = sdf_ivp(params->eta, 1.0f);
+    const float b9 = sdf_ivp(params->eta, 1.0f);
+    const float b14 = sdf_ivp(params->eta, 1.0f);
+    float best15 = 0.0f;
+    for (int i0 = 0; i0 < 10; ++i0) {
+        const float b16 = (float)i0 * 0.62831855f;
+        const float b17 = (float)(i0 + 1) * 0.62831855f;
+        for (int i1 = 0; i1 < 10; ++i1) {
+            const float b18 = (float)i1 * 0.62831855f;
+            const float b19 = (float)(i1 + 1) * 0.62831855f;
+            for (int i2 = 0; i2 < 10; ++i2) {
+                const float b20 = (float)i2 * 0.62831855f;
+                const float b21 = (float)(i2 + 1) * 0.62831855f;
+                const float b24 = sdf_ivsinlo(b16 + 1.5707964f, b17 + 1.5707964f);
+                const float b25 = sdf_ivsinhi(b16 + 1.5707964f, b17 + 1.5707964f);
+                const float b26 = sdf_ivp(b24, b4);
+                const float b27 = sdf_ivp(b25, b4);
+                const float b28 = fmin(b26, b27);
+                const float b29 = fmax(b26, b27);
+                const float b30 = (params->eta <= 0.0f && params->eta >= 0.0f) ? (-INFINITY) : 1.0f / params->eta;
+                const float b31 = (params->eta <= 0.0f && params->eta >= 0.0f) ? INFINITY : 1.0f / params->eta;
+                const float b50 = sdf_ivp(b30, b28);
+                const float b51 = sdf_ivp(b30, b29);
+                const float b52 = sdf_ivp(b31, b28);
+                const float b53 = sdf_ivp(b31, b29);
+                const float b54 = fmin(fmin(fmin(b50, b51), b52), b53);
+                const float b55 = fmax(fmax(fmax(b50, b51), b52), b53);
+                const float b58 = sdf_ivsinlo(b18 + 1.5707964f, b19 + 1.5707964f);
+                const float b59 = sdf_ivsinhi(b18 + 1.5707964f, b19 + 1.5707964f);
+                const float b60 = sdf_ivp(b58, b9);
+                const float b61 = sdf_ivp(b59, b9);
+                const float b62 = fmin(b60, b61);
+                const float b63 = fmax(b60, b61);
+                const float b64 = (params->eta <= 0.0f && params->eta >= 0.0f) ? (-INFINITY) : 1.0f / params->eta;
+                const float b65 = (params->eta <= 0.0f && params->eta >= 0.0f) ? INFINITY : 1.0f / params->eta;
+                const float b84 = sdf_ivp(b64, b62);
+                const float b85 = sdf_ivp(b64, b63);
+                const float b86 = sdf_ivp(b65, b62);
+                const float b87 = sdf_ivp(b65, b63);
+                const float b88 = fmin(fmin(fmin(b84, b85), b86), b87);
+                const float b89 = fmax(fmax(fmax(b84, b85), b86), b87);
+                const float b94 = sdf_ivsinlo(b20 + 1.5707964f, b21 + 1.5707964f);
+                const float b95 = sdf_ivsinhi(b20 + 1.5707964f, b21 + 1.5707964f);
+                const float b96 = sdf_ivp(b94, b14);
+                const float b97 = sdf_ivp(b95, b14);
+                const float b98 = fmin(b96, b97);
+                const float b99 = fmax(b96, b97);
+                const float b100 = (params->eta <= 0.0f && params->eta >= 0.0f) ? (-INFINITY) : 1.0f / params->eta;
+                const float b101 = (params->eta <= 0.0f && params->eta >= 0.0f) ? INFINITY : 1.0f / params->eta;
+                const float b120 = sdf_ivp(b100, b98);
+                const float b121 = sdf_ivp(b100, b99);
+                const float b122 = sdf_ivp(b101, b98);
+                const float b123 = sdf_ivp(b101, b99);
+                const float b124 = fmin(fmin(fmin(b120, b121), b122), b123);
+                const float b125 = fmax(fmax(fmax(b120, b121), b122), b123);
+                const float b128 = sqrt((fmax(fabs(b54), fabs(b55))) * (fmax(fabs(b54), fabs(b55))) + (fmax(fabs(b88), fabs(b89))) * (fmax(fabs(b88), fabs(b89))) + (fmax(fabs(b124), fabs(b125))) * (fmax(fabs(b124), fabs(b125))));
+                best15 = (b128 >= best15) ? b128 : ((b128 != b128) ? INFINITY : best15);
+            }
+        }
+    }
+    float best = best15 * 1.0001f;
+    return best;
+}
+
+/* gyroid_1d_eval / gyroid_1d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0). */
+float gyroid_1d_normalized(float px, float py, float pz, const gyroid_1d_params *params) {
+    const float L = gyroid_1d_lipschitz(params);
+    const float d = gyroid_1d_eval(px, py, pz, params);
+    return L > 0.0f ? d / L : d;
 }
 
 /* Evaluates n points (x, y, z interleaved) into n values. */

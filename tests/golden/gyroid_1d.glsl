@@ -149,6 +149,22 @@ int sdf_irem(int a, int b) { return (b == 0 || b == -1) ? 0 : a - (a / b) * b; }
 uint sdf_udiv(uint a, uint b) { return b == 0u ? 0u : a / b; }
 uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
 
+// Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+// generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
+// line, and the ends of the range of sin over [lo, hi], widened for rounding (the argument is
+// reduced first: GPU sin is inaccurate at large arguments).
+float sdf_ivp(float x, float y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
+float sdf_ivlo(float x) { return isnan(x) ? -uintBitsToFloat(0x7F800000u) : x; }
+float sdf_ivhi(float x) { return isnan(x) ? uintBitsToFloat(0x7F800000u) : x; }
+float sdf_ivsinhi(float lo, float hi) {
+    if (!(hi - lo < 6.2831853)) return 1.0;
+    float k = floor(lo / 6.28318530718) * 6.28318530718;
+    lo -= k; hi -= k;
+    if (floor((hi - 1.5707963268) / 6.28318530718) >= ceil((lo - 1.5707963268) / 6.28318530718)) return 1.0;
+    return min(1.0, max(sin(lo), sin(hi)) + 1e-4);
+}
+float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, hi + 3.14159265359); }
+
 #endif
 
 struct gyroid_1d_params {
@@ -174,6 +190,82 @@ float gyroid_1d_eval(vec3 p, gyroid_1d_params params) {
     float v16 = (v15 / params.eta);
     float v17 = (v13 + v16);
     return v17;
+}
+
+// A Lipschitz bound of gyroid_1d_eval at these params (spec/lipschitz.md); +inf: none known.
+float gyroid_1d_lipschitz(gyroid_1d_params params) {
+    if (params.eta == 100.0) {
+        return 1.7320508;  // the bound at the default params
+    }
+    float b4 = sdf_ivp(params.eta, 1.0);
+    float b9 = sdf_ivp(params.eta, 1.0);
+    float b14 = sdf_ivp(params.eta, 1.0);
+    float best15 = 0.0;
+    for (int i0 = 0; i0 < 10; ++i0) {
+        float b16 = float(i0) * 0.62831855;
+        float b17 = float(i0 + 1) * 0.62831855;
+        for (int i1 = 0; i1 < 10; ++i1) {
+            float b18 = float(i1) * 0.62831855;
+            float b19 = float(i1 + 1) * 0.62831855;
+            for (int i2 = 0; i2 < 10; ++i2) {
+                float b20 = float(i2) * 0.62831855;
+                float b21 = float(i2 + 1) * 0.62831855;
+                float b24 = sdf_ivsinlo(b16 + 1.5707964, b17 + 1.5707964);
+                float b25 = sdf_ivsinhi(b16 + 1.5707964, b17 + 1.5707964);
+                float b26 = sdf_ivp(b24, b4);
+                float b27 = sdf_ivp(b25, b4);
+                float b28 = min(b26, b27);
+                float b29 = max(b26, b27);
+                float b30 = (params.eta <= 0.0 && params.eta >= 0.0) ? (-uintBitsToFloat(0x7F800000u)) : 1.0 / params.eta;
+                float b31 = (params.eta <= 0.0 && params.eta >= 0.0) ? uintBitsToFloat(0x7F800000u) : 1.0 / params.eta;
+                float b50 = sdf_ivp(b30, b28);
+                float b51 = sdf_ivp(b30, b29);
+                float b52 = sdf_ivp(b31, b28);
+                float b53 = sdf_ivp(b31, b29);
+                float b54 = min(min(min(b50, b51), b52), b53);
+                float b55 = max(max(max(b50, b51), b52), b53);
+                float b58 = sdf_ivsinlo(b18 + 1.5707964, b19 + 1.5707964);
+                float b59 = sdf_ivsinhi(b18 + 1.5707964, b19 + 1.5707964);
+                float b60 = sdf_ivp(b58, b9);
+                float b61 = sdf_ivp(b59, b9);
+                float b62 = min(b60, b61);
+                float b63 = max(b60, b61);
+                float b64 = (params.eta <= 0.0 && params.eta >= 0.0) ? (-uintBitsToFloat(0x7F800000u)) : 1.0 / params.eta;
+                float b65 = (params.eta <= 0.0 && params.eta >= 0.0) ? uintBitsToFloat(0x7F800000u) : 1.0 / params.eta;
+                float b84 = sdf_ivp(b64, b62);
+                float b85 = sdf_ivp(b64, b63);
+                float b86 = sdf_ivp(b65, b62);
+                float b87 = sdf_ivp(b65, b63);
+                float b88 = min(min(min(b84, b85), b86), b87);
+                float b89 = max(max(max(b84, b85), b86), b87);
+                float b94 = sdf_ivsinlo(b20 + 1.5707964, b21 + 1.5707964);
+                float b95 = sdf_ivsinhi(b20 + 1.5707964, b21 + 1.5707964);
+                float b96 = sdf_ivp(b94, b14);
+                float b97 = sdf_ivp(b95, b14);
+                float b98 = min(b96, b97);
+                float b99 = max(b96, b97);
+                float b100 = (params.eta <= 0.0 && params.eta >= 0.0) ? (-uintBitsToFloat(0x7F800000u)) : 1.0 / params.eta;
+                float b101 = (params.eta <= 0.0 && params.eta >= 0.0) ? uintBitsToFloat(0x7F800000u) : 1.0 / params.eta;
+                float b120 = sdf_ivp(b100, b98);
+                float b121 = sdf_ivp(b100, b99);
+                float b122 = sdf_ivp(b101, b98);
+                float b123 = sdf_ivp(b101, b99);
+                float b124 = min(min(min(b120, b121), b122), b123);
+                float b125 = max(max(max(b120, b121), b122), b123);
+                float b128 = sqrt((max(abs(b54), abs(b55))) * (max(abs(b54), abs(b55))) + (max(abs(b88), abs(b89))) * (max(abs(b88), abs(b89))) + (max(abs(b124), abs(b125))) * (max(abs(b124), abs(b125))));
+                best15 = (b128 >= best15) ? b128 : ((b128 != b128) ? uintBitsToFloat(0x7F800000u) : best15);
+            }
+        }
+    }
+    float best = best15 * 1.0001;
+    return best;
+}
+
+// gyroid_1d_eval / gyroid_1d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0).
+float gyroid_1d_normalized(vec3 p, gyroid_1d_params params) {
+    float L = gyroid_1d_lipschitz(params);
+    float d = gyroid_1d_eval(p, params);
+    return L > 0.0 ? d / L : d;
 }
 
 float gyroid_1d_sdf(vec3 p) {

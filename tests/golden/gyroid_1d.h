@@ -84,6 +84,33 @@ static inline uint32_t sdf_umax(uint32_t a, uint32_t b) { return a > b ? a : b; 
 static inline uint32_t sdf_ushl(uint32_t a, uint32_t b) { return a << (b & 31u); }
 static inline uint32_t sdf_ushr(uint32_t a, uint32_t b) { return a >> (b & 31u); }
 
+/* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+ * generated code"): a product that takes 0 * inf as 0 (a zero factor of an interval end is an
+ * exact zero), NaN ends (inf - inf) widened to the whole line, and the ends of the range of sin
+ * over [lo, hi], widened by 1e-5 for rounding. */
+static inline float sdf_ivpf(float x, float y) { return (x == 0.0f || y == 0.0f) ? 0.0f : x * y; }
+static inline double sdf_ivp(double x, double y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
+static inline float sdf_ivlof(float x) { return x != x ? -INFINITY : x; }
+static inline double sdf_ivlo(double x) { return x != x ? -INFINITY : x; }
+static inline float sdf_ivhif(float x) { return x != x ? INFINITY : x; }
+static inline double sdf_ivhi(double x) { return x != x ? INFINITY : x; }
+static inline float sdf_ivsinhif(float lo, float hi) {
+    if (!(hi - lo < 6.2831853f)) return 1.0f;
+    float k = floorf(lo / 6.28318530718f) * 6.28318530718f;
+    lo -= k; hi -= k;
+    if (floorf((hi - 1.5707963268f) / 6.28318530718f) >= ceilf((lo - 1.5707963268f) / 6.28318530718f)) return 1.0f;
+    return fminf(1.0f, fmaxf(sinf(lo), sinf(hi)) + 1e-5f);
+}
+static inline double sdf_ivsinhi(double lo, double hi) {
+    if (!(hi - lo < 6.283185307179586)) return 1.0;
+    double k = floor(lo / 6.283185307179586) * 6.283185307179586;
+    lo -= k; hi -= k;
+    if (floor((hi - 1.5707963267948966) / 6.283185307179586) >= ceil((lo - 1.5707963267948966) / 6.283185307179586)) return 1.0;
+    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
+}
+static inline float sdf_ivsinlof(float lo, float hi) { return -sdf_ivsinhif(lo + 3.14159265359f, hi + 3.14159265359f); }
+static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo + 3.141592653589793, hi + 3.141592653589793); }
+
 #endif /* SDFLANG_PRELUDE_H */
 
 typedef struct gyroid_1d_params {
@@ -109,6 +136,83 @@ static inline float gyroid_1d_eval(float px, float py, float pz, const gyroid_1d
     const float v16 = (v15 / params->eta);
     const float v17 = (v13 + v16);
     return v17;
+}
+
+/* A Lipschitz bound of gyroid_1d_eval at these params (spec/lipschitz.md); +inf: none known. */
+static inline float gyroid_1d_lipschitz(const gyroid_1d_params *params) {
+    (void)params;
+    if (params->eta == 100.0f) {
+        return 1.7320508f;  /* the bound at the default params */
+    }
+    const float b4 = sdf_ivpf(params->eta, 1.0f);
+    const float b9 = sdf_ivpf(params->eta, 1.0f);
+    const float b14 = sdf_ivpf(params->eta, 1.0f);
+    float best15 = 0.0f;
+    for (int i0 = 0; i0 < 10; ++i0) {
+        const float b16 = (float)i0 * 0.62831855f;
+        const float b17 = (float)(i0 + 1) * 0.62831855f;
+        for (int i1 = 0; i1 < 10; ++i1) {
+            const float b18 = (float)i1 * 0.62831855f;
+            const float b19 = (float)(i1 + 1) * 0.62831855f;
+            for (int i2 = 0; i2 < 10; ++i2) {
+                const float b20 = (float)i2 * 0.62831855f;
+                const float b21 = (float)(i2 + 1) * 0.62831855f;
+                const float b24 = sdf_ivsinlof(b16 + 1.5707964f, b17 + 1.5707964f);
+                const float b25 = sdf_ivsinhif(b16 + 1.5707964f, b17 + 1.5707964f);
+                const float b26 = sdf_ivpf(b24, b4);
+                const float b27 = sdf_ivpf(b25, b4);
+                const float b28 = fminf(b26, b27);
+                const float b29 = fmaxf(b26, b27);
+                const float b30 = (params->eta <= 0.0f && params->eta >= 0.0f) ? (-INFINITY) : 1.0f / params->eta;
+                const float b31 = (params->eta <= 0.0f && params->eta >= 0.0f) ? INFINITY : 1.0f / params->eta;
+                const float b50 = sdf_ivpf(b30, b28);
+                const float b51 = sdf_ivpf(b30, b29);
+                const float b52 = sdf_ivpf(b31, b28);
+                const float b53 = sdf_ivpf(b31, b29);
+                const float b54 = fminf(fminf(fminf(b50, b51), b52), b53);
+                const float b55 = fmaxf(fmaxf(fmaxf(b50, b51), b52), b53);
+                const float b58 = sdf_ivsinlof(b18 + 1.5707964f, b19 + 1.5707964f);
+                const float b59 = sdf_ivsinhif(b18 + 1.5707964f, b19 + 1.5707964f);
+                const float b60 = sdf_ivpf(b58, b9);
+                const float b61 = sdf_ivpf(b59, b9);
+                const float b62 = fminf(b60, b61);
+                const float b63 = fmaxf(b60, b61);
+                const float b64 = (params->eta <= 0.0f && params->eta >= 0.0f) ? (-INFINITY) : 1.0f / params->eta;
+                const float b65 = (params->eta <= 0.0f && params->eta >= 0.0f) ? INFINITY : 1.0f / params->eta;
+                const float b84 = sdf_ivpf(b64, b62);
+                const float b85 = sdf_ivpf(b64, b63);
+                const float b86 = sdf_ivpf(b65, b62);
+                const float b87 = sdf_ivpf(b65, b63);
+                const float b88 = fminf(fminf(fminf(b84, b85), b86), b87);
+                const float b89 = fmaxf(fmaxf(fmaxf(b84, b85), b86), b87);
+                const float b94 = sdf_ivsinlof(b20 + 1.5707964f, b21 + 1.5707964f);
+                const float b95 = sdf_ivsinhif(b20 + 1.5707964f, b21 + 1.5707964f);
+                const float b96 = sdf_ivpf(b94, b14);
+                const float b97 = sdf_ivpf(b95, b14);
+                const float b98 = fminf(b96, b97);
+                const float b99 = fmaxf(b96, b97);
+                const float b100 = (params->eta <= 0.0f && params->eta >= 0.0f) ? (-INFINITY) : 1.0f / params->eta;
+                const float b101 = (params->eta <= 0.0f && params->eta >= 0.0f) ? INFINITY : 1.0f / params->eta;
+                const float b120 = sdf_ivpf(b100, b98);
+                const float b121 = sdf_ivpf(b100, b99);
+                const float b122 = sdf_ivpf(b101, b98);
+                const float b123 = sdf_ivpf(b101, b99);
+                const float b124 = fminf(fminf(fminf(b120, b121), b122), b123);
+                const float b125 = fmaxf(fmaxf(fmaxf(b120, b121), b122), b123);
+                const float b128 = sqrtf((fmaxf(fabsf(b54), fabsf(b55))) * (fmaxf(fabsf(b54), fabsf(b55))) + (fmaxf(fabsf(b88), fabsf(b89))) * (fmaxf(fabsf(b88), fabsf(b89))) + (fmaxf(fabsf(b124), fabsf(b125))) * (fmaxf(fabsf(b124), fabsf(b125))));
+                best15 = (b128 >= best15) ? b128 : ((b128 != b128) ? INFINITY : best15);
+            }
+        }
+    }
+    float best = best15 * 1.0001f;
+    return best;
+}
+
+/* gyroid_1d_eval / gyroid_1d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0). */
+static inline float gyroid_1d_normalized(float px, float py, float pz, const gyroid_1d_params *params) {
+    const float L = gyroid_1d_lipschitz(params);
+    const float d = gyroid_1d_eval(px, py, pz, params);
+    return L > 0.0f ? d / L : d;
 }
 
 #endif /* SDFLANG_GYROID_1D_F_H */

@@ -84,6 +84,33 @@ static inline uint32_t sdf_umax(uint32_t a, uint32_t b) { return a > b ? a : b; 
 static inline uint32_t sdf_ushl(uint32_t a, uint32_t b) { return a << (b & 31u); }
 static inline uint32_t sdf_ushr(uint32_t a, uint32_t b) { return a >> (b & 31u); }
 
+/* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+ * generated code"): a product that takes 0 * inf as 0 (a zero factor of an interval end is an
+ * exact zero), NaN ends (inf - inf) widened to the whole line, and the ends of the range of sin
+ * over [lo, hi], widened by 1e-5 for rounding. */
+static inline float sdf_ivpf(float x, float y) { return (x == 0.0f || y == 0.0f) ? 0.0f : x * y; }
+static inline double sdf_ivp(double x, double y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
+static inline float sdf_ivlof(float x) { return x != x ? -INFINITY : x; }
+static inline double sdf_ivlo(double x) { return x != x ? -INFINITY : x; }
+static inline float sdf_ivhif(float x) { return x != x ? INFINITY : x; }
+static inline double sdf_ivhi(double x) { return x != x ? INFINITY : x; }
+static inline float sdf_ivsinhif(float lo, float hi) {
+    if (!(hi - lo < 6.2831853f)) return 1.0f;
+    float k = floorf(lo / 6.28318530718f) * 6.28318530718f;
+    lo -= k; hi -= k;
+    if (floorf((hi - 1.5707963268f) / 6.28318530718f) >= ceilf((lo - 1.5707963268f) / 6.28318530718f)) return 1.0f;
+    return fminf(1.0f, fmaxf(sinf(lo), sinf(hi)) + 1e-5f);
+}
+static inline double sdf_ivsinhi(double lo, double hi) {
+    if (!(hi - lo < 6.283185307179586)) return 1.0;
+    double k = floor(lo / 6.283185307179586) * 6.283185307179586;
+    lo -= k; hi -= k;
+    if (floor((hi - 1.5707963267948966) / 6.283185307179586) >= ceil((lo - 1.5707963267948966) / 6.283185307179586)) return 1.0;
+    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
+}
+static inline float sdf_ivsinlof(float lo, float hi) { return -sdf_ivsinhif(lo + 3.14159265359f, hi + 3.14159265359f); }
+static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo + 3.141592653589793, hi + 3.141592653589793); }
+
 #endif /* SDFLANG_PRELUDE_H */
 
 typedef struct mesoscale_params {
@@ -237,6 +264,26 @@ static inline float mesoscale_eval(float px, float py, float pz, const mesoscale
     const float v175 = fminf(v174, 0.5f);
     const float v176 = (v175 * params->w);
     return v176;
+}
+
+/* A Lipschitz bound of mesoscale_eval at these params (spec/lipschitz.md); +inf: none known. */
+static inline float mesoscale_lipschitz(const mesoscale_params *params) {
+    (void)params;
+    if (params->w == 0.1f && params->lo == (-2.0f) && params->hi == 2.0f && params->size == 0.2f) {
+        return 1.0f;  /* the bound at the default params */
+    }
+    float tb = INFINITY;  /* no bound known outside the declared ranges */
+    if (params->w >= 0.01f && params->w <= 1.0f && params->lo >= (-50.0f) && params->lo <= 50.0f && params->hi >= (-50.0f) && params->hi <= 50.0f && params->size >= 0.049999997f && params->size <= 0.3f) {
+        tb = INFINITY;
+    }
+    return tb;
+}
+
+/* mesoscale_eval / mesoscale_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0). */
+static inline float mesoscale_normalized(float px, float py, float pz, const mesoscale_params *params) {
+    const float L = mesoscale_lipschitz(params);
+    const float d = mesoscale_eval(px, py, pz, params);
+    return L > 0.0f ? d / L : d;
 }
 
 #endif /* SDFLANG_MESOSCALE_F_H */

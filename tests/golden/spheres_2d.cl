@@ -54,6 +54,29 @@ uint sdf_umax(uint a, uint b) { return max(a, b); }
 uint sdf_ushl(uint a, uint b) { return a << (b & 31u); }
 uint sdf_ushr(uint a, uint b) { return a >> (b & 31u); }
 
+/* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+ * generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
+ * line, and the ends of the range of sin over [lo, hi], widened for rounding. */
+sdf_real sdf_ivp(sdf_real x, sdf_real y) { return (x == (sdf_real)0 || y == (sdf_real)0) ? (sdf_real)0 : x * y; }
+sdf_real sdf_ivlo(sdf_real x) { return isnan(x) ? -INFINITY : x; }
+sdf_real sdf_ivhi(sdf_real x) { return isnan(x) ? INFINITY : x; }
+sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
+    const sdf_real two_pi = (sdf_real)6.283185307179586, half_pi = (sdf_real)1.5707963267948966;
+    if (!(hi - lo < two_pi)) return (sdf_real)1;
+    sdf_real k = floor(lo / two_pi) * two_pi;
+    lo -= k; hi -= k;
+    if (floor((hi - half_pi) / two_pi) >= ceil((lo - half_pi) / two_pi)) return (sdf_real)1;
+#ifdef SDFLANG_DOUBLE
+    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
+#else
+    return fmin(1.0f, fmax(sin(lo), sin(hi)) + 1e-5f);
+#endif
+}
+sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
+    const sdf_real pi = (sdf_real)3.141592653589793;
+    return -sdf_ivsinhi(lo + pi, hi + pi);
+}
+
 #endif
 
 typedef struct {
@@ -167,6 +190,86 @@ float spheres_2d_eval(float px, float py, float pz, const spheres_2d_params *par
     const float v127 = (v125 - params->r);
     const float v128 = (v127 / params->eta);
     return v128;
+}
+
+/* A Lipschitz bound of spheres_2d_eval at these params (spec/lipschitz.md); +inf: none known. */
+float spheres_2d_lipschitz(const spheres_2d_params *params) {
+    (void)params;
+    if (params->eta == 30.0f && params->r == 0.08f) {
+        return 1.0f;  /* the bound at the default params */
+    }
+    float tb = INFINITY;  /* no bound known outside the declared ranges */
+    if (params->eta >= 1.0f && params->eta <= 500.0f && params->r >= 0.0f && params->r <= 0.5f) {
+        if (params->eta <= 22.36068f) {
+            if (params->eta <= 4.7287083f) {
+                if (params->eta <= 2.1745594f) {
+                    if (params->eta <= 1.5872797f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                } else {
+                    if (params->eta <= 3.451634f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                }
+            } else {
+                if (params->eta <= 10.282856f) {
+                    if (params->eta <= 7.505782f) {
+                        tb = 1.5872796f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                } else {
+                    if (params->eta <= 16.321768f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                }
+            }
+        } else {
+            if (params->eta <= 105.73713f) {
+                if (params->eta <= 48.624622f) {
+                    if (params->eta <= 35.492653f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699912f;
+                    }
+                } else {
+                    if (params->eta <= 77.18088f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                }
+            } else {
+                if (params->eta <= 229.93166f) {
+                    if (params->eta <= 167.8344f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                } else {
+                    if (params->eta <= 364.96582f) {
+                        tb = 1.5872796f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                }
+            }
+        }
+    }
+    return tb;
+}
+
+/* spheres_2d_eval / spheres_2d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0). */
+float spheres_2d_normalized(float px, float py, float pz, const spheres_2d_params *params) {
+    const float L = spheres_2d_lipschitz(params);
+    const float d = spheres_2d_eval(px, py, pz, params);
+    return L > 0.0f ? d / L : d;
 }
 
 /* Evaluates n points (x, y, z interleaved) into n values. */

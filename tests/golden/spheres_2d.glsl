@@ -149,6 +149,22 @@ int sdf_irem(int a, int b) { return (b == 0 || b == -1) ? 0 : a - (a / b) * b; }
 uint sdf_udiv(uint a, uint b) { return b == 0u ? 0u : a / b; }
 uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
 
+// Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+// generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
+// line, and the ends of the range of sin over [lo, hi], widened for rounding (the argument is
+// reduced first: GPU sin is inaccurate at large arguments).
+float sdf_ivp(float x, float y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
+float sdf_ivlo(float x) { return isnan(x) ? -uintBitsToFloat(0x7F800000u) : x; }
+float sdf_ivhi(float x) { return isnan(x) ? uintBitsToFloat(0x7F800000u) : x; }
+float sdf_ivsinhi(float lo, float hi) {
+    if (!(hi - lo < 6.2831853)) return 1.0;
+    float k = floor(lo / 6.28318530718) * 6.28318530718;
+    lo -= k; hi -= k;
+    if (floor((hi - 1.5707963268) / 6.28318530718) >= ceil((lo - 1.5707963268) / 6.28318530718)) return 1.0;
+    return min(1.0, max(sin(lo), sin(hi)) + 1e-4);
+}
+float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, hi + 3.14159265359); }
+
 #endif
 
 struct spheres_2d_params {
@@ -263,6 +279,85 @@ float spheres_2d_eval(vec3 p, spheres_2d_params params) {
     float v127 = (v125 - params.r);
     float v128 = (v127 / params.eta);
     return v128;
+}
+
+// A Lipschitz bound of spheres_2d_eval at these params (spec/lipschitz.md); +inf: none known.
+float spheres_2d_lipschitz(spheres_2d_params params) {
+    if (params.eta == 30.0 && params.r == 0.08) {
+        return 1.0;  // the bound at the default params
+    }
+    float tb = uintBitsToFloat(0x7F800000u);  // no bound known outside the declared ranges
+    if (params.eta >= 1.0 && params.eta <= 500.0 && params.r >= 0.0 && params.r <= 0.5) {
+        if (params.eta <= 22.36068) {
+            if (params.eta <= 4.7287083) {
+                if (params.eta <= 2.1745594) {
+                    if (params.eta <= 1.5872797) {
+                        tb = 1.5872797;
+                    } else {
+                        tb = 1.3699913;
+                    }
+                } else {
+                    if (params.eta <= 3.451634) {
+                        tb = 1.5872797;
+                    } else {
+                        tb = 1.3699913;
+                    }
+                }
+            } else {
+                if (params.eta <= 10.282856) {
+                    if (params.eta <= 7.505782) {
+                        tb = 1.5872796;
+                    } else {
+                        tb = 1.3699913;
+                    }
+                } else {
+                    if (params.eta <= 16.321768) {
+                        tb = 1.5872797;
+                    } else {
+                        tb = 1.3699913;
+                    }
+                }
+            }
+        } else {
+            if (params.eta <= 105.73713) {
+                if (params.eta <= 48.624622) {
+                    if (params.eta <= 35.492653) {
+                        tb = 1.5872797;
+                    } else {
+                        tb = 1.3699912;
+                    }
+                } else {
+                    if (params.eta <= 77.18088) {
+                        tb = 1.5872797;
+                    } else {
+                        tb = 1.3699913;
+                    }
+                }
+            } else {
+                if (params.eta <= 229.93166) {
+                    if (params.eta <= 167.8344) {
+                        tb = 1.5872797;
+                    } else {
+                        tb = 1.3699913;
+                    }
+                } else {
+                    if (params.eta <= 364.96582) {
+                        tb = 1.5872796;
+                    } else {
+                        tb = 1.3699913;
+                    }
+                }
+            }
+        }
+    }
+    return tb;
+}
+
+// spheres_2d_eval / spheres_2d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0).
+float spheres_2d_normalized(vec3 p, spheres_2d_params params) {
+    float L = spheres_2d_lipschitz(params);
+    float d = spheres_2d_eval(p, params);
+    return L > 0.0 ? d / L : d;
 }
 
 float spheres_2d_sdf(vec3 p) {

@@ -84,6 +84,33 @@ static inline uint32_t sdf_umax(uint32_t a, uint32_t b) { return a > b ? a : b; 
 static inline uint32_t sdf_ushl(uint32_t a, uint32_t b) { return a << (b & 31u); }
 static inline uint32_t sdf_ushr(uint32_t a, uint32_t b) { return a >> (b & 31u); }
 
+/* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+ * generated code"): a product that takes 0 * inf as 0 (a zero factor of an interval end is an
+ * exact zero), NaN ends (inf - inf) widened to the whole line, and the ends of the range of sin
+ * over [lo, hi], widened by 1e-5 for rounding. */
+static inline float sdf_ivpf(float x, float y) { return (x == 0.0f || y == 0.0f) ? 0.0f : x * y; }
+static inline double sdf_ivp(double x, double y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
+static inline float sdf_ivlof(float x) { return x != x ? -INFINITY : x; }
+static inline double sdf_ivlo(double x) { return x != x ? -INFINITY : x; }
+static inline float sdf_ivhif(float x) { return x != x ? INFINITY : x; }
+static inline double sdf_ivhi(double x) { return x != x ? INFINITY : x; }
+static inline float sdf_ivsinhif(float lo, float hi) {
+    if (!(hi - lo < 6.2831853f)) return 1.0f;
+    float k = floorf(lo / 6.28318530718f) * 6.28318530718f;
+    lo -= k; hi -= k;
+    if (floorf((hi - 1.5707963268f) / 6.28318530718f) >= ceilf((lo - 1.5707963268f) / 6.28318530718f)) return 1.0f;
+    return fminf(1.0f, fmaxf(sinf(lo), sinf(hi)) + 1e-5f);
+}
+static inline double sdf_ivsinhi(double lo, double hi) {
+    if (!(hi - lo < 6.283185307179586)) return 1.0;
+    double k = floor(lo / 6.283185307179586) * 6.283185307179586;
+    lo -= k; hi -= k;
+    if (floor((hi - 1.5707963267948966) / 6.283185307179586) >= ceil((lo - 1.5707963267948966) / 6.283185307179586)) return 1.0;
+    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
+}
+static inline float sdf_ivsinlof(float lo, float hi) { return -sdf_ivsinhif(lo + 3.14159265359f, hi + 3.14159265359f); }
+static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo + 3.141592653589793, hi + 3.141592653589793); }
+
 #endif /* SDFLANG_PRELUDE_H */
 
 typedef struct spheres_2d_params {
@@ -198,6 +225,86 @@ static inline float spheres_2d_eval(float px, float py, float pz, const spheres_
     const float v127 = (v125 - params->r);
     const float v128 = (v127 / params->eta);
     return v128;
+}
+
+/* A Lipschitz bound of spheres_2d_eval at these params (spec/lipschitz.md); +inf: none known. */
+static inline float spheres_2d_lipschitz(const spheres_2d_params *params) {
+    (void)params;
+    if (params->eta == 30.0f && params->r == 0.08f) {
+        return 1.0f;  /* the bound at the default params */
+    }
+    float tb = INFINITY;  /* no bound known outside the declared ranges */
+    if (params->eta >= 1.0f && params->eta <= 500.0f && params->r >= 0.0f && params->r <= 0.5f) {
+        if (params->eta <= 22.36068f) {
+            if (params->eta <= 4.7287083f) {
+                if (params->eta <= 2.1745594f) {
+                    if (params->eta <= 1.5872797f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                } else {
+                    if (params->eta <= 3.451634f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                }
+            } else {
+                if (params->eta <= 10.282856f) {
+                    if (params->eta <= 7.505782f) {
+                        tb = 1.5872796f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                } else {
+                    if (params->eta <= 16.321768f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                }
+            }
+        } else {
+            if (params->eta <= 105.73713f) {
+                if (params->eta <= 48.624622f) {
+                    if (params->eta <= 35.492653f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699912f;
+                    }
+                } else {
+                    if (params->eta <= 77.18088f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                }
+            } else {
+                if (params->eta <= 229.93166f) {
+                    if (params->eta <= 167.8344f) {
+                        tb = 1.5872797f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                } else {
+                    if (params->eta <= 364.96582f) {
+                        tb = 1.5872796f;
+                    } else {
+                        tb = 1.3699913f;
+                    }
+                }
+            }
+        }
+    }
+    return tb;
+}
+
+/* spheres_2d_eval / spheres_2d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0). */
+static inline float spheres_2d_normalized(float px, float py, float pz, const spheres_2d_params *params) {
+    const float L = spheres_2d_lipschitz(params);
+    const float d = spheres_2d_eval(px, py, pz, params);
+    return L > 0.0f ? d / L : d;
 }
 
 #endif /* SDFLANG_SPHERES_2D_F_H */

@@ -1,0 +1,340 @@
+"""The Lipschitz bound as a function of the params, for the generated code.
+
+The static analysis (:mod:`sdflang.lipschitz`) bounds an entry for params that lie in given
+intervals. The backends need the bound at whatever param values a renderer sets at run time,
+without a recompile. This module builds a sound, piecewise-constant function of the params:
+
+- at the default values exactly: the bound at the defaults (what ``sdfc check --json`` reports);
+- elsewhere inside the declared ranges: the bound over the box of a k-d tree over the ranged
+  param components that contains the values (each leaf analysed with its params as intervals,
+  so the leaf's number is valid for every value in the box);
+- anywhere else (outside a declared range, an unranged param away from its default, NaN):
+  +infinity, meaning "no bound is known", which makes ``f / L`` zero and a sphere tracer stop
+  rather than overshoot.
+
+Leaves are split greedily: the loosest leaf (the ratio of its bound to the bound at its centre)
+is halved (geometrically for positive ranges of a large ratio) along the component, of the three
+widest, that leaves its looser half least loose, until the leaf budget is spent or no split helps. Every box
+endpoint is a float32 number and boxes are closed (neighbours share their endpoint), with the
+declared ranges widened to the float32 numbers around them, so the comparisons of float32 and
+double generated code select a box that really contains the values.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .intervals import Interval
+from .ir import Op
+from .lipschitz import (
+    _Analysis,
+    _most_used,
+    analyze_box,
+    box_side,
+    param_intervals,
+    refine_over_angles,
+    select_angles,
+)
+
+DEFAULT_LEAVES = 16  # backends.emitter.Options.bound_leaves has the same default
+RUNTIME_BOXES = 1296  # angle boxes of each loop nest of the interval code (6^4, 10^3): the static analysis uses 18^3
+RUNTIME_MAX_NODES = 400  # larger entries get the table (the interval code grows with the entry)
+TRY_DIMS = 2  # components tried per split (the widest relative to their declared range)
+
+
+@dataclass(frozen=True)
+class Leaf:
+    bound: float  # math.inf when no bound is known
+
+
+@dataclass(frozen=True)
+class Split:
+    dim: int  # index into BoundTable.dims
+    at: float  # values <= at go left
+    left: Leaf | Split
+    right: Leaf | Split
+
+
+@dataclass
+class BoundTable:
+    """The bound of one entry as a function of its params."""
+
+    dims: list[tuple[str, int]]  # the ranged param components the tree splits, (name, component)
+    domain: list[tuple[float, float]]  # their declared ranges (float32 endpoints)
+    fixed: list[tuple[str, int, float]]  # reached unranged components: (name, component, default)
+    defaults: list[tuple[str, int, float]]  # every reached component with its default
+    at_defaults: float  # the bound at the defaults (math.inf: none)
+    tree: Leaf | Split
+
+    def __call__(self, values: dict[str, tuple[float, ...]]) -> float:
+        """The bound the generated code returns for these flat param values (float32 semantics)."""
+        v = {(n, k): float(np.float32(values[n][k])) for n, k, _ in self.defaults}
+        if all(v[(n, k)] == float(np.float32(d)) for n, k, d in self.defaults):
+            return self.at_defaults
+        if any(v[(n, k)] != float(np.float32(d)) for n, k, d in self.fixed):
+            return math.inf
+        for (n, k), (lo, hi) in zip(self.dims, self.domain):
+            if not lo <= v[(n, k)] <= hi:  # NaN fails too
+                return math.inf
+        node = self.tree
+        while isinstance(node, Split):
+            node = node.left if v[self.dims[node.dim]] <= node.at else node.right
+        return node.bound
+
+    @property
+    def leaves(self) -> list[float]:
+        out, todo = [], [self.tree]
+        while todo:
+            n = todo.pop()
+            if isinstance(n, Leaf):
+                out.append(n.bound)
+            else:
+                todo += [n.right, n.left]
+        return out
+
+
+def _f32_down(x: float) -> float:
+    if not math.isfinite(x):
+        return x
+    y = float(np.float32(x))
+    return y if y <= x else float(np.nextafter(np.float32(y), np.float32(-np.inf)))
+
+
+def _f32_up(x: float) -> float:
+    if not math.isfinite(x):
+        return x
+    y = float(np.float32(x))
+    return y if y >= x else float(np.nextafter(np.float32(y), np.float32(np.inf)))
+
+
+def _geometric(lo: float, hi: float) -> bool:
+    """Positive ranges spanning a large ratio are split (and measured) on a log scale: bounds
+    like eta * (1 / eta) over a box grow with the ratio of its ends."""
+    return 0.0 < lo and hi > 4.0 * lo and math.isfinite(hi)
+
+
+def _width(box: tuple[float, float], dom: tuple[float, float]) -> float:
+    (lo, hi), (dlo, dhi) = box, dom
+    if _geometric(dlo, dhi):
+        return math.log(hi / lo) / math.log(dhi / dlo)
+    if not math.isfinite(hi - lo):
+        return math.inf
+    return (hi - lo) / max(dhi - dlo, 1e-300)
+
+
+def _split_point(lo: float, hi: float) -> float:
+    if _geometric(lo, hi):
+        return float(np.float32(math.sqrt(lo) * math.sqrt(hi)))
+    if math.isfinite(lo) and math.isfinite(hi):
+        return float(np.float32(0.5 * lo + 0.5 * hi))
+    if math.isfinite(lo):
+        return float(np.float32(max(2.0 * lo, lo + 1.0)))
+    if math.isfinite(hi):
+        return float(np.float32(min(2.0 * hi, hi - 1.0)))
+    return 0.0
+
+
+def _value(b) -> float:
+    return math.inf if b.lipschitz is None else b.lipschitz
+
+
+def reached_components(program, entry: str | None) -> list[tuple[str, int]]:
+    e = program.entry(entry)
+    g = program.graph
+    return sorted({g.nodes[i].attr for i in g.reachable([e.root]) if g.nodes[i].op is Op.PARAM},
+                  key=lambda nk: ([p.name for p in program.params].index(nk[0]), nk[1]))
+
+
+def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> BoundTable:
+    """Analyse the entry at its defaults and over a k-d tree of at most ``leaves`` boxes."""
+    comps = reached_components(program, entry)
+    info = {p.name: p for p in program.params}
+    defaults = [(n, k, float(info[n].default[k])) for n, k in comps]
+    dims = [(n, k) for n, k in comps if info[n].lo is not None]
+    fixed = [(n, k, d) for n, k, d in defaults if info[n].lo is None]
+    domain = [(_f32_down(info[n].lo[k]), _f32_up(info[n].hi[k])) for n, k in dims]
+
+    base = param_intervals(program, None, use_ranges=False)
+    # At the defaults: the float64 default and its float32 rounding, which the generated code holds.
+    at_def = {n: tuple(Interval(min(x, float(np.float32(x))), max(x, float(np.float32(x)))) for x in iv_vals)
+              for n, iv_vals in ((n, [iv.lo for iv in ivs]) for n, ivs in base.items())}
+    at_defaults = _value(analyze_box(program, entry, at_def))
+
+    def analyse(box: list[tuple[float, float]]) -> float:
+        ivs = {n: list(v) for n, v in at_def.items()}
+        for (n, k), (lo, hi) in zip(dims, box):
+            ivs[n][k] = Interval(lo, hi)
+        return _value(analyze_box(program, entry, {n: tuple(v) for n, v in ivs.items()}))
+
+    def centre(box):
+        return [(c, c) for c in (_split_point(lo, hi) if lo < hi else lo for lo, hi in box)]
+
+    def leaf(box) -> tuple[float, float, list]:
+        """(bound over the box, its looseness: bound over the box / bound at its centre, box)."""
+        b = analyse(box)
+        c = analyse(centre(box))
+        loose = 1.0 if b == c else (math.inf if not math.isfinite(b) or c == 0 else b / c)
+        return b, loose, box
+
+    # Grow the tree: leaves by path (0 = left, 1 = right); the loosest leaf is split next, along
+    # the component that makes its loosest half least loose.
+    boxes: dict[tuple, tuple[float, float, list]] = {(): leaf(domain) if dims else (at_defaults, 1.0, [])}
+    splits: dict[tuple, tuple[int, float]] = {}
+    final: set[tuple] = set()
+    while dims and len(boxes) < leaves:
+        open_ = [p for p in boxes if p not in final and boxes[p][1] > 1.0 + 1e-6]
+        if not open_:
+            break
+        path = max(open_, key=lambda p: (boxes[p][1], -len(p), p))
+        bound, loose, box = boxes[path]
+        widths = [_width(b, dom) for b, dom in zip(box, domain)]
+        order = sorted((d for d in range(len(dims)) if widths[d] > 0), key=lambda d: (-widths[d], d))
+        best = None
+        for d in order[:TRY_DIMS]:
+            lo, hi = box[d]
+            at = _split_point(lo, hi)
+            if not lo < at < hi:
+                continue
+            lft = leaf([(lo, at) if j == d else b for j, b in enumerate(box)])
+            rgt = leaf([(at, hi) if j == d else b for j, b in enumerate(box)])  # closed: double code too
+            score = (max(lft[1], rgt[1]), max(lft[0], rgt[0]))
+            if best is None or score < best[0]:
+                best = (score, d, at, lft, rgt)
+        if best is None or not (best[0][0] < loose * (1 - 1e-3) or best[0][1] < bound * (1 - 1e-3)):
+            final.add(path)
+            continue
+        _, d, at, lft, rgt = best
+        del boxes[path]
+        splits[path] = (d, at)
+        boxes[path + (0,)] = lft
+        boxes[path + (1,)] = rgt
+
+    def tree(path: tuple) -> Leaf | Split:
+        if path in boxes:
+            return Leaf(boxes[path][0])
+        d, at = splits[path]
+        return Split(d, at, tree(path + (0,)), tree(path + (1,)))
+
+    return BoundTable(dims, domain, fixed, defaults, at_defaults, tree(()))
+
+
+@dataclass(frozen=True)
+class Boxed:
+    """Interval code for the subgraph at ``root``: its gradient bound with these angle nodes
+    boxed, ``side`` boxes per angle (no angles: the plain forward gradient bound)."""
+
+    root: int
+    angles: tuple[int, ...]
+    side: int
+
+
+@dataclass(frozen=True)
+class Combine:
+    """``max``: the larger of the parts' bounds (min and max of fields); ``scale``: the part's
+    bound times |k| (a factor ``k`` constant in p); ``div``: the part's bound over the smallest
+    |k| (+inf where k may be 0)."""
+
+    kind: str
+    parts: tuple  # of Boxed | Combine
+    k: int | None = None  # the node of the constant factor
+
+
+RuntimePlan = Boxed | Combine
+@dataclass
+class BoundFunction:
+    """What the generated ``P_lipschitz(params)`` computes, modelled in Python (float64)."""
+
+    program: object
+    entry: str
+    defaults: list[tuple[str, int, float]]  # every param component the entry reads, with its default
+    at_defaults: float
+    plan: RuntimePlan | None  # the interval code, when the entry's ops allow it
+    table: BoundTable | None  # the k-d tree, otherwise or where structural rules win
+
+    def __call__(self, values: dict[str, tuple[float, ...]]) -> float:
+        flat = {n: tuple(float(x) for x in v) for n, v in values.items()}
+        if all(float(np.float32(flat[n][k])) == float(np.float32(d)) for n, k, d in self.defaults):
+            return self.at_defaults
+        out = math.inf
+        if self.table is not None:
+            out = self.table(flat)
+        if self.plan is not None:
+            out = min(out, runtime_bound(self.program, self.entry, self.plan, flat))
+        return out
+
+
+def runtime_plan(program, entry: str | None = None) -> RuntimePlan | None:
+    """The interval code's structure for an entry, or None when it uses an op the code does not
+    model (the table is used then). The same split as the static refinement
+    (:func:`sdflang.lipschitz.refine_tree`), decided on the structure, not on param values."""
+    e = program.entry(entry)
+    g = program.graph
+    if len(g.reachable([e.root])) > RUNTIME_MAX_NODES:
+        return None
+    a = _Analysis(g, param_intervals(program, None, use_ranges=False))
+    a.run(e.root)
+    if select_angles(g, e.root, a.nodes) is None:
+        return None
+
+    def constant(nid: int) -> bool:
+        return all(g.nodes[i].op is not Op.POINT for i in g.reachable([nid]))
+
+    def plan(nid: int) -> RuntimePlan:
+        n = g.nodes[nid]
+        if n.op in (Op.MIN, Op.MAX):
+            return Combine("max", (plan(n.args[0]), plan(n.args[1])))
+        if n.op is Op.NEG:
+            return plan(n.args[0])
+        if n.op is Op.MUL and any(constant(x) for x in n.args):
+            k, other = n.args if constant(n.args[0]) else n.args[::-1]
+            return Combine("scale", (plan(other),), k)
+        if n.op is Op.DIV and constant(n.args[1]):
+            return Combine("div", (plan(n.args[0]),), n.args[1])
+        angles = _most_used(g, nid, select_angles(g, nid, a.nodes))  # boxing any subset is sound
+        return Boxed(nid, tuple(angles), box_side(len(angles), RUNTIME_BOXES))
+
+    return plan(e.root)
+
+
+def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -> float:
+    """The interval code's result at these param values (flat tuples per param), in float64."""
+    e = program.entry(entry)
+    ivs = {n: tuple(Interval.point(x) for x in v) for n, v in values.items()}
+    a = _Analysis(program.graph, ivs)
+    a.run(e.root)
+
+    def go(p: RuntimePlan) -> float:
+        if isinstance(p, Boxed):
+            b = refine_over_angles(program.graph, p.root, a.nodes, angles=list(p.angles),
+                                   max_boxes=p.side ** len(p.angles))
+            return math.inf if b is None else b
+        parts = [go(x) for x in p.parts]
+        if p.kind == "max":
+            return max(parts)
+        r = a.nodes[p.k].range
+        if p.kind == "scale":
+            return 0.0 if parts[0] == 0.0 else parts[0] * r.mag
+        return math.inf if r.mig == 0.0 else parts[0] / r.mig
+
+    b = go(plan)
+    return b if math.isfinite(b) else math.inf
+
+
+def build(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> BoundFunction:
+    """The bound of an entry as a function of its params: interval code or a k-d tree."""
+    name = program.entry(entry).name
+    comps = reached_components(program, name)
+    info = {p.name: p for p in program.params}
+    defaults = [(n, k, float(info[n].default[k])) for n, k in comps]
+    plan = runtime_plan(program, name)
+    base = param_intervals(program, None, use_ranges=False)
+    at_def = {n: tuple(Interval(min(iv.lo, float(np.float32(iv.lo))), max(iv.lo, float(np.float32(iv.lo))))
+                       for iv in ivs) for n, ivs in base.items()}
+    b = analyze_box(program, name, at_def)
+    # The interval code has no structural rules: where they win at the defaults (length of a
+    # linear map, say), the table is built too and the smaller of the two is returned.
+    table = build_table(program, name, leaves) if plan is None or b.structural_bound < b.gradient_bound else None
+    return BoundFunction(program, name, defaults, _value(b), plan, table)
