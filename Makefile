@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 	bash scripts/system-deps.sh
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test,opencl,glsl]'
+	$(BIN)/pip install --quiet -e '.[test,opencl,glsl,render]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -33,6 +33,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/frontend.py
+	$(BIN)/python bench/lipschitz.py
+	$(BIN)/python bench/backends.py
+	$(BIN)/python bench/tracer.py --examples
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

@@ -183,6 +183,83 @@ def cmd_compile(args) -> int:
     return 0
 
 
+def _floats(text: str, n: tuple[int, ...], what: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise error(f"{what} '{text}': expected {' or '.join(map(str, n))} comma-separated numbers") from None
+    if len(vals) not in n or not all(np.isfinite(vals)):
+        raise error(f"{what} '{text}': expected {' or '.join(map(str, n))} finite comma-separated numbers")
+    return vals
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, sep, h = text.lower().partition("x")
+    if not sep or not w.isdigit() or not h.isdigit() or int(w) < 1 or int(h) < 1:
+        raise error(f"--size '{text}': expected WIDTHxHEIGHT, e.g. 512x512")
+    return int(w), int(h)
+
+
+def cmd_render(args) -> int:
+    from . import render as R
+
+    program = load_source(_read(args.file))
+    _print_diagnostics(program.warnings)
+    entry = program.entry(args.entry)
+    params = resolve_params(program, args.set)
+    strategy, every_n = R.parse_strategy(args.strategy)
+    w, h = _size(args.size)
+    cam = R.Camera()
+    if args.camera:
+        v = _floats(args.camera, (6, 7), "--camera")
+        cam = R.Camera(v[0:3], v[3:6], cam.up, v[6] if len(v) == 7 else cam.fov)
+    if args.up:
+        cam.up = _floats(args.up, (3,), "--up")
+    if not 0 < cam.fov < 180:
+        raise error(f"--camera: the field of view must lie in (0, 180) degrees, got {cam.fov:g}")
+    box = _floats(args.box, (6,), "--box") if args.box else R.RenderOptions().box
+    for name in ("precision", "eps", "gain", "gate_scale", "relax"):
+        if not getattr(args, name) > 0:
+            raise error(f"--{name.replace('_', '-')}: must be positive")
+    if not 0 < args.delta_min <= 1:
+        raise error("--delta-min: must lie in (0, 1]")
+    if args.band is not None and not args.band > 0:
+        raise error("--band: must be positive")
+    if args.max_steps < 1:
+        raise error("--max-steps: must be at least 1")
+    opts = R.RenderOptions(
+        width=w, height=h, strategy=strategy, every_n=every_n, camera=cam, box=box, precision=args.precision,
+        t_min=args.t_min, t_max=args.t_max, max_steps=args.max_steps, eps=args.eps, delta_min=args.delta_min,
+        gain=args.gain, band=args.band, gate_scale=args.gate_scale, relax=args.relax, cut=not args.no_cut,
+        overlap_check=not args.no_overlap_check,
+        shadows=args.shadows, ao=args.ao,
+        light=_floats(args.light, (3,), "--light") if args.light else R.RenderOptions().light,
+        albedo=_floats(args.color, (3,), "--color") if args.color else R.RenderOptions().albedo,
+        background=_floats(args.background, (3,), "--background") if args.background else R.RenderOptions().background,
+    )
+    for path in (args.output, args.stats, args.heatmap, args.depth, args.normals):
+        if path is not None and Path(path).is_dir():
+            raise error(f"'{path}': is a directory")
+    progress = None if args.progress is None else args.progress == "on"
+    result = R.render(program, entry.name, params, opts, progress=progress)
+    stats = dict(result.stats)
+    if args.compare:
+        ref_opts = R.RenderOptions(**{**opts.__dict__, "strategy": "reference"})
+        stats["reference"] = R.compare(result, R.render(program, entry.name, params, ref_opts, progress=progress))
+    files = {args.output: R.png_bytes(R.srgb8(result.rgb))}
+    if args.heatmap:
+        files[args.heatmap] = R.png_bytes(R.heat_rgb(result.evals))
+    if args.normals:
+        files[args.normals] = R.png_bytes(R.normal_rgb(result, opts.background))
+    if args.depth:
+        files[args.depth] = npy_bytes(result.depth.astype(np.float32))
+    if args.stats:
+        files[args.stats] = (json.dumps(stats, indent=2) + "\n").encode()
+    for path, data in files.items():
+        write_atomically(path, data)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sdfc", description="The sdflang compiler: check, evaluate and compile .sdf programs.")
     parser.add_argument("--version", action="version", version=f"sdfc {__version__}")
@@ -226,6 +303,48 @@ def build_parser() -> argparse.ArgumentParser:
                       help="boxes of the param-range table of the runtime Lipschitz bound, for entries that "
                       "cannot use the interval code (default 16; spec/lipschitz.md)")
     comp.set_defaults(func=cmd_compile)
+
+    rd = sub.add_parser("render", help="sphere-trace an entry to a PNG with OpenCL (spec/render.md)")
+    rd.add_argument("file", metavar="FILE")
+    rd.add_argument("-o", "--output", required=True, metavar="OUT.png", help="the 8-bit sRGB image")
+    rd.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
+    rd.add_argument("--size", default="512x512", metavar="WxH", help="image size (default 512x512)")
+    rd.add_argument("--strategy", default="fixed", metavar="S",
+                    help="fixed (default), bisection, adaptive, every-N (e.g. every-10), gated-fmod, gated-level, "
+                    "reference")
+    rd.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a param (as for eval)")
+    rd.add_argument("--camera", metavar="EX,EY,EZ,TX,TY,TZ[,FOV]",
+                    help="eye, target and vertical field of view in degrees (default 2.2,1.7,2.6,0,0,0,40)")
+    rd.add_argument("--up", metavar="X,Y,Z", help="the camera's up direction (default 0,1,0)")
+    rd.add_argument("--box", metavar="X0,Y0,Z0,X1,Y1,Z1",
+                    help="the region traced (default -1,-1,-1,1,1,1); rays entering it inside the solid show the cut face")
+    rd.add_argument("--stats", metavar="STATS.json", help="write statistics: evaluations, steps, hits, kernel time")
+    rd.add_argument("--heatmap", metavar="HEAT.png", help="write field evaluations per pixel as a heat map")
+    rd.add_argument("--normals", metavar="NORMALS.png", help="write the normals as colours")
+    rd.add_argument("--depth", metavar="DEPTH.npy", help="write the hit distance t per pixel (inf: miss)")
+    rd.add_argument("--compare", action="store_true",
+                    help="also render the reference and add its PSNR and hit/miss mismatch to the stats")
+    rd.add_argument("--precision", type=float, default=1e-4, help="hit when |f / L| < precision * t (default 1e-4)")
+    rd.add_argument("--t-min", type=float, default=0.0, help="start distance along the ray (default 0)")
+    rd.add_argument("--t-max", type=float, default=1e30, help="end distance along the ray (default: the box)")
+    rd.add_argument("--max-steps", type=int, default=1500, help="n of Algorithm 1 (default 1500)")
+    rd.add_argument("--eps", type=float, default=0.01, help="gradient check step (default 0.01, the seed's)")
+    rd.add_argument("--delta-min", type=float, default=0.5, help="step factor 1 / lerp(delta_min, 1, scale) (default 0.5)")
+    rd.add_argument("--gain", type=float, default=1.25, help="scale = clamp(gain |grad(f / L)|, 0, 1) (default 1.25)")
+    rd.add_argument("--band", type=float, help="width of the gates' equalities (default 0.25 fmod, 0.05 level)")
+    rd.add_argument("--gate-scale", type=float, default=20.0, help="the gates test p * gate_scale (default 20)")
+    rd.add_argument("--relax", type=float, default=1.6, help="bisection's over-relaxed step factor (default 1.6)")
+    rd.add_argument("--no-overlap-check", action="store_true",
+                    help="let stretched steps skip the check that keeps them from jumping thin features (faster, "
+                    "misses small particles)")
+    rd.add_argument("--no-cut", action="store_true", help="trace into the solid where a ray enters the box inside it")
+    rd.add_argument("--shadows", action="store_true", help="soft shadows from the light")
+    rd.add_argument("--ao", action="store_true", help="ambient occlusion")
+    rd.add_argument("--light", metavar="X,Y,Z", help="direction towards the light (default 0.55,0.75,0.36)")
+    rd.add_argument("--color", metavar="R,G,B", help="surface albedo, linear (default 0.86,0.80,0.70)")
+    rd.add_argument("--background", metavar="R,G,B", help="background, linear (default 0.93,0.95,0.98)")
+    rd.add_argument("--progress", choices=["on", "off"], help="progress bar (default: on when stderr is a terminal)")
+    rd.set_defaults(func=cmd_render)
     return parser
 
 

@@ -1,0 +1,265 @@
+/* sdflang's OpenCL sphere tracer (spec/render.md): Algorithm 1 of the seed (Sec. 2.2) with the
+ * step strategies of its Table 1, Lambertian shading, optional soft shadows and ambient
+ * occlusion, and per-pixel statistics.
+ *
+ * It is appended to an entry compiled with `sdfc compile --target opencl --prefix scene`, so it
+ * calls `scene_eval(px, py, pz, &params)` with a `scene_params` struct; nothing else is
+ * specific to the entry. The host (sdflang/render.py) builds it with
+ *   -D SDF_STRATEGY=n   0 fixed, 1 bisection, 2 adaptive (every step), 3 every-N,
+ *                       4 gated-fmod (eq. 12), 5 gated-level (eq. 13), 6 reference
+ *   -D SDF_SHADOWS=0|1, -D SDF_AO=0|1, -D SDF_CUT=0|1, -D SDF_OVERLAP=0|1
+ * The traced field is u = f / L with L the entry's Lipschitz bound at the params, so a step of
+ * |u| never crosses the surface. bisection over-relaxes the step (reverting where it may have
+ * jumped a thin feature); the adaptive strategies (Algorithm 1) multiply it by a step factor
+ * 1 / lerp(delta_min, 1, clamp(gain |grad u|, 0, 1)) >= 1 where the local gradient is below the
+ * bound. Both bisect back to the surface when a step crosses it.
+ *
+ * opt (float16):
+ *   s0-s2 box lo, s3-s5 box hi, s6 1/L, s7 precision, s8 t_min, s9 t_max,
+ *   sa grad eps, sb delta_min, sc gradient gain, sd band, se gate scale, sf step factor
+ *   (bisection's over-relaxation, the reference's fraction)
+ * shade (float16):
+ *   s0-s2 light direction (unit), s3 ambient, s4-s6 albedo, s7 normal eps,
+ *   s8 shadow softness k, s9 ao step, sa-sf unused
+ * cam (float16): s0-s2 eye, s3-s5 forward, s6-s8 right, s9-sb up, sc tan(fov / 2), sd aspect
+ */
+
+#ifndef SDF_STRATEGY
+#define SDF_STRATEGY 0
+#endif
+#ifndef SDF_SHADOWS
+#define SDF_SHADOWS 0
+#endif
+#ifndef SDF_AO
+#define SDF_AO 0
+#endif
+#ifndef SDF_CUT
+#define SDF_CUT 1
+#endif
+#ifndef SDF_OVERLAP
+#define SDF_OVERLAP 1
+#endif
+
+#define SDF_BISECT_STEPS 12
+
+typedef struct {
+    const scene_params *params;
+    float inv_l;
+    uint evals;      /* field evaluations while marching (bisection included) */
+    uint grads;      /* gradient checks (6 evaluations each) */
+} sdf_tracer;
+
+static float sdf_u(sdf_tracer *tr, float3 p) {
+    tr->evals += 1u;
+    return scene_eval(p.x, p.y, p.z, tr->params) * tr->inv_l;
+}
+
+static float sdf_f(const scene_params *params, float3 p) {
+    return scene_eval(p.x, p.y, p.z, params);
+}
+
+/* ComputeGridScale of Algorithm 1: the local gradient of u by central differences, mapped to
+ * [0, 1] (1: as steep as the bound allows). */
+static float sdf_grid_scale(sdf_tracer *tr, float3 p, float eps, float gain) {
+    tr->grads += 1u;
+    const float3 dx = (float3)(eps, 0.0f, 0.0f), dy = (float3)(0.0f, eps, 0.0f), dz = (float3)(0.0f, 0.0f, eps);
+    const float inv = tr->inv_l / (2.0f * eps);
+    const float gx = (sdf_f(tr->params, p + dx) - sdf_f(tr->params, p - dx)) * inv;
+    const float gy = (sdf_f(tr->params, p + dy) - sdf_f(tr->params, p - dy)) * inv;
+    const float gz = (sdf_f(tr->params, p + dz) - sdf_f(tr->params, p - dz)) * inv;
+    const float g = sqrt(gx * gx + gy * gy + gz * gz);
+    return isnan(g) ? 1.0f : clamp(g * gain, 0.0f, 1.0f);
+}
+
+/* The gates D(p) of eq. 12 and 13, on q = p * gate_scale, with a band for the equalities. */
+static bool sdf_gate(float3 p, float scale, float band) {
+    const float3 q = p * scale;
+#if SDF_STRATEGY == 4
+    return fabs(fmod(q.y, 11.0f)) < band || (fabs(fmod(q.z, 5.0f)) < band && fabs(fmod(q.x, 7.0f)) < band);
+#else
+    const float g = sin(q.x) * cos(q.y) + sin(q.y) * cos(q.z) + sin(q.z) * cos(q.x);
+    return fabs(g - 0.5f) < band;
+#endif
+}
+
+/* The ray's span inside the box [lo, hi]: (t_enter, t_exit), empty when t_enter > t_exit. */
+static float2 sdf_box_span(float3 ro, float3 rd, float3 lo, float3 hi) {
+    const float3 inv = 1.0f / rd;
+    const float3 a = (lo - ro) * inv, b = (hi - ro) * inv;
+    const float3 tmin = fmin(a, b), tmax = fmax(a, b);
+    return (float2)(fmax(fmax(tmin.x, tmin.y), tmin.z), fmin(fmin(tmax.x, tmax.y), tmax.z));
+}
+
+static float3 sdf_normal(const scene_params *params, float3 p, float h) {
+    const float3 dx = (float3)(h, 0.0f, 0.0f), dy = (float3)(0.0f, h, 0.0f), dz = (float3)(0.0f, 0.0f, h);
+    float3 n = (float3)(sdf_f(params, p + dx) - sdf_f(params, p - dx),
+                        sdf_f(params, p + dy) - sdf_f(params, p - dy),
+                        sdf_f(params, p + dz) - sdf_f(params, p - dz));
+    const float len = length(n);
+    return len > 0.0f && !isnan(len) ? n / len : (float3)(0.0f, 0.0f, 0.0f);
+}
+
+__kernel void sdf_trace(const scene_params params, const float16 cam, const float16 opt, const float16 shade,
+                        const int width, const int height, const int row0, const int max_steps, const int every_n,
+                        __global float4 *color, __global float4 *normal_depth, __global uint4 *counts) {
+    const int x = (int)get_global_id(0), y = row0 + (int)get_global_id(1);
+    if (x >= width || y >= height) {
+        return;
+    }
+    const int idx = (y - row0) * width + x;
+    const float3 eye = cam.s012, fwd = cam.s345, right = cam.s678, up = cam.s9ab;
+    const float sx = (2.0f * ((float)x + 0.5f) / (float)width - 1.0f) * cam.sc * cam.sd;
+    const float sy = (1.0f - 2.0f * ((float)y + 0.5f) / (float)height) * cam.sc;
+    const float3 rd = normalize(fwd + sx * right + sy * up);
+    const float3 lo = opt.s012, hi = opt.s345;
+
+    sdf_tracer tr = { &params, opt.s6, 0u, 0u };
+    const float precision = opt.s7;
+    float2 span = sdf_box_span(eye, rd, lo, hi);
+    span.x = fmax(fmax(span.x, 0.0f), opt.s8);
+    span.y = fmin(span.y, opt.s9);
+    int hit = 0;          /* 0 miss, 1 surface, 2 cut face of the box */
+    int steps = 0;
+    float t = span.x;
+    float3 n = (float3)(0.0f, 0.0f, 0.0f);
+    if (span.x <= span.y) {
+        float d = sdf_u(&tr, eye + t * rd);
+        const float s = d < 0.0f ? -1.0f : 1.0f;
+#if SDF_CUT
+        /* entering the box inside the solid: the cut face of the sample */
+        if (d < 0.0f && t > 0.0f) {
+            hit = 2;
+            const float3 p = eye + t * rd;
+            const float3 e = fmin(fabs(p - lo), fabs(hi - p));
+            const float3 side = (float3)(p.x - lo.x < hi.x - p.x ? -1.0f : 1.0f, p.y - lo.y < hi.y - p.y ? -1.0f : 1.0f,
+                                         p.z - lo.z < hi.z - p.z ? -1.0f : 1.0f);
+            n = e.x <= e.y && e.x <= e.z ? (float3)(side.x, 0.0f, 0.0f)
+                : (e.y <= e.z ? (float3)(0.0f, side.y, 0.0f) : (float3)(0.0f, 0.0f, side.z));
+        }
+#endif
+#if SDF_STRATEGY == 1
+        float relax = opt.sf;
+#endif
+#if SDF_STRATEGY >= 2 && SDF_STRATEGY <= 5
+        float last_scale = hit ? 1.0f : sdf_grid_scale(&tr, eye + t * rd, opt.sa, opt.sc);
+#endif
+        for (int i = 0; i < max_steps && hit == 0; ++i) {
+            if (fabs(d) < precision * fmax(t, 1e-3f) || isnan(d)) {
+                hit = isnan(d) ? 0 : 1;
+                break;
+            }
+            if (t > span.y) {
+                break;
+            }
+            steps += 1;
+#if SDF_STRATEGY == 0
+            const float factor = 1.0f;
+#elif SDF_STRATEGY == 1
+            const float factor = relax;
+#elif SDF_STRATEGY == 6
+            const float factor = opt.sf;
+#else
+            bool check = true;
+#if SDF_STRATEGY == 3
+            check = (i % every_n) == 0;
+#elif SDF_STRATEGY == 4 || SDF_STRATEGY == 5
+            check = sdf_gate(eye + t * rd, opt.se, opt.sd);
+#endif
+            if (check) {
+                last_scale = sdf_grid_scale(&tr, eye + t * rd, opt.sa, opt.sc);
+            }
+#if SDF_OVERLAP
+            /* head-on towards a surface of slope g (= scale / gain), a step of F |u| keeps the
+             * spheres overlapping only for F <= 2 / (1 + g): longer steps would be reverted */
+            const float factor = fmin(1.0f / mix(opt.sb, 1.0f, last_scale), 2.0f / (1.0f + last_scale / opt.sc));
+#else
+            const float factor = 1.0f / mix(opt.sb, 1.0f, last_scale);
+#endif
+#endif
+            float t_next = t + s * d * factor;
+            float d_next = sdf_u(&tr, eye + t_next * rd);
+#if SDF_STRATEGY >= 1 && SDF_STRATEGY <= 5 && SDF_OVERLAP
+            /* the overlap check of over-relaxed sphere tracing (Keinert et al. 2014): |u| bounds
+             * the distance to the surface at both ends, so when those two spheres overlap the
+             * step skipped nothing; when they do not, it may have jumped a thin feature: take
+             * the plain step instead (bisection then stays at factor 1) */
+            if (factor > 1.0f && fabs(d) + fabs(d_next) < fabs(d) * factor && d_next * s >= 0.0f) {
+#if SDF_STRATEGY == 1
+                relax = 1.0f;
+#endif
+                t_next = t + s * d;
+                d_next = sdf_u(&tr, eye + t_next * rd);
+            }
+#endif
+#if SDF_STRATEGY != 0 && SDF_STRATEGY != 6
+            if (d_next * s < 0.0f) {
+                /* the step crossed the surface: bisect [t, t_next] on the sign */
+                float a = t, b = t_next;
+                for (int k = 0; k < SDF_BISECT_STEPS; ++k) {
+                    const float m = 0.5f * (a + b);
+                    const float dm = sdf_u(&tr, eye + m * rd);
+                    if (dm * s < 0.0f) {
+                        b = m;
+                    } else {
+                        a = m;
+                    }
+                }
+                t = 0.5f * (a + b);
+                d = 0.0f;
+                hit = t <= span.y ? 1 : 0;
+                break;
+            }
+#endif
+            t = t_next;
+            d = d_next;
+        }
+        if (hit == 0 && steps >= max_steps && fabs(d) < 10.0f * precision * fmax(t, 1e-3f) && t <= span.y) {
+            hit = 1;  /* a grazing ray that ran out of steps right at the surface */
+        }
+    }
+    float3 rgb = (float3)(0.0f, 0.0f, 0.0f);
+    if (hit) {
+        const float3 p = eye + t * rd;
+        if (hit == 1) {
+            n = sdf_normal(&params, p, shade.s7);
+            if (dot(n, rd) > 0.0f) {
+                n = -n;  /* seen from inside */
+            }
+        }
+        const float3 l = shade.s012;
+        float lit = fmax(dot(n, l), 0.0f);
+#if SDF_SHADOWS
+        if (lit > 0.0f) {
+            float res = 1.0f, ts = 4.0f * shade.s7 + precision;
+            const float2 sspan = sdf_box_span(p, l, lo, hi);
+            for (int k = 0; k < 96 && ts < sspan.y; ++k) {
+                const float h = sdf_f(&params, p + n * 2.0f * shade.s7 + ts * l) * tr.inv_l;
+                if (h < 1e-4f) {
+                    res = 0.0f;
+                    break;
+                }
+                res = fmin(res, shade.s8 * h / ts);
+                ts += fmax(h, 1e-3f);
+            }
+            lit *= clamp(res, 0.0f, 1.0f);
+        }
+#endif
+        float occ = 1.0f;
+#if SDF_AO
+        {
+            float sum = 0.0f, w = 1.0f;
+            for (int k = 1; k <= 5; ++k) {
+                const float h = shade.s9 * (float)k;
+                const float dk = sdf_f(&params, p + h * n) * tr.inv_l;
+                sum += w * (h - fmin(dk, h));
+                w *= 0.6f;
+            }
+            occ = clamp(1.0f - 1.5f * sum / shade.s9, 0.0f, 1.0f);
+        }
+#endif
+        rgb = shade.s456 * (shade.s3 * occ + (1.0f - shade.s3) * lit);
+    }
+    color[idx] = (float4)(rgb, (float)hit);
+    normal_depth[idx] = (float4)(n, hit ? t : INFINITY);
+    counts[idx] = (uint4)(tr.evals, tr.grads, (uint)steps, 0u);
+}

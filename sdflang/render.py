@@ -1,0 +1,313 @@
+"""`sdfc render`: sphere tracing an entry with OpenCL (backends/opencl/tracer.cl).
+
+The host side: the camera, the options of Algorithm 1, the tiles, the statistics and the image
+files. Every constant has a default documented in spec/render.md.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .diagnostics import error
+
+STRATEGIES = {"fixed": 0, "bisection": 1, "adaptive": 2, "every": 3, "gated-fmod": 4, "gated-level": 5, "reference": 6}
+STRATEGY_NAMES = ["fixed", "bisection", "adaptive", "every-N", "gated-fmod", "gated-level", "reference"]
+
+
+@dataclass
+class Camera:
+    eye: tuple[float, float, float] = (2.2, 1.7, 2.6)
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    fov: float = 40.0  # vertical, degrees
+
+    def basis(self, aspect: float) -> np.ndarray:
+        eye, target, up = (np.array(v, dtype=np.float64) for v in (self.eye, self.target, self.up))
+        fwd = target - eye
+        if not np.linalg.norm(fwd) > 0:
+            raise error("--camera: the eye and the target must differ")
+        fwd /= np.linalg.norm(fwd)
+        right = np.cross(fwd, up)
+        if not np.linalg.norm(right) > 1e-9:
+            raise error("--up: must not be parallel to the view direction")
+        right /= np.linalg.norm(right)
+        true_up = np.cross(right, fwd)
+        cam = np.zeros(16, dtype=np.float32)
+        cam[0:3], cam[3:6], cam[6:9], cam[9:12] = eye, fwd, right, true_up
+        cam[12] = math.tan(math.radians(self.fov) / 2)
+        cam[13] = aspect
+        return cam
+
+
+@dataclass
+class RenderOptions:
+    """Everything a render depends on besides the program and its params."""
+
+    width: int = 256
+    height: int = 256
+    strategy: str = "fixed"
+    every_n: int = 10
+    camera: Camera = field(default_factory=Camera)
+    box: tuple[float, float, float, float, float, float] = (-1.0, -1.0, -1.0, 1.0, 1.0, 1.0)
+    precision: float = 1e-4   # hit when |u| < precision * t (Algorithm 1, line 19)
+    t_min: float = 0.0        # the march starts at max(t_min, where the ray enters the box)
+    t_max: float = 1e30       # ... and ends at min(t_max, where it leaves the box)
+    max_steps: int = 1500     # n of Algorithm 1 (Table 1 traces 1500 steps)
+    eps: float = 0.01         # the gradient check's central-difference step (Algorithm 1)
+    delta_min: float = 0.5    # the step factor is 1 / lerp(delta_min, 1, scale): at most 2
+    gain: float = 1.25        # scale = clamp(gain * |grad u|, 0, 1): a 25% margin on the local slope
+    band: float | None = None  # the width of the gates' equalities (default per gate)
+    gate_scale: float = 20.0  # the gates test q = p * gate_scale
+    relax: float = 1.6        # bisection's over-relaxed step factor (Keinert et al.'s omega)
+    reference_factor: float = 0.25  # the reference's step fraction (with 8x the steps)
+    cut: bool = True          # a ray entering the box inside the solid shows the cut face
+    overlap_check: bool = True  # stretched steps must keep the unbounding spheres overlapping
+    shadows: bool = False
+    ao: bool = False
+    light: tuple[float, float, float] = (0.55, 0.75, 0.36)
+    ambient: float = 0.18
+    albedo: tuple[float, float, float] = (0.86, 0.80, 0.70)
+    background: tuple[float, float, float] = (0.93, 0.95, 0.98)
+    normal_eps: float | None = None  # default: 1e-3 of the box's diagonal
+    tile_rows: int = 32
+
+    def strategy_code(self) -> int:
+        s = self.strategy
+        if s.startswith("every-"):
+            return STRATEGIES["every"]
+        return STRATEGIES[s]
+
+
+GATE_BANDS = {"gated-fmod": 0.25, "gated-level": 0.05}
+
+
+def parse_strategy(text: str) -> tuple[str, int]:
+    if text in STRATEGIES and text != "every":
+        return text, 10
+    if text.startswith("every-"):
+        n = text[len("every-"):]
+        if n.isdigit() and int(n) >= 1:
+            return text, int(n)
+    raise error(f"--strategy '{text}': choose one of fixed, bisection, adaptive, every-N (e.g. every-10), "
+                "gated-fmod, gated-level, reference")
+
+
+@dataclass
+class RenderResult:
+    rgb: np.ndarray          # (H, W, 3) linear radiance, background where nothing was hit
+    hit: np.ndarray          # (H, W) 0 miss, 1 surface, 2 cut face
+    depth: np.ndarray        # (H, W) ray distance t, inf for a miss
+    normal: np.ndarray       # (H, W, 3)
+    evals: np.ndarray        # (H, W) field evaluations while marching (6 per gradient check added)
+    grads: np.ndarray        # (H, W) gradient checks
+    steps: np.ndarray        # (H, W) march steps
+    stats: dict
+
+
+_BUILT: dict = {}
+_WARM: set = set()
+
+
+def tracer_source() -> str:
+    from .backends.dialects import HERE
+
+    return (HERE / "opencl" / "tracer.cl").read_text(encoding="utf-8")
+
+
+def _program_source(program, entry: str) -> str:
+    from .backends import Options, emit
+
+    return emit(program, entry, Options("opencl", prefix="scene")) + "\n" + tracer_source()
+
+
+def render(program, entry: str | None = None, params: dict | None = None, opts: RenderOptions | None = None,
+           progress: bool | None = None) -> RenderResult:
+    """Trace one image; raises SdfError for bad options, BackendUnavailable without OpenCL."""
+    from .backends import runners
+    from .bounds import build as build_bound
+
+    opts = opts or RenderOptions()
+    e = program.entry(entry)
+    if opts.width < 1 or opts.height < 1 or opts.width * opts.height > 64 * 1024 * 1024:
+        raise error(f"--size {opts.width}x{opts.height}: width and height must be at least 1, at most 64M pixels")
+    lo, hi = np.array(opts.box[:3]), np.array(opts.box[3:])
+    if not np.all(hi > lo):
+        raise error("--box: each max must exceed its min")
+    values = program.param_values(params)
+    L = build_bound(program, e.name)(values)
+    if not math.isfinite(L):
+        raise error(f"entry '{e.name}' has no Lipschitz bound at these params, which sphere tracing needs "
+                    "(sdfc check --explain says why)")
+    inv_l = 1.0 / L if L > 0 else 1.0
+    ctx, queue = runners.opencl_context()  # BackendUnavailable without pyopencl or a device
+    import pyopencl as cl
+
+    source = _program_source(program, e.name)
+    defines = [f"-DSDF_STRATEGY={opts.strategy_code()}", f"-DSDF_SHADOWS={int(opts.shadows)}",
+               f"-DSDF_AO={int(opts.ao)}", f"-DSDF_CUT={int(opts.cut)}",
+               f"-DSDF_OVERLAP={int(opts.overlap_check)}"]
+    key = (id(ctx), source, tuple(defines))
+    if key not in _BUILT:
+        try:
+            _BUILT[key] = cl.Program(ctx, source).build(options=["-cl-std=CL1.2", *defines])
+        except cl.RuntimeError as exc:  # a generated-code bug, not a user error
+            raise AssertionError(f"the tracer does not build: {exc}") from None
+    prog = _BUILT[key]
+    kernel = cl.Kernel(prog, "sdf_trace")
+
+    diag = float(np.linalg.norm(hi - lo))
+    normal_eps = opts.normal_eps if opts.normal_eps is not None else 1e-3 * diag
+    band = opts.band if opts.band is not None else GATE_BANDS.get(opts.strategy, 0.0)
+    factor = opts.relax if opts.strategy == "bisection" else opts.reference_factor
+    max_steps = opts.max_steps * (8 if opts.strategy == "reference" else 1)
+    opt = np.zeros(16, dtype=np.float32)
+    opt[0:3], opt[3:6] = lo, hi
+    opt[6:16] = [inv_l, opts.precision, opts.t_min, opts.t_max, opts.eps, opts.delta_min, opts.gain, band,
+                 opts.gate_scale, factor]
+    light = np.array(opts.light, dtype=np.float64)
+    if not np.linalg.norm(light) > 0:
+        raise error("--light: must not be zero")
+    light /= np.linalg.norm(light)
+    shade = np.zeros(16, dtype=np.float32)
+    shade[0:3], shade[3], shade[4:7], shade[7] = light, opts.ambient, opts.albedo, normal_eps
+    shade[8], shade[9] = 8.0, 0.02 * diag
+    cam = opts.camera.basis(opts.width / opts.height)
+    struct = runners.flat_params(program, values, np.float32)
+    if not program.params:
+        struct = np.zeros(1, dtype=np.int32)
+
+    W, H = opts.width, opts.height
+    color = np.empty((H, W, 4), dtype=np.float32)
+    nd = np.empty((H, W, 4), dtype=np.float32)
+    counts = np.empty((H, W, 4), dtype=np.uint32)
+    rows = max(1, min(opts.tile_rows, H))
+    mf = cl.mem_flags
+    cbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
+    nbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
+    kbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = None
+    if show:
+        try:
+            from tqdm import tqdm
+        except ImportError:  # no progress bar without tqdm
+            show = False
+    if show:
+        bar = tqdm(total=H, unit="row", desc=f"render {opts.strategy}", leave=False, file=sys.stderr)
+    if key not in _WARM:  # PoCL compiles the kernel for its launch shape at the first launch
+        kernel.set_args(struct.tobytes(), cam, opt, shade, np.int32(W), np.int32(H), np.int32(0),
+                        np.int32(1), np.int32(opts.every_n), cbuf, nbuf, kbuf)
+        cl.enqueue_nd_range_kernel(queue, kernel, (W, rows), None)
+        queue.finish()
+        _WARM.add(key)
+    kernel_s = 0.0
+    wall0 = time.perf_counter()
+    for row0 in range(0, H, rows):
+        n = min(rows, H - row0)
+        kernel.set_args(struct.tobytes(), cam, opt, shade, np.int32(W), np.int32(H), np.int32(row0),
+                        np.int32(max_steps), np.int32(opts.every_n), cbuf, nbuf, kbuf)
+        t0 = time.perf_counter()
+        cl.enqueue_nd_range_kernel(queue, kernel, (W, n), None)
+        queue.finish()
+        kernel_s += time.perf_counter() - t0
+        cl.enqueue_copy(queue, color[row0:row0 + n], cbuf)
+        cl.enqueue_copy(queue, nd[row0:row0 + n], nbuf)
+        cl.enqueue_copy(queue, counts[row0:row0 + n], kbuf)
+        queue.finish()
+        if bar is not None:
+            bar.update(n)
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - wall0
+
+    hit = color[..., 3].astype(np.uint8)
+    rgb = np.where(hit[..., None] > 0, color[..., :3], np.array(opts.background, dtype=np.float32))
+    evals = counts[..., 0].astype(np.int64) + 6 * counts[..., 1].astype(np.int64)
+    stats = {
+        "sdf_evals": int(counts[..., 0].sum(dtype=np.int64)),
+        "gradient_evals": int(counts[..., 1].sum(dtype=np.int64)),
+        "evals_per_pixel": float(evals.mean()),
+        "gradient_evals_per_pixel": float(counts[..., 1].mean()),
+        "steps_mean": float(counts[..., 2].mean()),
+        "steps_max": int(counts[..., 2].max()),
+        "hits": int((hit > 0).sum()),
+        "misses": int((hit == 0).sum()),
+        "nan_pixels": int(np.isnan(color[..., :3]).any(axis=-1).sum()),
+        "kernel_ms": kernel_s * 1000.0,
+        "wall_ms": wall * 1000.0,
+        "rays_per_s": W * H / kernel_s if kernel_s > 0 else None,
+        "device": runners.opencl_device_name(),
+        "strategy": opts.strategy,
+        "width": W,
+        "height": H,
+        "lipschitz": L,
+        "options": _options_json(opts, band, normal_eps),
+    }
+    return RenderResult(rgb, hit, nd[..., 3], nd[..., :3], evals, counts[..., 1].astype(np.int64),
+                        counts[..., 2].astype(np.int64), stats)
+
+
+def _options_json(opts: RenderOptions, band: float, normal_eps: float) -> dict:
+    d = asdict(opts)
+    d["band"], d["normal_eps"] = band, normal_eps
+    return d
+
+
+# --- images ------------------------------------------------------------------------------------------
+def srgb8(linear: np.ndarray) -> np.ndarray:
+    """Linear [0, 1] radiance to 8-bit sRGB (the IEC 61966-2-1 curve)."""
+    x = np.clip(np.nan_to_num(linear, nan=0.0), 0.0, 1.0)
+    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return np.round(s * 255.0).astype(np.uint8)
+
+
+# Inferno-like anchors for the heat map (dark: few evaluations, bright: many).
+_HEAT = np.array([[0, 0, 4], [40, 11, 84], [101, 21, 110], [159, 42, 99], [212, 72, 66], [245, 125, 21],
+                  [250, 193, 39], [252, 255, 164]], dtype=np.float64)
+
+
+def heat_rgb(values: np.ndarray, vmax: float | None = None) -> np.ndarray:
+    v = values.astype(np.float64)
+    top = vmax if vmax is not None else max(float(np.percentile(v, 99.5)), 1.0)
+    x = np.clip(v / top, 0.0, 1.0) * (len(_HEAT) - 1)
+    i = np.minimum(np.floor(x).astype(int), len(_HEAT) - 2)
+    f = (x - i)[..., None]
+    return np.round(_HEAT[i] * (1 - f) + _HEAT[i + 1] * f).astype(np.uint8)
+
+
+def png_bytes(rgb8: np.ndarray) -> bytes:
+    import io
+
+    try:
+        from PIL import Image
+    except ImportError:
+        from .backends.runners import BackendUnavailable
+
+        raise BackendUnavailable("writing PNG files needs Pillow (pip install pillow)") from None
+
+    buf = io.BytesIO()
+    Image.fromarray(rgb8, mode="RGB").save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
+def normal_rgb(result: RenderResult, background) -> np.ndarray:
+    n = np.where(result.hit[..., None] > 0, result.normal * 0.5 + 0.5, np.array(background))
+    return np.round(np.clip(n, 0, 1) * 255).astype(np.uint8)
+
+
+def psnr(a8: np.ndarray, b8: np.ndarray) -> float:
+    mse = float(np.mean((a8.astype(np.float64) - b8.astype(np.float64)) ** 2))
+    return math.inf if mse == 0 else 10.0 * math.log10(255.0**2 / mse)
+
+
+def compare(result: RenderResult, reference: RenderResult) -> dict:
+    """PSNR of the 8-bit images and the fractions of pixels whose hit/miss differ."""
+    a, b = srgb8(result.rgb), srgb8(reference.rgb)
+    ra, rb = result.hit > 0, reference.hit > 0
+    return {"psnr": psnr(a, b), "hit_mismatch": float(np.mean(ra != rb)),
+            "missed": float(np.mean(rb & ~ra)), "extra": float(np.mean(ra & ~rb))}
