@@ -25,7 +25,9 @@ demo: $(STAMP)
 	$(BIN)/sdfc eval examples/dataset/gyroid_3d.sdf --points demo_points.npy -o demo_values.npy --set a=6.5 --backend opencl
 	$(BIN)/python -c "import numpy as np; print('gyroid_3d at 8 points (OpenCL):', np.load('demo_values.npy'))"
 	$(BIN)/sdfc compile examples/dataset/gyroid_3d.sdf --target glsl | tail -n 12
-	@rm -f demo_points.npy demo_values.npy
+	$(BIN)/sdfc render examples/scenes/multiscale_particles.sdf -o demo_render.png --size 160x160 --strategy gated-fmod --stats demo_stats.json
+	$(BIN)/python -c "import json; s = json.load(open('demo_stats.json')); print('rendered demo_render.png:', {k: s[k] for k in ('strategy', 'hits', 'misses', 'steps_mean', 'kernel_ms', 'device')})"
+	@rm -f demo_points.npy demo_values.npy demo_stats.json
 
 test: $(STAMP)
 	$(BIN)/ruff check sdflang tests bench

@@ -5,7 +5,8 @@
 Renders examples/scenes/multiscale_particles.sdf with every step strategy in one run on one
 device, plus the reference (tiny fixed steps), and prints the kernel time (best of --repeat),
 field and gradient evaluations per pixel, PSNR and hit/miss mismatch against the reference, and
-the ratio of each strategy's kernel time to `fixed`'s. --examples also reports rays per second
+the ratio of each strategy's kernel time to `fixed`'s. The repeats are rounds over all the
+strategies, so a change in the machine's speed affects them alike. --examples also reports rays per second
 of a 512x512 `fixed` render of every example (a view fitted to each one's cell size).
 """
 
@@ -22,6 +23,7 @@ import sdflang  # noqa: E402
 from sdflang import render as R  # noqa: E402
 
 STRATEGIES = ["fixed", "bisection", "adaptive", "every-10", "every-100", "every-500", "gated-fmod", "gated-level"]
+STRATEGIES += [s + " (central differences)" for s in ("every-100", "gated-fmod", "gated-level")]
 STRATEGIES += [s + " (no overlap check)" for s in ("bisection", "every-100", "gated-fmod", "gated-level")]
 
 # A view per example: (box half-size, camera eye at the box's corner direction).
@@ -33,20 +35,26 @@ VIEWS = {
 
 def _opts(size: int, strategy: str, half: float = 1.0) -> R.RenderOptions:
     unchecked = strategy.endswith(" (no overlap check)")
-    name, n = R.parse_strategy(strategy.removesuffix(" (no overlap check)"))
+    central = strategy.endswith(" (central differences)")
+    name, n = R.parse_strategy(strategy.removesuffix(" (no overlap check)").removesuffix(" (central differences)"))
     eye = tuple(half * c for c in (2.2, 1.7, 2.6))
     return R.RenderOptions(width=size, height=size, strategy=name, every_n=n,
                            box=(-half, -half, -half, half, half, half), camera=R.Camera(eye=eye),
-                           overlap_check=not unchecked)
+                           overlap_check=not unchecked, gradient="central" if central else "forward")
 
 
 def table1(size: int, repeat: int, markdown: bool) -> None:
     prog = sdflang.load(ROOT / "examples/scenes/multiscale_particles.sdf")
     ref = R.render(prog, None, None, _opts(size, "reference"), progress=False)
     rows = []
+    best_of: dict = {}
+    for _ in range(repeat):  # rounds over all strategies, so drift in the machine's speed hits all alike
+        for s in STRATEGIES:
+            r = R.render(prog, None, None, _opts(size, s), progress=False)
+            if s not in best_of or r.stats["kernel_ms"] < best_of[s].stats["kernel_ms"]:
+                best_of[s] = r
     for s in STRATEGIES:
-        runs = [R.render(prog, None, None, _opts(size, s), progress=False) for _ in range(repeat)]
-        best = min(runs, key=lambda r: r.stats["kernel_ms"])
+        best = best_of[s]
         cmp = R.compare(best, ref)
         rows.append((s, best.stats["kernel_ms"], best.stats["evals_per_pixel"], best.stats["gradient_evals_per_pixel"],
                      cmp["psnr"], cmp["hit_mismatch"]))

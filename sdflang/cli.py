@@ -231,7 +231,7 @@ def cmd_render(args) -> int:
         width=w, height=h, strategy=strategy, every_n=every_n, camera=cam, box=box, precision=args.precision,
         t_min=args.t_min, t_max=args.t_max, max_steps=args.max_steps, eps=args.eps, delta_min=args.delta_min,
         gain=args.gain, band=args.band, gate_scale=args.gate_scale, relax=args.relax, cut=not args.no_cut,
-        overlap_check=not args.no_overlap_check,
+        overlap_check=not args.no_overlap_check, gradient=args.gradient,
         shadows=args.shadows, ao=args.ao,
         light=_floats(args.light, (3,), "--light") if args.light else R.RenderOptions().light,
         albedo=_floats(args.color, (3,), "--color") if args.color else R.RenderOptions().albedo,
@@ -334,6 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--band", type=float, help="width of the gates' equalities (default 0.25 fmod, 0.05 level)")
     rd.add_argument("--gate-scale", type=float, default=20.0, help="the gates test p * gate_scale (default 20)")
     rd.add_argument("--relax", type=float, default=1.6, help="bisection's over-relaxed step factor (default 1.6)")
+    rd.add_argument("--gradient", choices=["central", "forward"], default="forward",
+                    help="the gradient check: forward differences from the value the march has (3 evaluations; "
+                    "default) or central differences (the seed's, 6)")
     rd.add_argument("--no-overlap-check", action="store_true",
                     help="let stretched steps skip the check that keeps them from jumping thin features (faster, "
                     "misses small particles)")

@@ -668,7 +668,7 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], ang
         if n.op in (Op.ADD, Op.SUB):
             sign = 1.0 if n.op is Op.ADD else -1.0
             b_lo, b_hi = (ar[1][0], ar[1][1]) if sign > 0 else (-ar[1][1], -ar[1][0])
-            with np.errstate(invalid="ignore"):
+            with np.errstate(invalid="ignore", over="ignore"):
                 rng[i] = (ar[0][0] + b_lo, ar[0][1] + b_hi)
                 grad[i] = [(x[0] + (y[0] if sign > 0 else -y[1]), x[1] + (y[1] if sign > 0 else -y[0]))
                            for x, y in zip(ag[0], ag[1])]

@@ -67,6 +67,7 @@ class RenderOptions:
     reference_factor: float = 0.25  # the reference's step fraction (with 8x the steps)
     cut: bool = True          # a ray entering the box inside the solid shows the cut face
     overlap_check: bool = True  # stretched steps must keep the unbounding spheres overlapping
+    gradient: str = "forward"  # the gradient check: forward differences (3 evaluations) or central (the seed's, 6)
     shadows: bool = False
     ao: bool = False
     light: tuple[float, float, float] = (0.55, 0.75, 0.36)
@@ -136,6 +137,8 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     if opts.width < 1 or opts.height < 1 or opts.width * opts.height > 64 * 1024 * 1024:
         raise error(f"--size {opts.width}x{opts.height}: width and height must be at least 1, at most 64M pixels")
     lo, hi = np.array(opts.box[:3]), np.array(opts.box[3:])
+    if opts.gradient not in ("central", "forward"):
+        raise error(f"--gradient '{opts.gradient}': choose central or forward")
     if not np.all(hi > lo):
         raise error("--box: each max must exceed its min")
     values = program.param_values(params)
@@ -150,7 +153,7 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     source = _program_source(program, e.name)
     defines = [f"-DSDF_STRATEGY={opts.strategy_code()}", f"-DSDF_SHADOWS={int(opts.shadows)}",
                f"-DSDF_AO={int(opts.ao)}", f"-DSDF_CUT={int(opts.cut)}",
-               f"-DSDF_OVERLAP={int(opts.overlap_check)}"]
+               f"-DSDF_OVERLAP={int(opts.overlap_check)}", f"-DSDF_FORWARD={int(opts.gradient == 'forward')}"]
     key = (id(ctx), source, tuple(defines))
     if key not in _BUILT:
         try:
@@ -227,7 +230,8 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
 
     hit = color[..., 3].astype(np.uint8)
     rgb = np.where(hit[..., None] > 0, color[..., :3], np.array(opts.background, dtype=np.float32))
-    evals = counts[..., 0].astype(np.int64) + 6 * counts[..., 1].astype(np.int64)
+    per_check = 3 if opts.gradient == "forward" else 6
+    evals = counts[..., 0].astype(np.int64) + per_check * counts[..., 1].astype(np.int64)
     stats = {
         "sdf_evals": int(counts[..., 0].sum(dtype=np.int64)),
         "gradient_evals": int(counts[..., 1].sum(dtype=np.int64)),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -61,11 +62,12 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     for old in OUT.glob("*.json"):
         old.unlink()
-    for index, path in enumerate(PROGRAMS):
+    for path in PROGRAMS:
         prog = sdflang.load(path)
         rel = path.relative_to(ROOT).as_posix()
         for e in prog.entries:
-            pts, kinds = points_for(prog, 1000 + index)
+            # seeded by the file's name, so adding a program changes no other file's vectors
+            pts, kinds = points_for(prog, zlib.crc32(rel.encode()))
             cases = []
             for params in param_sets(prog):
                 cases.append({

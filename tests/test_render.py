@@ -192,3 +192,20 @@ def test_an_entry_without_a_bound_is_refused(tmp_path, capsys):
     src.write_text("sdf j(p) = floor(p.x) + p.y;\n")
     assert main(["render", str(src), "-o", str(tmp_path / "j.png"), "--size", "8x8"]) == 1
     assert "has no Lipschitz bound" in capsys.readouterr().err
+
+
+def test_progress_bar_on_request(capsys):
+    prog = sdflang.loads("sdf ball(p) = length(p) - 0.6;")
+    R.render(prog, None, None, _opts("fixed", 1.0, size=16), progress=True)
+    assert "render fixed" in capsys.readouterr().err
+
+
+def test_seed_variants_central_differences_and_no_overlap_check():
+    """The seed's literal Algorithm 1 (central differences, no overlap check) stays NaN-free and
+    counts 6 evaluations per gradient check."""
+    prog = sdflang.load(ROOT / "examples/scenes/multiscale_particles.sdf")
+    a = R.render(prog, None, None, _opts("every-10", size=24, gradient="central", overlap_check=False), progress=False)
+    b = R.render(prog, None, None, _opts("every-10", size=24, gradient="forward"), progress=False)
+    assert a.stats["nan_pixels"] == 0 and a.stats["gradient_evals"] > 0
+    assert a.stats["evals_per_pixel"] * 576 == a.stats["sdf_evals"] + 6 * a.stats["gradient_evals"]
+    assert b.stats["evals_per_pixel"] * 576 == b.stats["sdf_evals"] + 3 * b.stats["gradient_evals"]

@@ -7,7 +7,8 @@
  * specific to the entry. The host (sdflang/render.py) builds it with
  *   -D SDF_STRATEGY=n   0 fixed, 1 bisection, 2 adaptive (every step), 3 every-N,
  *                       4 gated-fmod (eq. 12), 5 gated-level (eq. 13), 6 reference
- *   -D SDF_SHADOWS=0|1, -D SDF_AO=0|1, -D SDF_CUT=0|1, -D SDF_OVERLAP=0|1
+ *   -D SDF_SHADOWS=0|1, -D SDF_AO=0|1, -D SDF_CUT=0|1, -D SDF_OVERLAP=0|1,
+ *   -D SDF_FORWARD=0|1 (the gradient check by forward instead of central differences)
  * The traced field is u = f / L with L the entry's Lipschitz bound at the params, so a step of
  * |u| never crosses the surface. bisection over-relaxes the step (reverting where it may have
  * jumped a thin feature); the adaptive strategies (Algorithm 1) multiply it by a step factor
@@ -39,14 +40,17 @@
 #ifndef SDF_OVERLAP
 #define SDF_OVERLAP 1
 #endif
+#ifndef SDF_FORWARD
+#define SDF_FORWARD 1
+#endif
 
-#define SDF_BISECT_STEPS 12
+#define SDF_BISECT_STEPS 6
 
 typedef struct {
     const scene_params *params;
     float inv_l;
     uint evals;      /* field evaluations while marching (bisection included) */
-    uint grads;      /* gradient checks (6 evaluations each) */
+    uint grads;      /* gradient checks (6 evaluations each, 3 with forward differences) */
 } sdf_tracer;
 
 static float sdf_u(sdf_tracer *tr, float3 p) {
@@ -60,13 +64,22 @@ static float sdf_f(const scene_params *params, float3 p) {
 
 /* ComputeGridScale of Algorithm 1: the local gradient of u by central differences, mapped to
  * [0, 1] (1: as steep as the bound allows). */
-static float sdf_grid_scale(sdf_tracer *tr, float3 p, float eps, float gain) {
+static float sdf_grid_scale(sdf_tracer *tr, float3 p, float d, float eps, float gain) {
     tr->grads += 1u;
     const float3 dx = (float3)(eps, 0.0f, 0.0f), dy = (float3)(0.0f, eps, 0.0f), dz = (float3)(0.0f, 0.0f, eps);
+#if SDF_FORWARD
+    /* forward differences from the value at p, which the march already has: 3 evaluations */
+    const float inv = tr->inv_l / eps;
+    const float f0 = d / tr->inv_l;
+    const float gx = (sdf_f(tr->params, p + dx) - f0) * inv;
+    const float gy = (sdf_f(tr->params, p + dy) - f0) * inv;
+    const float gz = (sdf_f(tr->params, p + dz) - f0) * inv;
+#else
     const float inv = tr->inv_l / (2.0f * eps);
     const float gx = (sdf_f(tr->params, p + dx) - sdf_f(tr->params, p - dx)) * inv;
     const float gy = (sdf_f(tr->params, p + dy) - sdf_f(tr->params, p - dy)) * inv;
     const float gz = (sdf_f(tr->params, p + dz) - sdf_f(tr->params, p - dz)) * inv;
+#endif
     const float g = sqrt(gx * gx + gy * gy + gz * gz);
     return isnan(g) ? 1.0f : clamp(g * gain, 0.0f, 1.0f);
 }
@@ -75,9 +88,13 @@ static float sdf_grid_scale(sdf_tracer *tr, float3 p, float eps, float gain) {
 static bool sdf_gate(float3 p, float scale, float band) {
     const float3 q = p * scale;
 #if SDF_STRATEGY == 4
-    return fabs(fmod(q.y, 11.0f)) < band || (fabs(fmod(q.z, 5.0f)) < band && fabs(fmod(q.x, 7.0f)) < band);
+    /* fmod(x, n) = x - n trunc(x / n), here without the exact library routine (a gate only) */
+    const float3 n = (float3)(7.0f, 11.0f, 5.0f);
+    const float3 r = fabs(q - n * trunc(q / n));
+    return r.y < band || (r.z < band && r.x < band);
 #else
-    const float g = sin(q.x) * cos(q.y) + sin(q.y) * cos(q.z) + sin(q.z) * cos(q.x);
+    /* only a gate: the hardware approximations are accurate enough and much cheaper */
+    const float g = native_sin(q.x) * native_cos(q.y) + native_sin(q.y) * native_cos(q.z) + native_sin(q.z) * native_cos(q.x);
     return fabs(g - 0.5f) < band;
 #endif
 }
@@ -140,8 +157,11 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
 #if SDF_STRATEGY == 1
         float relax = opt.sf;
 #endif
+#if SDF_STRATEGY != 0 && SDF_STRATEGY != 6
+        bool settled = false;  /* after a crossing: plain steps only */
+#endif
 #if SDF_STRATEGY >= 2 && SDF_STRATEGY <= 5
-        float last_scale = hit ? 1.0f : sdf_grid_scale(&tr, eye + t * rd, opt.sa, opt.sc);
+        float last_scale = hit ? 1.0f : sdf_grid_scale(&tr, eye + t * rd, d, opt.sa, opt.sc);
 #endif
         for (int i = 0; i < max_steps && hit == 0; ++i) {
             if (fabs(d) < precision * fmax(t, 1e-3f) || isnan(d)) {
@@ -166,7 +186,7 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
             check = sdf_gate(eye + t * rd, opt.se, opt.sd);
 #endif
             if (check) {
-                last_scale = sdf_grid_scale(&tr, eye + t * rd, opt.sa, opt.sc);
+                last_scale = sdf_grid_scale(&tr, eye + t * rd, d, opt.sa, opt.sc);
             }
 #if SDF_OVERLAP
             /* head-on towards a surface of slope g (= scale / gain), a step of F |u| keeps the
@@ -176,14 +196,19 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
             const float factor = 1.0f / mix(opt.sb, 1.0f, last_scale);
 #endif
 #endif
-            float t_next = t + s * d * factor;
+#if SDF_STRATEGY != 0 && SDF_STRATEGY != 6
+            const float step_factor = settled ? 1.0f : factor;
+#else
+            const float step_factor = factor;
+#endif
+            float t_next = t + s * d * step_factor;
             float d_next = sdf_u(&tr, eye + t_next * rd);
 #if SDF_STRATEGY >= 1 && SDF_STRATEGY <= 5 && SDF_OVERLAP
             /* the overlap check of over-relaxed sphere tracing (Keinert et al. 2014): |u| bounds
              * the distance to the surface at both ends, so when those two spheres overlap the
              * step skipped nothing; when they do not, it may have jumped a thin feature: take
              * the plain step instead (bisection then stays at factor 1) */
-            if (factor > 1.0f && fabs(d) + fabs(d_next) < fabs(d) * factor && d_next * s >= 0.0f) {
+            if (step_factor > 1.0f && fabs(d) + fabs(d_next) < fabs(d) * step_factor && d_next * s >= 0.0f) {
 #if SDF_STRATEGY == 1
                 relax = 1.0f;
 #endif
@@ -193,8 +218,9 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
 #endif
 #if SDF_STRATEGY != 0 && SDF_STRATEGY != 6
             if (d_next * s < 0.0f) {
-                /* the step crossed the surface: bisect [t, t_next] on the sign */
-                float a = t, b = t_next;
+                /* the step crossed the surface: bisect [t, t_next] on the sign, then finish with
+                 * plain steps from the outer end, which converge on the surface as fixed does */
+                float a = t, b = t_next, da = d;
                 for (int k = 0; k < SDF_BISECT_STEPS; ++k) {
                     const float m = 0.5f * (a + b);
                     const float dm = sdf_u(&tr, eye + m * rd);
@@ -202,12 +228,13 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
                         b = m;
                     } else {
                         a = m;
+                        da = dm;
                     }
                 }
-                t = 0.5f * (a + b);
-                d = 0.0f;
-                hit = t <= span.y ? 1 : 0;
-                break;
+                t = a;
+                d = da;
+                settled = true;
+                continue;
             }
 #endif
             t = t_next;
