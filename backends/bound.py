@@ -19,6 +19,7 @@ import re
 
 from sdflang.bounds import BoundFunction, Boxed, Combine, Leaf, RuntimePlan, Split
 from sdflang.ir import Op, Ty
+from sdflang.lipschitz import angle_box, multiple_of
 
 # Relative inflation of the runtime result for the rounding of the interval code itself.
 RUNTIME_INFLATE = {False: 1e-4, True: 1e-9}
@@ -157,11 +158,11 @@ class BoundEmitter:
         zero = self.lit(0.0)
         width = 2.0 * math.pi / plan.side
         ids = g.reachable([plan.root])
-        boxed = set(plan.angles)
+        boxed = {a: (0.0, 0.0) for a in plan.angles}  # (only which angles are boxed matters here)
         varies: set[int] = set()  # nodes that depend on the angle boxes: inside the loops
         for i in ids:
             n = g.nodes[i]
-            if (n.op in (Op.SIN, Op.COS) and n.args[0] in boxed) or any(a in varies for a in n.args):
+            if (n.op in (Op.SIN, Op.COS) and angle_box(g, n.args[0], boxed) is not None) or any(a in varies for a in n.args):
                 varies.add(i)
         var = self.var
         self._q = pad
@@ -283,7 +284,16 @@ class BoundEmitter:
                 grad[i] = [add(None if ga is None else mul(inv, ga), None if gb is None else neg(mul(coef, gb)))
                            for ga, gb in zip(ag[0], ag[1])]
             elif n.op in (Op.SIN, Op.COS):
-                lo, hi = box_of.get(n.args[0], ar[0])
+                boxed = angle_box(g, n.args[0], box_of)
+                if boxed is None:
+                    lo, hi = ar[0]
+                elif n.args[0] in box_of:
+                    lo, hi = boxed
+                else:  # an integer multiple k of a boxed angle: k times its box
+                    k, base = multiple_of(g, n.args[0])
+                    blo, bhi = box_of[base]
+                    lo, hi = (var(f"{self.lit(float(k))} * {blo}"), var(f"{self.lit(float(k))} * {bhi}")) if k > 0 else (
+                        var(f"{self.lit(float(k))} * {bhi}"), var(f"{self.lit(float(k))} * {blo}"))
                 if n.op is Op.SIN:
                     rng[i] = sin_of(lo, hi)
                     d = sin_of(f"{lo} + {half_pi}", f"{hi} + {half_pi}")

@@ -557,7 +557,33 @@ def select_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> list[
             return None
         if n.op in (Op.SIN, Op.COS) and math.isinf(nodes[n.args[0]].range.lo) and n.args[0] not in angles:
             angles.append(n.args[0])  # each point has one angle, in one box: sound for any gradient
-    return angles
+    # n * a for an integer n and another angle a is not independent: sin(n a) and cos(n a)
+    # depend on a mod 2 pi only, so they take their range from a's box (n times it)
+    return [a for a in angles if multiple_of(graph, a) is None or multiple_of(graph, a)[1] not in angles]
+
+
+def multiple_of(graph: Graph, nid: int) -> tuple[int, int] | None:
+    """(n, a) when node nid is n * a (either order) for a nonzero integer constant n."""
+    node = graph.nodes[nid]
+    if node.op is not Op.MUL:
+        return None
+    for k, other in ((node.args[0], node.args[1]), (node.args[1], node.args[0])):
+        c = graph.nodes[k]
+        if c.op is Op.CONST and c.ty is Ty.F and float(c.attr).is_integer() and c.attr != 0 and abs(c.attr) <= 64:
+            return int(c.attr), other
+    return None
+
+
+def angle_box(graph: Graph, nid: int, box: dict):
+    """The box (lo, hi) of an angle node mod 2 pi, directly or as an integer multiple of a boxed
+    angle; None when it is neither."""
+    if nid in box:
+        return box[nid]
+    m = multiple_of(graph, nid)
+    if m is None or m[1] not in box:
+        return None
+    n, (lo, hi) = m[0], box[m[1]]
+    return (n * lo, n * hi) if n > 0 else (n * hi, n * lo)
 
 
 def _gradient_free(nb: NodeBound) -> bool:
@@ -696,7 +722,8 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], ang
                 q = _v_mul(*coef, *gb)
                 grad[i].append((p[0] - q[1], p[1] - q[0]))
         elif n.op in (Op.SIN, Op.COS):
-            lo, hi = box[n.args[0]] if n.args[0] in box else ar[0]
+            boxed = angle_box(graph, n.args[0], box)
+            lo, hi = boxed if boxed is not None else ar[0]
             shift = 0.0 if n.op is Op.SIN else math.pi / 2
             rng[i] = _v_sin(lo + shift, hi + shift)
             d = _v_sin(lo + math.pi / 2, hi + math.pi / 2) if n.op is Op.SIN else (

@@ -222,3 +222,19 @@ def test_runtime_bound_holds_on_random_programs(gp, data):
         L = bounds.build(prog, entry, leaves=4)(prog.param_values(params))
         if math.isfinite(L):
             _check_pairs(prog, entry, L, a, b, params)
+
+
+def test_integer_multiples_of_angles_in_the_interval_code():
+    """I-WP and the Lidinoid take cos(2 x): its box is twice x's, in the model and the code alike."""
+    prog = sdflang.loads("import tpms;\nparam k: float = 6.0 in [1.0, 20.0];\n"
+                         "sdf iwp_k(p) = iwp(p * k) / k;\nsdf lid_k(p) = lidinoid(p * k) / k;\n", path="<tpms>")
+    for entry in ("iwp_k", "lid_k"):
+        fn = bounds.build(prog, entry)
+        assert fn.plan is not None
+        for k in (2.5, 13.0):
+            ref = fn({"k": (k,)})
+            slope = _largest_slope(prog, entry, {"k": k}, np.random.default_rng(2))
+            assert slope <= ref
+            for backend in ("c", "opencl", "glsl"):
+                got = float(runners.evaluate(backend, prog, ONE, entry, {"k": k}, function="lipschitz")[0])
+                assert ref * (1 - 1e-6) <= got <= ref * (1 + 1e-3), (entry, backend, got, ref)
