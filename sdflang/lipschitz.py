@@ -347,6 +347,10 @@ class _Analysis:
         if op is Op.CAST:  # to float, from an integer or bool: piecewise constant
             return NO_GRAD, 0.0, "conversion of an integer: piecewise constant"
         if op is Op.POW:
+            parts = self._pnorm_parts(n)
+            if parts is not None:  # (sum |u_i|^e)^(1/e) with e >= 2: a norm, bounded like length
+                grad, struct, _ = self._length([self.nodes[u] for u in parts])
+                return grad, struct, "an e-norm with e >= 2 (at most the Euclidean norm's bound)"
             return self._pow(a)
         if op is Op.ATAN2:
             y, x = a[0], a[1]
@@ -363,6 +367,39 @@ class _Analysis:
         if _is_zero(a[0].grad) and a[0].struct == 0:
             return NO_GRAD, 0.0, "function of a constant"
         return _grad_scale(d, a[0].grad), _prod(d.mag, a[0].struct), f"composition with {rule}"
+
+    def _pnorm_parts(self, n: Node) -> list[int] | None:
+        """The u_i of pow(|u_1|^e + ... + |u_k|^e, 1 / e) with one exponent node e >= 2 constant
+        in p, else None. Its gradient is sum_i w_i grad u_i with |w|_e' = 1 for the dual
+        exponent e' <= 2, so |w|_2 <= 1: the rule of length applies."""
+        g = self.g
+        base, inv = n.args
+        inv_n = g.nodes[inv]
+        if inv_n.op is Op.DIV and g.nodes[inv_n.args[0]].op is Op.CONST and g.nodes[inv_n.args[0]].attr == 1.0:
+            e = inv_n.args[1]
+            if not (_is_zero(self.nodes[e].grad) and self.nodes[e].struct == 0 and self.nodes[e].range.lo >= 2.0):
+                return None
+            same = lambda k: k == e  # noqa: E731
+        elif inv_n.op is Op.CONST and 0.0 < inv_n.attr <= 0.5:  # a constant exponent, folded
+            c = inv_n.attr
+            same = lambda k: g.nodes[k].op is Op.CONST and abs(g.nodes[k].attr * c - 1.0) < 1e-12  # noqa: E731
+        else:
+            return None
+        terms, todo = [], [base]
+        while todo:
+            t = todo.pop()
+            tn = g.nodes[t]
+            if tn.op is Op.ADD:
+                todo += list(tn.args)
+            else:
+                terms.append(t)
+        parts = []
+        for t in terms:
+            tn = g.nodes[t]
+            if tn.op is not Op.POW or not same(tn.args[1]) or g.nodes[tn.args[0]].op is not Op.ABS:
+                return None
+            parts.append(g.nodes[tn.args[0]].args[0])
+        return parts if 2 <= len(parts) <= 3 else None
 
     def _pow(self, a: list[NodeBound]) -> tuple[Grad, float, str]:
         x, y = a
