@@ -157,11 +157,8 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
     fixed = [(n, k, d) for n, k, d in defaults if info[n].lo is None]
     domain = [(_f32_down(info[n].lo[k]), _f32_up(info[n].hi[k])) for n, k in dims]
 
-    base = param_intervals(program, None, use_ranges=False)
-    # At the defaults: the float64 default and its float32 rounding, which the generated code holds.
-    at_def = {n: tuple(Interval(min(x, float(np.float32(x))), max(x, float(np.float32(x)))) for x in iv_vals)
-              for n, iv_vals in ((n, [iv.lo for iv in ivs]) for n, ivs in base.items())}
-    at_defaults = _value(analyze_box(program, entry, at_def))
+    at_def = param_intervals(program, None, use_ranges=False)
+    at_defaults = at_point(program, entry, program.param_values(None))
 
     def analyse(box: list[tuple[float, float]]) -> float:
         ivs = {n: list(v) for n, v in at_def.items()}
@@ -330,11 +327,19 @@ def build(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> Bo
     info = {p.name: p for p in program.params}
     defaults = [(n, k, float(info[n].default[k])) for n, k in comps]
     plan = runtime_plan(program, name)
-    base = param_intervals(program, None, use_ranges=False)
-    at_def = {n: tuple(Interval(min(iv.lo, float(np.float32(iv.lo))), max(iv.lo, float(np.float32(iv.lo))))
-                       for iv in ivs) for n, ivs in base.items()}
-    b = analyze_box(program, name, at_def)
+    b = analyze_box(program, name, param_intervals(program, None, use_ranges=False))
     # The interval code has no structural rules: where they win at the defaults (length of a
     # linear map, say), the table is built too and the smaller of the two is returned.
     table = build_table(program, name, leaves) if plan is None or b.structural_bound < b.gradient_bound else None
-    return BoundFunction(program, name, defaults, _value(b), plan, table)
+    return BoundFunction(program, name, defaults, at_point(program, name, program.param_values(None)), plan, table)
+
+
+def at_point(program, entry: str | None, values: dict) -> float:
+    """The static bound at these param values (flat tuples), valid for the float64 values and for
+    their float32 roundings, which generated float code holds: the larger of the two point
+    analyses (point params keep correlations such as r - r exact; a hull would not)."""
+    out = 0.0
+    for rounding in (float, lambda x: float(np.float32(x))):
+        ivs = {n: tuple(Interval.point(rounding(x)) for x in v) for n, v in values.items()}
+        out = max(out, _value(analyze_box(program, entry, ivs)))
+    return out

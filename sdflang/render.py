@@ -130,7 +130,7 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
            progress: bool | None = None) -> RenderResult:
     """Trace one image; raises SdfError for bad options, BackendUnavailable without OpenCL."""
     from .backends import runners
-    from .bounds import build as build_bound
+    from .bounds import at_point
 
     opts = opts or RenderOptions()
     e = program.entry(entry)
@@ -142,7 +142,7 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     if not np.all(hi > lo):
         raise error("--box: each max must exceed its min")
     values = program.param_values(params)
-    L = build_bound(program, e.name)(values)
+    L = at_point(program, e.name, values)  # the static analysis at exactly these values
     if not math.isfinite(L):
         raise error(f"entry '{e.name}' has no Lipschitz bound at these params, which sphere tracing needs "
                     "(sdfc check --explain says why)")
