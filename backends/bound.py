@@ -23,7 +23,7 @@ from sdflang.lipschitz import angle_box, multiple_of
 
 # Relative inflation of the runtime result for the rounding of the interval code itself.
 RUNTIME_INFLATE = {False: 1e-4, True: 1e-9}
-_NAME = re.compile(r"\b(?:b|best)\d+\b")
+_NAME = re.compile(r"(?<![\w.>])(?:b|best)\d+\b")  # not params->b0 or params.b0
 
 
 class BoundEmitter:
@@ -38,6 +38,17 @@ class BoundEmitter:
         from .emitter import float_literal
 
         return float_literal(x, self.em.d, self.em.opts.double)
+
+    def lit_up(self, x: float) -> str:
+        """A literal of the target's precision that is not below x (bounds must not round down)."""
+        import numpy as np
+
+        if self.em.opts.double or not np.isfinite(x):
+            return self.lit(x)
+        y = np.float32(x)
+        if float(y) < x:
+            y = np.nextafter(y, np.float32(np.inf))
+        return self.lit(float(y))
 
     def helper(self, name: str) -> str:
         c_float = self.em.opts.target == "c" and not self.em.opts.double
@@ -83,7 +94,7 @@ class BoundEmitter:
         pad = "    "
         checks = [f"{em.param_access(n, k)} == {self.lit(d)}" for n, k, d in fn.defaults]
         inf = self.lit(math.inf)
-        at_def = self.lit(fn.at_defaults)
+        at_def = self.lit_up(fn.at_defaults)
         if checks:
             self.lines.append(f"{pad}if ({' && '.join(checks)}) {{")
             self.lines.append(f"{pad}    return {at_def};  {em._comment('the bound at the default params')}")
@@ -98,7 +109,9 @@ class BoundEmitter:
         if fn.plan is not None:
             self.interval_code(fn.plan, pad, inf)
             results.append("best")
-        self.lines.append(f"{pad}return {self.mn(*results)};")
+        self.lines.append(f"{pad}const {em.real} bound = {self.mn(*results)};" if not em.glsl
+                          else f"{pad}float bound = {self.mn(*results)};")
+        self.lines.append(f"{pad}return bound >= {self.lit(0.0)} ? bound : {inf};  {em._comment('NaN params: no bound')}")
         return self.live_lines()
 
     def table(self, pad: str, inf: str) -> None:
@@ -115,7 +128,7 @@ class BoundEmitter:
         def walk(node, depth: int) -> None:
             p = pad * depth
             if isinstance(node, Leaf):
-                self.lines.append(f"{p}tb = {self.lit(node.bound)};")
+                self.lines.append(f"{p}tb = {self.lit_up(node.bound)};")
                 return
             assert isinstance(node, Split)
             n, k = t.dims[node.dim]

@@ -13,7 +13,7 @@ without a recompile. This module builds a sound, piecewise-constant function of 
   rather than overshoot.
 
 Leaves are split greedily: the loosest leaf (the ratio of its bound to the bound at its centre)
-is halved (geometrically for positive ranges of a large ratio) along the component, of the three
+is halved (geometrically for positive ranges of a large ratio) along the component, of the four
 widest, that leaves its looser half least loose, until the leaf budget is spent or no split helps. Every box
 endpoint is a float32 number and boxes are closed (neighbours share their endpoint), with the
 declared ranges widened to the float32 numbers around them, so the comparisons of float32 and
@@ -41,8 +41,9 @@ from .lipschitz import (
 
 DEFAULT_LEAVES = 16  # backends.emitter.Options.bound_leaves has the same default
 RUNTIME_BOXES = 1296  # angle boxes of each loop nest of the interval code (6^4, 10^3): the static analysis uses 18^3
+F32_MAX = float(np.finfo(np.float32).max)
 RUNTIME_MAX_NODES = 400  # larger entries get the table (the interval code grows with the entry)
-TRY_DIMS = 2  # components tried per split (the widest relative to their declared range)
+TRY_DIMS = 4  # components tried per split (the widest relative to their declared range)
 
 
 @dataclass(frozen=True)
@@ -157,14 +158,22 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
     fixed = [(n, k, d) for n, k, d in defaults if info[n].lo is None]
     domain = [(_f32_down(info[n].lo[k]), _f32_up(info[n].hi[k])) for n, k in dims]
 
-    at_def = param_intervals(program, None, use_ranges=False)
-    at_defaults = at_point(program, entry, program.param_values(None))
+    flat = program.param_values(None)
+    at_defaults = at_point(program, entry, flat)
+    # the unranged params sit at their defaults: float64 and, where it differs, float32
+    variants = [{n: [float(x) for x in v] for n, v in flat.items()}]
+    rounded = {n: [float(np.float32(x)) for x in v] for n, v in flat.items()}
+    if rounded != variants[0]:
+        variants.append(rounded)
 
     def analyse(box: list[tuple[float, float]]) -> float:
-        ivs = {n: list(v) for n, v in at_def.items()}
-        for (n, k), (lo, hi) in zip(dims, box):
-            ivs[n][k] = Interval(lo, hi)
-        return _value(analyze_box(program, entry, {n: tuple(v) for n, v in ivs.items()}))
+        out = 0.0
+        for values in variants:
+            ivs = {n: [Interval.point(x) for x in v] for n, v in values.items()}
+            for (n, k), (lo, hi) in zip(dims, box):
+                ivs[n][k] = Interval(lo, hi)
+            out = max(out, _value(analyze_box(program, entry, {n: tuple(v) for n, v in ivs.items()})))
+        return out
 
     def centre(box):
         return [(c, c) for c in (_split_point(lo, hi) if lo < hi else lo for lo, hi in box)]
@@ -253,6 +262,8 @@ class BoundFunction:
 
     def __call__(self, values: dict[str, tuple[float, ...]]) -> float:
         flat = {n: tuple(float(x) for x in v) for n, v in values.items()}
+        if not all(math.isfinite(x) and abs(x) <= F32_MAX for v in flat.values() for x in v):
+            return math.inf  # the generated code returns +inf for NaN (and float32 overflows)
         if all(float(np.float32(flat[n][k])) == float(np.float32(d)) for n, k, d in self.defaults):
             return self.at_defaults
         out = math.inf

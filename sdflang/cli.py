@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import math
 import os
 import sys
 import tempfile
@@ -65,6 +66,27 @@ def resolve_params(program: Program, items: list[str]) -> dict[str, list[float]]
                 raise error(f"--set {name}:{comp} value {_num(x)} is outside the declared range "
                             f"[{_num(lo)}, {_num(hi)}]")
     return values
+
+
+def _check_float32(program: Program, values: dict, what: str) -> None:
+    """Float code holds params as float32: values beyond its range would become infinite."""
+    limit = float(np.finfo(np.float32).max)
+    for name, vals in program.param_values(values).items():
+        for x in vals:
+            if abs(x) > limit:
+                raise error(f"--set {name}: {_num(x)} is beyond float32 (|x| <= {limit:.4g}), in which {what} "
+                            "computes" + (" (use --double)" if what == "eval" else ""))
+
+
+def _json_safe(x):
+    """JSON without NaN or Infinity (not valid JSON): non-finite numbers become null."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    return x
 
 
 def _num(x: float) -> str:
@@ -130,20 +152,48 @@ def _load_points(path: str) -> np.ndarray:
 
 def write_atomically(path: str, data: bytes) -> None:
     """Write a file so that it appears complete or not at all (a temp file, then a rename)."""
-    target = Path(path)
-    if target.is_dir():
-        raise error(f"-o '{path}': is a directory")
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        raise error(f"-o '{path}': directory '{parent}' does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".sdfc-", dir=parent)
+    write_all_atomically({path: data})
+
+
+def write_all_atomically(files: dict[str, bytes], what: str = "-o") -> None:
+    """Write several files all or none: every one goes to a temp file beside its target first,
+    and only when all are written are they renamed into place. New files get the usual mode
+    (0666 less the umask); a replaced file keeps its mode."""
+    umask = os.umask(0)
+    os.umask(umask)
+    staged: list[tuple[str, Path]] = []
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, target)
-    except OSError as exc:
-        os.unlink(tmp)
-        raise error(f"-o '{path}': cannot write: {exc.strerror or exc}") from None
+        for path, data in files.items():
+            target = Path(path)
+            if target.is_dir():
+                raise error(f"{what} '{path}': is a directory")
+            parent = target.parent if str(target.parent) else Path(".")
+            if not parent.is_dir():
+                raise error(f"{what} '{path}': directory '{parent}' does not exist")
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=".sdfc-", dir=parent)
+            except OSError as exc:
+                raise error(f"{what} '{path}': cannot write there: {exc.strerror or exc}") from None
+            staged.append((tmp, target))
+            try:
+                with os.fdopen(fd, "wb") as fh:
+                    fh.write(data)
+                mode = target.stat().st_mode & 0o7777 if target.exists() else 0o666 & ~umask
+                os.chmod(tmp, mode)
+            except OSError as exc:
+                raise error(f"{what} '{path}': cannot write: {exc.strerror or exc}") from None
+        for tmp, target in staged:
+            try:
+                os.replace(tmp, target)
+            except OSError as exc:
+                raise error(f"{what} '{target}': cannot write: {exc.strerror or exc}") from None
+        staged = []
+    finally:
+        for tmp, _ in staged:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
 
 
 def npy_bytes(array: np.ndarray) -> bytes:
@@ -160,6 +210,8 @@ def cmd_eval(args) -> int:
     entry = program.entry(args.entry)
     params = resolve_params(program, args.set)
     pts = _load_points(args.points)
+    if not args.double:
+        _check_float32(program, params, "eval")
     out = runners.evaluate(args.backend, program, pts, entry=entry.name, params=params, double=args.double,
                            function=args.function)
     write_atomically(args.output, npy_bytes(out.astype(np.float64 if args.double else np.float32)))
@@ -225,8 +277,13 @@ def cmd_render(args) -> int:
         raise error("--delta-min: must lie in (0, 1]")
     if args.band is not None and not args.band > 0:
         raise error("--band: must be positive")
-    if args.max_steps < 1:
-        raise error("--max-steps: must be at least 1")
+    if not 1 <= args.max_steps <= 10_000_000:
+        raise error("--max-steps: must be from 1 to 10000000")
+    if not (math.isfinite(args.t_min) and args.t_min >= 0):
+        raise error("--t-min: must be a finite number >= 0")
+    if not (args.t_max > args.t_min):  # also rejects NaN
+        raise error("--t-max: must exceed --t-min")
+    _check_float32(program, params, "render")
     opts = R.RenderOptions(
         width=w, height=h, strategy=strategy, every_n=every_n, camera=cam, box=box, precision=args.precision,
         t_min=args.t_min, t_max=args.t_max, max_steps=args.max_steps, eps=args.eps, delta_min=args.delta_min,
@@ -237,8 +294,13 @@ def cmd_render(args) -> int:
         albedo=_floats(args.color, (3,), "--color") if args.color else R.RenderOptions().albedo,
         background=_floats(args.background, (3,), "--background") if args.background else R.RenderOptions().background,
     )
-    for path in (args.output, args.stats, args.heatmap, args.depth, args.normals):
-        if path is not None and Path(path).is_dir():
+    outputs = [p for p in (args.output, args.stats, args.heatmap, args.depth, args.normals) if p is not None]
+    resolved = [os.path.realpath(p) for p in outputs]
+    for i, p in enumerate(resolved):
+        if p in resolved[:i]:
+            raise error(f"'{outputs[i]}' is named as two outputs")
+    for path in outputs:
+        if Path(path).is_dir():
             raise error(f"'{path}': is a directory")
     progress = None if args.progress is None else args.progress == "on"
     result = R.render(program, entry.name, params, opts, progress=progress)
@@ -254,9 +316,8 @@ def cmd_render(args) -> int:
     if args.depth:
         files[args.depth] = npy_bytes(result.depth.astype(np.float32))
     if args.stats:
-        files[args.stats] = (json.dumps(stats, indent=2) + "\n").encode()
-    for path, data in files.items():
-        write_atomically(path, data)
+        files[args.stats] = (json.dumps(_json_safe(stats), indent=2, allow_nan=False) + "\n").encode()
+    write_all_atomically(files, "output")
     return 0
 
 

@@ -19,6 +19,16 @@ STRATEGIES = {"fixed": 0, "bisection": 1, "adaptive": 2, "every": 3, "gated-fmod
 STRATEGY_NAMES = ["fixed", "bisection", "adaptive", "every-N", "gated-fmod", "gated-level", "reference"]
 
 
+def unit(v: np.ndarray, message: str) -> np.ndarray:
+    """v / |v| without overflow (scaled by its largest component first); an error when v is 0."""
+    v = np.asarray(v, dtype=np.float64)
+    big = float(np.max(np.abs(v)))
+    if not (big > 0 and math.isfinite(big)):
+        raise error(message)
+    v = v / big
+    return v / np.linalg.norm(v)
+
+
 @dataclass
 class Camera:
     eye: tuple[float, float, float] = (2.2, 1.7, 2.6)
@@ -28,11 +38,10 @@ class Camera:
 
     def basis(self, aspect: float) -> np.ndarray:
         eye, target, up = (np.array(v, dtype=np.float64) for v in (self.eye, self.target, self.up))
-        fwd = target - eye
-        if not np.linalg.norm(fwd) > 0:
-            raise error("--camera: the eye and the target must differ")
-        fwd /= np.linalg.norm(fwd)
-        right = np.cross(fwd, up)
+        if not all(np.all(np.abs(v) <= 1e9) for v in (eye, target, up)):
+            raise error("--camera, --up: coordinates must lie within +-1e9")
+        fwd = unit(target - eye, "--camera: the eye and the target must differ")
+        right = np.cross(fwd, unit(up, "--up: must not be zero"))
         if not np.linalg.norm(right) > 1e-9:
             raise error("--up: must not be parallel to the view direction")
         right /= np.linalg.norm(right)
@@ -92,7 +101,7 @@ def parse_strategy(text: str) -> tuple[str, int]:
         return text, 10
     if text.startswith("every-"):
         n = text[len("every-"):]
-        if n.isdigit() and int(n) >= 1:
+        if n.isdigit() and 1 <= int(n) <= 1_000_000_000:
             return text, int(n)
     raise error(f"--strategy '{text}': choose one of fixed, bisection, adaptive, every-N (e.g. every-10), "
                 "gated-fmod, gated-level, reference")
@@ -137,6 +146,10 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     if opts.width < 1 or opts.height < 1 or opts.width * opts.height > 64 * 1024 * 1024:
         raise error(f"--size {opts.width}x{opts.height}: width and height must be at least 1, at most 64M pixels")
     lo, hi = np.array(opts.box[:3]), np.array(opts.box[3:])
+    if not 1 <= opts.max_steps <= 10_000_000:
+        raise error("--max-steps: must be from 1 to 10000000")
+    if not (math.isfinite(opts.t_min) and opts.t_min >= 0 and opts.t_max > opts.t_min):
+        raise error("--t-min, --t-max: need 0 <= t_min < t_max")
     if opts.gradient not in ("central", "forward"):
         raise error(f"--gradient '{opts.gradient}': choose central or forward")
     if not np.all(hi > lo):
@@ -172,10 +185,7 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     opt[0:3], opt[3:6] = lo, hi
     opt[6:16] = [inv_l, opts.precision, opts.t_min, opts.t_max, opts.eps, opts.delta_min, opts.gain, band,
                  opts.gate_scale, factor]
-    light = np.array(opts.light, dtype=np.float64)
-    if not np.linalg.norm(light) > 0:
-        raise error("--light: must not be zero")
-    light /= np.linalg.norm(light)
+    light = unit(opts.light, "--light: must be a nonzero direction")
     shade = np.zeros(16, dtype=np.float32)
     shade[0:3], shade[3], shade[4:7], shade[7] = light, opts.ambient, opts.albedo, normal_eps
     shade[8], shade[9] = 8.0, 0.02 * diag

@@ -174,7 +174,8 @@ def test_table_leaves_are_sound_for_the_whole_box():
 def test_no_params_means_a_constant():
     prog = sdflang.loads("sdf s(p) = length(p) - 1.0;")
     text = emit(prog, None, Options("c"))
-    assert "s_lipschitz" in text and "return 1.0f;" in text.split("s_lipschitz")[1]
+    # the static bound 1 (inflated by 1e-9 for rounding), rounded up to a float32: 1 + 2^-23
+    assert "s_lipschitz" in text and "return 1.0000001f;" in text.split("s_lipschitz")[1]
 
 
 def test_bound_code_is_deterministic():
@@ -238,3 +239,49 @@ def test_integer_multiples_of_angles_in_the_interval_code():
             for backend in ("c", "opencl", "glsl"):
                 got = float(runners.evaluate(backend, prog, ONE, entry, {"k": k}, function="lipschitz")[0])
                 assert ref * (1 - 1e-6) <= got <= ref * (1 + 1e-3), (entry, backend, got, ref)
+
+
+def _sample_slope(prog, entry, params):
+    return _largest_slope(prog, entry, params, np.random.default_rng(12))
+
+
+@pytest.mark.parametrize("src,params", [
+    # sin of a huge argument: the interval helper's reduction mod 2 pi must not lose the bound
+    ("param a: float = 0.0 in [0.0, 10000000.0];\nsdf e(p) = sin(a) * sin(p.x);\n", {"a": 9999999.0}),
+    # an unranged param whose float32 rounding differs from its float64 value (table leaves)
+    ("param q: float = 0.50000003576;\nparam r: float = 0.5 in [0.0, 1.0];\n"
+     "sdf e(p) = min(p.x * (q - 0.5) * 10000000.0, 1.0 + 0.1 * cos(r) * atan(p.y));\n", {"r": 0.25}),
+])
+def test_review_regressions_runtime_bound_soundness(src, params):
+    prog = sdflang.loads(src, path="<review>")
+    ref = bounds.build(prog)(prog.param_values(params))
+    f32 = {k: float(np.float32(v)) for k, v in params.items()}
+    assert _sample_slope(prog, None, params) <= ref and _sample_slope(prog, None, f32) <= ref
+    for backend in ("c", "opencl", "glsl"):
+        got = float(runners.evaluate(backend, prog, ONE, None, params, function="lipschitz")[0])
+        assert got >= ref, (backend, got, ref)
+
+
+def test_review_regressions_rounding_nan_and_names(tmp_path):
+    # the literal at the defaults is rounded up: never below sqrt(3) for gyroid_1d
+    prog = sdflang.load(ROOT / "examples/dataset/gyroid_1d.sdf")
+    for backend in ("c", "opencl", "glsl"):
+        assert float(runners.evaluate(backend, prog, ONE, None, None, function="lipschitz")[0]) >= math.sqrt(3.0)
+    # NaN params: +inf, and the normalized field is then 0, not the raw field
+    prog = sdflang.loads("param a: float = 1.0 in [0.0, 2.0];\nsdf e(p) = sin(p.x * a) / a;\n", path="<nan>")
+    assert bounds.build(prog)({"a": (math.nan,)}) == math.inf
+    for backend in ("c", "opencl", "glsl"):
+        got = runners.evaluate(backend, prog, POINTS[:4], None, {"a": math.nan}, function="lipschitz")
+        assert np.all(np.isposinf(got)), backend
+    # a param named like the bound code's locals (b0) still gives warning-free C
+    prog = sdflang.loads("param b0: float = 2.0 in [1.0, 3.0];\nparam k: float = 1.0 in [0.5, 2.0];\n"
+                         "sdf e(p) = sin(k * p.x) * b0;\n", path="<names>")
+    assert float(runners.evaluate("c", prog, ONE, None, {"k": 1.5}, function="lipschitz")[0]) >= 1.5 * 2.0
+
+
+def test_review_regression_table_tries_every_param():
+    src = ("param r: vec2 = vec2(0.2, 0.25) in [0.1, 0.3];\nparam s: float = 2.0 in [1.0, 8.0];\n"
+           "sdf cells(p) = (min c in cells2(p * s) { length(c.cell + 0.5 - p * s) - r.x - r.y * 0.1 }) / s;\n")
+    fn = bounds.build(sdflang.loads(src, path="<kd>"))
+    for s in (1.5, 3.0, 7.0):
+        assert fn({"r": (0.2, 0.25), "s": (s,)}) <= 1.3  # the truth is 1; one leaf gave 8

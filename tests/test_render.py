@@ -209,3 +209,47 @@ def test_seed_variants_central_differences_and_no_overlap_check():
     assert a.stats["nan_pixels"] == 0 and a.stats["gradient_evals"] > 0
     assert a.stats["evals_per_pixel"] * 576 == a.stats["sdf_evals"] + 6 * a.stats["gradient_evals"]
     assert b.stats["evals_per_pixel"] * 576 == b.stats["sdf_evals"] + 3 * b.stats["gradient_evals"]
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--max-steps", "3000000000"], "--max-steps"),
+    (["--strategy", "every-3000000000"], "--strategy"),
+    (["--t-min", "5", "--t-max", "1"], "--t-max: must exceed --t-min"),
+    (["--t-min", "nan"], "--t-min"),
+    (["--set", "eta=1e39"], None),  # outside the declared range
+    (["--camera", "1e300,1e300,1e300,0,0,0"], "within +-1e9"),
+    (["--light", "0,0,0"], "--light"),
+])
+def test_review_regressions_cli_inputs(tmp_path, capsys, args, message):
+    out = tmp_path / "x.png"
+    assert main(["render", str(ROOT / "examples/dataset/gyroid_3d.sdf"), "-o", str(out), "--size", "8x8", *args]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "error" in err and (message is None or message in err)
+    assert not out.exists()
+
+
+def test_review_regressions_outputs(tmp_path, capsys):
+    import os
+    import stat
+
+    src = str(ROOT / "examples/hello.sdf")
+    a = tmp_path / "a.png"
+    assert main(["render", src, "-o", str(a), "--heatmap", str(a), "--size", "8x8"]) == 1
+    assert "named as two outputs" in capsys.readouterr().err and not a.exists()
+    assert main(["render", src, "-o", "/proc/no/a.png", "--size", "8x8"]) == 1
+    assert "Traceback" not in capsys.readouterr().err
+    old = os.umask(0o022)
+    try:
+        stats = tmp_path / "s.json"
+        assert main(["render", src, "-o", str(a), "--size", "8x8", "--stats", str(stats), "--compare"]) == 0
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(a.stat().st_mode) == 0o644
+    def no_constants(name):
+        raise AssertionError(f"{name} is not JSON")
+
+    json.loads(stats.read_text(), parse_constant=no_constants)  # strict JSON: no NaN or Infinity
+    # one output that cannot be written: none is written
+    b, c = tmp_path / "b.png", tmp_path / "missing" / "c.png"
+    assert main(["render", src, "-o", str(b), "--heatmap", str(c), "--size", "8x8"]) == 1
+    assert not b.exists()

@@ -152,11 +152,13 @@ float sdf_ivp(float x, float y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
 float sdf_ivlo(float x) { return isnan(x) ? -uintBitsToFloat(0x7F800000u) : x; }
 float sdf_ivhi(float x) { return isnan(x) ? uintBitsToFloat(0x7F800000u) : x; }
 float sdf_ivsinhi(float lo, float hi) {
-    if (!(hi - lo < 6.2831853)) return 1.0;
+    // beyond 2^20 the reduction loses more than the widening covers: no information
+    float m = max(abs(lo), abs(hi));
+    if (!(hi - lo < 6.2831853) || !(m < 1048576.0)) return 1.0;
     float k = floor(lo / 6.28318530718) * 6.28318530718;
     lo -= k; hi -= k;
     if (floor((hi - 1.5707963268) / 6.28318530718) >= ceil((lo - 1.5707963268) / 6.28318530718)) return 1.0;
-    return min(1.0, max(sin(lo), sin(hi)) + 1e-4);
+    return min(1.0, max(sin(lo), sin(hi)) + 1e-4 + 1e-6 * m);
 }
 float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, hi + 3.14159265359); }
 

@@ -56,15 +56,18 @@ sdf_real sdf_ivlo(sdf_real x) { return isnan(x) ? -INFINITY : x; }
 sdf_real sdf_ivhi(sdf_real x) { return isnan(x) ? INFINITY : x; }
 sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
     const sdf_real two_pi = (sdf_real)6.283185307179586, half_pi = (sdf_real)1.5707963267948966;
-    if (!(hi - lo < two_pi)) return (sdf_real)1;
+    const sdf_real m = fmax(fabs(lo), fabs(hi));
+#ifdef SDFLANG_DOUBLE
+    const sdf_real limit = 1099511627776.0, widen = 1e-12 + 8.0 * DBL_EPSILON * m;
+#else
+    const sdf_real limit = 1048576.0f, widen = 1e-5f + 8.0f * FLT_EPSILON * m;
+#endif
+    /* beyond the limit the reduction loses more than the widening covers: no information */
+    if (!(hi - lo < two_pi) || !(m < limit)) return (sdf_real)1;
     sdf_real k = floor(lo / two_pi) * two_pi;
     lo -= k; hi -= k;
     if (floor((hi - half_pi) / two_pi) >= ceil((lo - half_pi) / two_pi)) return (sdf_real)1;
-#ifdef SDFLANG_DOUBLE
-    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
-#else
-    return fmin(1.0f, fmax(sin(lo), sin(hi)) + 1e-5f);
-#endif
+    return fmin((sdf_real)1, fmax(sin(lo), sin(hi)) + widen);
 }
 sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
     const sdf_real pi = (sdf_real)3.141592653589793;

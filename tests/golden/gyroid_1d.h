@@ -11,6 +11,7 @@
 #ifndef SDFLANG_PRELUDE_H
 #define SDFLANG_PRELUDE_H
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdbool.h>
@@ -95,18 +96,21 @@ static inline double sdf_ivlo(double x) { return x != x ? -INFINITY : x; }
 static inline float sdf_ivhif(float x) { return x != x ? INFINITY : x; }
 static inline double sdf_ivhi(double x) { return x != x ? INFINITY : x; }
 static inline float sdf_ivsinhif(float lo, float hi) {
-    if (!(hi - lo < 6.2831853f)) return 1.0f;
+    /* beyond 2^20 the reduction below loses more than the widening covers: no information */
+    const float m = fmaxf(fabsf(lo), fabsf(hi));
+    if (!(hi - lo < 6.2831853f) || !(m < 1048576.0f)) return 1.0f;
     float k = floorf(lo / 6.28318530718f) * 6.28318530718f;
     lo -= k; hi -= k;
     if (floorf((hi - 1.5707963268f) / 6.28318530718f) >= ceilf((lo - 1.5707963268f) / 6.28318530718f)) return 1.0f;
-    return fminf(1.0f, fmaxf(sinf(lo), sinf(hi)) + 1e-5f);
+    return fminf(1.0f, fmaxf(sinf(lo), sinf(hi)) + 1e-5f + 8.0f * FLT_EPSILON * m);  /* + the reduction's error */
 }
 static inline double sdf_ivsinhi(double lo, double hi) {
-    if (!(hi - lo < 6.283185307179586)) return 1.0;
+    const double m = fmax(fabs(lo), fabs(hi));
+    if (!(hi - lo < 6.283185307179586) || !(m < 1099511627776.0)) return 1.0;
     double k = floor(lo / 6.283185307179586) * 6.283185307179586;
     lo -= k; hi -= k;
     if (floor((hi - 1.5707963267948966) / 6.283185307179586) >= ceil((lo - 1.5707963267948966) / 6.283185307179586)) return 1.0;
-    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
+    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12 + 8.0 * DBL_EPSILON * m);
 }
 static inline float sdf_ivsinlof(float lo, float hi) { return -sdf_ivsinhif(lo + 3.14159265359f, hi + 3.14159265359f); }
 static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo + 3.141592653589793, hi + 3.141592653589793); }
@@ -142,7 +146,7 @@ static inline float gyroid_1d_eval(float px, float py, float pz, const gyroid_1d
 static inline float gyroid_1d_lipschitz(const gyroid_1d_params *params) {
     (void)params;
     if (params->eta == 100.0f) {
-        return 1.7320508f;  /* the bound at the default params */
+        return 1.7320509f;  /* the bound at the default params */
     }
     const float b4 = sdf_ivpf(params->eta, 1.0f);
     const float b9 = sdf_ivpf(params->eta, 1.0f);
@@ -205,7 +209,8 @@ static inline float gyroid_1d_lipschitz(const gyroid_1d_params *params) {
         }
     }
     float best = best15 * 1.0001f;
-    return best;
+    const float bound = best;
+    return bound >= 0.0f ? bound : INFINITY;  /* NaN params: no bound */
 }
 
 /* gyroid_1d_eval / gyroid_1d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0). */

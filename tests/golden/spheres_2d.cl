@@ -62,15 +62,18 @@ sdf_real sdf_ivlo(sdf_real x) { return isnan(x) ? -INFINITY : x; }
 sdf_real sdf_ivhi(sdf_real x) { return isnan(x) ? INFINITY : x; }
 sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
     const sdf_real two_pi = (sdf_real)6.283185307179586, half_pi = (sdf_real)1.5707963267948966;
-    if (!(hi - lo < two_pi)) return (sdf_real)1;
+    const sdf_real m = fmax(fabs(lo), fabs(hi));
+#ifdef SDFLANG_DOUBLE
+    const sdf_real limit = 1099511627776.0, widen = 1e-12 + 8.0 * DBL_EPSILON * m;
+#else
+    const sdf_real limit = 1048576.0f, widen = 1e-5f + 8.0f * FLT_EPSILON * m;
+#endif
+    /* beyond the limit the reduction loses more than the widening covers: no information */
+    if (!(hi - lo < two_pi) || !(m < limit)) return (sdf_real)1;
     sdf_real k = floor(lo / two_pi) * two_pi;
     lo -= k; hi -= k;
     if (floor((hi - half_pi) / two_pi) >= ceil((lo - half_pi) / two_pi)) return (sdf_real)1;
-#ifdef SDFLANG_DOUBLE
-    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
-#else
-    return fmin(1.0f, fmax(sin(lo), sin(hi)) + 1e-5f);
-#endif
+    return fmin((sdf_real)1, fmax(sin(lo), sin(hi)) + widen);
 }
 sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
     const sdf_real pi = (sdf_real)3.141592653589793;
@@ -196,7 +199,7 @@ float spheres_2d_eval(float px, float py, float pz, const spheres_2d_params *par
 float spheres_2d_lipschitz(const spheres_2d_params *params) {
     (void)params;
     if (params->eta == 30.0f && params->r == 0.08f) {
-        return 1.0f;  /* the bound at the default params */
+        return 1.0000001f;  /* the bound at the default params */
     }
     float tb = INFINITY;  /* no bound known outside the declared ranges */
     if (params->eta >= 1.0f && params->eta <= 500.0f && params->r >= 0.0f && params->r <= 0.5f) {
@@ -204,13 +207,13 @@ float spheres_2d_lipschitz(const spheres_2d_params *params) {
             if (params->eta <= 4.7287083f) {
                 if (params->eta <= 2.1745594f) {
                     if (params->eta <= 1.5872797f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
-                        tb = 1.3699913f;
+                        tb = 1.3699914f;
                     }
                 } else {
                     if (params->eta <= 3.451634f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
                         tb = 1.3699913f;
                     }
@@ -218,7 +221,7 @@ float spheres_2d_lipschitz(const spheres_2d_params *params) {
             } else {
                 if (params->eta <= 10.282856f) {
                     if (params->eta <= 7.505782f) {
-                        tb = 1.5872796f;
+                        tb = 1.5872797f;
                     } else {
                         tb = 1.3699913f;
                     }
@@ -234,13 +237,13 @@ float spheres_2d_lipschitz(const spheres_2d_params *params) {
             if (params->eta <= 105.73713f) {
                 if (params->eta <= 48.624622f) {
                     if (params->eta <= 35.492653f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
-                        tb = 1.3699912f;
+                        tb = 1.3699913f;
                     }
                 } else {
                     if (params->eta <= 77.18088f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
                         tb = 1.3699913f;
                     }
@@ -248,21 +251,22 @@ float spheres_2d_lipschitz(const spheres_2d_params *params) {
             } else {
                 if (params->eta <= 229.93166f) {
                     if (params->eta <= 167.8344f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
                         tb = 1.3699913f;
                     }
                 } else {
                     if (params->eta <= 364.96582f) {
-                        tb = 1.5872796f;
+                        tb = 1.5872797f;
                     } else {
-                        tb = 1.3699913f;
+                        tb = 1.3699914f;
                     }
                 }
             }
         }
     }
-    return tb;
+    const float bound = tb;
+    return bound >= 0.0f ? bound : INFINITY;  /* NaN params: no bound */
 }
 
 /* spheres_2d_eval / spheres_2d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0). */

@@ -157,11 +157,13 @@ float sdf_ivp(float x, float y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
 float sdf_ivlo(float x) { return isnan(x) ? -uintBitsToFloat(0x7F800000u) : x; }
 float sdf_ivhi(float x) { return isnan(x) ? uintBitsToFloat(0x7F800000u) : x; }
 float sdf_ivsinhi(float lo, float hi) {
-    if (!(hi - lo < 6.2831853)) return 1.0;
+    // beyond 2^20 the reduction loses more than the widening covers: no information
+    float m = max(abs(lo), abs(hi));
+    if (!(hi - lo < 6.2831853) || !(m < 1048576.0)) return 1.0;
     float k = floor(lo / 6.28318530718) * 6.28318530718;
     lo -= k; hi -= k;
     if (floor((hi - 1.5707963268) / 6.28318530718) >= ceil((lo - 1.5707963268) / 6.28318530718)) return 1.0;
-    return min(1.0, max(sin(lo), sin(hi)) + 1e-4);
+    return min(1.0, max(sin(lo), sin(hi)) + 1e-4 + 1e-6 * m);
 }
 float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, hi + 3.14159265359); }
 
@@ -284,7 +286,7 @@ float spheres_2d_eval(vec3 p, spheres_2d_params params) {
 // A Lipschitz bound of spheres_2d_eval at these params (spec/lipschitz.md); +inf: none known.
 float spheres_2d_lipschitz(spheres_2d_params params) {
     if (params.eta == 30.0 && params.r == 0.08) {
-        return 1.0;  // the bound at the default params
+        return 1.0000001;  // the bound at the default params
     }
     float tb = uintBitsToFloat(0x7F800000u);  // no bound known outside the declared ranges
     if (params.eta >= 1.0 && params.eta <= 500.0 && params.r >= 0.0 && params.r <= 0.5) {
@@ -292,13 +294,13 @@ float spheres_2d_lipschitz(spheres_2d_params params) {
             if (params.eta <= 4.7287083) {
                 if (params.eta <= 2.1745594) {
                     if (params.eta <= 1.5872797) {
-                        tb = 1.5872797;
+                        tb = 1.5872798;
                     } else {
-                        tb = 1.3699913;
+                        tb = 1.3699914;
                     }
                 } else {
                     if (params.eta <= 3.451634) {
-                        tb = 1.5872797;
+                        tb = 1.5872798;
                     } else {
                         tb = 1.3699913;
                     }
@@ -306,7 +308,7 @@ float spheres_2d_lipschitz(spheres_2d_params params) {
             } else {
                 if (params.eta <= 10.282856) {
                     if (params.eta <= 7.505782) {
-                        tb = 1.5872796;
+                        tb = 1.5872797;
                     } else {
                         tb = 1.3699913;
                     }
@@ -322,13 +324,13 @@ float spheres_2d_lipschitz(spheres_2d_params params) {
             if (params.eta <= 105.73713) {
                 if (params.eta <= 48.624622) {
                     if (params.eta <= 35.492653) {
-                        tb = 1.5872797;
+                        tb = 1.5872798;
                     } else {
-                        tb = 1.3699912;
+                        tb = 1.3699913;
                     }
                 } else {
                     if (params.eta <= 77.18088) {
-                        tb = 1.5872797;
+                        tb = 1.5872798;
                     } else {
                         tb = 1.3699913;
                     }
@@ -336,21 +338,22 @@ float spheres_2d_lipschitz(spheres_2d_params params) {
             } else {
                 if (params.eta <= 229.93166) {
                     if (params.eta <= 167.8344) {
-                        tb = 1.5872797;
+                        tb = 1.5872798;
                     } else {
                         tb = 1.3699913;
                     }
                 } else {
                     if (params.eta <= 364.96582) {
-                        tb = 1.5872796;
+                        tb = 1.5872797;
                     } else {
-                        tb = 1.3699913;
+                        tb = 1.3699914;
                     }
                 }
             }
         }
     }
-    return tb;
+    float bound = tb;
+    return bound >= 0.0 ? bound : uintBitsToFloat(0x7F800000u);  // NaN params: no bound
 }
 
 // spheres_2d_eval / spheres_2d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0).

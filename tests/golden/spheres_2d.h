@@ -11,6 +11,7 @@
 #ifndef SDFLANG_PRELUDE_H
 #define SDFLANG_PRELUDE_H
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdbool.h>
@@ -95,18 +96,21 @@ static inline double sdf_ivlo(double x) { return x != x ? -INFINITY : x; }
 static inline float sdf_ivhif(float x) { return x != x ? INFINITY : x; }
 static inline double sdf_ivhi(double x) { return x != x ? INFINITY : x; }
 static inline float sdf_ivsinhif(float lo, float hi) {
-    if (!(hi - lo < 6.2831853f)) return 1.0f;
+    /* beyond 2^20 the reduction below loses more than the widening covers: no information */
+    const float m = fmaxf(fabsf(lo), fabsf(hi));
+    if (!(hi - lo < 6.2831853f) || !(m < 1048576.0f)) return 1.0f;
     float k = floorf(lo / 6.28318530718f) * 6.28318530718f;
     lo -= k; hi -= k;
     if (floorf((hi - 1.5707963268f) / 6.28318530718f) >= ceilf((lo - 1.5707963268f) / 6.28318530718f)) return 1.0f;
-    return fminf(1.0f, fmaxf(sinf(lo), sinf(hi)) + 1e-5f);
+    return fminf(1.0f, fmaxf(sinf(lo), sinf(hi)) + 1e-5f + 8.0f * FLT_EPSILON * m);  /* + the reduction's error */
 }
 static inline double sdf_ivsinhi(double lo, double hi) {
-    if (!(hi - lo < 6.283185307179586)) return 1.0;
+    const double m = fmax(fabs(lo), fabs(hi));
+    if (!(hi - lo < 6.283185307179586) || !(m < 1099511627776.0)) return 1.0;
     double k = floor(lo / 6.283185307179586) * 6.283185307179586;
     lo -= k; hi -= k;
     if (floor((hi - 1.5707963267948966) / 6.283185307179586) >= ceil((lo - 1.5707963267948966) / 6.283185307179586)) return 1.0;
-    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12);
+    return fmin(1.0, fmax(sin(lo), sin(hi)) + 1e-12 + 8.0 * DBL_EPSILON * m);
 }
 static inline float sdf_ivsinlof(float lo, float hi) { return -sdf_ivsinhif(lo + 3.14159265359f, hi + 3.14159265359f); }
 static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo + 3.141592653589793, hi + 3.141592653589793); }
@@ -231,7 +235,7 @@ static inline float spheres_2d_eval(float px, float py, float pz, const spheres_
 static inline float spheres_2d_lipschitz(const spheres_2d_params *params) {
     (void)params;
     if (params->eta == 30.0f && params->r == 0.08f) {
-        return 1.0f;  /* the bound at the default params */
+        return 1.0000001f;  /* the bound at the default params */
     }
     float tb = INFINITY;  /* no bound known outside the declared ranges */
     if (params->eta >= 1.0f && params->eta <= 500.0f && params->r >= 0.0f && params->r <= 0.5f) {
@@ -239,13 +243,13 @@ static inline float spheres_2d_lipschitz(const spheres_2d_params *params) {
             if (params->eta <= 4.7287083f) {
                 if (params->eta <= 2.1745594f) {
                     if (params->eta <= 1.5872797f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
-                        tb = 1.3699913f;
+                        tb = 1.3699914f;
                     }
                 } else {
                     if (params->eta <= 3.451634f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
                         tb = 1.3699913f;
                     }
@@ -253,7 +257,7 @@ static inline float spheres_2d_lipschitz(const spheres_2d_params *params) {
             } else {
                 if (params->eta <= 10.282856f) {
                     if (params->eta <= 7.505782f) {
-                        tb = 1.5872796f;
+                        tb = 1.5872797f;
                     } else {
                         tb = 1.3699913f;
                     }
@@ -269,13 +273,13 @@ static inline float spheres_2d_lipschitz(const spheres_2d_params *params) {
             if (params->eta <= 105.73713f) {
                 if (params->eta <= 48.624622f) {
                     if (params->eta <= 35.492653f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
-                        tb = 1.3699912f;
+                        tb = 1.3699913f;
                     }
                 } else {
                     if (params->eta <= 77.18088f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
                         tb = 1.3699913f;
                     }
@@ -283,21 +287,22 @@ static inline float spheres_2d_lipschitz(const spheres_2d_params *params) {
             } else {
                 if (params->eta <= 229.93166f) {
                     if (params->eta <= 167.8344f) {
-                        tb = 1.5872797f;
+                        tb = 1.5872798f;
                     } else {
                         tb = 1.3699913f;
                     }
                 } else {
                     if (params->eta <= 364.96582f) {
-                        tb = 1.5872796f;
+                        tb = 1.5872797f;
                     } else {
-                        tb = 1.3699913f;
+                        tb = 1.3699914f;
                     }
                 }
             }
         }
     }
-    return tb;
+    const float bound = tb;
+    return bound >= 0.0f ? bound : INFINITY;  /* NaN params: no bound */
 }
 
 /* spheres_2d_eval / spheres_2d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0). */
