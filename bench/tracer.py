@@ -58,9 +58,10 @@ def table1(size: int, repeat: int, markdown: bool) -> None:
         cmp = R.compare(best, ref)
         rows.append((s, best.stats["kernel_ms"], best.stats["evals_per_pixel"], best.stats["gradient_evals_per_pixel"],
                      cmp["psnr"], cmp["hit_mismatch"]))
-    fixed_ms = rows[0][1]
+    fixed_ms, fixed_ev = rows[0][1], rows[0][2]
     device = ref.stats["device"]
-    head = ["strategy", "kernel ms", "vs fixed", "evals/px", "grad checks/px", "PSNR dB", "hit/miss differ"]
+    head = ["strategy", "kernel ms", "vs fixed", "evals/px", "evals vs fixed", "grad checks/px", "PSNR dB",
+            "hit/miss differ"]
     print(f"multiscale_particles, {size}x{size}, device: {device}, best of {repeat}")
     if markdown:
         print("| " + " | ".join(head) + " |")
@@ -68,7 +69,7 @@ def table1(size: int, repeat: int, markdown: bool) -> None:
     else:
         print(f"{head[0]:>36}" + "".join(f"{h:>16}" for h in head[1:]))
     for s, ms, ev, gr, ps, mm in rows:
-        cells = [s, f"{ms:.1f}", f"{ms / fixed_ms:.2f}x", f"{ev:.1f}", f"{gr:.2f}",
+        cells = [s, f"{ms:.1f}", f"{ms / fixed_ms:.2f}x", f"{ev:.1f}", f"{ev / fixed_ev:.2f}x", f"{gr:.2f}",
                  "inf" if ps == float("inf") else f"{ps:.1f}", f"{100 * mm:.3f}%"]
         print(("| " + " | ".join(cells) + " |") if markdown else f"{cells[0]:>36}" + "".join(f"{c:>16}" for c in cells[1:]))
 

@@ -392,7 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--eps", type=float, default=0.01, help="gradient check step (default 0.01, the seed's)")
     rd.add_argument("--delta-min", type=float, default=0.5, help="step factor 1 / lerp(delta_min, 1, scale) (default 0.5)")
     rd.add_argument("--gain", type=float, default=1.25, help="scale = clamp(gain |grad(f / L)|, 0, 1) (default 1.25)")
-    rd.add_argument("--band", type=float, help="width of the gates' equalities (default 0.25 fmod, 0.05 level)")
+    rd.add_argument("--band", type=float, help="width of the gates' equalities (default 0.25 fmod, 0.02 level)")
     rd.add_argument("--gate-scale", type=float, default=20.0, help="the gates test p * gate_scale (default 20)")
     rd.add_argument("--relax", type=float, default=1.6, help="bisection's over-relaxed step factor (default 1.6)")
     rd.add_argument("--gradient", choices=["central", "forward"], default="forward",

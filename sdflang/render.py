@@ -93,7 +93,7 @@ class RenderOptions:
         return STRATEGIES[s]
 
 
-GATE_BANDS = {"gated-fmod": 0.25, "gated-level": 0.05}
+GATE_BANDS = {"gated-fmod": 0.25, "gated-level": 0.02}
 
 
 def parse_strategy(text: str) -> tuple[str, int]:
