@@ -687,3 +687,19 @@ def by_name(name: str) -> Case:
 
 __all__ = ["CASES", "Case", "POINTS", "by_name", "neighbourhood", "np_hash3", "np_pcg", "np_rnd", "np_rand3",
            "reduce_ref", "rot_y"]
+
+
+def brute_force_spheres(x: np.ndarray, centre, radius, reach: int = 3) -> np.ndarray:
+    """The distance from points x (cell units) to every sphere of a hashed cloud in the
+    (2 reach + 1)^3 cells around each point: centre(q, t) and radius(t) give each cell's sphere
+    from its integer coordinates q and its hash t (the builtin hash3), computed here with numpy."""
+    base = np.floor(x).astype(np.int64)
+    best = np.full(len(x), np.inf)
+    span = range(-reach, reach + 1)
+    for dz in span:
+        for dy in span:
+            for dx in span:
+                q = base + np.array([dx, dy, dz])
+                t = np_hash3(q[:, 0], q[:, 1], q[:, 2])
+                best = np.minimum(best, np.linalg.norm(centre(q, t) - x, axis=1) - radius(t))
+    return best

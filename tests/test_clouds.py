@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conformance import np_hash3, np_rnd
+from conformance import brute_force_spheres, np_rnd
 
 import sdflang
 from sdflang.lipschitz import analyze
@@ -45,18 +45,9 @@ def test_particle_shapes_match_their_formulas():
 def _truth_spheres(pts, scale, r, vary, seed):
     """The distance to every sphere of the cloud in a 7x7x7 block of cells, from the documented
     recipe: centre c + R + (1 - 2R) rand3(seed), radius r (1 - vary rand(seed + 3))."""
-    x = pts * scale
-    base = np.floor(x).astype(np.int64)
-    best = np.full(len(pts), np.inf)
-    for dz in range(-3, 4):
-        for dy in range(-3, 4):
-            for dx in range(-3, 4):
-                q = base + np.array([dx, dy, dz])
-                t = np_hash3(q[:, 0], q[:, 1], q[:, 2])
-                u = np.stack([np_rnd(t, seed + j) for j in range(3)], axis=1)
-                centre = q + r + (1 - 2 * r) * u
-                k = 1 - vary * np_rnd(t, seed + 3)
-                best = np.minimum(best, np.linalg.norm(x - centre, axis=1) - r * k)
+    best = brute_force_spheres(
+        pts * scale, lambda q, t: q + r + (1 - 2 * r) * np.stack([np_rnd(t, seed + j) for j in range(3)], axis=1),
+        lambda t: r * (1 - vary * np_rnd(t, seed + 3)))
     return best / scale
 
 

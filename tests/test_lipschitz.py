@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conformance import np_hash3, np_rnd
+from conformance import brute_force_spheres, np_rnd
 from hypothesis import given, note
 from hypothesis import strategies as st
 from test_fuzz import fuzz_settings, param_overrides, programs
@@ -174,16 +174,9 @@ def test_cell_reduction_never_exceeds_the_true_distance_and_keeps_its_bound():
     pts = np.random.default_rng(2).uniform(-2, 2, (3000, 3))
     got = prog.evaluate(pts, double=True)
     # the true distance to every particle (centre q + rand3, radius r * rand(3)) of a 7x7x7 block
-    x = 4.0 * pts
-    base = np.floor(x).astype(np.int64)
-    best = np.full(len(pts), np.inf)
-    for dz in range(-3, 4):
-        for dy in range(-3, 4):
-            for dx in range(-3, 4):
-                q = base + np.array([dx, dy, dz])
-                t = np_hash3(q[:, 0], q[:, 1], q[:, 2])
-                centre = q + 0.2 + 0.6 * np.stack([np_rnd(t, j) for j in range(3)], axis=1)
-                best = np.minimum(best, np.linalg.norm(centre - x, axis=1) - 0.2 * np_rnd(t, 3))
+    best = brute_force_spheres(
+        4.0 * pts, lambda q, t: q + 0.2 + 0.6 * np.stack([np_rnd(t, j) for j in range(3)], axis=1),
+        lambda t: 0.2 * np_rnd(t, 3))
     truth = best / 4.0
     assert np.all(got <= truth + 1e-12)
     near = np.abs(got - truth) < 1e-12
