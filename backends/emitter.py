@@ -287,7 +287,7 @@ class _Emitter:
 
     def names(self) -> dict[str, str]:
         return {k: symbol(self.prefix, k) for k in ("params", "defaults", "eval", "kernel", "u", "sdf", "lipschitz",
-                                                     "normalized")}
+                                                     "normalized", "grid")}
 
     def bound_body(self) -> list[str]:
         from sdflang import bounds
@@ -332,7 +332,18 @@ class _Emitter:
                 f"    {N['params']} params = {{ {self.defaults_initializer()} }};", "    return params;", "}", ""]
         out += [f"static inline {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{",
                 "    (void)px; (void)py; (void)pz; (void)params;"] + body + ["}", ""]
-        out += self.bound_functions() + [f"#endif /* {guard} */", ""]
+        out += self.bound_functions()
+        out += ["/* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points",
+                " * array, and an inner loop over i that compilers vectorize (spec/abi.md). */",
+                f"static inline void {N['grid']}({R} *values, const {N['params']} *params, {R} ox, {R} oy, {R} oz,",
+                f"                               {R} sx, {R} sy, {R} sz, long nx, long ny, long nz) {{",
+                "    for (long k = 0; k < nz; ++k) {",
+                "        for (long j = 0; j < ny; ++j) {",
+                f"            {R} *row = values + (k * ny + j) * nx;",
+                f"            const {R} y = oy + sy * ({R})j, z = oz + sz * ({R})k;",
+                "            for (long i = 0; i < nx; ++i) {",
+                f"                row[i] = {N['eval']}(ox + sx * ({R})i, y, z, params);",
+                "            }", "        }", "    }", "}", "", f"#endif /* {guard} */", ""]
         return "\n".join(out)
 
     def _render_opencl(self, body: list[str]) -> str:
@@ -352,6 +363,15 @@ class _Emitter:
                 "    const uint i = (uint)get_global_id(0);",
                 "    if (i >= n) {", "        return;", "    }",
                 f"    values[i] = {N['eval']}(points[3 * i], points[3 * i + 1], points[3 * i + 2], &params);", "}", ""]
+        out += ["/* Evaluates the grid origin + spacing * (i, j, k), one work-item each (global size nx, ny, nz),",
+                " * into values[(k * ny + j) * nx + i]: no points buffer. */",
+                f"__kernel void {N['grid']}(__global {R} *values, const {N['params']} params, const {R} ox, const {R} oy,",
+                f"                          const {R} oz, const {R} sx, const {R} sy, const {R} sz, const uint nx,",
+                "                          const uint ny, const uint nz) {",
+                "    const uint i = (uint)get_global_id(0), j = (uint)get_global_id(1), k = (uint)get_global_id(2);",
+                "    if (i >= nx || j >= ny || k >= nz) {", "        return;", "    }",
+                f"    values[((size_t)k * ny + j) * nx + i] = {N['eval']}(ox + sx * ({R})i, oy + sy * ({R})j, oz + sz * ({R})k, &params);",
+                "}", ""]
         return "\n".join(out)
 
     def _render_glsl(self, body: list[str]) -> str:

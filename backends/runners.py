@@ -393,3 +393,55 @@ def validate_glsl(source: str, prefix: str, version: str) -> str:
     if proc.returncode != 0:
         raise AssertionError(f"glslangValidator rejects the GLSL {version} output:\n{proc.stdout}{proc.stderr}")
     return proc.stdout
+
+
+def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry: str | None = None,
+                  params: dict | None = None, double: bool = False) -> np.ndarray:
+    """The entry on the grid origin + spacing * (i, j, k), shape (nx, ny, nz), as an array of
+    shape (nz, ny, nx), through the generated grid function (C, OpenCL) or the reference (numpy)."""
+    nx, ny, nz = (int(n) for n in shape)
+    if min(nx, ny, nz) < 1:
+        raise error(f"grid shape {tuple(shape)}: every size must be at least 1")
+    dtype = np.float64 if double else np.float32
+    o = [dtype(v) for v in origin]
+    s = [dtype(v) for v in spacing]
+    values = program.param_values(params)
+    e = program.entry(entry)
+    if backend == "numpy":
+        k, j, i = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
+        pts = np.stack([o[0] + s[0] * i.astype(dtype), o[1] + s[1] * j.astype(dtype), o[2] + s[2] * k.astype(dtype)],
+                       axis=-1).reshape(-1, 3)
+        return program.evaluate(pts, entry=e.name, params=params, double=double).reshape(nz, ny, nx)
+    out = np.empty((nz, ny, nx), dtype=dtype)
+    struct = flat_params(program, values, dtype)
+    prefix = default_prefix(e.name)
+    if backend == "c":
+        real = "double" if double else "float"
+        src = emit(program, e.name, Options("c", double=double))
+        src += (f"\nvoid sdf_grid_batch({real} *v, const {symbol(prefix, 'params')} *p, const {real} *g, long nx, long ny,"
+                f" long nz);\nvoid sdf_grid_batch({real} *v, const {symbol(prefix, 'params')} *p, const {real} *g, long nx,"
+                f" long ny, long nz) {{\n    {symbol(prefix, 'grid')}(v, p, g[0], g[1], g[2], g[3], g[4], g[5], nx, ny, nz);\n}}\n")
+        fn = compile_c_source(src).sdf_grid_batch
+        ptr = ctypes.c_void_p
+        fn.argtypes = [ptr, ptr, ptr, ctypes.c_long, ctypes.c_long, ctypes.c_long]
+        fn.restype = None
+        g = np.array(o + s, dtype=dtype)
+        fn(out.ctypes.data, struct.ctypes.data, g.ctypes.data, nx, ny, nz)
+        return out
+    if backend == "opencl":
+        import pyopencl as cl
+
+        ctx, queue = opencl_context()
+        if double and "cl_khr_fp64" not in ctx.devices[0].extensions:
+            raise BackendUnavailable(f"the OpenCL device {opencl_device_name()} has no double precision (cl_khr_fp64)")
+        prog = build_opencl(emit(program, e.name, Options("opencl", double=double)))
+        kernel = cl.Kernel(prog, symbol(prefix, "grid"))
+        if not program.params:
+            struct = np.zeros(1, dtype=np.int32)
+        buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
+        kernel.set_args(buf, struct.tobytes(), *o, *s, np.uint32(nx), np.uint32(ny), np.uint32(nz))
+        cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), None)
+        cl.enqueue_copy(queue, out, buf)
+        queue.finish()
+        return out
+    raise error(f"grid evaluation: backend '{backend}' has no grid function; choose numpy, c or opencl")

@@ -193,3 +193,15 @@ __kernel void gyroid_1d_kernel(__global const float *points, __global float *val
     }
     values[i] = gyroid_1d_eval(points[3 * i], points[3 * i + 1], points[3 * i + 2], &params);
 }
+
+/* Evaluates the grid origin + spacing * (i, j, k), one work-item each (global size nx, ny, nz),
+ * into values[(k * ny + j) * nx + i]: no points buffer. */
+__kernel void gyroid_1d_grid(__global float *values, const gyroid_1d_params params, const float ox, const float oy,
+                          const float oz, const float sx, const float sy, const float sz, const uint nx,
+                          const uint ny, const uint nz) {
+    const uint i = (uint)get_global_id(0), j = (uint)get_global_id(1), k = (uint)get_global_id(2);
+    if (i >= nx || j >= ny || k >= nz) {
+        return;
+    }
+    values[((size_t)k * ny + j) * nx + i] = gyroid_1d_eval(ox + sx * (float)i, oy + sy * (float)j, oz + sz * (float)k, &params);
+}

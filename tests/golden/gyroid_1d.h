@@ -220,4 +220,19 @@ static inline float gyroid_1d_normalized(float px, float py, float pz, const gyr
     return L > 0.0f ? d / L : d;
 }
 
+/* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points
+ * array, and an inner loop over i that compilers vectorize (spec/abi.md). */
+static inline void gyroid_1d_grid(float *values, const gyroid_1d_params *params, float ox, float oy, float oz,
+                               float sx, float sy, float sz, long nx, long ny, long nz) {
+    for (long k = 0; k < nz; ++k) {
+        for (long j = 0; j < ny; ++j) {
+            float *row = values + (k * ny + j) * nx;
+            const float y = oy + sy * (float)j, z = oz + sz * (float)k;
+            for (long i = 0; i < nx; ++i) {
+                row[i] = gyroid_1d_eval(ox + sx * (float)i, y, z, params);
+            }
+        }
+    }
+}
+
 #endif /* SDFLANG_GYROID_1D_F_H */

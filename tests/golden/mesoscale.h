@@ -291,4 +291,19 @@ static inline float mesoscale_normalized(float px, float py, float pz, const mes
     return L > 0.0f ? d / L : d;
 }
 
+/* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points
+ * array, and an inner loop over i that compilers vectorize (spec/abi.md). */
+static inline void mesoscale_grid(float *values, const mesoscale_params *params, float ox, float oy, float oz,
+                               float sx, float sy, float sz, long nx, long ny, long nz) {
+    for (long k = 0; k < nz; ++k) {
+        for (long j = 0; j < ny; ++j) {
+            float *row = values + (k * ny + j) * nx;
+            const float y = oy + sy * (float)j, z = oz + sz * (float)k;
+            for (long i = 0; i < nx; ++i) {
+                row[i] = mesoscale_eval(ox + sx * (float)i, y, z, params);
+            }
+        }
+    }
+}
+
 #endif /* SDFLANG_MESOSCALE_F_H */
