@@ -162,4 +162,147 @@ float sdf_ivsinhi(float lo, float hi) {
 }
 float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, hi + 3.14159265359); }
 
+
+// sdflang's own float32 math, `--math fast` (spec/abi.md, "Math modes"): branch-free,
+// range-reduced polynomials, the same operations in the C, OpenCL and GLSL preludes and in
+// sdflang/fastmath.py (the reference evaluator's model), so that every target computes the same
+// bits when it evaluates float expressions as written (no contraction into fused multiply-adds,
+// no fast-math options; in GLSL 4.50 `precise` forbids the contraction). Selects instead of branches, so loops over points vectorize.
+#if __VERSION__ >= 400
+#define SDF_PRECISE precise
+#else
+#define SDF_PRECISE
+#endif
+bool sdf_fast_signbit(float x) { return (floatBitsToUint(x) >> 31) != 0u; }
+float sdf_fast_clamp1(float v) { return v > 1.0 ? 1.0 : (v < -1.0 ? -1.0 : v); }
+// x - j pi/2 with j = roundEven(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
+// is exact while |j| < 2^16); q = j mod 4.
+float sdf_fast_reduce(float x, out float q) {
+    SDF_PRECISE float j = roundEven(x * 0.63661975);
+    SDF_PRECISE float r = x - j * 1.5703125;
+    r = r - j * 0.0004825592;
+    r = r - j * 1.2665987e-06;
+    r = r - j * 9.920935e-10;
+    r = abs(r) > 4.0 ? 0.0 : r;  // |x| >= 2^24: no digits of the angle left
+    q = j - 4.0 * floor(j * 0.25);
+    return r;
+}
+float sdf_fast_sinpoly(float r) {
+    SDF_PRECISE float z = r * r;
+    SDF_PRECISE float p = -0.00019515296 * z + 0.008332161;
+    p = p * z + -0.16666655;
+    SDF_PRECISE float v = p * z * r + r;
+    return v;
+}
+float sdf_fast_cospoly(float r) {
+    SDF_PRECISE float z = r * r;
+    SDF_PRECISE float p = 2.4433157e-05 * z + -0.0013887316;
+    p = p * z + 0.041666646;
+    SDF_PRECISE float v = p * z * z - 0.5 * z + 1.0;
+    return v;
+}
+void sdf_fast_sincos(float x, out float sin_x, out float cos_x) {
+    SDF_PRECISE float q;
+    SDF_PRECISE float r = sdf_fast_reduce(x, q);
+    SDF_PRECISE float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
+    sin_x = sdf_fast_clamp1(q == 0.0 ? s : (q == 1.0 ? c : (q == 2.0 ? -s : -c)));
+    cos_x = sdf_fast_clamp1(q == 0.0 ? c : (q == 1.0 ? -s : (q == 2.0 ? -c : s)));
+}
+float sdf_fast_sin(float x) { float s, c; sdf_fast_sincos(x, s, c); return s; }
+float sdf_fast_cos(float x) { float s, c; sdf_fast_sincos(x, s, c); return c; }
+float sdf_fast_tan(float x) {
+    SDF_PRECISE float q;
+    SDF_PRECISE float r = sdf_fast_reduce(x, q);
+    SDF_PRECISE float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
+    return (q == 1.0 || q == 3.0) ? -c / s : s / c;
+}
+// 2^n for an integral n in [-126, 127], from the bits.
+float sdf_fast_pow2(float n) { return uintBitsToFloat(uint(int(n) + 127) << 23); }
+float sdf_fast_exp(float x) {
+    SDF_PRECISE float xc = x > 89.0 ? 89.0 : (x < -104.0 ? -104.0 : x);
+    xc = isnan(x) ? 0.0 : xc;
+    SDF_PRECISE float n = roundEven(xc * 1.442695);
+    SDF_PRECISE float r = xc - n * 0.6933594;
+    r = r - n * -0.00021219444;
+    SDF_PRECISE float z = r * r;
+    SDF_PRECISE float p = 0.00019875691 * r + 0.0013981999;
+    p = p * r + 0.008333452;
+    p = p * r + 0.041665796;
+    p = p * r + 0.16666666;
+    p = p * r + 0.5;
+    p = p * z + r + 1.0;
+    SDF_PRECISE float n1 = floor(n * 0.5), n2 = n - n1;  // 2^n as two normal factors
+    SDF_PRECISE float res = p * sdf_fast_pow2(n1) * sdf_fast_pow2(n2);
+    return isnan(x) ? x : res;
+}
+float sdf_fast_log(float x) {
+    bool sub = x < 1.1754944e-38;
+    SDF_PRECISE float xs = sub ? x * 8388608.0 : x;
+    uint bits = floatBitsToUint(xs);
+    int e = int((bits >> 23) & 0xFFu) - 127;
+    SDF_PRECISE float m = uintBitsToFloat((bits & 0x007FFFFFu) | 0x3F800000u);
+    bool big = m > 1.4142135;
+    m = big ? m * 0.5 : m;
+    SDF_PRECISE float ef = float(e) + (big ? 1.0 : 0.0) - (sub ? 23.0 : 0.0);
+    SDF_PRECISE float f = m - 1.0, z = f * f;
+    SDF_PRECISE float p = 0.070376836 * f + -0.1151461;
+    p = p * f + 0.116769984;
+    p = p * f + -0.12420141;
+    p = p * f + 0.14249323;
+    p = p * f + -0.16668057;
+    p = p * f + 0.20000714;
+    p = p * f + -0.24999994;
+    p = p * f + 0.3333333;
+    SDF_PRECISE float y = p * f * z;
+    y = y + ef * -0.00021219444;
+    y = y - 0.5 * z;
+    SDF_PRECISE float res = f + y;
+    res = res + ef * 0.6933594;
+    res = x == 0.0 ? uintBitsToFloat(0xFF800000u) : res;
+    res = x == uintBitsToFloat(0x7F800000u) ? uintBitsToFloat(0x7F800000u) : res;
+    return (x < 0.0 || isnan(x)) ? uintBitsToFloat(0x7FC00000u) : res;
+}
+float sdf_fast_atanpoly(float t) {
+    SDF_PRECISE float z = t * t;
+    SDF_PRECISE float p = 0.080537446 * z + -0.13877685;
+    p = p * z + 0.19977711;
+    p = p * z + -0.3333295;
+    SDF_PRECISE float v = p * z * t + t;
+    return v;
+}
+float sdf_fast_atan(float x) {
+    SDF_PRECISE float a = abs(x);
+    bool big = a > 2.4142137, mid = a > 0.41421357;
+    SDF_PRECISE float t = big ? -1.0 / a : (mid ? (a - 1.0) / (a + 1.0) : a);
+    SDF_PRECISE float y0 = big ? 1.5707964 : (mid ? 0.7853982 : 0.0);
+    SDF_PRECISE float r = y0 + sdf_fast_atanpoly(t);
+    return sdf_fast_signbit(x) ? -r : r;
+}
+float sdf_fast_atan2(float y, float x) {
+    SDF_PRECISE float ax = abs(x), ay = abs(y);
+    SDF_PRECISE float mx = ax > ay ? ax : ay, mn = ax > ay ? ay : ax;
+    SDF_PRECISE float a = mx == 0.0 ? 0.0 : (mn == mx ? 1.0 : mn / mx);
+    bool mid = a > 0.41421357;
+    SDF_PRECISE float t = mid ? (a - 1.0) / (a + 1.0) : a;
+    SDF_PRECISE float r = (mid ? 0.7853982 : 0.0) + sdf_fast_atanpoly(t);
+    r = ay > ax ? 1.5707964 - r : r;
+    r = sdf_fast_signbit(x) ? 3.1415927 - r : r;
+    r = sdf_fast_signbit(y) ? -r : r;
+    return (isnan(x) || isnan(y)) ? x + y : r;
+}
+float sdf_fast_asin(float x) { return sdf_fast_atan2(x, sqrt((1.0 - x) * (1.0 + x))); }
+float sdf_fast_acos(float x) { return sdf_fast_atan2(sqrt((1.0 - x) * (1.0 + x)), x); }
+// C's pow: exp(y log|x|), the sign of odd integral powers of negative bases, and C99 Annex F's
+// special cases (pow(x, 0) = pow(1, y) = 1 even for NaN, (-1)^(+-inf) = 1).
+float sdf_fast_pow(float x, float y) {
+    SDF_PRECISE float ax = abs(x);
+    SDF_PRECISE float r = sdf_fast_exp(y * sdf_fast_log(ax));
+    bool integral = floor(y) == y, odd = (y - 2.0 * floor(y * 0.5)) == 1.0;
+    r = (sdf_fast_signbit(x) && odd) ? -r : r;
+    r = (x < 0.0 && !integral) ? uintBitsToFloat(0x7FC00000u) : r;
+    r = (ax == 1.0 && isinf(y)) ? 1.0 : r;
+    r = x == 1.0 ? 1.0 : r;
+    return y == 0.0 ? 1.0 : r;
+}
+
 #endif
