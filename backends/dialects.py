@@ -27,6 +27,15 @@ _INFIX = {
 }
 
 
+MATH_MODES = ("precise", "fast", "native")
+DEFAULT_MATH = "fast"
+# The float functions that `--math` chooses an implementation for (spec/abi.md, "Math modes").
+MATH_OPS = (Op.SIN, Op.COS, Op.TAN, Op.ASIN, Op.ACOS, Op.ATAN, Op.ATAN2, Op.EXP, Op.LOG, Op.POW)
+_FAST = {op: f"sdf_fast_{op.value}({{0}})" for op in MATH_OPS}
+_FAST[Op.ATAN2] = "sdf_fast_atan2({0}, {1})"
+_FAST[Op.POW] = "sdf_fast_pow({0}, {1})"
+
+
 @dataclass
 class Dialect:
     """What differs between targets. `ops[(op, scalar type)]` or `ops[op]` is a format template."""
@@ -41,6 +50,17 @@ class Dialect:
     infinity: str = "INFINITY"
     nan: str = "NAN"
     keywords: frozenset[str] = field(default_factory=frozenset)
+    native: dict = field(default_factory=dict)  # `--math native` spellings; the rest are `precise`
+
+    def math_template(self, op: Op, mode: str, double: bool) -> str | None:
+        """The spelling of a float function under a math mode, or None for the library's
+        (`precise`). sdflang's own math is float32: with double precision every mode is the
+        library's."""
+        if double or op not in MATH_OPS or mode == "precise":
+            return None
+        if mode == "fast":
+            return _FAST[op]
+        return self.native.get(op)
 
     def type_name(self, ty: Ty, double: bool) -> str:
         return (self.double_types if double else self.types)[ty]
@@ -157,6 +177,9 @@ def opencl_dialect() -> Dialect:
         types={Ty.F: "float", Ty.I: "int", Ty.U: "uint", Ty.B: "bool"},
         double_types={Ty.F: "double", Ty.I: "int", Ty.U: "uint", Ty.B: "bool"},
         ops=ops, keywords=KEYWORDS,
+        # hardware approximations where OpenCL has them, sdflang's own math elsewhere
+        native={**_FAST, Op.SIN: "native_sin({0})", Op.COS: "native_cos({0})", Op.TAN: "native_tan({0})",
+                Op.EXP: "native_exp({0})", Op.LOG: "native_log({0})"},
     )
 
 

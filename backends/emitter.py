@@ -23,12 +23,13 @@ from sdflang.ir import Node, Op, Ty
 from sdflang.program import Program
 from sdflang.types import Type
 
-from .dialects import DIALECTS, Dialect
+from .dialects import DEFAULT_MATH, DIALECTS, MATH_MODES, Dialect
 
 TARGETS = ("c", "opencl", "glsl")
 GLSL_VERSIONS = ("450", "300es")
 _PREFIX_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _REDUCE_OP = {"min": Op.MIN, "max": Op.MAX}
+UNROLL_NODES = 2400  # cells x body nodes up to which C and OpenCL unroll a cell reduction
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,7 @@ class Options:
     double: bool = False
     glsl_version: str = "450"
     bound_leaves: int = 16  # boxes of the k-d tree of the runtime Lipschitz bound (sdflang.bounds)
+    math: str = DEFAULT_MATH  # precise | fast | native (spec/abi.md, "Math modes")
 
 
 def check_prefix(prefix: str) -> str:
@@ -109,6 +111,8 @@ class _Emitter:
             raise error("--double is not available for GLSL: its output is float only (GLSL ES has no double)")
         if opts.target == "glsl" and opts.glsl_version not in GLSL_VERSIONS:
             raise error(f"--glsl-version '{opts.glsl_version}': choose 450 or 300es")
+        if opts.math not in MATH_MODES:
+            raise error(f"--math '{opts.math}': choose precise, fast or native")
         self.p = program
         self.entry = program.entry(entry)
         self.opts = opts
@@ -158,6 +162,7 @@ class _Emitter:
     def emit_body(self) -> list[str]:
         root = self.entry.root
         ids = self.g.reachable([root])
+        self._trig = self._trig_pairs(ids)
         body: list[str] = []
         self._scope(ids, frozenset(), body, 1)
         body.append(f"    return {self.expr[root]};")
@@ -171,6 +176,8 @@ class _Emitter:
             node = self.g.nodes[nid]
             if node.op in (Op.CONST, Op.POINT, Op.PARAM):
                 self.expr[nid] = self.leaf(node)
+            elif nid in self._trig:
+                self._sincos(self._trig[nid], out, pad)
             elif node.op is Op.REDUCE:
                 self._reduce(nid, node, ids, active, out, depth)
             elif node.op is Op.CELL:
@@ -186,6 +193,30 @@ class _Emitter:
                 args = [self.expr[a] for a in node.args]
                 arg_ty = self.g.nodes[node.args[0]].ty if node.args else None
                 self._define(nid, node.ty, self._apply(node.op, node.ty, args, arg_ty, node.attr), out, pad)
+
+    def _trig_pairs(self, ids: list[int]) -> dict[int, tuple[int, int]]:
+        """sin and cos of one argument (in one loop scope) share one sdf_fast_sincos call."""
+        if self.d.math_template(Op.SIN, self.opts.math, self.opts.double) != "sdf_fast_sin({0})":
+            return {}
+        found: dict[tuple[Op, int], int] = {}
+        for nid in ids:
+            node = self.g.nodes[nid]
+            if node.op in (Op.SIN, Op.COS):
+                found[(node.op, node.args[0])] = nid
+        pairs = {}
+        for (op, arg), nid in found.items():
+            other = found.get((Op.COS, arg)) if op is Op.SIN else None
+            if other is not None and self.g.reductions_of(nid) == self.g.reductions_of(other):
+                pairs[nid] = pairs[other] = (nid, other)
+        return pairs
+
+    def _sincos(self, pair: tuple[int, int], out: list[str], pad: str) -> None:
+        s, c = pair
+        arg = self.expr[self.g.nodes[s].args[0]]
+        ref = "" if self.glsl else "&"
+        out.append(f"{pad}{self.real} v{s}, v{c};")
+        out.append(f"{pad}sdf_fast_sincos({arg}, {ref}v{s}, {ref}v{c});")
+        self.expr[s], self.expr[c] = f"v{s}", f"v{c}"
 
     def _const_shift(self, node: Node) -> str | None:
         amount = self.g.nodes[node.args[1]]
@@ -203,6 +234,9 @@ class _Emitter:
             return self.d.template(Op.SQRT, Ty.F, None, self.opts.double).format(inner)
         if op in (Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE, Op.CAST):
             return self.d.template(op, ty, arg_ty, self.opts.double).format(*args)
+        own = self.d.math_template(op, self.opts.math, self.opts.double)
+        if own is not None:
+            return own.format(*args)
         return self.d.template(op, ty, None, self.opts.double).format(*args)
 
     def _define(self, nid: int, ty: Ty, text: str, out: list[str], pad: str) -> None:
@@ -219,9 +253,16 @@ class _Emitter:
         int_t = self.tname(Ty.I)
         out.append(f"{pad}{self.real} {acc} = {float_literal(0.0, self.d, self.opts.double)};")
         out.append(f"{pad}bool {hit} = false;")
+        body_ids = [m for m in ids if rid in self.g.reductions_of(m)]
+        if size ** 3 * len(body_ids) <= UNROLL_NODES:
+            # unrolled, the loop over points around it can vectorize (compilers vectorize innermost loops)
+            if self.opts.target == "c":
+                out += ["#if defined(__GNUC__)", f"#pragma GCC unroll {size ** 3}", "#endif"]
+            elif self.opts.target == "opencl":
+                out.append("#pragma unroll")
         out.append(f"{pad}for ({int_t} {k} = 0; {k} < {size ** 3}; ++{k}) {{")
         inner = active | {rid}
-        self._scope([m for m in ids if rid in self.g.reductions_of(m)], inner, out, depth + 1)
+        self._scope(body_ids, inner, out, depth + 1)
         v, c = self.expr[value], self.expr[cond]
         combine = (self._apply(_REDUCE_OP[kind], Ty.F, [acc, v]) if kind in _REDUCE_OP else f"({acc} + {v})")
         if self.g.nodes[cond].op is Op.CONST and self.g.nodes[cond].attr:
@@ -276,8 +317,13 @@ class _Emitter:
         src = Path(self.p.path).name
         kind = {"c": "C99 header", "opencl": "OpenCL C 1.2", "glsl": f"GLSL {self.opts.glsl_version}"}[self.opts.target]
         prec = "double" if self.opts.double else "float"
+        if not self.opts.double:
+            prec += f" precision, --math {self.opts.math}"
+        else:
+            prec += " precision (the library's math)"
+            prec = prec.replace(" precision (", " (").replace("double (", "double precision (")
         text = [
-            f"Generated by sdfc {__version__} from {src}, entry '{self.entry.name}': {kind}, {prec} precision.",
+            f"Generated by sdfc {__version__} from {src}, entry '{self.entry.name}': {kind}, {prec}.",
             "Interface (spec/abi.md): {params}, {defaults}(), {eval}().".format(**self.names()),
             "Do not edit: regenerate with sdfc compile.",
         ]
@@ -334,15 +380,19 @@ class _Emitter:
                 "    (void)px; (void)py; (void)pz; (void)params;"] + body + ["}", ""]
         out += self.bound_functions()
         out += ["/* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points",
-                " * array, and an inner loop over i that compilers vectorize (spec/abi.md). */",
+                " * array, an inner loop over i that compilers vectorize, rows in parallel under OpenMP (spec/abi.md). */",
                 f"static inline void {N['grid']}({R} *values, const {N['params']} *params, {R} ox, {R} oy, {R} oz,",
                 f"                               {R} sx, {R} sy, {R} sz, long nx, long ny, long nz) {{",
+                f"    const {N['params']} local = *params;  /* no aliasing with values: invariants leave the loop */",
+                "#ifdef _OPENMP",
+                "#pragma omp parallel for collapse(2) schedule(static)",
+                "#endif",
                 "    for (long k = 0; k < nz; ++k) {",
                 "        for (long j = 0; j < ny; ++j) {",
                 f"            {R} *row = values + (k * ny + j) * nx;",
                 f"            const {R} y = oy + sy * ({R})j, z = oz + sz * ({R})k;",
                 "            for (long i = 0; i < nx; ++i) {",
-                f"                row[i] = {N['eval']}(ox + sx * ({R})i, y, z, params);",
+                f"                row[i] = {N['eval']}(ox + sx * ({R})i, y, z, &local);",
                 "            }", "        }", "    }", "}", "", f"#endif /* {guard} */", ""]
         return "\n".join(out)
 
@@ -355,7 +405,7 @@ class _Emitter:
         out += ["typedef struct {"] + self.struct_fields() + [f"}} {N['params']};", ""]
         out += [f"{N['params']} {N['defaults']}(void) {{", f"    {N['params']} params = {{ {self.defaults_initializer()} }};",
                 "    return params;", "}", ""]
-        out += [f"{R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{"] + body + ["}", ""]
+        out += [f"SDF_INLINE {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{"] + body + ["}", ""]
         out += self.bound_functions()
         out += ["/* Evaluates n points (x, y, z interleaved) into n values. */",
                 f"__kernel void {N['kernel']}(__global const {R} *points, __global {R} *values,",

@@ -25,6 +25,7 @@ from sdflang.program import Program
 from sdflang.types import Type
 
 from .emitter import Options, default_prefix, emit, param_layout, symbol
+from .dialects import DEFAULT_MATH, MATH_MODES
 
 BACKENDS = ("numpy", "c", "opencl", "glsl")
 C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
@@ -56,17 +57,26 @@ def flat_params(program: Program, values: dict, dtype) -> np.ndarray:
 FUNCTIONS = ("eval", "normalized", "lipschitz")
 
 
+def check_math(math: str) -> str:
+    if math not in MATH_MODES:
+        raise error(f"--math '{math}': choose precise, fast or native")
+    return math
+
+
 def evaluate(backend: str, program: Program, points, entry: str | None = None,
-             params: dict | None = None, double: bool = False, function: str = "eval") -> np.ndarray:
+             params: dict | None = None, double: bool = False, function: str = "eval",
+             math: str = DEFAULT_MATH) -> np.ndarray:
     """Evaluate an entry with the named backend (numpy, c, opencl or glsl) at each point.
 
     ``function`` picks the generated function: the entry (``eval``), the normalized entry
     ``f / L`` or the runtime Lipschitz bound (the same value at every point); numpy models both
-    with :mod:`sdflang.bounds`."""
+    with :mod:`sdflang.bounds`. ``math`` is the generated code's math mode (spec/abi.md); numpy
+    models ``fast`` exactly and evaluates ``native`` with its library, as ``precise``."""
     if function not in FUNCTIONS:
         raise error(f"unknown function '{function}'; choose one of {', '.join(FUNCTIONS)}")
+    check_math(math)
     if backend == "numpy":
-        values = program.evaluate(points, entry=entry, params=params, double=double)
+        values = program.evaluate(points, entry=entry, params=params, double=double, math=math)
         if function == "eval":
             return values
         from sdflang import bounds
@@ -81,7 +91,7 @@ def evaluate(backend: str, program: Program, points, entry: str | None = None,
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise error(f"points must be an (N, 3) array, got shape {pts.shape}")
-    return runner(program, pts, entry, program.param_values(params), double, function)
+    return runner(program, pts, entry, program.param_values(params), double, function, math)
 
 
 # --- C ---------------------------------------------------------------------------------------------
@@ -134,28 +144,30 @@ def compile_c(header: str, prefix: str, double: bool) -> ctypes.CDLL:
 _C_PREPARED: dict = {}
 
 
-def prepare_c(items) -> None:
+def prepare_c(items, math: str = DEFAULT_MATH) -> None:
     """Compile many (program, entry, double) at once into one library, so that later run_c calls
     for them need no compiler run (each gets its own prefix inside the library)."""
     parts, names = [], []
     for i, (program, entry, double) in enumerate(items):
         prefix, fn = f"t{i}", f"sdf_batch_t{i}"
-        parts.append(_c_wrapper(emit(program, entry, Options("c", prefix=prefix, double=double)), prefix, double, fn))
-        names.append(((id(program), program.entry(entry).name, double), fn))
+        opts = Options("c", prefix=prefix, double=double, math=math)
+        parts.append(_c_wrapper(emit(program, entry, opts), prefix, double, fn))
+        names.append(((id(program), program.entry(entry).name, double, math), fn))
     if parts:
         lib = compile_c_source("".join(parts))
         for key, fn in names:
             _C_PREPARED[key] = (lib, fn)
 
 
-def run_c(program: Program, pts, entry, values, double, function: str = "eval") -> np.ndarray:
+def run_c(program: Program, pts, entry, values, double, function: str = "eval",
+          math: str = DEFAULT_MATH) -> np.ndarray:
     dtype = np.float64 if double else np.float32
     e = program.entry(entry)
-    found = _C_PREPARED.get((id(program), e.name, double)) if function == "eval" else None
+    found = _C_PREPARED.get((id(program), e.name, double, math)) if function == "eval" else None
     if found is None:
         prefix = default_prefix(e.name)
-        lib, fn = compile_c_source(_c_wrapper(emit(program, e.name, Options("c", double=double)), prefix, double,
-                                              "sdf_batch", function)), "sdf_batch"
+        header = emit(program, e.name, Options("c", double=double, math=math))
+        lib, fn = compile_c_source(_c_wrapper(header, prefix, double, "sdf_batch", function)), "sdf_batch"
     else:
         lib, fn = found
     batch = getattr(lib, fn)
@@ -226,20 +238,22 @@ def build_opencl(source: str):
 _CL_PREPARED: dict = {}
 
 
-def prepare_opencl(items) -> None:
+def prepare_opencl(items, math: str = DEFAULT_MATH) -> None:
     """Build many (program, entry, double) as one OpenCL program per precision, so later
     run_opencl calls for them need no build."""
     for double in (False, True):
         chosen = [(i, prog, entry) for i, (prog, entry, d) in enumerate(items) if d == double]
         if not chosen:
             continue
-        source = "\n".join(emit(prog, entry, Options("opencl", prefix=f"t{i}", double=double)) for i, prog, entry in chosen)
+        source = "\n".join(emit(prog, entry, Options("opencl", prefix=f"t{i}", double=double, math=math))
+                           for i, prog, entry in chosen)
         built = build_opencl(source)
         for i, prog, entry in chosen:
-            _CL_PREPARED[(id(prog), prog.entry(entry).name, double)] = (built, f"t{i}")
+            _CL_PREPARED[(id(prog), prog.entry(entry).name, double, math)] = (built, f"t{i}")
 
 
-def run_opencl(program: Program, pts, entry, values, double, function: str = "eval") -> np.ndarray:
+def run_opencl(program: Program, pts, entry, values, double, function: str = "eval",
+               math: str = DEFAULT_MATH) -> np.ndarray:
     import pyopencl as cl
 
     dtype = np.float64 if double else np.float32
@@ -247,11 +261,11 @@ def run_opencl(program: Program, pts, entry, values, double, function: str = "ev
     ctx, queue = opencl_context()
     if double and "cl_khr_fp64" not in ctx.devices[0].extensions:
         raise BackendUnavailable(f"the OpenCL device {opencl_device_name()} has no double precision (cl_khr_fp64)")
-    found = _CL_PREPARED.get((id(program), e.name, double)) if function == "eval" else None
+    found = _CL_PREPARED.get((id(program), e.name, double, math)) if function == "eval" else None
     kernel_name = None
     if found is None:
         prefix = default_prefix(e.name)
-        source = emit(program, e.name, Options("opencl", double=double))
+        source = emit(program, e.name, Options("opencl", double=double, math=math))
         if function != "eval":
             real = "double" if double else "float"
             kernel_name = "sdf_test_kernel"
@@ -326,13 +340,14 @@ def gl_renderer() -> str:
     return gl_context().info["GL_RENDERER"]
 
 
-def run_glsl(program: Program, pts, entry, values, double, function: str = "eval") -> np.ndarray:
+def run_glsl(program: Program, pts, entry, values, double, function: str = "eval",
+             math: str = DEFAULT_MATH) -> np.ndarray:
     if double:
         raise error("the GLSL backend is float only (no --double)")
     e = program.entry(entry)
     prefix = default_prefix(e.name)
     ctx = gl_context()
-    source = emit(program, e.name, Options("glsl", glsl_version="450")) + COMPUTE_MAIN.format(
+    source = emit(program, e.name, Options("glsl", glsl_version="450", math=math)) + COMPUTE_MAIN.format(
         call=f"{symbol(prefix, 'lipschitz')}({symbol(prefix, 'u')})" if function == "lipschitz"
         else f"{symbol(prefix, function)}(p, {symbol(prefix, 'u')})")
     shaders = _GL["shaders"]
@@ -395,10 +410,21 @@ def validate_glsl(source: str, prefix: str, version: str) -> str:
     return proc.stdout
 
 
+GRID_LOCAL_SIZE = None  # the OpenCL work-group size of grid kernels (None: the implementation's choice)
+
+
+def grid_local_size(device, shape):
+    """GRID_LOCAL_SIZE where it divides the grid, else the implementation's choice."""
+    if GRID_LOCAL_SIZE is None or any(n % l for n, l in zip(shape, GRID_LOCAL_SIZE)):
+        return None
+    return GRID_LOCAL_SIZE
+
+
 def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry: str | None = None,
-                  params: dict | None = None, double: bool = False) -> np.ndarray:
+                  params: dict | None = None, double: bool = False, math: str = DEFAULT_MATH) -> np.ndarray:
     """The entry on the grid origin + spacing * (i, j, k), shape (nx, ny, nz), as an array of
     shape (nz, ny, nx), through the generated grid function (C, OpenCL) or the reference (numpy)."""
+    check_math(math)
     nx, ny, nz = (int(n) for n in shape)
     if min(nx, ny, nz) < 1:
         raise error(f"grid shape {tuple(shape)}: every size must be at least 1")
@@ -411,13 +437,13 @@ def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry:
         k, j, i = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
         pts = np.stack([o[0] + s[0] * i.astype(dtype), o[1] + s[1] * j.astype(dtype), o[2] + s[2] * k.astype(dtype)],
                        axis=-1).reshape(-1, 3)
-        return program.evaluate(pts, entry=e.name, params=params, double=double).reshape(nz, ny, nx)
+        return program.evaluate(pts, entry=e.name, params=params, double=double, math=math).reshape(nz, ny, nx)
     out = np.empty((nz, ny, nx), dtype=dtype)
     struct = flat_params(program, values, dtype)
     prefix = default_prefix(e.name)
     if backend == "c":
         real = "double" if double else "float"
-        src = emit(program, e.name, Options("c", double=double))
+        src = emit(program, e.name, Options("c", double=double, math=math))
         src += (f"\nvoid sdf_grid_batch({real} *v, const {symbol(prefix, 'params')} *p, const {real} *g, long nx, long ny,"
                 f" long nz);\nvoid sdf_grid_batch({real} *v, const {symbol(prefix, 'params')} *p, const {real} *g, long nx,"
                 f" long ny, long nz) {{\n    {symbol(prefix, 'grid')}(v, p, g[0], g[1], g[2], g[3], g[4], g[5], nx, ny, nz);\n}}\n")
@@ -434,13 +460,13 @@ def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry:
         ctx, queue = opencl_context()
         if double and "cl_khr_fp64" not in ctx.devices[0].extensions:
             raise BackendUnavailable(f"the OpenCL device {opencl_device_name()} has no double precision (cl_khr_fp64)")
-        prog = build_opencl(emit(program, e.name, Options("opencl", double=double)))
+        prog = build_opencl(emit(program, e.name, Options("opencl", double=double, math=math)))
         kernel = cl.Kernel(prog, symbol(prefix, "grid"))
         if not program.params:
             struct = np.zeros(1, dtype=np.int32)
         buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
         kernel.set_args(buf, struct.tobytes(), *o, *s, np.uint32(nx), np.uint32(ny), np.uint32(nz))
-        cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), None)
+        cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), grid_local_size(ctx.devices[0], (nx, ny, nz)))
         cl.enqueue_copy(queue, out, buf)
         queue.finish()
         return out

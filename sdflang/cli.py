@@ -213,9 +213,13 @@ def cmd_eval(args) -> int:
     if not args.double:
         _check_float32(program, params, "eval")
     out = runners.evaluate(args.backend, program, pts, entry=entry.name, params=params, double=args.double,
-                           function=args.function)
+                           function=args.function, math=args.math)
     write_atomically(args.output, npy_bytes(out.astype(np.float64 if args.double else np.float32)))
     return 0
+
+
+def _math_option(parser, text: str) -> None:
+    parser.add_argument("--math", choices=["precise", "fast", "native"], default="fast", help=text)
 
 
 def cmd_compile(args) -> int:
@@ -226,7 +230,7 @@ def cmd_compile(args) -> int:
     if not 1 <= args.bound_leaves <= 4096:
         raise error(f"--bound-leaves {args.bound_leaves}: choose from 1 to 4096")
     opts = Options(args.target, prefix=args.prefix, double=args.double, glsl_version=args.glsl_version,
-                   bound_leaves=args.bound_leaves)
+                   bound_leaves=args.bound_leaves, math=args.math)
     text = emit(program, args.entry, opts)
     if args.output in (None, "-"):
         sys.stdout.write(text)
@@ -289,7 +293,7 @@ def cmd_render(args) -> int:
         t_min=args.t_min, t_max=args.t_max, max_steps=args.max_steps, eps=args.eps, delta_min=args.delta_min,
         gain=args.gain, band=args.band, gate_scale=args.gate_scale, relax=args.relax, cut=not args.no_cut,
         overlap_check=not args.no_overlap_check, gradient=args.gradient,
-        shadows=args.shadows, ao=args.ao,
+        shadows=args.shadows, ao=args.ao, math=args.math,
         light=_floats(args.light, (3,), "--light") if args.light else R.RenderOptions().light,
         albedo=_floats(args.color, (3,), "--color") if args.color else R.RenderOptions().albedo,
         background=_floats(args.background, (3,), "--background") if args.background else R.RenderOptions().background,
@@ -349,6 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--function", choices=["eval", "normalized", "lipschitz"], default="eval",
                     help="the generated function: the entry (default), the normalized entry f / L, or the runtime "
                     "Lipschitz bound L(params) (repeated for every point)")
+    _math_option(ev, "the float functions of the generated code (numpy models 'fast' exactly and evaluates "
+                 "'native' as 'precise')")
     ev.set_defaults(func=cmd_eval)
 
     comp = sub.add_parser("compile", help="generate OpenCL C, GLSL or C for an entry")
@@ -363,6 +369,9 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--bound-leaves", type=int, default=16, metavar="N",
                       help="boxes of the param-range table of the runtime Lipschitz bound, for entries that "
                       "cannot use the interval code (default 16; spec/lipschitz.md)")
+    _math_option(comp, "the float functions: 'fast' (default) sdflang's own float32 math, the same bits on every "
+                 "target; 'precise' the target's library; 'native' hardware approximations (OpenCL native_*); "
+                 "spec/abi.md")
     comp.set_defaults(func=cmd_compile)
 
     rd = sub.add_parser("render", help="sphere-trace an entry to a PNG with OpenCL (spec/render.md)")
@@ -408,6 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--color", metavar="R,G,B", help="surface albedo, linear (default 0.86,0.80,0.70)")
     rd.add_argument("--background", metavar="R,G,B", help="background, linear (default 0.93,0.95,0.98)")
     rd.add_argument("--progress", choices=["on", "off"], help="progress bar (default: on when stderr is a terminal)")
+    _math_option(rd, "the float functions of the traced SDF (default fast; spec/abi.md)")
     rd.set_defaults(func=cmd_render)
     return parser
 

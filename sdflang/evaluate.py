@@ -87,9 +87,22 @@ _COMPARE: dict[Op, Callable] = {
 }
 
 
-def apply_op(node: Node, a: list, arg_types: list[Ty], float_dtype=np.float64):
-    """The value of one non-leaf, non-reduction node given its argument arrays."""
+def _fast_ops() -> dict:
+    from . import fastmath as fm
+
+    return {Op.SIN: fm.sin, Op.COS: fm.cos, Op.TAN: fm.tan, Op.ASIN: fm.asin, Op.ACOS: fm.acos, Op.ATAN: fm.atan,
+            Op.EXP: fm.exp, Op.LOG: fm.log, Op.ATAN2: fm.atan2, Op.POW: fm.pow}
+
+
+FAST_OPS = _fast_ops()
+
+
+def apply_op(node: Node, a: list, arg_types: list[Ty], float_dtype=np.float64, math: str = "precise"):
+    """The value of one non-leaf, non-reduction node given its argument arrays. With
+    ``math="fast"`` and float32, the float functions are sdflang's own (sdflang.fastmath)."""
     op, ty = node.op, node.ty
+    if math == "fast" and float_dtype == np.float32 and op in FAST_OPS:
+        return FAST_OPS[op](*a)
     if op in _FLOAT_UNARY:
         return _FLOAT_UNARY[op](a[0])
     if op in _COMPARE:
@@ -167,8 +180,9 @@ _REDUCE_COMBINE = {"min": np.fmin, "max": np.fmax, "sum": np.add}
 class _Run:
     """One evaluation: the arrays computed so far and the current cell of each reduction."""
 
-    def __init__(self, graph: Graph, points, params: dict, float_dtype):
+    def __init__(self, graph: Graph, points, params: dict, float_dtype, math: str = "precise"):
         self.g = graph
+        self.math = math
         self.points = points
         self.params = params
         self.fdt = float_dtype
@@ -179,7 +193,7 @@ class _Run:
         if node.op is Op.CONST:
             return np.array([node.attr], dtype=np_dtype(node.ty, self.fdt))
         if node.op is Op.POINT:
-            return self.points[:, node.attr]
+            return self.points[node.attr]
         if node.op is Op.PARAM:
             name, index = node.attr
             return np.array([self.params[name][index]], dtype=self.fdt)
@@ -199,7 +213,7 @@ class _Run:
                 env[nid] = self.leaf(node)
             else:
                 args = [env[a] for a in node.args]
-                env[nid] = apply_op(node, args, [self.g.nodes[a].ty for a in node.args], self.fdt)
+                env[nid] = apply_op(node, args, [self.g.nodes[a].ty for a in node.args], self.fdt, self.math)
 
     def reduce(self, nid: int, env: dict, active: frozenset[int]):
         node = self.g.nodes[nid]
@@ -225,10 +239,11 @@ class _Run:
         return np.where(hit, acc, env[fallback])
 
 
-def evaluate_nodes(graph: Graph, roots: list[int], points, params: dict, float_dtype=np.float32) -> list:
+def evaluate_nodes(graph: Graph, roots: list[int], points, params: dict, float_dtype=np.float32,
+                   math: str = "precise") -> list:
     """Evaluate the given root nodes at N points; returns one (N,) array per root."""
     pts = np.asarray(points, dtype=float_dtype)
-    run = _Run(graph, pts, params, float_dtype)
+    run = _Run(graph, np.ascontiguousarray(pts.T), params, float_dtype, math)  # one contiguous row per axis
     env: dict = {}
     ids = graph.reachable(roots)
     with np.errstate(all="ignore"):

@@ -20,6 +20,7 @@ F = np.float32
 # for integers |j| < 2^16 (|x| <= 65536 needs |j| <= 41722).
 PIO2_1, PIO2_2, PIO2_3, PIO2_4 = F(1.5703125), F(0.0004825592041015625), F(1.2665987014770508e-06), F(9.920935184482005e-10)
 TWO_OVER_PI = F(0.6366197466850281)
+BIG_ANGLE = F(2.0**30)
 # Minimax polynomials on [-pi/4, pi/4] (Cephes sinf / cosf).
 SIN_C = (F(-1.9515295891e-4), F(8.3321608736e-3), F(-1.6666654611e-1))
 COS_C = (F(2.443315711809948e-5), F(-1.388731625493765e-3), F(4.166664568298827e-2))
@@ -52,12 +53,12 @@ def _clamp1(v: np.ndarray) -> np.ndarray:
 
 def _reduce(x: np.ndarray):
     """j = rint(x * 2 / pi), r = x - j pi / 2 and q = j mod 4 (in float, exact for any j)."""
-    j = np.rint(x * TWO_OVER_PI)
-    r = x - j * PIO2_1
+    xr = np.where(np.abs(x) < BIG_ANGLE, x, ZERO)  # |x| >= 2^30 (or NaN): no digits of the angle left
+    j = np.rint(xr * TWO_OVER_PI)
+    r = xr - j * PIO2_1
     r = r - j * PIO2_2
     r = r - j * PIO2_3
     r = r - j * PIO2_4
-    r = np.where(np.abs(r) > F(4), ZERO, r)  # |x| >= 2^24: no digits of the angle left
     q = j - F(4) * np.floor(j * F(0.25))
     return r, q
 
@@ -82,9 +83,12 @@ def sincos(x):
         x = _f32(x)
         r, q = _reduce(x)
         s, c = _sin_poly(r), _cos_poly(r)
-        sin = np.where(q == ZERO, s, np.where(q == ONE, c, np.where(q == F(2), -s, -c)))
-        cos = np.where(q == ZERO, c, np.where(q == ONE, -s, np.where(q == F(2), -c, s)))
-        return _clamp1(sin), _clamp1(cos)
+        odd = (q == ONE) | (q == F(3))  # two-way selects only: compilers if-convert them
+        ss, cc = np.where(odd, c, s), np.where(odd, s, c)
+        sin = np.where(q >= F(2), -ss, ss)
+        cos = np.where((q == ONE) | (q == F(2)), -cc, cc)
+        nan = x - x  # 0, or NaN for infinite and NaN x (the reduction used 0 for them)
+        return _clamp1(sin) + nan, _clamp1(cos) + nan
 
 
 def sin(x):
@@ -102,7 +106,7 @@ def tan(x):
         r, q = _reduce(x)
         s, c = _sin_poly(r), _cos_poly(r)
         odd = (q == ONE) | (q == F(3))
-        return np.where(odd, -c / s, s / c)
+        return np.where(odd, -c / s, s / c) + (x - x)
 
 
 def _pow2(n: np.ndarray) -> np.ndarray:
@@ -219,7 +223,7 @@ def pow(x, y):  # noqa: A001 - the language's name
         integral = np.floor(y) == y
         odd = (y - F(2) * np.floor(y * HALF)) == ONE
         r = np.where(np.signbit(x) & odd, -r, r)
-        r = np.where((x < ZERO) & ~integral, NAN, r)
+        r = np.where((x < ZERO) & ~integral & (x != -INF), NAN, r)  # (-inf)^y is +-inf or 0
         r = np.where((ax == ONE) & np.isinf(y), ONE, r)  # (-1)^(+-inf) = 1; 0 * inf gave NaN
         r = np.where(x == ONE, ONE, r)
         return np.where(y == ZERO, ONE, r)

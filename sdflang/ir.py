@@ -122,6 +122,9 @@ def _const_key(ty: Ty, value):
     return (ty.value, value)
 
 
+COMMUTATIVE = frozenset({Op.ADD, Op.MUL, Op.BAND, Op.BOR, Op.BXOR, Op.EQ, Op.NE, Op.AND, Op.OR})
+
+
 class Graph:
     """A hash-consed, constant-folding builder and store of IR nodes."""
 
@@ -150,7 +153,9 @@ class Graph:
         simplified = self._simplify(op, ty, args)
         if simplified is not None:
             return simplified
-        return self._intern(Node(op, ty, args, attr), (op, ty, args, attr), span)
+        # a + b and b + a are one node (IEEE and wrapping integer + and * commute bit for bit)
+        key_args = tuple(sorted(args)) if op in COMMUTATIVE else args
+        return self._intern(Node(op, ty, args, attr), (op, ty, key_args, attr), span)
 
     def new_rid(self) -> int:
         """A fresh id for a cell reduction."""

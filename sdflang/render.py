@@ -85,6 +85,7 @@ class RenderOptions:
     background: tuple[float, float, float] = (0.93, 0.95, 0.98)
     normal_eps: float | None = None  # default: 1e-3 of the box's diagonal
     tile_rows: int = 32
+    math: str = "fast"        # the generated SDF's float functions (spec/abi.md, "Math modes")
 
     def strategy_code(self) -> int:
         s = self.strategy
@@ -129,10 +130,10 @@ def tracer_source() -> str:
     return (HERE / "opencl" / "tracer.cl").read_text(encoding="utf-8")
 
 
-def _program_source(program, entry: str) -> str:
+def _program_source(program, entry: str, math: str = "fast") -> str:
     from .backends import Options, emit
 
-    return emit(program, entry, Options("opencl", prefix="scene")) + "\n" + tracer_source()
+    return emit(program, entry, Options("opencl", prefix="scene", math=math)) + "\n" + tracer_source()
 
 
 def render(program, entry: str | None = None, params: dict | None = None, opts: RenderOptions | None = None,
@@ -152,6 +153,8 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
         raise error("--t-min, --t-max: need 0 <= t_min < t_max")
     if opts.gradient not in ("central", "forward"):
         raise error(f"--gradient '{opts.gradient}': choose central or forward")
+    if opts.math not in ("precise", "fast", "native"):
+        raise error(f"--math '{opts.math}': choose precise, fast or native")
     if not np.all(hi > lo):
         raise error("--box: each max must exceed its min")
     values = program.param_values(params)
@@ -163,7 +166,7 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     ctx, queue = runners.opencl_context()  # BackendUnavailable without pyopencl or a device
     import pyopencl as cl
 
-    source = _program_source(program, e.name)
+    source = _program_source(program, e.name, opts.math)
     defines = [f"-DSDF_STRATEGY={opts.strategy_code()}", f"-DSDF_SHADOWS={int(opts.shadows)}",
                f"-DSDF_AO={int(opts.ao)}", f"-DSDF_CUT={int(opts.cut)}",
                f"-DSDF_OVERLAP={int(opts.overlap_check)}", f"-DSDF_FORWARD={int(opts.gradient == 'forward')}"]

@@ -29,11 +29,11 @@ def table_program(source: str) -> sdflang.Program:
     return _TABLE[source]
 
 
-def prepare(evaluator: str) -> None:
+def prepare(evaluator: str, math: str = "fast") -> None:
     """Compile every vector and table program for a backend in one go (one compiler run)."""
-    if evaluator in _PREPARED or evaluator not in ("c", "opencl"):
+    if (evaluator, math) in _PREPARED or evaluator not in ("c", "opencl"):
         return
-    _PREPARED.add(evaluator)
+    _PREPARED.add((evaluator, math))
     items = []
     for v in VECTORS:
         doc = json.loads(v.read_text())
@@ -42,7 +42,7 @@ def prepare(evaluator: str) -> None:
         prog = table_program(case.source)
         for entry in case.entries or (prog.entries[0].name,):
             items += [(prog, entry, d) for d in ((False, True) if evaluator == "c" else (False,))]
-    {"c": runners.prepare_c, "opencl": runners.prepare_opencl}[evaluator](items)
+    {"c": runners.prepare_c, "opencl": runners.prepare_opencl}[evaluator](items, math=math)
 
 
 def program(rel: str) -> sdflang.Program:
@@ -92,6 +92,38 @@ def test_vector(vector, evaluator):
         t = tol["float32_vs_float64"]
         sel = np.isin(kinds, t["kinds"])
         _close(got[sel], want[sel], t["rtol"], t["atol_scale"] * scale, what + " float32 vs float64")
+
+
+# The stated tolerance of each --math mode, as a factor on the float32 tolerances of the vectors
+# (spec/abi.md, "Math modes"): fast is the default that test_vector runs.
+MATH_TOLERANCE = {"precise": 1.0, "native": 10.0}
+
+
+@pytest.mark.parametrize("math", sorted(MATH_TOLERANCE))
+@pytest.mark.parametrize("evaluator", EVALUATORS)
+@pytest.mark.parametrize("vector", VECTORS, ids=lambda v: v.stem)
+def test_vector_under_math_mode(vector, evaluator, math):
+    if evaluator != "numpy":
+        require(evaluator)
+        prepare(evaluator, math)
+    doc = json.loads(vector.read_text())
+    prog = program(doc["program"])
+    pts = np.array(doc["points"])
+    kinds = np.array(doc["kinds"])
+    tol = doc["tolerance"]
+    k = MATH_TOLERANCE[math]
+    for case in doc["cases"]:
+        want, want32 = np.array(case["expected"]), np.array(case["expected_float32"])
+        scale = max(1.0, float(np.max(np.abs(want))))
+        what = f"{doc['entry']} params={case['params']} --math {math}"
+        got = runners.evaluate(evaluator, prog, pts, entry=doc["entry"], params=case["params"],
+                               math=math).astype(np.float64)
+        near = kinds != "far"
+        t = tol["float32_vs_float32_reference"]
+        _close(got[near], want32[near], k * t["rtol"], k * t["atol_scale"] * scale, what + " vs float32 reference")
+        t = tol["float32_vs_float64"]
+        sel = np.isin(kinds, t["kinds"])
+        _close(got[sel], want[sel], k * t["rtol"], k * t["atol_scale"] * scale, what + " vs float64")
 
 
 @pytest.mark.parametrize("evaluator", ["c", "opencl", "glsl"])

@@ -4,6 +4,8 @@ OpenCL and GLSL preludes."""
 
 from __future__ import annotations
 
+import ctypes.util
+
 import numpy as np
 import pytest
 from test_backends import require
@@ -107,11 +109,15 @@ def test_pow_error():
 
 
 @pytest.mark.parametrize("x, y", [(-2, 3), (-2, 2), (-2, 0.5), (-0.0, -3), (-0.0, 3), (0.0, -1), (1, np.nan),
-                                  (np.nan, 0), (-1, np.inf), (-1, -np.inf), (-np.inf, 3), (-np.inf, -3),
+                                  (np.nan, 0), (-np.inf, 0.5), (-np.inf, -0.5), (-1, np.inf), (-1, -np.inf), (-np.inf, 3), (-np.inf, -3),
                                   (2, np.inf), (0.5, np.inf), (0.5, -np.inf), (np.inf, -1), (-8, 1 / 3),
                                   (0.0, 0.0), (np.inf, 0.0)])
 def test_pow_special_cases_are_c99s(x, y):
-    got, want = fm.pow(F(x), F(y)), np.power(F(x), F(y))
+    import ctypes
+
+    powf = ctypes.CDLL(ctypes.util.find_library("m")).powf  # C99's powf, independent of numpy's special cases
+    powf.argtypes, powf.restype = [ctypes.c_float, ctypes.c_float], ctypes.c_float
+    got, want = fm.pow(F(x), F(y)), F(powf(F(x), F(y)))
     assert (np.isnan(got) and np.isnan(want)) or (got == want and np.signbit(got) == np.signbit(want))
 
 

@@ -120,12 +120,12 @@ static inline float sdf_fast_clamp1(float v) { return v > 1.0f ? 1.0f : (v < -1.
 /* x - j pi/2 with j = rint(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
  * is exact while |j| < 2^16); *q = j mod 4. */
 static inline float sdf_fast_reduce(float x, float *q) {
-    const float j = rintf(x * 0.63661975f);
-    float r = x - j * 1.5703125f;
+    const float xr = fabsf(x) < 1073741824.0f ? x : 0.0f;  /* |x| >= 2^30, NaN: no digits of the angle left */
+    const float j = rintf(xr * 0.63661975f);
+    float r = xr - j * 1.5703125f;
     r = r - j * 0.0004825592f;
     r = r - j * 1.2665987e-06f;
     r = r - j * 9.920935e-10f;
-    r = fabsf(r) > 4.0f ? 0.0f : r;  /* |x| >= 2^24: no digits of the angle left */
     *q = j - 4.0f * floorf(j * 0.25f);
     return r;
 }
@@ -145,8 +145,10 @@ static inline void sdf_fast_sincos(float x, float *sin_x, float *cos_x) {
     float q;
     const float r = sdf_fast_reduce(x, &q);
     const float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
-    *sin_x = sdf_fast_clamp1(q == 0.0f ? s : (q == 1.0f ? c : (q == 2.0f ? -s : -c)));
-    *cos_x = sdf_fast_clamp1(q == 0.0f ? c : (q == 1.0f ? -s : (q == 2.0f ? -c : s)));
+    const bool odd = q == 1.0f || q == 3.0f;  /* two-way selects only: compilers if-convert them */
+    const float ss = odd ? c : s, cc = odd ? s : c;
+    *sin_x = sdf_fast_clamp1(q >= 2.0f ? -ss : ss) + (x - x);
+    *cos_x = sdf_fast_clamp1((q == 1.0f || q == 2.0f) ? -cc : cc) + (x - x);
 }
 static inline float sdf_fast_sin(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return s; }
 static inline float sdf_fast_cos(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return c; }
@@ -154,7 +156,7 @@ static inline float sdf_fast_tan(float x) {
     float q;
     const float r = sdf_fast_reduce(x, &q);
     const float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
-    return (q == 1.0f || q == 3.0f) ? -c / s : s / c;
+    return ((q == 1.0f || q == 3.0f) ? -c / s : s / c) + (x - x);
 }
 /* 2^n for an integral n in [-126, 127], from the bits. */
 static inline float sdf_fast_pow2(float n) { return sdf_fast_bits2f((uint32_t)((int32_t)n + 127) << 23); }
@@ -238,7 +240,7 @@ static inline float sdf_fast_pow(float x, float y) {
     float r = sdf_fast_exp(y * sdf_fast_log(ax));
     const bool integral = floorf(y) == y, odd = (y - 2.0f * floorf(y * 0.5f)) == 1.0f;
     r = (signbit(x) && odd) ? -r : r;
-    r = (x < 0.0f && !integral) ? NAN : r;
+    r = (x < 0.0f && !integral && x != -INFINITY) ? NAN : r;
     r = (ax == 1.0f && isinf(y)) ? 1.0f : r;
     r = x == 1.0f ? 1.0f : r;
     return y == 0.0f ? 1.0f : r;

@@ -178,12 +178,12 @@ float sdf_fast_clamp1(float v) { return v > 1.0 ? 1.0 : (v < -1.0 ? -1.0 : v); }
 // x - j pi/2 with j = roundEven(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
 // is exact while |j| < 2^16); q = j mod 4.
 float sdf_fast_reduce(float x, out float q) {
-    SDF_PRECISE float j = roundEven(x * 0.63661975);
-    SDF_PRECISE float r = x - j * 1.5703125;
+    SDF_PRECISE float xr = abs(x) < 1073741824.0 ? x : 0.0;  // |x| >= 2^30, NaN: no digits of the angle left
+    SDF_PRECISE float j = roundEven(xr * 0.63661975);
+    SDF_PRECISE float r = xr - j * 1.5703125;
     r = r - j * 0.0004825592;
     r = r - j * 1.2665987e-06;
     r = r - j * 9.920935e-10;
-    r = abs(r) > 4.0 ? 0.0 : r;  // |x| >= 2^24: no digits of the angle left
     q = j - 4.0 * floor(j * 0.25);
     return r;
 }
@@ -205,8 +205,10 @@ void sdf_fast_sincos(float x, out float sin_x, out float cos_x) {
     SDF_PRECISE float q;
     SDF_PRECISE float r = sdf_fast_reduce(x, q);
     SDF_PRECISE float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
-    sin_x = sdf_fast_clamp1(q == 0.0 ? s : (q == 1.0 ? c : (q == 2.0 ? -s : -c)));
-    cos_x = sdf_fast_clamp1(q == 0.0 ? c : (q == 1.0 ? -s : (q == 2.0 ? -c : s)));
+    bool odd = q == 1.0 || q == 3.0;  // two-way selects only: compilers if-convert them
+    SDF_PRECISE float ss = odd ? c : s, cc = odd ? s : c;
+    sin_x = sdf_fast_clamp1(q >= 2.0 ? -ss : ss) + (x - x);
+    cos_x = sdf_fast_clamp1((q == 1.0 || q == 2.0) ? -cc : cc) + (x - x);
 }
 float sdf_fast_sin(float x) { float s, c; sdf_fast_sincos(x, s, c); return s; }
 float sdf_fast_cos(float x) { float s, c; sdf_fast_sincos(x, s, c); return c; }
@@ -214,7 +216,7 @@ float sdf_fast_tan(float x) {
     SDF_PRECISE float q;
     SDF_PRECISE float r = sdf_fast_reduce(x, q);
     SDF_PRECISE float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
-    return (q == 1.0 || q == 3.0) ? -c / s : s / c;
+    return ((q == 1.0 || q == 3.0) ? -c / s : s / c) + (x - x);
 }
 // 2^n for an integral n in [-126, 127], from the bits.
 float sdf_fast_pow2(float n) { return uintBitsToFloat(uint(int(n) + 127) << 23); }
@@ -299,7 +301,7 @@ float sdf_fast_pow(float x, float y) {
     SDF_PRECISE float r = sdf_fast_exp(y * sdf_fast_log(ax));
     bool integral = floor(y) == y, odd = (y - 2.0 * floor(y * 0.5)) == 1.0;
     r = (sdf_fast_signbit(x) && odd) ? -r : r;
-    r = (x < 0.0 && !integral) ? uintBitsToFloat(0x7FC00000u) : r;
+    r = (x < 0.0 && !integral && !isinf(x)) ? uintBitsToFloat(0x7FC00000u) : r;
     r = (ax == 1.0 && isinf(y)) ? 1.0 : r;
     r = x == 1.0 ? 1.0 : r;
     return y == 0.0 ? 1.0 : r;

@@ -5,56 +5,63 @@
 #ifndef SDFLANG_PRELUDE_CL
 #define SDFLANG_PRELUDE_CL
 
+/* Every helper and the generated entry are always inlined: a call left in a kernel keeps
+ * PoCL (and LLVM-based drivers) from vectorizing across work-items. Define SDF_INLINE (e.g.
+ * empty) before this file to override. */
+#ifndef SDF_INLINE
+#define SDF_INLINE __attribute__((always_inline))
+#endif
+
 #ifdef SDFLANG_DOUBLE
 typedef double sdf_real;
 #else
 typedef float sdf_real;
 #endif
 
-sdf_real sdf_mod(sdf_real x, sdf_real y) { return x - y * floor(x / y); }
+SDF_INLINE sdf_real sdf_mod(sdf_real x, sdf_real y) { return x - y * floor(x / y); }
 
 /* 1 or -1, and x itself for zeros and NaN (OpenCL's sign gives 0 for NaN). */
-sdf_real sdf_sign(sdf_real x) { return x > (sdf_real)0 ? (sdf_real)1 : (x < (sdf_real)0 ? (sdf_real)-1 : x); }
+SDF_INLINE sdf_real sdf_sign(sdf_real x) { return x > (sdf_real)0 ? (sdf_real)1 : (x < (sdf_real)0 ? (sdf_real)-1 : x); }
 
 /* min(a, b) - max(k - |a - b|, 0)^2 / (4 k); plain min for k <= 0. */
-sdf_real sdf_smin(sdf_real a, sdf_real b, sdf_real k) {
+SDF_INLINE sdf_real sdf_smin(sdf_real a, sdf_real b, sdf_real k) {
     sdf_real h = fmax(k - fabs(a - b), (sdf_real)0);
     return k > (sdf_real)0 ? fmin(a, b) - h * h * (sdf_real)0.25 / k : fmin(a, b);
 }
 
 /* The distance from a point (cell units) to the nearest cell outside its 2x2x2 (around the
  * nearest corner) or 3x3x3 neighbourhood: the clamp of min reductions. */
-sdf_real sdf_reach_axis2(sdf_real c) { return (sdf_real)1 - fabs(c - floor(c + (sdf_real)0.5)); }
-sdf_real sdf_reach_axis3(sdf_real c) { sdf_real f = floor(c); return fmin(c - f + (sdf_real)1, f + (sdf_real)2 - c); }
-sdf_real sdf_reach2(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
-sdf_real sdf_reach3(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
+SDF_INLINE sdf_real sdf_reach_axis2(sdf_real c) { return (sdf_real)1 - fabs(c - floor(c + (sdf_real)0.5)); }
+SDF_INLINE sdf_real sdf_reach_axis3(sdf_real c) { sdf_real f = floor(c); return fmin(c - f + (sdf_real)1, f + (sdf_real)2 - c); }
+SDF_INLINE sdf_real sdf_reach2(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
+SDF_INLINE sdf_real sdf_reach3(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
 
-int sdf_iadd(int a, int b) { return as_int(as_uint(a) + as_uint(b)); }
-int sdf_isub(int a, int b) { return as_int(as_uint(a) - as_uint(b)); }
-int sdf_imul(int a, int b) { return as_int(as_uint(a) * as_uint(b)); }
-int sdf_ineg(int a) { return as_int(0u - as_uint(a)); }
-int sdf_iabs(int a) { return a < 0 ? sdf_ineg(a) : a; }
-int sdf_isign(int a) { return (a > 0) - (a < 0); }
-int sdf_idiv(int a, int b) { return b == 0 ? 0 : (b == -1 ? sdf_ineg(a) : a / b); }
-int sdf_irem(int a, int b) { return (b == 0 || b == -1) ? 0 : a % b; }
-int sdf_imin(int a, int b) { return min(a, b); }
-int sdf_imax(int a, int b) { return max(a, b); }
-int sdf_ishl(int a, int b) { return as_int(as_uint(a) << (as_uint(b) & 31u)); }
-int sdf_ishr(int a, int b) { return a >> (b & 31); }
-uint sdf_udiv(uint a, uint b) { return b == 0u ? 0u : a / b; }
-uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
-uint sdf_umin(uint a, uint b) { return min(a, b); }
-uint sdf_umax(uint a, uint b) { return max(a, b); }
-uint sdf_ushl(uint a, uint b) { return a << (b & 31u); }
-uint sdf_ushr(uint a, uint b) { return a >> (b & 31u); }
+SDF_INLINE int sdf_iadd(int a, int b) { return as_int(as_uint(a) + as_uint(b)); }
+SDF_INLINE int sdf_isub(int a, int b) { return as_int(as_uint(a) - as_uint(b)); }
+SDF_INLINE int sdf_imul(int a, int b) { return as_int(as_uint(a) * as_uint(b)); }
+SDF_INLINE int sdf_ineg(int a) { return as_int(0u - as_uint(a)); }
+SDF_INLINE int sdf_iabs(int a) { return a < 0 ? sdf_ineg(a) : a; }
+SDF_INLINE int sdf_isign(int a) { return (a > 0) - (a < 0); }
+SDF_INLINE int sdf_idiv(int a, int b) { return b == 0 ? 0 : (b == -1 ? sdf_ineg(a) : a / b); }
+SDF_INLINE int sdf_irem(int a, int b) { return (b == 0 || b == -1) ? 0 : a % b; }
+SDF_INLINE int sdf_imin(int a, int b) { return min(a, b); }
+SDF_INLINE int sdf_imax(int a, int b) { return max(a, b); }
+SDF_INLINE int sdf_ishl(int a, int b) { return as_int(as_uint(a) << (as_uint(b) & 31u)); }
+SDF_INLINE int sdf_ishr(int a, int b) { return a >> (b & 31); }
+SDF_INLINE uint sdf_udiv(uint a, uint b) { return b == 0u ? 0u : a / b; }
+SDF_INLINE uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
+SDF_INLINE uint sdf_umin(uint a, uint b) { return min(a, b); }
+SDF_INLINE uint sdf_umax(uint a, uint b) { return max(a, b); }
+SDF_INLINE uint sdf_ushl(uint a, uint b) { return a << (b & 31u); }
+SDF_INLINE uint sdf_ushr(uint a, uint b) { return a >> (b & 31u); }
 
 /* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
  * generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
  * line, and the ends of the range of sin over [lo, hi], widened for rounding. */
-sdf_real sdf_ivp(sdf_real x, sdf_real y) { return (x == (sdf_real)0 || y == (sdf_real)0) ? (sdf_real)0 : x * y; }
-sdf_real sdf_ivlo(sdf_real x) { return isnan(x) ? -INFINITY : x; }
-sdf_real sdf_ivhi(sdf_real x) { return isnan(x) ? INFINITY : x; }
-sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
+SDF_INLINE sdf_real sdf_ivp(sdf_real x, sdf_real y) { return (x == (sdf_real)0 || y == (sdf_real)0) ? (sdf_real)0 : x * y; }
+SDF_INLINE sdf_real sdf_ivlo(sdf_real x) { return isnan(x) ? -INFINITY : x; }
+SDF_INLINE sdf_real sdf_ivhi(sdf_real x) { return isnan(x) ? INFINITY : x; }
+SDF_INLINE sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
     const sdf_real two_pi = (sdf_real)6.283185307179586, half_pi = (sdf_real)1.5707963267948966;
     const sdf_real m = fmax(fabs(lo), fabs(hi));
 #ifdef SDFLANG_DOUBLE
@@ -69,7 +76,7 @@ sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
     if (floor((hi - half_pi) / two_pi) >= ceil((lo - half_pi) / two_pi)) return (sdf_real)1;
     return fmin((sdf_real)1, fmax(sin(lo), sin(hi)) + widen);
 }
-sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
+SDF_INLINE sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
     const sdf_real pi = (sdf_real)3.141592653589793;
     return -sdf_ivsinhi(lo + pi, hi + pi);
 }
@@ -80,49 +87,51 @@ sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
  * sdflang/fastmath.py (the reference evaluator's model), so that every target computes the same
  * bits when it evaluates float expressions as written (no contraction into fused multiply-adds,
  * no -cl-fast-relaxed-math). Selects instead of branches, so loops over points vectorize. */
-float sdf_fast_clamp1(float v) { return v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v); }
+SDF_INLINE float sdf_fast_clamp1(float v) { return v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v); }
 /* x - j pi/2 with j = rint(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
  * is exact while |j| < 2^16); *q = j mod 4. */
-float sdf_fast_reduce(float x, float *q) {
-    const float j = rint(x * 0.63661975f);
-    float r = x - j * 1.5703125f;
+SDF_INLINE float sdf_fast_reduce(float x, float *q) {
+    const float xr = fabs(x) < 1073741824.0f ? x : 0.0f;  /* |x| >= 2^30, NaN: no digits of the angle left */
+    const float j = rint(xr * 0.63661975f);
+    float r = xr - j * 1.5703125f;
     r = r - j * 0.0004825592f;
     r = r - j * 1.2665987e-06f;
     r = r - j * 9.920935e-10f;
-    r = fabs(r) > 4.0f ? 0.0f : r;  /* |x| >= 2^24: no digits of the angle left */
     *q = j - 4.0f * floor(j * 0.25f);
     return r;
 }
-float sdf_fast_sinpoly(float r) {
+SDF_INLINE float sdf_fast_sinpoly(float r) {
     const float z = r * r;
     float p = -0.00019515296f * z + 0.008332161f;
     p = p * z + -0.16666655f;
     return p * z * r + r;
 }
-float sdf_fast_cospoly(float r) {
+SDF_INLINE float sdf_fast_cospoly(float r) {
     const float z = r * r;
     float p = 2.4433157e-05f * z + -0.0013887316f;
     p = p * z + 0.041666646f;
     return p * z * z - 0.5f * z + 1.0f;
 }
-void sdf_fast_sincos(float x, float *sin_x, float *cos_x) {
+SDF_INLINE void sdf_fast_sincos(float x, float *sin_x, float *cos_x) {
     float q;
     const float r = sdf_fast_reduce(x, &q);
     const float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
-    *sin_x = sdf_fast_clamp1(q == 0.0f ? s : (q == 1.0f ? c : (q == 2.0f ? -s : -c)));
-    *cos_x = sdf_fast_clamp1(q == 0.0f ? c : (q == 1.0f ? -s : (q == 2.0f ? -c : s)));
+    const bool odd = q == 1.0f || q == 3.0f;  /* two-way selects only: compilers if-convert them */
+    const float ss = odd ? c : s, cc = odd ? s : c;
+    *sin_x = sdf_fast_clamp1(q >= 2.0f ? -ss : ss) + (x - x);
+    *cos_x = sdf_fast_clamp1((q == 1.0f || q == 2.0f) ? -cc : cc) + (x - x);
 }
-float sdf_fast_sin(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return s; }
-float sdf_fast_cos(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return c; }
-float sdf_fast_tan(float x) {
+SDF_INLINE float sdf_fast_sin(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return s; }
+SDF_INLINE float sdf_fast_cos(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return c; }
+SDF_INLINE float sdf_fast_tan(float x) {
     float q;
     const float r = sdf_fast_reduce(x, &q);
     const float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
-    return (q == 1.0f || q == 3.0f) ? -c / s : s / c;
+    return ((q == 1.0f || q == 3.0f) ? -c / s : s / c) + (x - x);
 }
 /* 2^n for an integral n in [-126, 127], from the bits. */
-float sdf_fast_pow2(float n) { return as_float(as_uint((int)n + 127) << 23); }
-float sdf_fast_exp(float x) {
+SDF_INLINE float sdf_fast_pow2(float n) { return as_float(as_uint((int)n + 127) << 23); }
+SDF_INLINE float sdf_fast_exp(float x) {
     float xc = x > 89.0f ? 89.0f : (x < -104.0f ? -104.0f : x);
     xc = x != x ? 0.0f : xc;
     const float n = rint(xc * 1.442695f);
@@ -139,7 +148,7 @@ float sdf_fast_exp(float x) {
     const float res = p * sdf_fast_pow2(n1) * sdf_fast_pow2(n2);
     return x != x ? x : res;
 }
-float sdf_fast_log(float x) {
+SDF_INLINE float sdf_fast_log(float x) {
     const bool sub = x < 1.1754944e-38f;
     const float xs = sub ? x * 8388608.0f : x;
     const uint bits = as_uint(xs);
@@ -166,14 +175,14 @@ float sdf_fast_log(float x) {
     res = x == INFINITY ? INFINITY : res;
     return (x < 0.0f || x != x) ? NAN : res;
 }
-float sdf_fast_atanpoly(float t) {
+SDF_INLINE float sdf_fast_atanpoly(float t) {
     const float z = t * t;
     float p = 0.080537446f * z + -0.13877685f;
     p = p * z + 0.19977711f;
     p = p * z + -0.3333295f;
     return p * z * t + t;
 }
-float sdf_fast_atan(float x) {
+SDF_INLINE float sdf_fast_atan(float x) {
     const float a = fabs(x);
     const bool big = a > 2.4142137f, mid = a > 0.41421357f;
     const float t = big ? -1.0f / a : (mid ? (a - 1.0f) / (a + 1.0f) : a);
@@ -181,7 +190,7 @@ float sdf_fast_atan(float x) {
     const float r = y0 + sdf_fast_atanpoly(t);
     return signbit(x) ? -r : r;
 }
-float sdf_fast_atan2(float y, float x) {
+SDF_INLINE float sdf_fast_atan2(float y, float x) {
     const float ax = fabs(x), ay = fabs(y);
     const float mx = ax > ay ? ax : ay, mn = ax > ay ? ay : ax;
     const float a = mx == 0.0f ? 0.0f : (mn == mx ? 1.0f : mn / mx);
@@ -193,16 +202,16 @@ float sdf_fast_atan2(float y, float x) {
     r = signbit(y) ? -r : r;
     return (x != x || y != y) ? x + y : r;
 }
-float sdf_fast_asin(float x) { return sdf_fast_atan2(x, sqrt((1.0f - x) * (1.0f + x))); }
-float sdf_fast_acos(float x) { return sdf_fast_atan2(sqrt((1.0f - x) * (1.0f + x)), x); }
+SDF_INLINE float sdf_fast_asin(float x) { return sdf_fast_atan2(x, sqrt((1.0f - x) * (1.0f + x))); }
+SDF_INLINE float sdf_fast_acos(float x) { return sdf_fast_atan2(sqrt((1.0f - x) * (1.0f + x)), x); }
 /* C's pow: exp(y log|x|), the sign of odd integral powers of negative bases, and C99 Annex F's
  * special cases (pow(x, 0) = pow(1, y) = 1 even for NaN, (-1)^(+-inf) = 1). */
-float sdf_fast_pow(float x, float y) {
+SDF_INLINE float sdf_fast_pow(float x, float y) {
     const float ax = fabs(x);
     float r = sdf_fast_exp(y * sdf_fast_log(ax));
     const bool integral = floor(y) == y, odd = (y - 2.0f * floor(y * 0.5f)) == 1.0f;
     r = (signbit(x) && odd) ? -r : r;
-    r = (x < 0.0f && !integral) ? NAN : r;
+    r = (x < 0.0f && !integral && x != -INFINITY) ? NAN : r;
     r = (ax == 1.0f && isinf(y)) ? 1.0f : r;
     r = x == 1.0f ? 1.0f : r;
     return y == 0.0f ? 1.0f : r;

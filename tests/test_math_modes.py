@@ -1,0 +1,167 @@
+"""`--math precise|fast|native` (spec/abi.md, "Math modes"): what each mode emits on each target,
+that the reference evaluator models `fast` bit for bit, shared sincos and common subexpressions,
+and the CLI's option."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_backends import require
+
+import sdflang
+from sdflang import fastmath
+from sdflang.backends import Options, emit, runners
+from sdflang.diagnostics import SdfError
+from sdflang.ir import Op
+
+ROOT = Path(__file__).resolve().parent.parent
+GYROID = ROOT / "examples" / "dataset" / "gyroid_3d.sdf"
+TRIG = """
+sdf f(p) { sin(p.x) * cos(p.x) + tan(p.y) + atan2(p.y, p.z) + exp(p.z) + log(abs(p.x) + 1.0)
+           + pow(abs(p.y) + 0.5, 1.5) + asin(p.z * 0.5) + acos(p.x * 0.5) + atan(p.y) }
+"""
+
+
+def body(text: str, name: str) -> str:
+    """The generated entry function (between its signature and the closing brace)."""
+    import re
+
+    start = re.search(rf"{name}_eval\((float px|double px|vec3 p)", text).start()
+    return text[start:text.index("\n}\n", start)]
+
+
+def test_fast_is_the_default_and_shares_one_sincos_per_argument():
+    prog = sdflang.load(GYROID)
+    for target in ("c", "opencl", "glsl"):
+        code = body(emit(prog, None, Options(target)), "gyroid_3d")
+        assert code.count("sdf_fast_sincos(") == 3, target  # sin and cos of k x, k y, k z
+        assert "sdf_fast_sin(" not in code and "sdf_fast_cos(" not in code
+        assert "--math fast" in emit(prog, None, Options(target)).splitlines()[1 if target == "glsl" else 0]
+
+
+@pytest.mark.parametrize("target, mode, present, absent", [
+    ("c", "precise", ["sinf(", "cosf(", "tanf(", "expf(", "logf(", "powf(", "atan2f("], ["sdf_fast_"]),
+    ("c", "native", ["sinf(", "powf("], ["sdf_fast_", "native_"]),
+    ("c", "fast", ["sdf_fast_sincos(", "sdf_fast_tan(", "sdf_fast_exp(", "sdf_fast_log(", "sdf_fast_pow(",
+                   "sdf_fast_atan2(", "sdf_fast_asin(", "sdf_fast_acos(", "sdf_fast_atan("], ["sinf(", "powf("]),
+    ("opencl", "native", ["native_sin(", "native_cos(", "native_tan(", "native_exp(", "native_log(",
+                          "sdf_fast_pow(", "sdf_fast_atan2("], ["sdf_fast_sincos("]),
+    ("opencl", "precise", [" sin(", " cos(", "pow("], ["sdf_fast_", "native_"]),
+    ("glsl", "precise", ["sin(", "sdf_pow(", "sdf_atan2("], ["sdf_fast_"]),
+    ("glsl", "fast", ["sdf_fast_sincos(", "sdf_fast_pow("], ["sdf_pow("]),
+])
+def test_each_mode_spells_the_functions(target, mode, present, absent):
+    code = body(emit(sdflang.loads(TRIG), None, Options(target, math=mode)), "f")
+    for word in present:
+        assert word in code, (target, mode, word)
+    for word in absent:
+        assert word not in code, (target, mode, word)
+
+
+def test_double_precision_uses_the_library_in_every_mode():
+    prog = sdflang.loads(TRIG)
+    for mode in ("fast", "native", "precise"):
+        for target in ("c", "opencl"):
+            code = body(emit(prog, None, Options(target, double=True, math=mode)), "f")
+            assert "sdf_fast_" not in code and "native_" not in code and "sin(" in code
+
+
+def test_unknown_mode_is_an_error():
+    with pytest.raises(SdfError, match="--math 'quick'"):
+        emit(sdflang.loads(TRIG), None, Options("c", math="quick"))
+    with pytest.raises(SdfError, match="--math 'quick'"):
+        runners.evaluate("numpy", sdflang.loads(TRIG), np.zeros((1, 3)), math="quick")
+
+
+def test_numpy_models_fast_with_sdflangs_own_functions():
+    prog = sdflang.loads(TRIG)
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-1, 1, (500, 3)).astype(np.float32)
+    x, y, z = pts.T
+    F = np.float32
+    want = (fastmath.sin(x) * fastmath.cos(x) + fastmath.tan(y) + fastmath.atan2(y, z) + fastmath.exp(z)
+            + fastmath.log(np.abs(x) + F(1)) + fastmath.pow(np.abs(y) + F(0.5), F(1.5))
+            + fastmath.asin(z * F(0.5)) + fastmath.acos(x * F(0.5)) + fastmath.atan(y))
+    got = prog.evaluate(pts, math="fast")
+    assert np.array_equal(got.view(np.uint32), want.astype(F).view(np.uint32))
+    assert not np.array_equal(got, prog.evaluate(pts))  # precise (numpy's functions) differs in some bits
+
+
+@pytest.mark.parametrize("backend", ["c", "opencl", "glsl"])
+def test_generated_fast_code_has_the_models_bits(backend):
+    """Whole programs, not just the functions: the trig mix and gyroid_3d at large arguments."""
+    require(backend)
+    rng = np.random.default_rng(4)
+    for prog, scale in ((sdflang.loads(TRIG), 1.0), (sdflang.load(GYROID), 30.0)):
+        pts = (rng.uniform(-1, 1, (2048, 3)) * scale).astype(np.float32)
+        want = prog.evaluate(pts, math="fast")
+        got = runners.evaluate(backend, prog, pts, math="fast")
+        assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), backend
+
+
+def test_commuted_operands_are_one_node():
+    prog = sdflang.loads("sdf f(p) { p.x * p.y + p.y * p.x + (p.z + p.x) - (p.x + p.z) }")
+    muls = [n for n in prog.graph.nodes if n.op is Op.MUL]
+    adds = [n for n in prog.graph.nodes if n.op is Op.ADD and n.args and len(set(n.args)) == 2]
+    assert len(muls) == 1
+    assert sum(1 for n in adds if {prog.graph.nodes[a].op for a in n.args} == {Op.POINT}) == 1
+    assert prog.evaluate(np.array([[1.5, 2.0, 3.0]]))[0] == np.float32(6.0)
+
+
+def test_the_reference_evaluates_in_chunks_with_the_same_values():
+    from sdflang import program as P
+
+    prog = sdflang.load(GYROID)
+    pts = np.random.default_rng(5).uniform(-1, 1, (P.EVAL_CHUNK * 2 + 17, 3)).astype(np.float32)
+    whole = prog.evaluate(pts)
+    parts = np.concatenate([prog.evaluate(pts[i:i + 1000]) for i in range(0, len(pts), 1000)])
+    assert np.array_equal(whole, parts)
+
+
+def test_cli_math_option(tmp_path):
+    pts = tmp_path / "p.npy"
+    np.save(pts, np.random.default_rng(6).uniform(-1, 1, (64, 3)).astype(np.float32))
+    outs = {}
+    for mode in ("fast", "precise"):
+        out = tmp_path / f"{mode}.npy"
+        proc = subprocess.run([sys.executable, "-m", "sdflang.cli", "eval", str(GYROID), "--points", str(pts),
+                               "-o", str(out), "--math", mode], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        outs[mode] = np.load(out)
+    prog = sdflang.load(GYROID)
+    assert np.array_equal(outs["fast"], prog.evaluate(np.load(pts), math="fast"))
+    assert np.array_equal(outs["precise"], prog.evaluate(np.load(pts)))
+    proc = subprocess.run([sys.executable, "-m", "sdflang.cli", "compile", str(GYROID), "--target", "c", "--math",
+                           "quick"], capture_output=True, text=True)
+    assert proc.returncode != 0 and "invalid choice: 'quick'" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "sdflang.cli", "compile", str(GYROID), "--target", "opencl",
+                           "--math", "native"], capture_output=True, text=True)
+    assert proc.returncode == 0 and "native_sin(" in proc.stdout
+
+
+def test_c_output_builds_with_the_recommended_flags_and_openmp(tmp_path):
+    """spec/abi.md's flags, OpenMP on: no warnings, and the grid matches the reference."""
+    import ctypes
+
+    require("c")
+    prog = sdflang.load(ROOT / "examples" / "dataset" / "spheres_2d.sdf")
+    (tmp_path / "g.h").write_text(emit(prog, None, Options("c")))
+    (tmp_path / "g.c").write_text('#include "g.h"\nvoid run(float *v, const spheres_2d_params *p) '
+                                  "{ spheres_2d_grid(v, p, -1, -1, -1, 0.125f, 0.125f, 0.125f, 17, 17, 17); }\n")
+    cmd = [runners.c_compiler(), "-O3", "-march=native", "-std=c99", "-fno-math-errno", "-fno-trapping-math",
+           "-fopenmp", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared", "-o", str(tmp_path / "g.so"),
+           str(tmp_path / "g.c"), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    fn = ctypes.CDLL(str(tmp_path / "g.so")).run
+    out = np.empty(17**3, dtype=np.float32)
+    struct = runners.flat_params(prog, prog.param_values(None), np.float32)
+    fn(ctypes.c_void_p(out.ctypes.data), ctypes.c_void_p(struct.ctypes.data))
+    c = -1 + 0.125 * np.arange(17, dtype=np.float32)
+    z, y, x = np.meshgrid(c, c, c, indexing="ij")
+    want = prog.evaluate(np.stack([x, y, z], axis=-1).reshape(-1, 3), math="fast")
+    np.testing.assert_allclose(out, want, rtol=1e-6, atol=1e-7)
