@@ -140,7 +140,7 @@ def c_dialect() -> Dialect:
     ops = _common_ops("{name}$f({{0}})")
     ops.update(_c_like_int_ops("sdf_"))
     ops.update({
-        (Op.MIN, Ty.F): "fmin$f({0}, {1})", (Op.MAX, Ty.F): "fmax$f({0}, {1})",
+        (Op.MIN, Ty.F): "sdf_fmin$f({0}, {1})", (Op.MAX, Ty.F): "sdf_fmax$f({0}, {1})",
         (Op.ABS, Ty.F): "fabs$f({0})", (Op.SIGN, Ty.F): "sdf_sign$f({0})",
         Op.ATAN2: "atan2$f({0}, {1})", Op.POW: "pow$f({0}, {1})", Op.MOD: "sdf_mod$f({0}, {1})",
         Op.FMOD: "fmod$f({0}, {1})", Op.SMIN: "sdf_smin$f({0}, {1}, {2})",

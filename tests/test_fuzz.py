@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import re
 import warnings
 from dataclasses import dataclass, field
@@ -126,23 +127,39 @@ def wrap(e: tuple[str, int], need: int) -> str:
 
 
 class Gen:
-    """Draws a well-typed program; every method that builds an expression returns (text, precedence)."""
+    """Draws a well-typed program; every method that builds an expression returns (text, precedence).
 
-    def __init__(self, draw):
+    Every choice goes through pick / int_in / coin / shuffle, and comes from hypothesis (`draw`, in the property
+    tests) or from a seeded random.Random (`rng`, for a fixed sample: see seeded_programs)."""
+
+    def __init__(self, draw=None, rng: random.Random | None = None):
+        assert (draw is None) != (rng is None), "give draw or rng"
         self.draw = draw
+        self.rng = rng
         self.n = 0
         self.budget = 0
         self.used_names: set[str] = set()
 
     # --- drawing helpers -------------------------------------------------------------------------
     def pick(self, seq):
-        return self.draw(st.sampled_from(list(seq)))
+        seq = list(seq)
+        if self.rng is not None:
+            return self.rng.choice(seq)
+        return self.draw(st.sampled_from(seq))
 
     def int_in(self, lo: int, hi: int) -> int:
+        if self.rng is not None:
+            return self.rng.randint(lo, hi)
         return self.draw(st.integers(lo, hi))
 
     def coin(self, percent: int) -> bool:
-        return self.draw(st.integers(0, 99)) < percent
+        return self.int_in(0, 99) < percent
+
+    def shuffle(self, items: list) -> None:
+        if self.rng is not None:
+            self.rng.shuffle(items)
+        else:
+            self.draw(st.randoms(use_true_random=False)).shuffle(items)
 
     def fresh(self, prefix: str) -> str:
         self.n += 1
@@ -450,7 +467,7 @@ class Gen:
         name = self.pick(["abs", "min", "max", "clamp"])
         n = {"abs": 1, "min": 2, "max": 2, "clamp": 3}[name]
         types = [U] + [self.pick([U, I]) for _ in range(n - 1)]
-        self.draw(st.randoms(use_true_random=False)).shuffle(types)
+        self.shuffle(types)
         return self.call(name, [self.sub(at, sc, d) for at in types])
 
     def u_convert(self, t, sc, d):
@@ -707,6 +724,14 @@ def programs(draw) -> GenProgram:
     return Gen(draw).program()
 
 
+def seeded_programs(n: int, seed: int) -> list[GenProgram]:
+    """n programs from a seeded random.Random: the same ones in every run, whatever ran or was imported before.
+    (A hypothesis sample is not: derandomize fixes its seed, but hypothesis also mixes in constants that it scrapes
+    from every local module in sys.modules, so which test files were collected changes what it draws.)"""
+    rng = random.Random(seed)
+    return [Gen(rng=rng).program() for _ in range(n)]
+
+
 finite = st.floats(-1e3, 1e3, allow_nan=False, width=32)
 special = st.sampled_from([0.0, -0.0, 0.5, -0.5, 1e-30, 1e30, -1e30, float("nan"), float("inf"), -float("inf")])
 
@@ -775,23 +800,27 @@ def test_generated_programs_load_and_evaluate(gp, data):
 
 
 def test_the_generator_makes_valid_programs_of_every_kind():
-    """A fixed sample of generated programs: all load, and the features we aim at do occur."""
-    texts = []
+    """A fixed sample of generated programs: all load, and the features we aim at do occur.
+
+    The features are looked for in a seeded sample (seeded_programs), which is the same in every run; a sample
+    drawn by hypothesis is loaded too, but what it holds depends on what else pytest imported (see seeded_programs)."""
+    drawn = []
 
     @fuzz_settings(200, shrink=False)
     @given(gp=programs())
     def collect(gp):
-        texts.append(gp.text)
+        drawn.append(gp.text)
 
     collect()
+    assert len(drawn) >= 150
+    texts = [gp.text for gp in seeded_programs(200, seed=1)]
     failures = []
-    for text in texts:
+    for text in drawn + texts:
         try:
             sdflang.loads(text, path="<generated>")
         except sdflang.SdfError as exc:
             failures.append((text, str(exc)))
-    assert len(texts) >= 150
-    assert not failures, f"{len(failures)}/{len(texts)} generated programs rejected; first:\n{failures[0][1]}\n{failures[0][0]}"
+    assert not failures, f"{len(failures)} generated programs rejected; first:\n{failures[0][1]}\n{failures[0][0]}"
     joined = "\n".join(texts)
     for feature in ("param ", ": mat3 = mat3(", ": vec3 = vec3(", "const ", "fn ", " in cells2(", " in cells3(",
                     " where ", " else ", "let ", " ? ", ".rand3(", ".hash", "hash3(", "rnd(", "rotate_", " << ",

@@ -17,6 +17,13 @@
 #include <stdbool.h>
 #include <string.h>
 
+/* C's fmin / fmax written as selects, which GCC vectorizes (calls to fminf do not): the other
+ * operand when one is NaN, and the second of two equal operands (so -0 vs +0 as libm's). */
+static inline float sdf_fminf(float a, float b) { return b != b ? a : (a < b ? a : b); }
+static inline double sdf_fmin(double a, double b) { return b != b ? a : (a < b ? a : b); }
+static inline float sdf_fmaxf(float a, float b) { return b != b ? a : (a > b ? a : b); }
+static inline double sdf_fmax(double a, double b) { return b != b ? a : (a > b ? a : b); }
+
 static inline float sdf_modf(float x, float y) { return x - y * floorf(x / y); }
 static inline double sdf_mod(double x, double y) { return x - y * floor(x / y); }
 
@@ -25,24 +32,24 @@ static inline double sdf_sign(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0
 
 /* min(a, b) - max(k - |a - b|, 0)^2 / (4 k); plain min for k <= 0. */
 static inline float sdf_sminf(float a, float b, float k) {
-    float h = fmaxf(k - fabsf(a - b), 0.0f);
-    return k > 0.0f ? fminf(a, b) - h * h * 0.25f / k : fminf(a, b);
+    float h = sdf_fmaxf(k - fabsf(a - b), 0.0f);
+    return k > 0.0f ? sdf_fminf(a, b) - h * h * 0.25f / k : sdf_fminf(a, b);
 }
 static inline double sdf_smin(double a, double b, double k) {
-    double h = fmax(k - fabs(a - b), 0.0);
-    return k > 0.0 ? fmin(a, b) - h * h * 0.25 / k : fmin(a, b);
+    double h = sdf_fmax(k - fabs(a - b), 0.0);
+    return k > 0.0 ? sdf_fmin(a, b) - h * h * 0.25 / k : sdf_fmin(a, b);
 }
 
 /* The distance from a point (cell units) to the nearest cell outside its 2x2x2 (around the
  * nearest corner) or 3x3x3 neighbourhood: the clamp of min reductions. */
 static inline float sdf_reach_axis2f(float c) { return 1.0f - fabsf(c - floorf(c + 0.5f)); }
-static inline float sdf_reach_axis3f(float c) { float f = floorf(c); return fminf(c - f + 1.0f, f + 2.0f - c); }
+static inline float sdf_reach_axis3f(float c) { float f = floorf(c); return sdf_fminf(c - f + 1.0f, f + 2.0f - c); }
 static inline double sdf_reach_axis2(double c) { return 1.0 - fabs(c - floor(c + 0.5)); }
-static inline double sdf_reach_axis3(double c) { double f = floor(c); return fmin(c - f + 1.0, f + 2.0 - c); }
-static inline float sdf_reach2f(float x, float y, float z) { return fminf(fminf(sdf_reach_axis2f(x), sdf_reach_axis2f(y)), sdf_reach_axis2f(z)); }
-static inline float sdf_reach3f(float x, float y, float z) { return fminf(fminf(sdf_reach_axis3f(x), sdf_reach_axis3f(y)), sdf_reach_axis3f(z)); }
-static inline double sdf_reach2(double x, double y, double z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
-static inline double sdf_reach3(double x, double y, double z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
+static inline double sdf_reach_axis3(double c) { double f = floor(c); return sdf_fmin(c - f + 1.0, f + 2.0 - c); }
+static inline float sdf_reach2f(float x, float y, float z) { return sdf_fminf(sdf_fminf(sdf_reach_axis2f(x), sdf_reach_axis2f(y)), sdf_reach_axis2f(z)); }
+static inline float sdf_reach3f(float x, float y, float z) { return sdf_fminf(sdf_fminf(sdf_reach_axis3f(x), sdf_reach_axis3f(y)), sdf_reach_axis3f(z)); }
+static inline double sdf_reach2(double x, double y, double z) { return sdf_fmin(sdf_fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
+static inline double sdf_reach3(double x, double y, double z) { return sdf_fmin(sdf_fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
 
 /* Float to integer: truncation toward zero, saturating at the ends of the range, NaN -> 0. */
 static inline int32_t sdf_f2if(float x) {
@@ -303,45 +310,45 @@ static inline float gyroid_1d_lipschitz(const gyroid_1d_params *params) {
                 const float b25 = sdf_ivsinhif(b16 + 1.5707964f, b17 + 1.5707964f);
                 const float b26 = sdf_ivpf(b24, b4);
                 const float b27 = sdf_ivpf(b25, b4);
-                const float b28 = fminf(b26, b27);
-                const float b29 = fmaxf(b26, b27);
+                const float b28 = sdf_fminf(b26, b27);
+                const float b29 = sdf_fmaxf(b26, b27);
                 const float b30 = (params->eta <= 0.0f && params->eta >= 0.0f) ? (-INFINITY) : 1.0f / params->eta;
                 const float b31 = (params->eta <= 0.0f && params->eta >= 0.0f) ? INFINITY : 1.0f / params->eta;
                 const float b50 = sdf_ivpf(b30, b28);
                 const float b51 = sdf_ivpf(b30, b29);
                 const float b52 = sdf_ivpf(b31, b28);
                 const float b53 = sdf_ivpf(b31, b29);
-                const float b54 = fminf(fminf(fminf(b50, b51), b52), b53);
-                const float b55 = fmaxf(fmaxf(fmaxf(b50, b51), b52), b53);
+                const float b54 = sdf_fminf(sdf_fminf(sdf_fminf(b50, b51), b52), b53);
+                const float b55 = sdf_fmaxf(sdf_fmaxf(sdf_fmaxf(b50, b51), b52), b53);
                 const float b58 = sdf_ivsinlof(b18 + 1.5707964f, b19 + 1.5707964f);
                 const float b59 = sdf_ivsinhif(b18 + 1.5707964f, b19 + 1.5707964f);
                 const float b60 = sdf_ivpf(b58, b9);
                 const float b61 = sdf_ivpf(b59, b9);
-                const float b62 = fminf(b60, b61);
-                const float b63 = fmaxf(b60, b61);
+                const float b62 = sdf_fminf(b60, b61);
+                const float b63 = sdf_fmaxf(b60, b61);
                 const float b64 = (params->eta <= 0.0f && params->eta >= 0.0f) ? (-INFINITY) : 1.0f / params->eta;
                 const float b65 = (params->eta <= 0.0f && params->eta >= 0.0f) ? INFINITY : 1.0f / params->eta;
                 const float b84 = sdf_ivpf(b64, b62);
                 const float b85 = sdf_ivpf(b64, b63);
                 const float b86 = sdf_ivpf(b65, b62);
                 const float b87 = sdf_ivpf(b65, b63);
-                const float b88 = fminf(fminf(fminf(b84, b85), b86), b87);
-                const float b89 = fmaxf(fmaxf(fmaxf(b84, b85), b86), b87);
+                const float b88 = sdf_fminf(sdf_fminf(sdf_fminf(b84, b85), b86), b87);
+                const float b89 = sdf_fmaxf(sdf_fmaxf(sdf_fmaxf(b84, b85), b86), b87);
                 const float b94 = sdf_ivsinlof(b20 + 1.5707964f, b21 + 1.5707964f);
                 const float b95 = sdf_ivsinhif(b20 + 1.5707964f, b21 + 1.5707964f);
                 const float b96 = sdf_ivpf(b94, b14);
                 const float b97 = sdf_ivpf(b95, b14);
-                const float b98 = fminf(b96, b97);
-                const float b99 = fmaxf(b96, b97);
+                const float b98 = sdf_fminf(b96, b97);
+                const float b99 = sdf_fmaxf(b96, b97);
                 const float b100 = (params->eta <= 0.0f && params->eta >= 0.0f) ? (-INFINITY) : 1.0f / params->eta;
                 const float b101 = (params->eta <= 0.0f && params->eta >= 0.0f) ? INFINITY : 1.0f / params->eta;
                 const float b120 = sdf_ivpf(b100, b98);
                 const float b121 = sdf_ivpf(b100, b99);
                 const float b122 = sdf_ivpf(b101, b98);
                 const float b123 = sdf_ivpf(b101, b99);
-                const float b124 = fminf(fminf(fminf(b120, b121), b122), b123);
-                const float b125 = fmaxf(fmaxf(fmaxf(b120, b121), b122), b123);
-                const float b128 = sqrtf((fmaxf(fabsf(b54), fabsf(b55))) * (fmaxf(fabsf(b54), fabsf(b55))) + (fmaxf(fabsf(b88), fabsf(b89))) * (fmaxf(fabsf(b88), fabsf(b89))) + (fmaxf(fabsf(b124), fabsf(b125))) * (fmaxf(fabsf(b124), fabsf(b125))));
+                const float b124 = sdf_fminf(sdf_fminf(sdf_fminf(b120, b121), b122), b123);
+                const float b125 = sdf_fmaxf(sdf_fmaxf(sdf_fmaxf(b120, b121), b122), b123);
+                const float b128 = sqrtf((sdf_fmaxf(fabsf(b54), fabsf(b55))) * (sdf_fmaxf(fabsf(b54), fabsf(b55))) + (sdf_fmaxf(fabsf(b88), fabsf(b89))) * (sdf_fmaxf(fabsf(b88), fabsf(b89))) + (sdf_fmaxf(fabsf(b124), fabsf(b125))) * (sdf_fmaxf(fabsf(b124), fabsf(b125))));
                 best15 = (b128 >= best15) ? b128 : ((b128 != b128) ? INFINITY : best15);
             }
         }

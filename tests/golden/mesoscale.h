@@ -17,6 +17,13 @@
 #include <stdbool.h>
 #include <string.h>
 
+/* C's fmin / fmax written as selects, which GCC vectorizes (calls to fminf do not): the other
+ * operand when one is NaN, and the second of two equal operands (so -0 vs +0 as libm's). */
+static inline float sdf_fminf(float a, float b) { return b != b ? a : (a < b ? a : b); }
+static inline double sdf_fmin(double a, double b) { return b != b ? a : (a < b ? a : b); }
+static inline float sdf_fmaxf(float a, float b) { return b != b ? a : (a > b ? a : b); }
+static inline double sdf_fmax(double a, double b) { return b != b ? a : (a > b ? a : b); }
+
 static inline float sdf_modf(float x, float y) { return x - y * floorf(x / y); }
 static inline double sdf_mod(double x, double y) { return x - y * floor(x / y); }
 
@@ -25,24 +32,24 @@ static inline double sdf_sign(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0
 
 /* min(a, b) - max(k - |a - b|, 0)^2 / (4 k); plain min for k <= 0. */
 static inline float sdf_sminf(float a, float b, float k) {
-    float h = fmaxf(k - fabsf(a - b), 0.0f);
-    return k > 0.0f ? fminf(a, b) - h * h * 0.25f / k : fminf(a, b);
+    float h = sdf_fmaxf(k - fabsf(a - b), 0.0f);
+    return k > 0.0f ? sdf_fminf(a, b) - h * h * 0.25f / k : sdf_fminf(a, b);
 }
 static inline double sdf_smin(double a, double b, double k) {
-    double h = fmax(k - fabs(a - b), 0.0);
-    return k > 0.0 ? fmin(a, b) - h * h * 0.25 / k : fmin(a, b);
+    double h = sdf_fmax(k - fabs(a - b), 0.0);
+    return k > 0.0 ? sdf_fmin(a, b) - h * h * 0.25 / k : sdf_fmin(a, b);
 }
 
 /* The distance from a point (cell units) to the nearest cell outside its 2x2x2 (around the
  * nearest corner) or 3x3x3 neighbourhood: the clamp of min reductions. */
 static inline float sdf_reach_axis2f(float c) { return 1.0f - fabsf(c - floorf(c + 0.5f)); }
-static inline float sdf_reach_axis3f(float c) { float f = floorf(c); return fminf(c - f + 1.0f, f + 2.0f - c); }
+static inline float sdf_reach_axis3f(float c) { float f = floorf(c); return sdf_fminf(c - f + 1.0f, f + 2.0f - c); }
 static inline double sdf_reach_axis2(double c) { return 1.0 - fabs(c - floor(c + 0.5)); }
-static inline double sdf_reach_axis3(double c) { double f = floor(c); return fmin(c - f + 1.0, f + 2.0 - c); }
-static inline float sdf_reach2f(float x, float y, float z) { return fminf(fminf(sdf_reach_axis2f(x), sdf_reach_axis2f(y)), sdf_reach_axis2f(z)); }
-static inline float sdf_reach3f(float x, float y, float z) { return fminf(fminf(sdf_reach_axis3f(x), sdf_reach_axis3f(y)), sdf_reach_axis3f(z)); }
-static inline double sdf_reach2(double x, double y, double z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
-static inline double sdf_reach3(double x, double y, double z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
+static inline double sdf_reach_axis3(double c) { double f = floor(c); return sdf_fmin(c - f + 1.0, f + 2.0 - c); }
+static inline float sdf_reach2f(float x, float y, float z) { return sdf_fminf(sdf_fminf(sdf_reach_axis2f(x), sdf_reach_axis2f(y)), sdf_reach_axis2f(z)); }
+static inline float sdf_reach3f(float x, float y, float z) { return sdf_fminf(sdf_fminf(sdf_reach_axis3f(x), sdf_reach_axis3f(y)), sdf_reach_axis3f(z)); }
+static inline double sdf_reach2(double x, double y, double z) { return sdf_fmin(sdf_fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
+static inline double sdf_reach3(double x, double y, double z) { return sdf_fmin(sdf_fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
 
 /* Float to integer: truncation toward zero, saturating at the ends of the range, NaN -> 0. */
 static inline int32_t sdf_f2if(float x) {
@@ -397,13 +404,13 @@ static inline float mesoscale_eval(float px, float py, float pz, const mesoscale
         const float v169 = (0.5f + v168);
         const float v170 = (params->size * v169);
         const float v171 = (v150 - v170);
-        a172 = v49 ? (h172 ? fminf(a172, v171) : v171) : a172;
+        a172 = v49 ? (h172 ? sdf_fminf(a172, v171) : v171) : a172;
         h172 = h172 || v49;
     }
     const float v172 = h172 ? a172 : 0.5f;
     const float v173 = sdf_reach3f(v14, v15, v16);
-    const float v174 = fminf(v172, v173);
-    const float v175 = fminf(v174, 0.5f);
+    const float v174 = sdf_fminf(v172, v173);
+    const float v175 = sdf_fminf(v174, 0.5f);
     const float v176 = (v175 * params->w);
     return v176;
 }
