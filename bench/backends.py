@@ -57,7 +57,7 @@ from sdflang.backends.runners import c_compiler, flat_params  # noqa: E402
 
 EXAMPLE = ROOT / "examples" / "dataset" / "gyroid_3d.sdf"
 HAND = ROOT / "bench" / "hand"
-C_FLAGS = ("-O3", "-march=native", "-std=c99", "-fPIC", "-shared")
+C_FLAGS = ("-O3", "-march=native", "-std=c99", "-fno-math-errno", "-fno-trapping-math", "-fPIC", "-shared")  # spec/abi.md
 CL_OPTIONS = ["-cl-std=CL1.2"]
 TARGET = 0.8  # generated / hand-written scalar code, in evals per second
 RTOL, ATOL = 1e-5, 1e-6  # |values| <= (3 + |t|) / eta = 0.042
