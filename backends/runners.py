@@ -410,7 +410,10 @@ def validate_glsl(source: str, prefix: str, version: str) -> str:
     return proc.stdout
 
 
-GRID_LOCAL_SIZE = None  # the OpenCL work-group size of grid kernels (None: the implementation's choice)
+# The OpenCL work-group size of grid kernels where it divides the grid (spec/abi.md, "Grids"):
+# on PoCL (3.1, AVX-512) the generated gyroid_3d grid kernel runs 2.4x faster with 8 work-items
+# along x than with PoCL's own choice; other shapes and SDFs are no slower.
+GRID_LOCAL_SIZE = (8, 8, 4)
 
 
 def grid_local_size(device, shape):

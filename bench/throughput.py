@@ -123,7 +123,7 @@ def opencl_runs(name: str, program, n: int, local_sizes: bool) -> tuple[dict, st
             queue.finish()
         return run
 
-    default = runners.GRID_LOCAL_SIZE
+    default = runners.grid_local_size(ctx.devices[0], (n, n, n))
     for math in ("fast", "native", "precise"):
         prog = runners.build_opencl(emit(program, name, Options("opencl", math=math)))
         k = cl.Kernel(prog, f"{name}_grid")

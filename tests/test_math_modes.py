@@ -165,3 +165,13 @@ def test_c_output_builds_with_the_recommended_flags_and_openmp(tmp_path):
     z, y, x = np.meshgrid(c, c, c, indexing="ij")
     want = prog.evaluate(np.stack([x, y, z], axis=-1).reshape(-1, 3), math="fast")
     np.testing.assert_allclose(out, want, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("shape", [(16, 8, 4), (13, 5, 3)])
+def test_opencl_grid_with_and_without_the_default_work_group(shape):
+    """(8, 8, 4) divides the first shape (runners.GRID_LOCAL_SIZE), not the second: same values."""
+    require("opencl")
+    prog = sdflang.load(GYROID)
+    got = runners.evaluate_grid("opencl", prog, (-1, -1, -1), (0.1, 0.2, 0.3), shape)
+    want = runners.evaluate_grid("numpy", prog, (-1, -1, -1), (0.1, 0.2, 0.3), shape, math="fast")
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
