@@ -9,6 +9,7 @@ graph. Module imports (``import shapes;``) are searched in the directories of th
 from __future__ import annotations
 
 import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +35,30 @@ def stdlib_dirs() -> list[Path]:
     return dirs
 
 
-EVAL_CHUNK = 65536  # points per pass of the reference evaluator
+EVAL_CHUNK = 131072  # points per pass of the reference evaluator
+_ALLOCATOR_TUNED = False
+
+
+def _keep_freed_memory() -> None:
+    """glibc hands the reference evaluator's 512 KiB temporaries back to the kernel at once
+    (mmap above 128 KiB, heap trimming), so every chunk pays page faults again: 2.5x slower on
+    a 256^3 grid. Heap allocation up to 4 MiB and trimming only beyond 32 MiB of free heap keep
+    them (measured in bench/throughput.py; values are unchanged). Once per process, glibc only."""
+    global _ALLOCATOR_TUNED
+    if _ALLOCATOR_TUNED:
+        return
+    _ALLOCATOR_TUNED = True
+    if os.environ.get("SDFLANG_NO_MALLOPT") or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return  # not glibc
+    m_trim_threshold, m_mmap_threshold = -1, -3
+    mallopt(m_mmap_threshold, 4 << 20)
+    mallopt(m_trim_threshold, 32 << 20)
 
 
 @dataclass
@@ -92,11 +116,25 @@ class Program:
         if len(pts) <= EVAL_CHUNK:
             (out,) = evaluate_nodes(self.graph, [root], pts, values, dtype, math=math)
             return out
-        # chunks whose temporaries stay in cache: 3-4x faster than whole arrays, same values
+        # Chunks whose temporaries stay in cache (3-4x faster than whole arrays), on every core
+        # (numpy releases the GIL in its loops); each value is computed exactly as alone.
+        _keep_freed_memory()
         out = np.empty(len(pts), dtype=dtype)
-        for start in range(0, len(pts), EVAL_CHUNK):
+
+        def run(start: int) -> None:
             part = pts[start:start + EVAL_CHUNK]
             (out[start:start + len(part)],) = evaluate_nodes(self.graph, [root], part, values, dtype, math=math)
+
+        starts = range(0, len(pts), EVAL_CHUNK)
+        workers = min(len(starts), os.cpu_count() or 1)
+        if workers == 1:
+            for start in starts:
+                run(start)
+        else:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(workers) as pool:
+                list(pool.map(run, starts))
         return out
 
 
