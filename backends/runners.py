@@ -24,8 +24,8 @@ from sdflang.diagnostics import SdfError, error
 from sdflang.program import Program
 from sdflang.types import Type
 
-from .emitter import Options, default_prefix, emit, param_layout, symbol
 from .dialects import DEFAULT_MATH, MATH_MODES
+from .emitter import Options, default_prefix, emit, param_layout, symbol
 
 BACKENDS = ("numpy", "c", "opencl", "glsl")
 C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
@@ -418,7 +418,7 @@ GRID_LOCAL_SIZE = (8, 8, 4)
 
 def grid_local_size(device, shape):
     """GRID_LOCAL_SIZE where it divides the grid, else the implementation's choice."""
-    if GRID_LOCAL_SIZE is None or any(n % l for n, l in zip(shape, GRID_LOCAL_SIZE)):
+    if GRID_LOCAL_SIZE is None or any(n % size for n, size in zip(shape, GRID_LOCAL_SIZE)):
         return None
     return GRID_LOCAL_SIZE
 

@@ -43,8 +43,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from sdflang import load  # noqa: E402
-from sdflang.backends import Options, emit  # noqa: E402
-from sdflang.backends import runners  # noqa: E402
+from sdflang.backends import Options, emit, runners  # noqa: E402
 from sdflang.backends.runners import c_compiler, flat_params  # noqa: E402
 
 HAND = ROOT / "bench" / "hand"

@@ -4,8 +4,6 @@ OpenCL and GLSL preludes."""
 
 from __future__ import annotations
 
-import ctypes.util
-
 import numpy as np
 import pytest
 from test_backends import require
@@ -114,6 +112,7 @@ def test_pow_error():
                                   (0.0, 0.0), (np.inf, 0.0)])
 def test_pow_special_cases_are_c99s(x, y):
     import ctypes
+    import ctypes.util
 
     powf = ctypes.CDLL(ctypes.util.find_library("m")).powf  # C99's powf, independent of numpy's special cases
     powf.argtypes, powf.restype = [ctypes.c_float, ctypes.c_float], ctypes.c_float
