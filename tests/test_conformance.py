@@ -99,8 +99,12 @@ def test_vector(vector, evaluator):
 MATH_TOLERANCE = {"precise": 1.0, "native": 10.0}
 
 
-@pytest.mark.parametrize("math", sorted(MATH_TOLERANCE))
-@pytest.mark.parametrize("evaluator", EVALUATORS)
+# native differs from precise only in OpenCL (C, GLSL and numpy evaluate it as precise, which
+# tests/test_math_modes.py checks on the generated text), so only OpenCL runs it here.
+MODE_RUNS = [("numpy", "precise"), ("c", "precise"), ("opencl", "precise"), ("opencl", "native"), ("glsl", "precise")]
+
+
+@pytest.mark.parametrize("evaluator, math", MODE_RUNS, ids=[f"{e}-{m}" for e, m in MODE_RUNS])
 @pytest.mark.parametrize("vector", VECTORS, ids=lambda v: v.stem)
 def test_vector_under_math_mode(vector, evaluator, math):
     if evaluator != "numpy":

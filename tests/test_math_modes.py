@@ -62,6 +62,13 @@ def test_each_mode_spells_the_functions(target, mode, present, absent):
         assert word not in code, (target, mode, word)
 
 
+@pytest.mark.parametrize("target", ["c", "glsl"])
+def test_native_is_precise_where_the_target_has_no_approximations(target):
+    prog = sdflang.load(GYROID)
+    native, precise = (emit(prog, None, Options(target, math=m)) for m in ("native", "precise"))
+    assert native.replace("--math native", "--math precise") == precise
+
+
 def test_double_precision_uses_the_library_in_every_mode():
     prog = sdflang.loads(TRIG)
     for mode in ("fast", "native", "precise"):
