@@ -253,3 +253,19 @@ def test_review_regressions_outputs(tmp_path, capsys):
     b, c = tmp_path / "b.png", tmp_path / "missing" / "c.png"
     assert main(["render", src, "-o", str(b), "--heatmap", str(c), "--size", "8x8"]) == 1
     assert not b.exists()
+
+
+def test_math_modes_render_the_same_picture(tmp_path):
+    """--math picks the traced SDF's float functions: the modes agree to within a few pixel levels."""
+    from PIL import Image
+
+    images = {}
+    for mode in ("fast", "precise", "native"):
+        out = tmp_path / f"{mode}.png"
+        assert main(["render", str(ROOT / "examples/dataset/gyroid_3d.sdf"), "-o", str(out), "--size", "32x24",
+                     "--box=-0.2,-0.2,-0.2,0.2,0.2,0.2", "--camera", "0.44,0.34,0.52,0,0,0,40", "--math", mode]) == 0
+        with Image.open(out) as im:
+            images[mode] = np.asarray(im, dtype=np.float64)
+    assert R.psnr(images["fast"], images["precise"]) > 35 and R.psnr(images["fast"], images["native"]) > 35
+    with pytest.raises(sdflang.SdfError, match="--math 'quick'"):
+        R.render(sdflang.loads("sdf ball(p) = length(p) - 0.6;"), None, None, R.RenderOptions(math="quick"))
