@@ -276,143 +276,155 @@ static inline mesoscale_params mesoscale_defaults(void) {
 
 static inline float mesoscale_eval(float px, float py, float pz, const mesoscale_params *params) {
     (void)px; (void)py; (void)pz; (void)params;
-    const float v14 = (px / params->w);
-    const float v15 = (py / params->w);
-    const float v16 = (pz / params->w);
-    const float v17 = floorf(v14);
-    const int32_t v18 = sdf_f2if(v17);
-    const int32_t v20 = sdf_isub(v18, 1);
-    const float v21 = floorf(v15);
-    const int32_t v22 = sdf_f2if(v21);
-    const int32_t v23 = sdf_isub(v22, 1);
-    const float v24 = floorf(v16);
+    const float v21 = (px / params->w);
+    const float v22 = (py / params->w);
+    const float v23 = (pz / params->w);
+    const float v24 = floorf(v21);
     const int32_t v25 = sdf_f2if(v24);
-    const int32_t v26 = sdf_isub(v25, 1);
-    float a172 = 0.0f;
-    bool h172 = false;
+    const int32_t v27 = sdf_isub(v25, 1);
+    const float v28 = floorf(v22);
+    const int32_t v29 = sdf_f2if(v28);
+    const int32_t v30 = sdf_isub(v29, 1);
+    const float v31 = floorf(v23);
+    const int32_t v32 = sdf_f2if(v31);
+    const int32_t v33 = sdf_isub(v32, 1);
+    const float v166 = sdf_fminf(params->size, 0.3f);
+    float a187 = 0.0f;
+    bool h187 = false;
     for (int32_t k1 = 0; k1 < 27; ++k1) {
-        const int32_t v27 = sdf_iadd(v20, (k1 % 3));
-        const int32_t v28 = sdf_iadd(v23, ((k1 / 3) % 3));
-        const int32_t v29 = sdf_iadd(v26, (k1 / 9));
-        const float v31 = ((float)v27);
-        const float v32 = ((float)v28);
-        const float v33 = ((float)v29);
-        const float v34 = (2.0f * v31);
-        const float v35 = (v32 * v32);
-        const float v36 = (v34 + v35);
-        const float v37 = (v33 * v33);
-        const float v38 = (v36 + v37);
-        const float v39 = (v31 * v32);
-        const float v40 = (v38 - v39);
-        const float v41 = (v32 * v33);
-        const float v42 = (v40 - v41);
-        const float v43 = (v33 * v31);
-        const float v44 = (v42 - v43);
-        const bool v46 = (v44 > params->lo);
-        const bool v48 = (v44 < params->hi);
-        const bool v49 = (v46 && v48);
-        const float v51 = (v31 + 0.5f);
-        const float v52 = (v32 + 0.5f);
-        const float v53 = (v33 + 0.5f);
-        const uint32_t v56 = ((uint32_t)v27);
-        const uint32_t v57 = ((uint32_t)v28);
-        const uint32_t v58 = ((uint32_t)v29);
-        const uint32_t v59 = (v56 * v57);
-        const uint32_t v60 = (v56 * v58);
-        const uint32_t v61 = (v57 * v58);
-        const uint32_t v62 = (v59 * v58);
-        const uint32_t v65 = (73856093u * v56);
-        const uint32_t v66 = (374761393u + v65);
-        const uint32_t v68 = (19349663u * v57);
-        const uint32_t v69 = (v66 + v68);
-        const uint32_t v71 = (83492791u * v58);
-        const uint32_t v72 = (v69 + v71);
-        const uint32_t v74 = (2246822519u * v59);
-        const uint32_t v75 = (v72 + v74);
-        const uint32_t v77 = (3266489917u * v60);
-        const uint32_t v78 = (v75 + v77);
-        const uint32_t v80 = (668265263u * v61);
-        const uint32_t v81 = (v78 + v80);
-        const uint32_t v83 = (2654435761u * v62);
-        const uint32_t v84 = (v81 + v83);
-        const uint32_t v86 = (668265261u * v84);
-        const uint32_t v89 = (v86 * 747796405u);
-        const uint32_t v91 = (v89 + 2891336453u);
-        const uint32_t v93 = (v91 >> 28u);
-        const uint32_t v95 = (v93 + 4u);
-        const uint32_t v96 = sdf_ushr(v91, v95);
-        const uint32_t v97 = (v96 ^ v91);
-        const uint32_t v99 = (v97 * 277803737u);
-        const uint32_t v101 = (v99 >> 22u);
-        const uint32_t v102 = (v101 ^ v99);
-        const uint32_t v104 = (v102 >> 8u);
-        const float v105 = ((float)v104);
-        const float v107 = (v105 * 5.9604645e-08f);
-        const uint32_t v109 = (v86 + 2654435769u);
-        const uint32_t v110 = (v109 * 747796405u);
-        const uint32_t v111 = (v110 + 2891336453u);
-        const uint32_t v112 = (v111 >> 28u);
-        const uint32_t v113 = (v112 + 4u);
-        const uint32_t v114 = sdf_ushr(v111, v113);
-        const uint32_t v115 = (v114 ^ v111);
-        const uint32_t v116 = (v115 * 277803737u);
-        const uint32_t v117 = (v116 >> 22u);
-        const uint32_t v118 = (v117 ^ v116);
-        const uint32_t v119 = (v118 >> 8u);
-        const float v120 = ((float)v119);
-        const float v121 = (v120 * 5.9604645e-08f);
-        const uint32_t v124 = (v86 + 1013904242u);
-        const uint32_t v125 = (v124 * 747796405u);
-        const uint32_t v126 = (v125 + 2891336453u);
-        const uint32_t v127 = (v126 >> 28u);
-        const uint32_t v128 = (v127 + 4u);
-        const uint32_t v129 = sdf_ushr(v126, v128);
-        const uint32_t v130 = (v129 ^ v126);
-        const uint32_t v131 = (v130 * 277803737u);
-        const uint32_t v132 = (v131 >> 22u);
-        const uint32_t v133 = (v132 ^ v131);
-        const uint32_t v134 = (v133 >> 8u);
-        const float v135 = ((float)v134);
-        const float v136 = (v135 * 5.9604645e-08f);
-        const float v137 = (v107 - 0.5f);
-        const float v138 = (v121 - 0.5f);
-        const float v139 = (v136 - 0.5f);
-        const float v141 = (v137 * 0.4f);
-        const float v142 = (v138 * 0.4f);
-        const float v143 = (v139 * 0.4f);
-        const float v144 = (v51 + v141);
-        const float v145 = (v52 + v142);
-        const float v146 = (v53 + v143);
-        const float v147 = (v144 - v14);
-        const float v148 = (v145 - v15);
-        const float v149 = (v146 - v16);
-        const float v150 = sqrtf((v147 * v147 + v148 * v148 + v149 * v149));
-        const uint32_t v155 = (v86 + 3668340011u);
-        const uint32_t v156 = (v155 * 747796405u);
-        const uint32_t v157 = (v156 + 2891336453u);
-        const uint32_t v158 = (v157 >> 28u);
-        const uint32_t v159 = (v158 + 4u);
-        const uint32_t v160 = sdf_ushr(v157, v159);
-        const uint32_t v161 = (v160 ^ v157);
-        const uint32_t v162 = (v161 * 277803737u);
-        const uint32_t v163 = (v162 >> 22u);
-        const uint32_t v164 = (v163 ^ v162);
-        const uint32_t v165 = (v164 >> 8u);
-        const float v166 = ((float)v165);
-        const float v167 = (v166 * 5.9604645e-08f);
-        const float v168 = (0.5f * v167);
-        const float v169 = (0.5f + v168);
-        const float v170 = (params->size * v169);
-        const float v171 = (v150 - v170);
-        a172 = v49 ? (h172 ? sdf_fminf(a172, v171) : v171) : a172;
-        h172 = h172 || v49;
+        const int32_t v34 = sdf_iadd(v27, (k1 % 3));
+        const int32_t v35 = sdf_iadd(v30, ((k1 / 3) % 3));
+        const int32_t v36 = sdf_iadd(v33, (k1 / 9));
+        const float v38 = ((float)v34);
+        const float v39 = ((float)v35);
+        const float v40 = ((float)v36);
+        const float v41 = (0.0f * v38);
+        const float v42 = ((-0.5f) * v39);
+        const float v43 = (v41 + v42);
+        const float v44 = ((-0.5f) * v40);
+        const float v45 = (v43 + v44);
+        const float v46 = ((-0.5f) * v38);
+        const float v47 = (v46 + v39);
+        const float v48 = (v47 + v44);
+        const float v49 = (v46 + v42);
+        const float v50 = (v49 + v40);
+        const float v51 = (v38 * v45);
+        const float v52 = (v39 * v48);
+        const float v53 = (v51 + v52);
+        const float v54 = (v40 * v50);
+        const float v55 = (v53 + v54);
+        const float v56 = (2.0f * v38);
+        const float v57 = (0.0f * v39);
+        const float v58 = (v56 + v57);
+        const float v59 = (0.0f * v40);
+        const float v60 = (v58 + v59);
+        const float v61 = (v55 + v60);
+        const float v62 = (v61 + 0.0f);
+        const bool v63 = (v62 > params->lo);
+        const bool v64 = (v62 < params->hi);
+        const bool v65 = (v63 && v64);
+        const uint32_t v66 = ((uint32_t)v34);
+        const uint32_t v67 = ((uint32_t)v35);
+        const uint32_t v68 = ((uint32_t)v36);
+        const uint32_t v69 = (v66 * v67);
+        const uint32_t v70 = (v66 * v68);
+        const uint32_t v71 = (v67 * v68);
+        const uint32_t v72 = (v69 * v68);
+        const uint32_t v75 = (73856093u * v66);
+        const uint32_t v76 = (374761393u + v75);
+        const uint32_t v78 = (19349663u * v67);
+        const uint32_t v79 = (v76 + v78);
+        const uint32_t v81 = (83492791u * v68);
+        const uint32_t v82 = (v79 + v81);
+        const uint32_t v84 = (2246822519u * v69);
+        const uint32_t v85 = (v82 + v84);
+        const uint32_t v87 = (3266489917u * v70);
+        const uint32_t v88 = (v85 + v87);
+        const uint32_t v90 = (668265263u * v71);
+        const uint32_t v91 = (v88 + v90);
+        const uint32_t v93 = (2654435761u * v72);
+        const uint32_t v94 = (v91 + v93);
+        const uint32_t v96 = (668265261u * v94);
+        const float v97 = (v38 + 0.5f);
+        const float v98 = (v39 + 0.5f);
+        const float v99 = (v40 + 0.5f);
+        const uint32_t v103 = (v96 * 747796405u);
+        const uint32_t v105 = (v103 + 2891336453u);
+        const uint32_t v107 = (v105 >> 28u);
+        const uint32_t v109 = (v107 + 4u);
+        const uint32_t v110 = sdf_ushr(v105, v109);
+        const uint32_t v111 = (v110 ^ v105);
+        const uint32_t v113 = (v111 * 277803737u);
+        const uint32_t v115 = (v113 >> 22u);
+        const uint32_t v116 = (v115 ^ v113);
+        const uint32_t v118 = (v116 >> 8u);
+        const float v119 = ((float)v118);
+        const float v121 = (v119 * 5.9604645e-08f);
+        const uint32_t v123 = (v96 + 2654435769u);
+        const uint32_t v124 = (v123 * 747796405u);
+        const uint32_t v125 = (v124 + 2891336453u);
+        const uint32_t v126 = (v125 >> 28u);
+        const uint32_t v127 = (v126 + 4u);
+        const uint32_t v128 = sdf_ushr(v125, v127);
+        const uint32_t v129 = (v128 ^ v125);
+        const uint32_t v130 = (v129 * 277803737u);
+        const uint32_t v131 = (v130 >> 22u);
+        const uint32_t v132 = (v131 ^ v130);
+        const uint32_t v133 = (v132 >> 8u);
+        const float v134 = ((float)v133);
+        const float v135 = (v134 * 5.9604645e-08f);
+        const uint32_t v139 = (v96 + 1013904242u);
+        const uint32_t v140 = (v139 * 747796405u);
+        const uint32_t v141 = (v140 + 2891336453u);
+        const uint32_t v142 = (v141 >> 28u);
+        const uint32_t v143 = (v142 + 4u);
+        const uint32_t v144 = sdf_ushr(v141, v143);
+        const uint32_t v145 = (v144 ^ v141);
+        const uint32_t v146 = (v145 * 277803737u);
+        const uint32_t v147 = (v146 >> 22u);
+        const uint32_t v148 = (v147 ^ v146);
+        const uint32_t v149 = (v148 >> 8u);
+        const float v150 = ((float)v149);
+        const float v151 = (v150 * 5.9604645e-08f);
+        const float v152 = (v121 - 0.5f);
+        const float v153 = (v135 - 0.5f);
+        const float v154 = (v151 - 0.5f);
+        const float v156 = (v152 * 0.4f);
+        const float v157 = (v153 * 0.4f);
+        const float v158 = (v154 * 0.4f);
+        const float v159 = (v97 + v156);
+        const float v160 = (v98 + v157);
+        const float v161 = (v99 + v158);
+        const float v162 = (v159 - v21);
+        const float v163 = (v160 - v22);
+        const float v164 = (v161 - v23);
+        const float v165 = sqrtf((v162 * v162 + v163 * v163 + v164 * v164));
+        const uint32_t v170 = (v96 + 3668340011u);
+        const uint32_t v171 = (v170 * 747796405u);
+        const uint32_t v172 = (v171 + 2891336453u);
+        const uint32_t v173 = (v172 >> 28u);
+        const uint32_t v174 = (v173 + 4u);
+        const uint32_t v175 = sdf_ushr(v172, v174);
+        const uint32_t v176 = (v175 ^ v172);
+        const uint32_t v177 = (v176 * 277803737u);
+        const uint32_t v178 = (v177 >> 22u);
+        const uint32_t v179 = (v178 ^ v177);
+        const uint32_t v180 = (v179 >> 8u);
+        const float v181 = ((float)v180);
+        const float v182 = (v181 * 5.9604645e-08f);
+        const float v183 = (0.5f * v182);
+        const float v184 = (0.5f + v183);
+        const float v185 = (v166 * v184);
+        const float v186 = (v165 - v185);
+        a187 = v65 ? (h187 ? sdf_fminf(a187, v186) : v186) : a187;
+        h187 = h187 || v65;
     }
-    const float v172 = h172 ? a172 : 0.5f;
-    const float v173 = sdf_reach3f(v14, v15, v16);
-    const float v174 = sdf_fminf(v172, v173);
-    const float v175 = sdf_fminf(v174, 0.5f);
-    const float v176 = (v175 * params->w);
-    return v176;
+    const float v187 = h187 ? a187 : 0.5f;
+    const float v188 = sdf_reach3f(v21, v22, v23);
+    const float v189 = sdf_fminf(v187, v188);
+    const float v190 = sdf_fminf(v189, 0.5f);
+    const float v191 = (v190 * params->w);
+    return v191;
 }
 
 /* A Lipschitz bound of mesoscale_eval at these params (spec/lipschitz.md); +inf: none known. */
@@ -423,7 +435,67 @@ static inline float mesoscale_lipschitz(const mesoscale_params *params) {
     }
     float tb = INFINITY;  /* no bound known outside the declared ranges */
     if (params->w >= 0.01f && params->w <= 1.0f && params->lo >= (-50.0f) && params->lo <= 50.0f && params->hi >= (-50.0f) && params->hi <= 50.0f && params->size >= 0.049999997f && params->size <= 0.3f) {
-        tb = INFINITY;
+        if (params->w <= 0.1f) {
+            if (params->w <= 0.031622775f) {
+                if (params->w <= 0.020811386f) {
+                    if (params->w <= 0.015405693f) {
+                        if (params->w <= 0.012702847f) {
+                            tb = 1.2702848f;
+                        } else {
+                            tb = 1.2127749f;
+                        }
+                    } else {
+                        tb = 1.3508894f;
+                    }
+                } else {
+                    tb = 1.5194939f;
+                }
+            } else {
+                if (params->w <= 0.06581139f) {
+                    if (params->w <= 0.04871708f) {
+                        if (params->w <= 0.04016993f) {
+                            tb = 1.2702848f;
+                        } else {
+                            tb = 1.212775f;
+                        }
+                    } else {
+                        tb = 1.3508894f;
+                    }
+                } else {
+                    tb = 1.5194939f;
+                }
+            }
+        } else {
+            if (params->w <= 0.31622776f) {
+                if (params->w <= 0.20811388f) {
+                    if (params->w <= 0.15405694f) {
+                        if (params->w <= 0.12702847f) {
+                            tb = 1.2702847f;
+                        } else {
+                            tb = 1.212775f;
+                        }
+                    } else {
+                        tb = 1.3508894f;
+                    }
+                } else {
+                    tb = 1.5194939f;
+                }
+            } else {
+                if (params->w <= 0.6581139f) {
+                    if (params->w <= 0.48717082f) {
+                        if (params->w <= 0.4016993f) {
+                            tb = 1.2702848f;
+                        } else {
+                            tb = 1.2127749f;
+                        }
+                    } else {
+                        tb = 1.3508894f;
+                    }
+                } else {
+                    tb = 1.5194939f;
+                }
+            }
+        }
     }
     const float bound = tb;
     return bound >= 0.0f ? bound : INFINITY;  /* NaN params: no bound */
