@@ -331,9 +331,27 @@ def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -
     return b if math.isfinite(b) else math.inf
 
 
+_BUILT: dict[tuple[int, str, int], tuple[object, BoundFunction]] = {}
+_BUILT_MAX = 256
+
+
 def build(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> BoundFunction:
-    """The bound of an entry as a function of its params: interval code or a k-d tree."""
+    """The bound of an entry as a function of its params: interval code or a k-d tree. Cached
+    per (program, entry, leaves): emitting one entry for several targets, precisions or math
+    modes analyses it once (a program is not changed after loading)."""
     name = program.entry(entry).name
+    key = (id(program), name, leaves)
+    hit = _BUILT.get(key)
+    if hit is not None and hit[0] is program:
+        return hit[1]
+    fn = _build(program, name, leaves)
+    if len(_BUILT) >= _BUILT_MAX:
+        _BUILT.pop(next(iter(_BUILT)))  # the oldest
+    _BUILT[key] = (program, fn)
+    return fn
+
+
+def _build(program, name: str, leaves: int) -> BoundFunction:
     comps = reached_components(program, name)
     info = {p.name: p for p in program.params}
     defaults = [(n, k, float(info[n].default[k])) for n, k in comps]
