@@ -44,6 +44,9 @@ RUNTIME_BOXES = 1296  # angle boxes of each loop nest of the interval code (6^4,
 F32_MAX = float(np.finfo(np.float32).max)
 RUNTIME_MAX_NODES = 400  # larger entries get the table (the interval code grows with the entry)
 TRY_DIMS = 4  # components tried per split (the widest relative to their declared range)
+# The table stops splitting once its analyses have evaluated this many nodes (a count, so the
+# table is the same on every machine): large entries (noise sums, fBm) get fewer leaves.
+TABLE_WORK = 150_000
 
 
 @dataclass(frozen=True)
@@ -166,13 +169,17 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
     if rounded != variants[0]:
         variants.append(rounded)
 
+    spent = [0]
+
     def analyse(box: list[tuple[float, float]]) -> float:
         out = 0.0
         for values in variants:
             ivs = {n: [Interval.point(x) for x in v] for n, v in values.items()}
             for (n, k), (lo, hi) in zip(dims, box):
                 ivs[n][k] = Interval(lo, hi)
-            out = max(out, _value(analyze_box(program, entry, {n: tuple(v) for n, v in ivs.items()})))
+            b = analyze_box(program, entry, {n: tuple(v) for n, v in ivs.items()})
+            spent[0] += b.work
+            out = max(out, _value(b))
         return out
 
     def centre(box):
@@ -190,7 +197,7 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
     boxes: dict[tuple, tuple[float, float, list]] = {(): leaf(domain) if dims else (at_defaults, 1.0, [])}
     splits: dict[tuple, tuple[int, float]] = {}
     final: set[tuple] = set()
-    while dims and len(boxes) < leaves:
+    while dims and len(boxes) < leaves and spent[0] < TABLE_WORK:
         open_ = [p for p in boxes if p not in final and boxes[p][1] > 1.0 + 1e-6]
         if not open_:
             break
@@ -200,6 +207,8 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
         order = sorted((d for d in range(len(dims)) if widths[d] > 0), key=lambda d: (-widths[d], d))
         best = None
         for d in order[:TRY_DIMS]:
+            if spent[0] >= TABLE_WORK and best is not None:
+                break
             lo, hi = box[d]
             at = _split_point(lo, hi)
             if not lo < at < hi:

@@ -267,7 +267,8 @@ def _float_or_int(op: Op, float_rule: Callable) -> Callable:
 RULES: dict[Op, Callable] = {
     Op.ADD: _float_or_int(Op.ADD, lambda a: a[0] + a[1]),
     Op.SUB: _float_or_int(Op.SUB, lambda a: a[0] - a[1]),
-    Op.MUL: _float_or_int(Op.MUL, lambda a: a[0] * a[1]),
+    Op.MUL: lambda n, a, t: (square(a[0]) if len(n.args) == 2 and n.args[0] == n.args[1] else a[0] * a[1])
+    if n.ty is Ty.F else _int_arith(Op.MUL)(n, a),
     Op.NEG: _float_or_int(Op.NEG, lambda a: -a[0]),
     Op.DIV: lambda n, a, t: (a[0] / a[1]) if n.ty is Ty.F else _int_range(n.ty),
     Op.REM: lambda n, a, t: _int_range(n.ty),

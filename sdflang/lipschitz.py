@@ -44,6 +44,101 @@ _JUMP_WHY = {
 }
 
 
+ONE = Interval.point(1.0)
+# How far (in cells) a compact support may be shown to reach past a sum reduction's window, for the
+# rounding of the support's arithmetic: the field may then jump by at most this times its slope.
+_EDGE = 1e-9
+# Univariate subdivision (_Analysis._univariate): how many pieces, the most nodes re-evaluated, how
+# many dominators each node keeps, and the operations it re-evaluates.
+_PIECES = 32
+_UNI_NODES = 48
+_DOM_DEPTH = 12
+_SUBDIVIDED: dict = {}  # sub-expression key -> (range, derivative): the same fade in every cell is subdivided once
+_SUBDIVIDED_MAX = 20000
+_UNI_OPS = {Op.NEG, Op.ADD, Op.SUB, Op.MUL, Op.DIV, Op.MIN, Op.MAX, Op.ABS, Op.SIN, Op.COS, Op.EXP, Op.LOG,
+            Op.SQRT, Op.POW, Op.SMIN, Op.ATAN}
+
+
+@dataclass(frozen=True)
+class Lin:
+    """node = s (a centre[axis] + m cell[axis]) + b within one reduction: s and b are intervals of
+    values constant in the cell, a and m exact. With a = -m != 0 it is a function of the cell-relative
+    coordinate u = centre - cell alone: s a u + b."""
+
+    axis: int
+    a: float
+    m: float
+    s: Interval
+    b: Interval
+
+    def shift(self, k: Interval) -> Lin:
+        return Lin(self.axis, self.a, self.m, self.s, self.b + k)
+
+    def times(self, k: Interval) -> Lin:
+        return Lin(self.axis, self.a, self.m, self.s * k, self.b * k).normal()
+
+    def normal(self) -> Lin:
+        if self.s.lo == self.s.hi and math.isfinite(self.s.lo) and self.s.lo != 1.0:
+            k = self.s.lo
+            return Lin(self.axis, self.a * k, self.m * k, ONE, self.b)
+        return self
+
+    @property
+    def relative(self) -> bool:
+        return self.a == -self.m and self.a != 0.0
+
+    @property
+    def slope(self) -> Interval:
+        return self.s * Interval.point(self.a)
+
+    def values(self, window: Interval) -> Interval:
+        return self.slope * window + self.b
+
+    def cells_where(self, d: Interval) -> Interval:
+        """The u with s a u + b in d (an interval hull; empty when lo > hi)."""
+        if d.lo > d.hi:
+            return d
+        k = self.slope
+        if k.contains(0.0):
+            return FULL
+        return (d - self.b) / k
+
+
+Box = tuple[Interval, Interval, Interval]
+_NO_BOX: Box = (FULL, FULL, FULL)
+
+
+def _meet(a: Interval, b: Interval) -> Interval:
+    return Interval(max(a.lo, b.lo), min(a.hi, b.hi))
+
+
+def _empty(b: Box) -> bool:
+    return any(x.lo > x.hi for x in b)
+
+
+def _box_meet(a: Box | None, b: Box | None) -> Box | None:
+    if a is None or b is None:
+        return a if b is None else b
+    return tuple(_meet(x, y) for x, y in zip(a, b))  # type: ignore[return-value]
+
+
+def _box_join(a: Box | None, b: Box | None) -> Box | None:
+    if a is None or b is None:
+        return None
+    if _empty(a) or _empty(b):
+        return a if _empty(b) else b
+    return tuple(x.hull(y) for x, y in zip(a, b))  # type: ignore[return-value]
+
+
+def _axis_box(axis: int, r: Interval) -> Box:
+    box = [FULL, FULL, FULL]
+    box[axis] = r
+    return tuple(box)  # type: ignore[return-value]
+
+
+_EMPTY_BOX: Box = (Interval(1.0, 0.0), FULL, FULL)
+
+
 @dataclass
 class NodeBound:
     """What the analysis knows about one node."""
@@ -75,6 +170,7 @@ class Bound:
     nodes: dict[int, NodeBound] = field(default_factory=dict)
     graph: Graph | None = None
     root: int = -1
+    work: int = 0  # node evaluations the analysis took (a deterministic measure of its cost)
 
 
     def explain(self) -> str:
@@ -138,12 +234,24 @@ class _Analysis:
         self.kinds: dict[int, str] = {}  # rid -> min, max or sum
         self.centres: dict[int, tuple[int, ...]] = {}  # rid -> the centre's node ids (from its REACH)
         self.escapes: dict[int, tuple | None] = {}  # min REDUCE nodes whose particles may leave their cells
+        # Cell-relative coordinates: rid -> the window of u = centre - cell over the neighbourhood's cells,
+        # and node -> {rid: Lin} for the nodes that are affine in one centre component and its cell's.
+        self.windows: dict[int, Interval] = {}
+        self.hood_centres: dict[int, dict[int, int]] = {}  # rid -> axis -> centre node (from the cells' bases)
+        self.rev: dict[int, dict[int, Lin]] = {}
+        self.lin: dict[int, dict[int, Lin]] = {}
+        self.work = 0
+        self.doms: dict[int, tuple[int, ...]] = {}  # node -> its nearest dominators in p (see _dominators)
+        self.supported: dict[int, tuple] = {}  # sum REDUCE nodes shown compactly supported -> the support box
 
     def run(self, root: int) -> None:
         ids = self.g.reachable([root])
         self._find_reduction_floors(ids)
         for nid in ids:
-            self.nodes[nid] = self.node(nid)
+            n = self.g.nodes[nid]
+            nb = self._refine(nid, self.node(nid))
+            self.doms[nid] = self._dominators(nid, n) if (not _is_zero(nb.grad) or nb.struct > 0) else ()
+            self.nodes[nid] = self._univariate(nid, nb)
 
     def _find_reduction_floors(self, ids: list[int]) -> None:
         self.kinds = {self.g.nodes[i].attr[1]: self.g.nodes[i].attr[0] for i in ids if self.g.nodes[i].op is Op.REDUCE}
@@ -160,8 +268,386 @@ class _Analysis:
                 cast = self.g.nodes[base.args[0]]
                 if cast.op is Op.CAST and self.g.nodes[cast.args[0]].op is Op.FLOOR:
                     self.cell_floors.setdefault(n.attr[0], set()).add(cast.args[0])
+                    self._find_centre(n, self.g.nodes[cast.args[0]].args[0])
+        for rid, axes in self.hood_centres.items():
+            for axis, c in axes.items():
+                self._reverse(c, rid, Lin(axis, 1.0, 0.0, ONE, ZERO))
+
+    def _find_centre(self, cell: Node, arg: int) -> None:
+        """The centre component that picks a cell: floor(centre + 0.5) for cells2, floor(centre) for
+        cells3 (as the checker builds them). The cells of the neighbourhood are those whose
+        u = centre - cell lies in [-0.5, 1.5) (cells2) or [-1, 2) (cells3) on every axis."""
+        rid, size, axis = cell.attr
+        centre = arg
+        if size == 2:
+            n = self.g.nodes[arg]
+            half = [k for k in range(2) if n.op is Op.ADD and self._const_is(n.args[k], 0.5)]
+            if not half:
+                return
+            centre = n.args[1 - half[0]]
+        self.windows[rid] = Interval(-0.5, 1.5) if size == 2 else Interval(-1.0, 2.0)
+        self.hood_centres.setdefault(rid, {})[axis] = centre
+
+    def _const_is(self, nid: int, value: float) -> bool:
+        n = self.g.nodes[nid]
+        return n.op is Op.CONST and n.ty is Ty.F and n.attr == value
+
+    def _reverse(self, nid: int, rid: int, form: Lin) -> None:
+        """Record that node nid equals form (an affine function of a centre component), and follow
+        centre = X + k, X - k, X * k, X / k down to X with k a constant: the body often uses X."""
+        if rid in self.rev.get(nid, {}):
+            return
+        self.rev.setdefault(nid, {})[rid] = form
+        n = self.g.nodes[nid]
+        if n.ty is not Ty.F or n.op not in (Op.ADD, Op.SUB, Op.MUL, Op.DIV):
+            return
+        for i in range(2):
+            if n.op in (Op.SUB, Op.DIV) and i == 1:
+                break
+            x, k = n.args[i], n.args[1 - i]
+            kn = self.g.nodes[k]
+            if kn.op is not Op.CONST:
+                continue
+            c = float(kn.attr)
+            if n.op is Op.ADD:  # n = x + c: x = n - c
+                self._reverse(x, rid, form.shift(Interval.point(-c)))
+            elif n.op is Op.SUB:  # n = x - c
+                self._reverse(x, rid, form.shift(Interval.point(c)))
+            elif n.op is Op.MUL and c != 0.0:  # n = x c
+                self._reverse(x, rid, form.times(Interval.point(1.0 / c)))
+            elif n.op is Op.DIV and c != 0.0:  # n = x / c
+                self._reverse(x, rid, form.times(Interval.point(c)))
+
+    # --- univariate subdivision ------------------------------------------------------------------
+    def _dominators(self, nid: int, n: Node) -> tuple[int, ...]:
+        """The nodes through which all of this node's variation with p flows, nearest first
+        (itself first; at most _DOM_DEPTH), for nodes that vary; () for constants."""
+        varying = [a for a in dict.fromkeys(n.args) if a in self.doms and self.doms[a]]
+        if not varying:
+            return (nid,) if n.op is Op.POINT else ()
+        common = self.doms[varying[0]]
+        for a in varying[1:]:
+            other = set(self.doms[a])
+            common = tuple(x for x in common if x in other)
+        return ((nid,) + common)[:_DOM_DEPTH]
+
+    def _univariate(self, nid: int, nb: NodeBound) -> NodeBound:
+        """Intervals lose the correlation between the uses of one quantity t (t^3 (6t^2 - 15t + 10) over
+        t in [0, 1] gives [-5, 10]). When a node has two varying operands that depend on p only
+        through one node t with a finite range, evaluate the sub-expression between t and the node
+        over _PIECES pieces of t's range: the hull of the pieces' ranges, and the chain rule with
+        the pieces' derivative intervals, enclose the node's range and gradient too."""
+        n = self.g.nodes[nid]
+        if n.ty is not Ty.F or n.op not in _UNI_OPS or len(n.args) < 2:
+            return nb
+        varying = [a for a in dict.fromkeys(n.args) if self.doms.get(a)]
+        if len(varying) < 2 and not (len(varying) == 1 and n.args.count(varying[0]) > 1):
+            return nb
+        dom = self.doms.get(nid, ())
+        if len(dom) < 2:
+            return nb
+        t = dom[1]
+        tb = self.nodes[t]
+        r = tb.range
+        if not (math.isfinite(r.lo) and math.isfinite(r.hi)) or r.lo == r.hi:
+            return nb
+        sub = self._between(nid, t)
+        if sub is None or len(sub) == 1 and n.op is Op.MUL and n.args[0] == n.args[1]:
+            return nb  # (a square of t alone is already exact)
+        key = self._sub_key(sub, t, r)
+        hit = _SUBDIVIDED.get(key) if key is not None else None
+        if hit is not None:
+            rng, deriv = hit
+        else:
+            rng, deriv = self._subdivide(sub, t, r, tb)
+            if key is not None:
+                if len(_SUBDIVIDED) >= _SUBDIVIDED_MAX:
+                    _SUBDIVIDED.clear()
+                _SUBDIVIDED[key] = (rng, deriv)
+        new_range = _meet(nb.range, rng)
+        if new_range.lo > new_range.hi:
+            new_range = nb.range
+        grad = tuple(_meet(g, deriv * tg) for g, tg in zip(nb.grad, tb.grad))
+        if any(g.lo > g.hi for g in grad):
+            grad = nb.grad
+        struct = min(nb.struct, _prod(deriv.mag, tb.struct))
+        if new_range == nb.range and grad == nb.grad and struct == nb.struct:
+            return nb
+        return NodeBound(new_range, grad, struct, nb.rule + f" (subdivided over {_PIECES} pieces of one operand)",
+                         nb.jumps)
+
+    def _sub_key(self, sub: list[int], t: int, r: Interval):
+        """The sub-expression up to renaming (ops, attributes, and the ranges of the inputs other
+        than t, which are constant in p) with t's range: equal keys give equal subdivisions."""
+        local = {t: 0}
+        items = []
+        for x in sub:
+            xn = self.g.nodes[x]
+            refs = tuple(("l", local[a]) if a in local else ("x", self.nodes[a].range) for a in xn.args)
+            try:
+                hash(xn.attr)
+            except TypeError:
+                return None
+            items.append((xn.op, xn.ty, xn.attr, refs))
+            local[x] = len(local)
+        return tuple(items), r
+
+    def _subdivide(self, sub: list[int], t: int, r: Interval, tb: NodeBound) -> tuple[Interval, Interval]:
+        """The hull of the node's ranges and of its derivatives in t over the pieces of t's range."""
+        saved = {k: self.nodes[k] for k in [t, *sub] if k in self.nodes}
+        rng, deriv = None, None
+        try:
+            for k in range(_PIECES):
+                lo = r.lo + (r.hi - r.lo) * k / _PIECES
+                hi = r.hi if k == _PIECES - 1 else r.lo + (r.hi - r.lo) * (k + 1) / _PIECES
+                out = self._evaluate_between(sub, t, Interval(lo, hi), tb)
+                mid = 0.5 * (lo + hi)
+                centre = self._evaluate_between(sub, t, Interval.point(mid), tb).range
+                # the mean value form: f(piece) within f(mid) + f'(piece) (piece - mid)
+                piece = _meet(out.range, centre + out.grad[0] * Interval(lo - mid, hi - mid))
+                if piece.lo > piece.hi:
+                    piece = out.range
+                rng = piece if rng is None else rng.hull(piece)
+                deriv = out.grad[0] if deriv is None else deriv.hull(out.grad[0])
+        finally:
+            for k in sub:
+                self.nodes.pop(k, None)
+            self.nodes.update(saved)
+        return rng, deriv
+
+    def _evaluate_between(self, sub: list[int], t: int, r: Interval, tb: NodeBound) -> NodeBound:
+        """The sub-expression's nodes with t replaced by an input of range r and slope 1 (in
+        self.nodes, which the caller restores)."""
+        self.nodes[t] = NodeBound(r, (ONE, ZERO, ZERO), 1.0, "", tb.jumps)
+        for s in sub:
+            self.nodes[s] = self.node(s)
+        return self.nodes[sub[-1]]
+
+    def _between(self, nid: int, t: int) -> list[int] | None:
+        """The nodes on the paths from t up to nid (nid included, t excluded) in id order, or None
+        when there are too many or one is not a plain float operation."""
+        seen: set[int] = set()
+        todo = [nid]
+        while todo:
+            x = todo.pop()
+            if x in seen or x == t or not self.doms.get(x):
+                continue
+            xn = self.g.nodes[x]
+            if xn.ty is not Ty.F or xn.op not in _UNI_OPS or len(seen) >= _UNI_NODES:
+                return None
+            seen.add(x)
+            todo.extend(xn.args)
+        return sorted(seen)
+
+    # --- cell-relative coordinates and compact support ----------------------------------------------
+    def _refine(self, nid: int, nb: NodeBound) -> NodeBound:
+        """Record the node's affine forms in the cell-relative coordinates and narrow its range:
+        a reduction's body runs only for the cells of its neighbourhood, where u lies in the window."""
+        forms = self._forms(nid)
+        if forms:
+            self.lin[nid] = forms
+            rng = nb.range
+            for rid, f in forms.items():
+                if f.relative and rid in self.windows:
+                    r = _meet(rng, f.values(self.windows[rid]))
+                    if r.lo <= r.hi:
+                        rng = r
+            if rng != nb.range:
+                nb = NodeBound(rng, nb.grad, nb.struct, nb.rule, nb.jumps)
+        return nb
+
+    def _forms(self, nid: int) -> dict[int, Lin]:
+        n = self.g.nodes[nid]
+        forms = dict(self.rev.get(nid, {}))
+        if n.ty is not Ty.F:
+            return forms
+        if n.op is Op.CAST:
+            cell = self.g.nodes[n.args[0]]
+            if cell.op is Op.CELL:
+                forms.setdefault(cell.attr[0], Lin(cell.attr[2], 0.0, 1.0, ONE, ZERO))
+            return forms
+        if n.op not in (Op.NEG, Op.ADD, Op.SUB, Op.MUL, Op.DIV):
+            return forms
+        lins = [self.lin.get(a, {}) for a in n.args]
+        if n.op is Op.NEG:
+            for rid, f in lins[0].items():
+                forms.setdefault(rid, f.times(Interval.point(-1.0)))
+            return forms
+        x, y = n.args
+        for rid in set(lins[0]) | set(lins[1]):
+            fx, fy = lins[0].get(rid), lins[1].get(rid)
+            f = None
+            if n.op in (Op.ADD, Op.SUB):
+                sign = 1.0 if n.op is Op.ADD else -1.0
+                if fx is not None and fy is not None:
+                    if fx.axis == fy.axis and fx.s == ONE and fy.s == ONE:
+                        f = Lin(fx.axis, fx.a + sign * fy.a, fx.m + sign * fy.m, ONE, fx.b + fy.b.scale(sign))
+                elif fx is not None and self._cell_constant(y):
+                    f = fx.shift(self.nodes[y].range.scale(sign))
+                elif fy is not None and self._cell_constant(x):
+                    f = fy.times(Interval.point(sign)).shift(self.nodes[x].range)
+            elif n.op is Op.MUL:
+                if fx is not None and fy is None and self._cell_constant(y):
+                    f = fx.times(self.nodes[y].range)
+                elif fy is not None and fx is None and self._cell_constant(x):
+                    f = fy.times(self.nodes[x].range)
+            elif fx is not None and fy is None and self._cell_constant(y) and not self.nodes[y].range.contains(0.0):
+                f = fx.times(ONE / self.nodes[y].range)
+            if f is not None:
+                forms.setdefault(rid, f)
+        return forms
+
+    def _rel(self, nid: int, rid: int) -> Lin | None:
+        f = self.lin.get(nid, {}).get(rid)
+        return f if f is not None and f.relative else None
+
+    def _const_range(self, nid: int) -> Interval | None:
+        return self.nodes[nid].range if self._cell_constant(nid) else None
+
+    def support(self, nid: int, rid: int, depth: int = 0) -> Box | None:
+        """A box of u = centre - cell outside which the node is zero for every cell of reduction
+        rid, or None when none can be shown."""
+        if depth > 64:
+            return None
+        n, d = self.g.nodes[nid], depth + 1
+        if n.ty is not Ty.F:
+            return None
+        if n.op is Op.CONST:
+            return _EMPTY_BOX if n.attr == 0.0 else None
+        if n.op is Op.MUL:
+            return _box_meet(self.support(n.args[0], rid, d), self.support(n.args[1], rid, d))
+        if n.op in (Op.DIV, Op.NEG):
+            return self.support(n.args[0], rid, d)
+        if n.op in (Op.ADD, Op.SUB):
+            return _box_join(self.support(n.args[0], rid, d), self.support(n.args[1], rid, d))
+        if n.op is Op.SELECT:
+            return _box_join(self.support(n.args[1], rid, d), self.support(n.args[2], rid, d))
+        if n.op is Op.POW:
+            e = self._const_range(n.args[1])
+            return self.support(n.args[0], rid, d) if e is not None and e.lo > 0 else None
+        if n.op in (Op.MAX, Op.MIN):
+            x, y = n.args
+            for a, b in ((x, y), (y, x)):
+                if n.op is Op.MAX and self._const_is(b, 0.0):
+                    return self.above(a, rid, 0.0, d)  # max(g, 0) is zero where g <= 0
+                if n.op is Op.MIN and self._const_is(b, 0.0):
+                    return self.below(a, rid, 0.0, d)  # min(g, 0) is zero where g >= 0
+            boxes = []
+            for a, b in ((x, y), (y, x)):
+                r = self.nodes[b].range  # max(0, b) = 0 when b <= 0; min(0, b) = 0 when b >= 0
+                if (r.hi <= 0.0 if n.op is Op.MAX else r.lo >= 0.0):
+                    boxes.append(self.support(a, rid, d))
+            boxes = [b for b in boxes if b is not None]
+            if boxes:
+                return boxes[0]
+            return _box_join(self.support(x, rid, d), self.support(y, rid, d))
+        return None
+
+    def above(self, nid: int, rid: int, t: float, depth: int = 0) -> Box | None:
+        """A box of u outside which node <= t, or None."""
+        if depth > 64 or math.isnan(t):
+            return None
+        n, d = self.g.nodes[nid], depth + 1
+        r = self.nodes[nid].range
+        if r.hi <= t:
+            return _EMPTY_BOX
+        f = self._rel(nid, rid)
+        if f is not None:
+            return _axis_box(f.axis, f.cells_where(Interval(t, INF)))
+        if n.ty is not Ty.F:
+            return None
+        x = n.args[0] if n.args else None
+        if n.op is Op.NEG:
+            return self.below(x, rid, -t, d)
+        if n.op in (Op.ADD, Op.SUB):
+            y = n.args[1]
+            if n.op is Op.SUB:
+                k = self._const_range(x)
+                if k is not None:  # k - h > t: h < k - t
+                    return self.below(y, rid, k.hi - t, d)
+                k = self._const_range(y)
+                return self.above(x, rid, t + k.lo, d) if k is not None else None
+            for a, b in ((x, y), (y, x)):
+                k = self._const_range(b)
+                if k is not None:
+                    return self.above(a, rid, t - k.hi, d)
+            return None
+        if n.op in (Op.MUL, Op.DIV) and t >= 0.0:
+            y = n.args[1]
+            pairs = ((x, y), (y, x)) if n.op is Op.MUL else ((x, y),)
+            for a, b in pairs:
+                k = self._const_range(b)
+                if k is not None and k.lo > 0.0:  # h k > t >= 0 needs h > t / max k (h / k: h > t min k)
+                    return self.above(a, rid, t / k.hi if n.op is Op.MUL else t * k.lo, d)
+            return None
+        if n.op is Op.MIN:
+            return _box_meet(self.above(n.args[0], rid, t, d), self.above(n.args[1], rid, t, d))
+        if n.op is Op.MAX:
+            return _box_join(self.above(n.args[0], rid, t, d), self.above(n.args[1], rid, t, d))
+        return None
+
+    def below(self, nid: int, rid: int, t: float, depth: int = 0) -> Box | None:
+        """A box of u outside which node >= t, or None."""
+        if depth > 64 or math.isnan(t):
+            return None
+        n, d = self.g.nodes[nid], depth + 1
+        r = self.nodes[nid].range
+        if r.lo >= t:
+            return _EMPTY_BOX
+        f = self._rel(nid, rid)
+        if f is not None:
+            return _axis_box(f.axis, f.cells_where(Interval(-INF, t)))
+        if n.ty is not Ty.F:
+            return None
+        x = n.args[0] if n.args else None
+        if n.op is Op.NEG:
+            return self.above(x, rid, -t, d)
+        if n.op is Op.ABS:  # |x| < t: -t < x < t
+            return _box_meet(self.below(x, rid, t, d), self.above(x, rid, -t, d))
+        if n.op is Op.SQRT:
+            return self.below(x, rid, t * t, d) if t > 0 else _EMPTY_BOX
+        if n.op is Op.LENGTH:  # |v| < t: |v_i| < t
+            if t <= 0:
+                return _EMPTY_BOX
+            box = None
+            for a in n.args:
+                box = _box_meet(box, _box_meet(self.below(a, rid, t, d), self.above(a, rid, -t, d)))
+            return box
+        if n.op is Op.MUL and n.args[0] == n.args[1] or n.op is Op.POW and self._const_is(n.args[1], 2.0):
+            if t <= 0:
+                return _EMPTY_BOX
+            s = math.sqrt(t)
+            return _box_meet(self.below(x, rid, s, d), self.above(x, rid, -s, d))
+        if n.op is Op.ADD:  # h1 + h2 < t: h1 < t - min h2 and h2 < t - min h1
+            y = n.args[1]
+            lx, ly = self.nodes[x].range.lo, self.nodes[y].range.lo
+            box = self.below(x, rid, t - ly, d) if math.isfinite(ly) else None
+            return _box_meet(box, self.below(y, rid, t - lx, d) if math.isfinite(lx) else None)
+        if n.op is Op.SUB:
+            y = n.args[1]
+            k = self._const_range(x)
+            if k is not None:  # k - h < t: h > k - t
+                return self.above(y, rid, k.lo - t, d)
+            k = self._const_range(y)
+            return self.below(x, rid, t + k.hi, d) if k is not None else None
+        if n.op in (Op.MUL, Op.DIV):
+            y = n.args[1]
+            pairs = ((x, y), (y, x)) if n.op is Op.MUL else ((x, y),)
+            for a, b in pairs:
+                k = self._const_range(b)
+                if k is not None and k.lo > 0.0 and self.nodes[a].range.lo >= 0.0:
+                    if t <= 0:
+                        return _EMPTY_BOX
+                    return self.below(a, rid, t / k.lo if n.op is Op.MUL else t * k.hi, d)
+            return None
+        if n.op is Op.MAX:
+            return _box_meet(self.below(n.args[0], rid, t, d), self.below(n.args[1], rid, t, d))
+        if n.op is Op.MIN:
+            return _box_join(self.below(n.args[0], rid, t, d), self.below(n.args[1], rid, t, d))
+        return None
 
     def node(self, nid: int) -> NodeBound:
+        self.work += 1
         n = self.g.nodes[nid]
         if n.op is Op.CONST:
             return NodeBound(Interval.point(float(n.attr)), rule="constant")
@@ -214,11 +700,24 @@ class _Analysis:
         struct = max(value.struct, fallback.struct)
         rule = f"{kind} over cells{size}: the larger of the body's and the fallback's bounds"
         if kind == "sum":
+            box = self.support(n.args[0], rid)
+            window = self.windows.get(rid)
+            if box is not None and window is not None and all(
+                    b.lo > b.hi or (b.lo >= window.lo - _EDGE and b.hi <= window.hi + _EDGE) for b in box):
+                self.supported[nid] = box
+                jumps = frozenset(j for j in jumps if not self._cell_of(j, rid))
             count = float(size ** 3)
+            if nid in self.supported and not _empty(box):
+                # at a point, only the cells whose support (an open box of width W on an axis) holds it
+                # contribute: at most ceil(W) cells on that axis
+                count = float(math.prod(min(size, max(1, math.ceil(b.hi - b.lo - _EDGE))) for b in box))
             rng = Interval(min(0.0, value.range.lo) * count, max(0.0, value.range.hi) * count).hull(fallback.range)
             grad = _grad_hull(_grad_scale(Interval(0.0, count), value.grad), fallback.grad)
             struct = max(count * value.struct, fallback.struct)
-            rule = f"sum over cells{size}: {size ** 3} times the body's bound"
+            rule = f"sum over cells{size}: {count:g} times the body's bound"
+            if nid in self.supported:
+                rule += (" (the body vanishes outside the neighbourhood's window, so the sum is continuous; at most "
+                         f"{count:g} cells' supports overlap)")
         elif kind == "min":
             rule += " (clamped to the reach: continuous)"
         return NodeBound(rng, grad, struct, rule, jumps)
@@ -307,6 +806,11 @@ class _Analysis:
 
     def _float_rule(self, n: Node, a: list[NodeBound]) -> tuple[Grad, float, str]:
         op = n.op
+        if op is Op.ADD:
+            gated = self._gated_sum(n)
+            if gated:
+                return _grad_hull(a[0].grad, a[1].grad), max(a[0].struct, a[1].struct), \
+                    "sum of terms that never vary together (the outside and inside parts of a box): the larger bound"
         if op in (Op.ADD, Op.SUB):
             sign = Interval.point(1.0 if op is Op.ADD else -1.0)
             return _grad_add(a[0].grad, _grad_scale(sign, a[1].grad)), a[0].struct + a[1].struct, \
@@ -367,6 +871,46 @@ class _Analysis:
         if _is_zero(a[0].grad) and a[0].struct == 0:
             return NO_GRAD, 0.0, "function of a constant"
         return _grad_scale(d, a[0].grad), _prod(d.mag, a[0].struct), f"composition with {rule}"
+
+    def _gated_sum(self, n: Node) -> bool:
+        """a + b where b = min(g, 0) and a is constant wherever g <= 0: a depends on p only through
+        terms max(x, 0) with x one of the operands of the max tree g (so x <= g <= 0 makes them 0).
+        Then at almost every point one of the two is locally constant, and the slope of the sum is
+        that of one term (sd_box: length(max(q, 0)) + min(max(q.x, max(q.y, q.z)), 0))."""
+        for i in range(2):
+            a, b = n.args[i], n.args[1 - i]
+            bn = self.g.nodes[b]
+            if bn.op is not Op.MIN or bn.ty is not Ty.F:
+                continue
+            for j in range(2):
+                g, zero = bn.args[j], bn.args[1 - j]
+                if not self._const_is(zero, 0.0):
+                    continue
+                operands, todo = set(), [g]
+                while todo:
+                    x = todo.pop()
+                    operands.add(x)
+                    if self.g.nodes[x].op is Op.MAX:
+                        todo.extend(self.g.nodes[x].args)
+                if self._gated_by(a, operands, 0):
+                    return True
+        return False
+
+    def _gated_by(self, nid: int, operands: set[int], depth: int) -> bool:
+        nb = self.nodes[nid]
+        if _is_zero(nb.grad) and nb.struct == 0.0:
+            return True
+        n = self.g.nodes[nid]
+        if depth > 8 or n.ty is not Ty.F:
+            return False
+        if n.op is Op.MAX and any(self._const_is(k, 0.0) for k in n.args):
+            x = n.args[0] if self._const_is(n.args[1], 0.0) else n.args[1]
+            if x in operands:
+                return True
+        if n.op in (Op.LENGTH, Op.ADD, Op.MUL, Op.SQRT, Op.NEG) or n.op is Op.POW and self._cell_constant(n.args[1]):
+            # all zero-valued inputs keep these constant (a function of constants)
+            return all(self._gated_by(x, operands, depth + 1) for x in n.args)
+        return False
 
     def _pnorm_parts(self, n: Node) -> list[int] | None:
         """The u_i of pow(|u_1|^e + ... + |u_k|^e, 1 / e) with one exponent node e >= 2 constant
@@ -431,7 +975,15 @@ class _Analysis:
             rule = "length: the spectral norm of the Jacobian's bounds"
         if frob < spectral:
             rule = "length: sqrt of the sum of the components' squared bounds"
-        return grad, min(frob, spectral), rule  # type: ignore[return-value]
+        best = min(frob, spectral)
+        supports = [frozenset(j for j in range(3) if x.grad[j].mag > 0) for x in a]
+        if all(not (supports[i] & supports[k]) for i in range(len(a)) for k in range(i)):
+            # components that vary along disjoint sets of axes have orthogonal gradients: the
+            # Jacobian's norm is the largest of theirs (the torus: length(p.xz) - R and p.y)
+            disjoint = max(x.bound for x in a)
+            if disjoint < best:
+                best, rule = disjoint, "length of components varying along disjoint axes: the largest bound"
+        return grad, best, rule  # type: ignore[return-value]
 
 
 def _prod(m: float, L: float) -> float:
@@ -465,7 +1017,7 @@ def analyze_box(program, entry: str | None, intervals: dict[str, tuple[Interval,
     a.run(e.root)
     top = a.nodes[e.root]
     grad_bound, struct = top.grad_bound, top.struct
-    bound = Bound(None, grad_bound, struct, nodes=a.nodes, graph=program.graph, root=e.root)
+    bound = Bound(None, grad_bound, struct, nodes=a.nodes, graph=program.graph, root=e.root, work=a.work)
     if top.jumps:
         origin = min(top.jumps, key=lambda j: (j not in a.escapes, program.graph.nodes[j].op is Op.CELL,
                                                _pos(program.graph, j), j))
@@ -483,8 +1035,16 @@ def analyze_box(program, entry: str | None, intervals: dict[str, tuple[Interval,
                                 "field can jump where the neighbourhood changes")
         elif program.graph.nodes[origin].op is Op.CELL:
             kind = a.kinds.get(program.graph.nodes[origin].attr[0], "max")
-            bound.reason = (f"a {kind} reduction jumps where its neighbourhood changes "
-                            "(only min reductions are clamped to their reach)")
+            if kind == "sum":
+                size = program.graph.nodes[origin].attr[1]
+                window = "[-0.5, 1.5]" if size == 2 else "[-1, 2]"
+                bound.reason = ("a sum reduction jumps where its neighbourhood changes unless its body is zero for "
+                                f"every cell whose relative position centre - c.cell leaves {window} on some axis; "
+                                "cannot show that here: multiply the body by a compact window such as "
+                                "max(1 - abs(x - c.cell), 0) or max(1 - length(d) / R, 0) (spec/language.md, Sec. 7)")
+            else:
+                bound.reason = (f"a {kind} reduction jumps where its neighbourhood changes "
+                                "(only min reductions are clamped to their reach)")
         elif program.graph.nodes[origin].op is Op.ATAN2:
             bound.reason = "atan2 jumps by 2 pi across its branch cut (y = 0 with x < 0), which this field crosses"
         else:

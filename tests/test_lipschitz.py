@@ -261,3 +261,25 @@ def test_angle_refinement_is_sound_and_tight(source, true_max):
     b = analyze(prog)
     assert true_max <= b.lipschitz <= 1.5 * true_max
     _check_pairs(prog, None, b.lipschitz, *_pairs(np.random.default_rng(8), 4000))
+
+
+def test_box_and_torus_bounds_are_exact():
+    """sd_box adds a part that varies only outside and one that varies only inside (the gated-sum
+    rule); the torus' outer length has components varying along disjoint axes. Both are 1, and the
+    rules do not fire where the terms can vary together."""
+    src = "import shapes;\nsdf b(p) = sd_box(p, vec3(0.3, 0.2, 0.5));\nsdf t(p) = sd_torus(p, 0.6, 0.2);\n"
+    prog = sdflang.loads(src)
+    assert analyze(prog, "b").lipschitz == pytest.approx(1.0)
+    assert analyze(prog, "t").lipschitz == pytest.approx(1.0)
+    # not gated: the first term also varies where max(q) <= 0
+    loose = sdflang.loads("sdf f(p) { let q = abs(p) - 0.3; length(q) + min(max(q.x, max(q.y, q.z)), 0.0) }")
+    assert analyze(loose).lipschitz == pytest.approx(2.0)
+    # not disjoint: both components vary along x
+    shared = sdflang.loads("sdf f(p) = length(vec2(length(p.xz) - 0.5, p.x));")
+    b = analyze(shared).lipschitz
+    assert b > 1.3
+    x = np.random.default_rng(3).normal(size=(20000, 3))
+    h = 1e-6
+    g = np.stack([(shared.evaluate(x + h * e, double=True) - shared.evaluate(x - h * e, double=True)) / (2 * h)
+                  for e in np.eye(3)], axis=1)
+    assert np.linalg.norm(g, axis=1).max() <= b
