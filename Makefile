@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 	bash scripts/system-deps.sh
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test,opencl,glsl,render]'
+	$(BIN)/pip install --quiet -e '.[test,opencl,glsl,render,fit]'
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -1,0 +1,207 @@
+"""The reconstruction benchmark (issue #8): the seed's Tables 2 and 3 on examples/dataset/.
+
+For each of the six dataset problems, a target volume is sampled from the ground truth (the
+params' defaults) with `sdfc sample` (64^3 cell centres over [-0.15, 0.15]^3, float64), and a
+target image is rendered with `sdfc render` (128x128, the renderer's view scaled to the box).
+Every method that applies then fits the params from the seed's initial values (Table 3, "Init.")
+through `sdfc fit`:
+
+- parameter fitting (PF) against the volume: shgo, basinhopping, cmaes, powell; shgo and
+  basinhopping follow gradients and are not applicable where the field jumps with the params
+  (Spheres [2D]: cell hashes), and shgo not above 10 dimensions (Porous [28D]);
+- analysis-by-synthesis (AS) against the image: cmaes, powell (the seed's CMA-ES-AS, Powell-AS),
+  validated on the same volume.
+
+    .venv/bin/python bench/fit.py [--time-limit 110] [--as-time-limit 60] [--only NAME...]
+        [--methods pf:cmaes as:powell ...] [--out results.json] [--markdown]
+
+The results (JSON) go to --out; --markdown prints the table. Porous [28D] has no initial T in
+the seed; its fits start from every matrix entry at 1.5, the middle of the declared [-4, 7].
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from sdflang.cli import main  # noqa: E402
+
+DATASET = ROOT / "examples" / "dataset"
+BOX = "-0.15,-0.15,-0.15,0.15,0.15,0.15"
+CAMERA = "0.33,0.255,0.39,0,0,0"   # the renderer's default eye (2.2, 1.7, 2.6) times the half-size 0.15
+MID = ",".join(["1.5"] * 9)
+
+# name, seed label, initial values (Table 3), seed's best validation error (Table 2), target
+PROBLEMS = [
+    ("gyroid_1d", "Gyroid [1D]", ["eta=300"], "0.00 (SHGO, BH, CMA-ES)", 1e-7),
+    ("fibers_2d", "Fibers [2D]", ["eta=200", f"phi={math.pi!r}"], "1e-3 (BH)", 1e-3),
+    ("gyroid_3d", "Gyroid [3D]", ["eta=300", "a=6", "t=0"], "1e-3 (SHGO)", 1e-3),
+    ("spheres_2d", "Spheres [2D]", ["eta=150", "r=0.2"], "1e-5 (CMA-ES)", 1e-5),
+    ("gyroid_5d", "Gyroid [5D]", ["eta=200", "a=6,6,6", "t=6"], "3e-4 (CMA-ES)", 3e-4),
+    ("porous_28d", "Porous [28D]", ["eta=50", f"T1={MID}", f"T2={MID}", f"T3={MID}"], "1.00 (all)", 0.5),
+]
+METHODS = ["pf:shgo", "pf:basinhopping", "pf:cmaes", "pf:powell", "as:cmaes", "as:powell"]
+
+# The seed's Table 2 (validation error / FLIP / time; a limit of about 20 minutes, hardware not stated); no Powell-PF
+SEED = {
+    "gyroid_1d": {"pf:shgo": "0.00 / 3e-7 / 2.85 s", "pf:basinhopping": "0.00 / 1e-7 / 16.67 s",
+                  "pf:cmaes": "0.00 / 1e-3 / 2.23 s", "as:cmaes": "1e-4 / 2e-3 / 20 m", "as:powell": "1e-6 / 2e-3 / 7 m"},
+    "fibers_2d": {"pf:shgo": "0.34 / 0.3 / 13 m", "pf:basinhopping": "1e-3 / 0.14 / 20 m",
+                  "pf:cmaes": "0.65 / 0.42 / 6 m", "as:cmaes": "1.00 / 0.40 / 20 m", "as:powell": "1.00 / 0.43 / 5 m"},
+    "gyroid_3d": {"pf:shgo": "1e-3 / 0.01 / 22.7 s", "pf:basinhopping": "6e-3 / 0.05 / 20 m",
+                  "pf:cmaes": "1.02 / 0.61 / 7 m", "as:cmaes": "0.15 / 0.42 / 14 m", "as:powell": "2e-3 / 0.03 / 20 m"},
+    "spheres_2d": {"pf:shgo": "N/A", "pf:basinhopping": "N/A", "pf:cmaes": "1e-5 / 3e-7 / 4 m",
+                   "as:cmaes": "1.01 / 0.55 / 20 m", "as:powell": "1.01 / 0.55 / 5 m"},
+    "gyroid_5d": {"pf:shgo": "0.66 / 0.42 / 2 m", "pf:basinhopping": "0.65 / 0.62 / 15 m",
+                  "pf:cmaes": "3e-4 / 6e-3 / 11 m", "as:cmaes": "0.03 / 0.28 / 20 m", "as:powell": "0.44 / 0.60 / 15 m"},
+    "porous_28d": {"pf:shgo": "N/A", "pf:basinhopping": "1.00 / 0.51 / 4 m", "pf:cmaes": "1.00 / 0.52 / 8 m",
+                   "as:cmaes": "1.00 / 0.52 / 20 m", "as:powell": "1.00 / 0.59 / 20 m"},
+}
+
+
+def not_applicable(name: str, method: str) -> str | None:
+    kind, m = method.split(":")
+    if kind == "pf" and m in ("shgo", "basinhopping") and name == "spheres_2d":
+        return "the field jumps with eta (cell hashes): no gradients"
+    if kind == "pf" and m == "shgo" and name == "porous_28d":
+        return "28 dimensions: SHGO triangulates its samples"
+    return None
+
+
+def sdfc(*argv) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            rc = main([str(a) for a in argv])
+        except SystemExit as exc:
+            rc = exc.code
+    return rc, out.getvalue(), err.getvalue()
+
+
+def run(args) -> list[dict]:
+    results = []
+    work = Path(tempfile.mkdtemp(prefix="sdflang-fit-bench-"))
+    for name, label, init, seed_best, target in PROBLEMS:
+        if args.only and name not in args.only:
+            continue
+        sdf = DATASET / f"{name}.sdf"
+        vol, img = work / f"{name}.npy", work / f"{name}.png"
+        rc, _, err = sdfc("sample", sdf, "-o", vol, "--size", "64", f"--box={BOX}")
+        assert rc == 0, err
+        rc, _, err = sdfc("render", sdf, "-o", img, "--size", "128x128", f"--box={BOX}", "--camera", CAMERA,
+                          "--progress", "off")
+        assert rc == 0, err
+        for method in args.methods:
+            kind, m = method.split(":")
+            row = {"problem": name, "label": label, "method": method, "seed_best": seed_best, "target": target}
+            why = not_applicable(name, method)
+            if why:
+                row["na"] = why
+                results.append(row)
+                print(f"{label:14s} {method:16s} N/A: {why}", file=sys.stderr, flush=True)
+                continue
+            out = work / f"{name}-{kind}-{m}.json"
+            argv = ["fit", sdf, "--method", m, "--seed", args.seed, "--json", out, "--progress", "off",
+                    *[x for v in init for x in ("--init", v)]]
+            if kind == "pf":
+                argv += ["--target", vol, "--time-limit", args.time_limit, "--render-size", "256x256",
+                         "--camera", CAMERA]
+            else:
+                argv += ["--target", img, "--validate", vol, "--time-limit", args.as_time_limit, f"--box={BOX}",
+                         "--camera", CAMERA]
+            t0 = time.perf_counter()
+            rc, stdout, err = sdfc(*argv)
+            wall = time.perf_counter() - t0
+            if rc != 0:
+                row["error"] = err.strip().splitlines()[-1] if err.strip() else f"exit {rc}"
+            else:
+                rep = json.loads(out.read_text())
+                met = rep["metrics"]
+                row.update(validation_error=met["validation_error"], flip=met["flip"], ssim=met["ssim"],
+                           time_s=rep["time_s"], wall_s=wall, params=rep["params"], free=rep["free"],
+                           evaluations=rep["evaluations"], stopped=rep["stopped"], best_loss=rep["best_loss"],
+                           backend=rep["backend"], best_at_s=best_at(rep),
+                           init_validation_error=met.get("init_validation_error"))
+            results.append(row)
+            print(f"{label:14s} {method:16s} " + (row.get("error") or
+                  f"val {row['validation_error']:.3g}  flip {row['flip']}  {row['time_s']:.1f} s  "
+                  f"{row['stopped']}  {short_params(row)}"), file=sys.stderr, flush=True)
+            if args.out:
+                Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
+    return results
+
+
+def best_at(rep: dict) -> float:
+    """When the final loss last improved (the loss curve's last entry at blur 0)."""
+    final = [p for p in rep["loss_curve"] if p[3] == 0]
+    return final[-1][1] if final else 0.0
+
+
+def fmt(x, digits=2) -> str:
+    if x is None:
+        return "-"
+    if x == 0:
+        return "0"
+    if abs(x) < 1e-2:
+        return f"{x:.1e}"
+    return f"{x:.{digits}f}"
+
+
+def short_params(row) -> str:
+    parts = []
+    for name in row.get("free", []):
+        v = row["params"][name]
+        if isinstance(v, list) and v and isinstance(v[0], list):
+            parts.append(f"{name}=...")
+        elif isinstance(v, list):
+            parts.append(f"{name}=(" + ", ".join(f"{x:.3f}" for x in v) + ")")
+        else:
+            parts.append(f"{name}={v:.3f}")
+    return ", ".join(parts)
+
+
+def markdown(results: list[dict]) -> str:
+    lines = ["| problem | method | val. error | FLIP | SSIM | time s | best found at s | stopped | params found | "
+             "seed: val. error / FLIP / time |",
+             "|---|---|---:|---:|---:|---:|---:|---|---|---|"]
+    for r in results:
+        method = r["method"].replace("pf:", "").replace("as:", "") + ("-PF" if r["method"].startswith("pf") else "-AS")
+        if "na" in r:
+            lines.append(f"| {r['label']} | {method} | N/A | | | | | | {r['na']} | {SEED[r['problem']].get(r['method'], '-')} |")
+        elif "error" in r:
+            lines.append(f"| {r['label']} | {method} | error | | | | | | {r['error']} | {SEED[r['problem']].get(r['method'], '-')} |")
+        else:
+            lines.append(f"| {r['label']} | {method} | {fmt(r['validation_error'])} | {fmt(r['flip'])} | "
+                         f"{fmt(r['ssim'], 4)} | {r['time_s']:.1f} | {r.get('best_at_s', 0):.1f} | {r['stopped']} | "
+                         f"{short_params(r)} | {SEED[r['problem']].get(r['method'], '-')} |")
+    return "\n".join(lines)
+
+
+def cli() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--time-limit", default="110", help="seconds per parameter-fitting run (default 110)")
+    ap.add_argument("--as-time-limit", default="60", help="seconds per analysis-by-synthesis run (default 60)")
+    ap.add_argument("--seed", default="0")
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="problems, e.g. gyroid_1d spheres_2d")
+    ap.add_argument("--methods", nargs="+", default=METHODS, choices=METHODS)
+    ap.add_argument("--out", help="write the results as JSON (after every run)")
+    ap.add_argument("--markdown", action="store_true", help="print the results as a markdown table")
+    ap.add_argument("--from-json", metavar="RESULTS.json", help="only print the table of earlier results")
+    args = ap.parse_args()
+    results = json.loads(Path(args.from_json).read_text()) if args.from_json else run(args)
+    if args.markdown or args.from_json:
+        print(markdown(results))
+
+
+if __name__ == "__main__":
+    cli()
