@@ -4,8 +4,9 @@ The emitter walks the nodes an entry needs in id order (a topological order), gi
 non-leaf node one `const` variable `vN`; constants become literals, params become struct
 field accesses, the point is the function's arguments. A ``REDUCE`` node becomes a loop over
 its cells whose body holds exactly the nodes that depend on the loop's cell (see
-:meth:`sdflang.ir.Graph.reductions_of`). Output is a pure function of the program text and
-the options, so it is byte-identical on every run and machine.
+:meth:`sdflang.ir.Graph.reductions_of`). The C grid function walks the same nodes split by
+whether they depend on the x coordinate (:meth:`_Emitter.grid_body`). Output is a pure
+function of the program text and the options, so it is byte-identical on every run and machine.
 """
 
 from __future__ import annotations
@@ -123,6 +124,10 @@ class _Emitter:
         self.lines: list[str] = []
         self.expr: dict[int, str] = {}
         self.glsl = opts.target == "glsl"
+        self._param_base = "params->"  # C and OpenCL: how params are read (P_grid reads its local copy)
+        self._loops: dict[int, frozenset[int]] = {}  # reduction id -> the loops open in its body
+        self._squared: set[int] = set()  # LENGTH nodes emitted as their squared sum (see grid_body)
+        self._uses: dict[int, int] | None = None  # users per node, where min/max reductions may defer sqrt
 
     # --- names and types -------------------------------------------------------------------------
     def tname(self, ty: Ty) -> str:
@@ -142,8 +147,8 @@ class _Emitter:
                 return f"params.{f}[{k % 3}][{k // 3}]"  # GLSL matrices are indexed [column][row]
             return f"params.{f}.{'xyz'[k]}"
         if info.type is Type.FLOAT:
-            return f"params->{f}"
-        return f"params->{f}[{k}]"
+            return f"{self._param_base}{f}"
+        return f"{self._param_base}{f}[{k}]"
 
     def leaf(self, node: Node) -> str:
         if node.op is Op.CONST:
@@ -163,15 +168,35 @@ class _Emitter:
         root = self.entry.root
         ids = self.g.reachable([root])
         self._trig = self._trig_pairs(ids)
+        self._loops = self._loop_nests(ids)
         body: list[str] = []
         self._scope(ids, frozenset(), body, 1)
         body.append(f"    return {self.expr[root]};")
         return body
 
-    def _scope(self, ids: list[int], active: frozenset[int], out: list[str], depth: int) -> None:
+    def _loop_nests(self, ids: list[int]) -> dict[int, frozenset[int]]:
+        """Reduction id -> the loops open in its body: its own and those of the reductions around it."""
+        g = self.g
+        reduce_of = {g.nodes[n].attr[1]: n for n in ids if g.nodes[n].op is Op.REDUCE}
+        loops: dict[int, frozenset[int]] = {}
+        for rid in sorted(reduce_of, key=reduce_of.get, reverse=True):  # an outer REDUCE has a larger id
+            loops[rid] = frozenset({rid}).union(*(loops[r] for r in g.reductions_of(reduce_of[rid])))
+        return loops
+
+    def _nest(self, nid: int) -> frozenset[int]:
+        """The loops open where node nid is computed."""
+        return frozenset().union(*(self._loops[r] for r in self.g.reductions_of(nid)))
+
+    def _scope(self, ids: list[int], active: frozenset[int], out: list[str], depth: int,
+               newest: int | None = None) -> None:
+        """Emit the nodes of ids that belong in the loop nest `active` whose innermost loop is the
+        reduction `newest` (None: outside every loop): those whose reductions are open and include
+        newest. A node of an inner reduction that does not depend on the outer one's cell is
+        emitted inside the inner loop (recomputed per outer cell)."""
         pad = "    " * depth
         for nid in ids:
-            if self.g.reductions_of(nid) != active or nid in self.expr:
+            rids = self.g.reductions_of(nid)
+            if nid in self.expr or not (rids <= active and (newest in rids if newest is not None else not rids)):
                 continue
             node = self.g.nodes[nid]
             if node.op in (Op.CONST, Op.POINT, Op.PARAM):
@@ -189,10 +214,73 @@ class _Emitter:
                 # uint shifts by a constant below 32 need no masking helper
                 op = "<<" if node.op is Op.SHL else ">>"
                 self._define(nid, node.ty, f"({self.expr[node.args[0]]} {op} {self._const_shift(node)})", out, pad)
+            elif nid in self._squared:
+                self._define(nid, node.ty, "(" + " + ".join(f"{a} * {a}" for a in (self.expr[a] for a in node.args)) + ")",
+                             out, pad)
             else:
                 args = [self.expr[a] for a in node.args]
                 arg_ty = self.g.nodes[node.args[0]].ty if node.args else None
                 self._define(nid, node.ty, self._apply(node.op, node.ty, args, arg_ty, node.attr), out, pad)
+
+    def grid_body(self, row_depth: int) -> tuple[list[str], list[str], str]:
+        """The entry split for the C P_grid: (row prefix, per-point lines, result expression).
+
+        The row prefix, once per (j, k) row at depth row_depth, holds every node that does not
+        depend on px (the y and z parts and the params). A top-level cell reduction that depends
+        on px stays in the per-point part (depth row_depth + 1), but its body nodes that do not
+        depend on px are computed in the prefix too, once per cell, into arrays `cN[cells]` that
+        the per-point loop reads: the cell loop keeps its order and semantics, every node keeps
+        its operation and operands, so the values are the entry's bit for bit. Params are read
+        from the grid function's local copy.
+        """
+        g, root = self.g, self.entry.root
+        ids = g.reachable([root])
+        self.expr, self._param_base, self._squared = {}, "local.", set()
+        self._trig = self._trig_pairs(ids)
+        self._uses = {}
+        for nid in ids:
+            for a in set(g.nodes[nid].args):
+                self._uses[a] = self._uses.get(a, 0) + 1
+        xdep: set[int] = set()  # the nodes that depend on px
+        for nid in ids:
+            node = g.nodes[nid]
+            if (node.op is Op.POINT and node.attr == 0) or any(a in xdep for a in node.args):
+                xdep.add(nid)
+        reduce_of = {g.nodes[n].attr[1]: n for n in ids if g.nodes[n].op is Op.REDUCE}
+        self._loops = self._loop_nests(ids)
+        row: list[int] = []
+        cells: dict[int, list[int]] = {}  # top-level px-dependent reduction id -> its hoisted body nodes
+        for nid in ids:
+            if nid in xdep:
+                continue
+            varying = [r for r in self._nest(nid) if reduce_of[r] in xdep]
+            if not varying:
+                row.append(nid)  # also the bodies of reductions that do not depend on px
+            elif len(varying) == 1 and not g.reductions_of(reduce_of[varying[0]]):
+                cells.setdefault(varying[0], []).append(nid)
+        pad = "    " * row_depth
+        prefix: list[str] = []
+        self._scope(row, frozenset(), prefix, row_depth)
+        hoisted = {n for body in cells.values() for n in body}
+        point = [n for n in ids if n not in hoisted and n not in row]
+        needed = sorted({a for n in point for a in g.nodes[n].args if a in hoisted})
+        for rid, body in cells.items():
+            size = g.nodes[reduce_of[rid]].attr[2]
+            stored = [n for n in needed if n in body]
+            if not stored:
+                continue
+            k = f"k{rid}"
+            prefix += [f"{pad}{self.tname(g.nodes[n].ty)} c{n}[{size ** 3}];" for n in stored]
+            prefix.append(f"{pad}for ({self.tname(Ty.I)} {k} = 0; {k} < {size ** 3}; ++{k}) {{")
+            self._scope(body, frozenset({rid}), prefix, row_depth + 1, rid)
+            prefix += [f"{pad}    c{n}[{k}] = {self.expr[n]};" for n in stored]
+            prefix.append(f"{pad}}}")
+            for n in stored:
+                self.expr[n] = f"c{n}[{k}]"
+        lines: list[str] = []
+        self._scope(point, frozenset(), lines, row_depth + 1)
+        self._param_base, self._uses = "params->", None
+        return prefix, lines, self.expr[root]
 
     def _trig_pairs(self, ids: list[int]) -> dict[int, tuple[int, int]]:
         """sin and cos of one argument (in one loop scope) share one sdf_fast_sincos call."""
@@ -253,7 +341,7 @@ class _Emitter:
         int_t = self.tname(Ty.I)
         out.append(f"{pad}{self.real} {acc} = {float_literal(0.0, self.d, self.opts.double)};")
         out.append(f"{pad}bool {hit} = false;")
-        body_ids = [m for m in ids if rid in self.g.reductions_of(m)]
+        body_ids = [m for m in ids if rid in self._nest(m)]
         if size ** 3 * len(body_ids) <= UNROLL_NODES:
             # unrolled, the loop over points around it can vectorize (compilers vectorize innermost loops)
             if self.opts.target == "c":
@@ -262,7 +350,13 @@ class _Emitter:
                 out.append("#pragma unroll")
         out.append(f"{pad}for ({int_t} {k} = 0; {k} < {size ** 3}; ++{k}) {{")
         inner = active | {rid}
-        self._scope(body_ids, inner, out, depth + 1)
+        # min and max of lengths: of the squared sums, one sqrt after the loop (sqrt is correctly
+        # rounded, so monotonic: the same value bit for bit); only where nothing else uses the length
+        deferred = (self._uses is not None and kind in _REDUCE_OP and self.g.nodes[value].op is Op.LENGTH
+                    and value not in self.expr and self._uses.get(value) == 1)
+        if deferred:
+            self._squared.add(value)
+        self._scope(body_ids, inner, out, depth + 1, rid)
         v, c = self.expr[value], self.expr[cond]
         combine = (self._apply(_REDUCE_OP[kind], Ty.F, [acc, v]) if kind in _REDUCE_OP else f"({acc} + {v})")
         if self.g.nodes[cond].op is Op.CONST and self.g.nodes[cond].attr:
@@ -272,7 +366,8 @@ class _Emitter:
             out.append(f"{pad}    {acc} = {c} ? ({hit} ? {combine} : {v}) : {acc};")
             out.append(f"{pad}    {hit} = {hit} || {c};")
         out.append(f"{pad}}}")
-        self._define(nid, Ty.F, f"{hit} ? {acc} : {self.expr[fallback]}", out, pad)
+        result = self.d.template(Op.SQRT, Ty.F, None, self.opts.double).format(acc) if deferred else acc
+        self._define(nid, Ty.F, f"{hit} ? {result} : {self.expr[fallback]}", out, pad)
 
     # --- the whole file --------------------------------------------------------------------------
     def struct_fields(self) -> list[str]:
@@ -381,6 +476,11 @@ class _Emitter:
         out += self.bound_functions()
         out += ["/* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points",
                 " * array, an inner loop over i that compilers vectorize, rows in parallel under OpenMP (spec/abi.md). */",
+                "#if defined(__GNUC__) && !defined(__clang__) && !defined(__INTEL_COMPILER)",
+                "/* GCC's partial redundancy elimination would specialize the loop on the constant arms of selects",
+                " * (saturating conversions, clamps) and so keep it from vectorizing. */",
+                "__attribute__((optimize(\"no-tree-pre\")))",
+                "#endif",
                 f"static inline void {N['grid']}({R} *values, const {N['params']} *params, {R} ox, {R} oy, {R} oz,",
                 f"                               {R} sx, {R} sy, {R} sz, long nx, long ny, long nz) {{",
                 f"    const {N['params']} local = *params;  /* no aliasing with values: invariants leave the loop */",
@@ -390,10 +490,25 @@ class _Emitter:
                 "    for (long k = 0; k < nz; ++k) {",
                 "        for (long j = 0; j < ny; ++j) {",
                 f"            {R} *row = values + (k * ny + j) * nx;",
-                f"            const {R} y = oy + sy * ({R})j, z = oz + sz * ({R})k;",
-                "            for (long i = 0; i < nx; ++i) {",
-                f"                row[i] = {N['eval']}(ox + sx * ({R})i, y, z, &local);",
-                "            }", "        }", "    }", "}", "", f"#endif /* {guard} */", ""]
+                f"            const {R} py = oy + sy * ({R})j, pz = oz + sz * ({R})k;"]
+        prefix, point, result = self.grid_body(3)
+        leaves = [self.g.nodes[n] for n in self.g.reachable([self.entry.root])]
+        used = {n.attr for n in leaves if n.op is Op.POINT}
+        unused = [f"(void)p{'xyz'[a]};" for a in (1, 2) if a not in used]
+        if not any(n.op is Op.PARAM for n in leaves):
+            unused.insert(0, "(void)local;")
+        out += (["            " + " ".join(unused)] if unused else [])
+        out += ["            /* the row prefix: what does not depend on px, once per row */"] if prefix else []
+        out += prefix
+        out += ["            /* an int index (int to float converts in one vector instruction); rows of 2^31 points",
+                "             * or more end in the loop after it */",
+                "            const int32_t n32 = nx < 2147483647L ? (int32_t)nx : 2147483647;",
+                "            for (int32_t i = 0; i < n32; ++i) {", f"                const {R} px = ox + sx * ({R})i;"]
+        out += [] if 0 in used else ["                (void)px;"]
+        out += point + [f"                row[i] = {result};", "            }",
+                        "            for (long i = n32; i < nx; ++i) {",
+                        f"                row[i] = {N['eval']}(ox + sx * ({R})i, py, pz, &local);",
+                        "            }", "        }", "    }", "}", "", f"#endif /* {guard} */", ""]
         return "\n".join(out)
 
     def _render_opencl(self, body: list[str]) -> str:

@@ -123,7 +123,9 @@ static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo 
  * no -ffast-math). Selects instead of branches, so loops over points vectorize. */
 static inline float sdf_fast_bits2f(uint32_t u) { float f; memcpy(&f, &u, sizeof f); return f; }
 static inline uint32_t sdf_fast_f2bits(float f) { uint32_t u; memcpy(&u, &f, sizeof u); return u; }
-static inline float sdf_fast_clamp1(float v) { return v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v); }
+/* v clamped to [-1, 1] (NaN and -0 kept): one compare and a sign copy, which GCC vectorizes in fewer
+ * instructions than two selects (the same value for every input). */
+static inline float sdf_fast_clamp1(float v) { return fabsf(v) > 1.0f ? copysignf(1.0f, v) : v; }
 /* x - j pi/2 with j = rint(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
  * is exact while |j| < 2^16); *q = j mod 4. */
 static inline float sdf_fast_reduce(float x, float *q) {

@@ -130,7 +130,9 @@ static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo 
  * no -ffast-math). Selects instead of branches, so loops over points vectorize. */
 static inline float sdf_fast_bits2f(uint32_t u) { float f; memcpy(&f, &u, sizeof f); return f; }
 static inline uint32_t sdf_fast_f2bits(float f) { uint32_t u; memcpy(&u, &f, sizeof u); return u; }
-static inline float sdf_fast_clamp1(float v) { return v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v); }
+/* v clamped to [-1, 1] (NaN and -0 kept): one compare and a sign copy, which GCC vectorizes in fewer
+ * instructions than two selects (the same value for every input). */
+static inline float sdf_fast_clamp1(float v) { return fabsf(v) > 1.0f ? copysignf(1.0f, v) : v; }
 /* x - j pi/2 with j = rint(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
  * is exact while |j| < 2^16); *q = j mod 4. */
 static inline float sdf_fast_reduce(float x, float *q) {
@@ -367,6 +369,11 @@ static inline float gyroid_1d_normalized(float px, float py, float pz, const gyr
 
 /* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points
  * array, an inner loop over i that compilers vectorize, rows in parallel under OpenMP (spec/abi.md). */
+#if defined(__GNUC__) && !defined(__clang__) && !defined(__INTEL_COMPILER)
+/* GCC's partial redundancy elimination would specialize the loop on the constant arms of selects
+ * (saturating conversions, clamps) and so keep it from vectorizing. */
+__attribute__((optimize("no-tree-pre")))
+#endif
 static inline void gyroid_1d_grid(float *values, const gyroid_1d_params *params, float ox, float oy, float oz,
                                float sx, float sy, float sz, long nx, long ny, long nz) {
     const gyroid_1d_params local = *params;  /* no aliasing with values: invariants leave the loop */
@@ -376,9 +383,28 @@ static inline void gyroid_1d_grid(float *values, const gyroid_1d_params *params,
     for (long k = 0; k < nz; ++k) {
         for (long j = 0; j < ny; ++j) {
             float *row = values + (k * ny + j) * nx;
-            const float y = oy + sy * (float)j, z = oz + sz * (float)k;
-            for (long i = 0; i < nx; ++i) {
-                row[i] = gyroid_1d_eval(ox + sx * (float)i, y, z, &local);
+            const float py = oy + sy * (float)j, pz = oz + sz * (float)k;
+            /* the row prefix: what does not depend on px, once per row */
+            const float v10 = (py * local.eta);
+            const float v11 = sdf_fast_sin(v10);
+            const float v12 = (v11 / local.eta);
+            const float v14 = (pz * local.eta);
+            const float v15 = sdf_fast_sin(v14);
+            const float v16 = (v15 / local.eta);
+            /* an int index (int to float converts in one vector instruction); rows of 2^31 points
+             * or more end in the loop after it */
+            const int32_t n32 = nx < 2147483647L ? (int32_t)nx : 2147483647;
+            for (int32_t i = 0; i < n32; ++i) {
+                const float px = ox + sx * (float)i;
+                const float v7 = (px * local.eta);
+                const float v8 = sdf_fast_sin(v7);
+                const float v9 = (v8 / local.eta);
+                const float v13 = (v9 + v12);
+                const float v17 = (v13 + v16);
+                row[i] = v17;
+            }
+            for (long i = n32; i < nx; ++i) {
+                row[i] = gyroid_1d_eval(ox + sx * (float)i, py, pz, &local);
             }
         }
     }

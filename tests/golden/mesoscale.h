@@ -130,7 +130,9 @@ static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo 
  * no -ffast-math). Selects instead of branches, so loops over points vectorize. */
 static inline float sdf_fast_bits2f(uint32_t u) { float f; memcpy(&f, &u, sizeof f); return f; }
 static inline uint32_t sdf_fast_f2bits(float f) { uint32_t u; memcpy(&u, &f, sizeof u); return u; }
-static inline float sdf_fast_clamp1(float v) { return v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v); }
+/* v clamped to [-1, 1] (NaN and -0 kept): one compare and a sign copy, which GCC vectorizes in fewer
+ * instructions than two selects (the same value for every input). */
+static inline float sdf_fast_clamp1(float v) { return fabsf(v) > 1.0f ? copysignf(1.0f, v) : v; }
 /* x - j pi/2 with j = rint(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
  * is exact while |j| < 2^16); *q = j mod 4. */
 static inline float sdf_fast_reduce(float x, float *q) {
@@ -510,6 +512,11 @@ static inline float mesoscale_normalized(float px, float py, float pz, const mes
 
 /* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points
  * array, an inner loop over i that compilers vectorize, rows in parallel under OpenMP (spec/abi.md). */
+#if defined(__GNUC__) && !defined(__clang__) && !defined(__INTEL_COMPILER)
+/* GCC's partial redundancy elimination would specialize the loop on the constant arms of selects
+ * (saturating conversions, clamps) and so keep it from vectorizing. */
+__attribute__((optimize("no-tree-pre")))
+#endif
 static inline void mesoscale_grid(float *values, const mesoscale_params *params, float ox, float oy, float oz,
                                float sx, float sy, float sz, long nx, long ny, long nz) {
     const mesoscale_params local = *params;  /* no aliasing with values: invariants leave the loop */
@@ -519,9 +526,193 @@ static inline void mesoscale_grid(float *values, const mesoscale_params *params,
     for (long k = 0; k < nz; ++k) {
         for (long j = 0; j < ny; ++j) {
             float *row = values + (k * ny + j) * nx;
-            const float y = oy + sy * (float)j, z = oz + sz * (float)k;
-            for (long i = 0; i < nx; ++i) {
-                row[i] = mesoscale_eval(ox + sx * (float)i, y, z, &local);
+            const float py = oy + sy * (float)j, pz = oz + sz * (float)k;
+            /* the row prefix: what does not depend on px, once per row */
+            const float v22 = (py / local.w);
+            const float v23 = (pz / local.w);
+            const float v28 = floorf(v22);
+            const int32_t v29 = sdf_f2if(v28);
+            const int32_t v30 = sdf_isub(v29, 1);
+            const float v31 = floorf(v23);
+            const int32_t v32 = sdf_f2if(v31);
+            const int32_t v33 = sdf_isub(v32, 1);
+            const float v166 = sdf_fminf(local.size, 0.3f);
+            float c39[27];
+            float c40[27];
+            float c42[27];
+            float c44[27];
+            float c57[27];
+            float c59[27];
+            uint32_t c67[27];
+            uint32_t c68[27];
+            uint32_t c78[27];
+            uint32_t c81[27];
+            uint32_t c90[27];
+            float c98[27];
+            float c99[27];
+            for (int32_t k1 = 0; k1 < 27; ++k1) {
+                const int32_t v35 = sdf_iadd(v30, ((k1 / 3) % 3));
+                const int32_t v36 = sdf_iadd(v33, (k1 / 9));
+                const float v39 = ((float)v35);
+                const float v40 = ((float)v36);
+                const float v42 = ((-0.5f) * v39);
+                const float v44 = ((-0.5f) * v40);
+                const float v57 = (0.0f * v39);
+                const float v59 = (0.0f * v40);
+                const uint32_t v67 = ((uint32_t)v35);
+                const uint32_t v68 = ((uint32_t)v36);
+                const uint32_t v71 = (v67 * v68);
+                const uint32_t v78 = (19349663u * v67);
+                const uint32_t v81 = (83492791u * v68);
+                const uint32_t v90 = (668265263u * v71);
+                const float v98 = (v39 + 0.5f);
+                const float v99 = (v40 + 0.5f);
+                c39[k1] = v39;
+                c40[k1] = v40;
+                c42[k1] = v42;
+                c44[k1] = v44;
+                c57[k1] = v57;
+                c59[k1] = v59;
+                c67[k1] = v67;
+                c68[k1] = v68;
+                c78[k1] = v78;
+                c81[k1] = v81;
+                c90[k1] = v90;
+                c98[k1] = v98;
+                c99[k1] = v99;
+            }
+            /* an int index (int to float converts in one vector instruction); rows of 2^31 points
+             * or more end in the loop after it */
+            const int32_t n32 = nx < 2147483647L ? (int32_t)nx : 2147483647;
+            for (int32_t i = 0; i < n32; ++i) {
+                const float px = ox + sx * (float)i;
+                const float v21 = (px / local.w);
+                const float v24 = floorf(v21);
+                const int32_t v25 = sdf_f2if(v24);
+                const int32_t v27 = sdf_isub(v25, 1);
+                float a187 = 0.0f;
+                bool h187 = false;
+                for (int32_t k1 = 0; k1 < 27; ++k1) {
+                    const int32_t v34 = sdf_iadd(v27, (k1 % 3));
+                    const float v38 = ((float)v34);
+                    const float v41 = (0.0f * v38);
+                    const float v43 = (v41 + c42[k1]);
+                    const float v45 = (v43 + c44[k1]);
+                    const float v46 = ((-0.5f) * v38);
+                    const float v47 = (v46 + c39[k1]);
+                    const float v48 = (v47 + c44[k1]);
+                    const float v49 = (v46 + c42[k1]);
+                    const float v50 = (v49 + c40[k1]);
+                    const float v51 = (v38 * v45);
+                    const float v52 = (c39[k1] * v48);
+                    const float v53 = (v51 + v52);
+                    const float v54 = (c40[k1] * v50);
+                    const float v55 = (v53 + v54);
+                    const float v56 = (2.0f * v38);
+                    const float v58 = (v56 + c57[k1]);
+                    const float v60 = (v58 + c59[k1]);
+                    const float v61 = (v55 + v60);
+                    const float v62 = (v61 + 0.0f);
+                    const bool v63 = (v62 > local.lo);
+                    const bool v64 = (v62 < local.hi);
+                    const bool v65 = (v63 && v64);
+                    const uint32_t v66 = ((uint32_t)v34);
+                    const uint32_t v69 = (v66 * c67[k1]);
+                    const uint32_t v70 = (v66 * c68[k1]);
+                    const uint32_t v72 = (v69 * c68[k1]);
+                    const uint32_t v75 = (73856093u * v66);
+                    const uint32_t v76 = (374761393u + v75);
+                    const uint32_t v79 = (v76 + c78[k1]);
+                    const uint32_t v82 = (v79 + c81[k1]);
+                    const uint32_t v84 = (2246822519u * v69);
+                    const uint32_t v85 = (v82 + v84);
+                    const uint32_t v87 = (3266489917u * v70);
+                    const uint32_t v88 = (v85 + v87);
+                    const uint32_t v91 = (v88 + c90[k1]);
+                    const uint32_t v93 = (2654435761u * v72);
+                    const uint32_t v94 = (v91 + v93);
+                    const uint32_t v96 = (668265261u * v94);
+                    const float v97 = (v38 + 0.5f);
+                    const uint32_t v103 = (v96 * 747796405u);
+                    const uint32_t v105 = (v103 + 2891336453u);
+                    const uint32_t v107 = (v105 >> 28u);
+                    const uint32_t v109 = (v107 + 4u);
+                    const uint32_t v110 = sdf_ushr(v105, v109);
+                    const uint32_t v111 = (v110 ^ v105);
+                    const uint32_t v113 = (v111 * 277803737u);
+                    const uint32_t v115 = (v113 >> 22u);
+                    const uint32_t v116 = (v115 ^ v113);
+                    const uint32_t v118 = (v116 >> 8u);
+                    const float v119 = ((float)v118);
+                    const float v121 = (v119 * 5.9604645e-08f);
+                    const uint32_t v123 = (v96 + 2654435769u);
+                    const uint32_t v124 = (v123 * 747796405u);
+                    const uint32_t v125 = (v124 + 2891336453u);
+                    const uint32_t v126 = (v125 >> 28u);
+                    const uint32_t v127 = (v126 + 4u);
+                    const uint32_t v128 = sdf_ushr(v125, v127);
+                    const uint32_t v129 = (v128 ^ v125);
+                    const uint32_t v130 = (v129 * 277803737u);
+                    const uint32_t v131 = (v130 >> 22u);
+                    const uint32_t v132 = (v131 ^ v130);
+                    const uint32_t v133 = (v132 >> 8u);
+                    const float v134 = ((float)v133);
+                    const float v135 = (v134 * 5.9604645e-08f);
+                    const uint32_t v139 = (v96 + 1013904242u);
+                    const uint32_t v140 = (v139 * 747796405u);
+                    const uint32_t v141 = (v140 + 2891336453u);
+                    const uint32_t v142 = (v141 >> 28u);
+                    const uint32_t v143 = (v142 + 4u);
+                    const uint32_t v144 = sdf_ushr(v141, v143);
+                    const uint32_t v145 = (v144 ^ v141);
+                    const uint32_t v146 = (v145 * 277803737u);
+                    const uint32_t v147 = (v146 >> 22u);
+                    const uint32_t v148 = (v147 ^ v146);
+                    const uint32_t v149 = (v148 >> 8u);
+                    const float v150 = ((float)v149);
+                    const float v151 = (v150 * 5.9604645e-08f);
+                    const float v152 = (v121 - 0.5f);
+                    const float v153 = (v135 - 0.5f);
+                    const float v154 = (v151 - 0.5f);
+                    const float v156 = (v152 * 0.4f);
+                    const float v157 = (v153 * 0.4f);
+                    const float v158 = (v154 * 0.4f);
+                    const float v159 = (v97 + v156);
+                    const float v160 = (c98[k1] + v157);
+                    const float v161 = (c99[k1] + v158);
+                    const float v162 = (v159 - v21);
+                    const float v163 = (v160 - v22);
+                    const float v164 = (v161 - v23);
+                    const float v165 = sqrtf((v162 * v162 + v163 * v163 + v164 * v164));
+                    const uint32_t v170 = (v96 + 3668340011u);
+                    const uint32_t v171 = (v170 * 747796405u);
+                    const uint32_t v172 = (v171 + 2891336453u);
+                    const uint32_t v173 = (v172 >> 28u);
+                    const uint32_t v174 = (v173 + 4u);
+                    const uint32_t v175 = sdf_ushr(v172, v174);
+                    const uint32_t v176 = (v175 ^ v172);
+                    const uint32_t v177 = (v176 * 277803737u);
+                    const uint32_t v178 = (v177 >> 22u);
+                    const uint32_t v179 = (v178 ^ v177);
+                    const uint32_t v180 = (v179 >> 8u);
+                    const float v181 = ((float)v180);
+                    const float v182 = (v181 * 5.9604645e-08f);
+                    const float v183 = (0.5f * v182);
+                    const float v184 = (0.5f + v183);
+                    const float v185 = (v166 * v184);
+                    const float v186 = (v165 - v185);
+                    a187 = v65 ? (h187 ? sdf_fminf(a187, v186) : v186) : a187;
+                    h187 = h187 || v65;
+                }
+                const float v187 = h187 ? a187 : 0.5f;
+                const float v188 = sdf_reach3f(v21, v22, v23);
+                const float v189 = sdf_fminf(v187, v188);
+                const float v190 = sdf_fminf(v189, 0.5f);
+                const float v191 = (v190 * local.w);
+                row[i] = v191;
+            }
+            for (long i = n32; i < nx; ++i) {
+                row[i] = mesoscale_eval(ox + sx * (float)i, py, pz, &local);
             }
         }
     }

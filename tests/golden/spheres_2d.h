@@ -130,7 +130,9 @@ static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo 
  * no -ffast-math). Selects instead of branches, so loops over points vectorize. */
 static inline float sdf_fast_bits2f(uint32_t u) { float f; memcpy(&f, &u, sizeof f); return f; }
 static inline uint32_t sdf_fast_f2bits(float f) { uint32_t u; memcpy(&u, &f, sizeof u); return u; }
-static inline float sdf_fast_clamp1(float v) { return v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v); }
+/* v clamped to [-1, 1] (NaN and -0 kept): one compare and a sign copy, which GCC vectorizes in fewer
+ * instructions than two selects (the same value for every input). */
+static inline float sdf_fast_clamp1(float v) { return fabsf(v) > 1.0f ? copysignf(1.0f, v) : v; }
 /* x - j pi/2 with j = rint(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
  * is exact while |j| < 2^16); *q = j mod 4. */
 static inline float sdf_fast_reduce(float x, float *q) {
@@ -462,6 +464,11 @@ static inline float spheres_2d_normalized(float px, float py, float pz, const sp
 
 /* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points
  * array, an inner loop over i that compilers vectorize, rows in parallel under OpenMP (spec/abi.md). */
+#if defined(__GNUC__) && !defined(__clang__) && !defined(__INTEL_COMPILER)
+/* GCC's partial redundancy elimination would specialize the loop on the constant arms of selects
+ * (saturating conversions, clamps) and so keep it from vectorizing. */
+__attribute__((optimize("no-tree-pre")))
+#endif
 static inline void spheres_2d_grid(float *values, const spheres_2d_params *params, float ox, float oy, float oz,
                                float sx, float sy, float sz, long nx, long ny, long nz) {
     const spheres_2d_params local = *params;  /* no aliasing with values: invariants leave the loop */
@@ -471,9 +478,135 @@ static inline void spheres_2d_grid(float *values, const spheres_2d_params *param
     for (long k = 0; k < nz; ++k) {
         for (long j = 0; j < ny; ++j) {
             float *row = values + (k * ny + j) * nx;
-            const float y = oy + sy * (float)j, z = oz + sz * (float)k;
-            for (long i = 0; i < nx; ++i) {
-                row[i] = spheres_2d_eval(ox + sx * (float)i, y, z, &local);
+            const float py = oy + sy * (float)j, pz = oz + sz * (float)k;
+            /* the row prefix: what does not depend on px, once per row */
+            const float v11 = (local.eta * py);
+            const float v12 = (local.eta * pz);
+            const float v18 = (v11 + 0.5f);
+            const float v19 = floorf(v18);
+            const int32_t v20 = sdf_f2if(v19);
+            const int32_t v21 = sdf_isub(v20, 1);
+            const float v22 = (v12 + 0.5f);
+            const float v23 = floorf(v22);
+            const int32_t v24 = sdf_f2if(v23);
+            const int32_t v25 = sdf_isub(v24, 1);
+            float c31[8];
+            float c32[8];
+            uint32_t c36[8];
+            uint32_t c37[8];
+            uint32_t c47[8];
+            uint32_t c50[8];
+            uint32_t c59[8];
+            for (int32_t k1 = 0; k1 < 8; ++k1) {
+                const int32_t v27 = sdf_iadd(v21, ((k1 / 2) % 2));
+                const int32_t v28 = sdf_iadd(v25, (k1 / 4));
+                const float v31 = ((float)v27);
+                const float v32 = ((float)v28);
+                const uint32_t v36 = ((uint32_t)v27);
+                const uint32_t v37 = ((uint32_t)v28);
+                const uint32_t v40 = (v36 * v37);
+                const uint32_t v47 = (19349663u * v36);
+                const uint32_t v50 = (83492791u * v37);
+                const uint32_t v59 = (668265263u * v40);
+                c31[k1] = v31;
+                c32[k1] = v32;
+                c36[k1] = v36;
+                c37[k1] = v37;
+                c47[k1] = v47;
+                c50[k1] = v50;
+                c59[k1] = v59;
+            }
+            /* an int index (int to float converts in one vector instruction); rows of 2^31 points
+             * or more end in the loop after it */
+            const int32_t n32 = nx < 2147483647L ? (int32_t)nx : 2147483647;
+            for (int32_t i = 0; i < n32; ++i) {
+                const float px = ox + sx * (float)i;
+                const float v10 = (local.eta * px);
+                const float v13 = (v10 + 0.5f);
+                const float v14 = floorf(v13);
+                const int32_t v15 = sdf_f2if(v14);
+                const int32_t v17 = sdf_isub(v15, 1);
+                float a123 = 0.0f;
+                bool h123 = false;
+#if defined(__GNUC__)
+#pragma GCC unroll 8
+#endif
+                for (int32_t k1 = 0; k1 < 8; ++k1) {
+                    const int32_t v26 = sdf_iadd(v17, (k1 % 2));
+                    const float v30 = ((float)v26);
+                    const uint32_t v35 = ((uint32_t)v26);
+                    const uint32_t v38 = (v35 * c36[k1]);
+                    const uint32_t v39 = (v35 * c37[k1]);
+                    const uint32_t v41 = (v38 * c37[k1]);
+                    const uint32_t v44 = (73856093u * v35);
+                    const uint32_t v45 = (374761393u + v44);
+                    const uint32_t v48 = (v45 + c47[k1]);
+                    const uint32_t v51 = (v48 + c50[k1]);
+                    const uint32_t v53 = (2246822519u * v38);
+                    const uint32_t v54 = (v51 + v53);
+                    const uint32_t v56 = (3266489917u * v39);
+                    const uint32_t v57 = (v54 + v56);
+                    const uint32_t v60 = (v57 + c59[k1]);
+                    const uint32_t v62 = (2654435761u * v41);
+                    const uint32_t v63 = (v60 + v62);
+                    const uint32_t v65 = (668265261u * v63);
+                    const uint32_t v68 = (v65 * 747796405u);
+                    const uint32_t v70 = (v68 + 2891336453u);
+                    const uint32_t v72 = (v70 >> 28u);
+                    const uint32_t v74 = (v72 + 4u);
+                    const uint32_t v75 = sdf_ushr(v70, v74);
+                    const uint32_t v76 = (v75 ^ v70);
+                    const uint32_t v78 = (v76 * 277803737u);
+                    const uint32_t v80 = (v78 >> 22u);
+                    const uint32_t v81 = (v80 ^ v78);
+                    const uint32_t v83 = (v81 >> 8u);
+                    const float v84 = ((float)v83);
+                    const float v86 = (v84 * 5.9604645e-08f);
+                    const uint32_t v88 = (v65 + 2654435769u);
+                    const uint32_t v89 = (v88 * 747796405u);
+                    const uint32_t v90 = (v89 + 2891336453u);
+                    const uint32_t v91 = (v90 >> 28u);
+                    const uint32_t v92 = (v91 + 4u);
+                    const uint32_t v93 = sdf_ushr(v90, v92);
+                    const uint32_t v94 = (v93 ^ v90);
+                    const uint32_t v95 = (v94 * 277803737u);
+                    const uint32_t v96 = (v95 >> 22u);
+                    const uint32_t v97 = (v96 ^ v95);
+                    const uint32_t v98 = (v97 >> 8u);
+                    const float v99 = ((float)v98);
+                    const float v100 = (v99 * 5.9604645e-08f);
+                    const uint32_t v103 = (v65 + 1013904242u);
+                    const uint32_t v104 = (v103 * 747796405u);
+                    const uint32_t v105 = (v104 + 2891336453u);
+                    const uint32_t v106 = (v105 >> 28u);
+                    const uint32_t v107 = (v106 + 4u);
+                    const uint32_t v108 = sdf_ushr(v105, v107);
+                    const uint32_t v109 = (v108 ^ v105);
+                    const uint32_t v110 = (v109 * 277803737u);
+                    const uint32_t v111 = (v110 >> 22u);
+                    const uint32_t v112 = (v111 ^ v110);
+                    const uint32_t v113 = (v112 >> 8u);
+                    const float v114 = ((float)v113);
+                    const float v115 = (v114 * 5.9604645e-08f);
+                    const float v116 = (v30 + v86);
+                    const float v117 = (c31[k1] + v100);
+                    const float v118 = (c32[k1] + v115);
+                    const float v119 = (v116 - v10);
+                    const float v120 = (v117 - v11);
+                    const float v121 = (v118 - v12);
+                    const float v122 = (v119 * v119 + v120 * v120 + v121 * v121);
+                    a123 = h123 ? sdf_fminf(a123, v122) : v122;
+                    h123 = true;
+                }
+                const float v123 = h123 ? sqrtf(a123) : 0.0f;
+                const float v124 = sdf_reach2f(v10, v11, v12);
+                const float v125 = sdf_fminf(v123, v124);
+                const float v127 = (v125 - local.r);
+                const float v128 = (v127 / local.eta);
+                row[i] = v128;
+            }
+            for (long i = n32; i < nx; ++i) {
+                row[i] = spheres_2d_eval(ox + sx * (float)i, py, pz, &local);
             }
         }
     }
