@@ -28,7 +28,10 @@ from .dialects import DEFAULT_MATH, MATH_MODES
 from .emitter import Options, default_prefix, emit, param_layout, symbol
 
 BACKENDS = ("numpy", "c", "opencl", "glsl")
-C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
+# -O1: these libraries check values (sdfc eval --backend c, the tests), and the generated code gives
+# the same bits at every optimization level (no contraction, no fast-math); -O1 compiles the
+# conformance library a third faster than -O2. Speed is measured with the flags of spec/abi.md.
+C_FLAGS = ("-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
 _CACHE_DIR: Path | None = None
 
 

@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import sdflang  # noqa: E402
+from sdflang import lipschitz  # noqa: E402
 from sdflang.lipschitz import analyze  # noqa: E402
 
 FILES = sorted(ROOT.glob("examples/**/*.sdf")) + sorted((ROOT / "spec/conformance/programs").glob("*.sdf"))
@@ -83,6 +84,7 @@ def main() -> int:
         for e in prog.entries:
             times = []
             for _ in range(20):
+                lipschitz._SUBDIVIDED.clear()  # time the analysis cold: no subdivisions remembered
                 t0 = time.perf_counter()
                 b = analyze(prog, e.name)
                 times.append((time.perf_counter() - t0) * 1000)

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import __version__
 from .diagnostics import Diagnostic, SdfError, error
+from .fit import load_npy
 from .parser import decode_source, read_source
 from .program import Program, load_source, param_json
 
@@ -34,20 +35,20 @@ def _print_diagnostics(diags: list[Diagnostic]) -> None:
         print(d.render(), file=sys.stderr)
 
 
-def parse_set(items: list[str]) -> dict[str, list[float]]:
-    """`--set NAME=VALUE` options: VALUE is one number or comma-separated numbers."""
+def parse_set(items: list[str], option: str = "--set") -> dict[str, list[float]]:
+    """`--set NAME=VALUE` options (or --init): VALUE is one number or comma-separated numbers."""
     out: dict[str, list[float]] = {}
     for item in items:
         name, sep, value = item.partition("=")
         name = name.strip()
         if not sep or not name:
-            raise error(f"--set '{item}': expected NAME=VALUE, e.g. --set eta=100 or --set a=7,10,15")
+            raise error(f"{option} '{item}': expected NAME=VALUE, e.g. {option} eta=100 or {option} a=7,10,15")
         try:
             numbers = [float(x) for x in value.split(",")]
         except ValueError:
-            raise error(f"--set '{item}': '{value}' is not a number or comma-separated numbers") from None
+            raise error(f"{option} '{item}': '{value}' is not a number or comma-separated numbers") from None
         if not all(np.isfinite(numbers)):
-            raise error(f"--set '{item}': values must be finite")
+            raise error(f"{option} '{item}': values must be finite")
         out[name] = numbers
     return out
 
@@ -134,15 +135,7 @@ def cmd_check(args) -> int:
 
 
 def _load_points(path: str) -> np.ndarray:
-    try:
-        pts = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise error(f"--points '{path}': no such file") from None
-    except (OSError, ValueError, EOFError) as exc:
-        detail = "not a .npy file" if "pickle" in str(exc) or "magic" in str(exc).lower() else str(exc)
-        raise error(f"--points '{path}': not a readable .npy array ({detail})") from None
-    if not isinstance(pts, np.ndarray):
-        raise error(f"--points '{path}': expected a .npy array, not an .npz archive")
+    pts = load_npy(path, "--points")
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise error(f"--points '{path}': expected an (N, 3) array, got shape {pts.shape}")
     if pts.dtype.kind != "f" or pts.dtype.itemsize not in (4, 8):
@@ -357,20 +350,9 @@ def cmd_sample(args) -> int:
 
 def _parse_init(program: Program, items: list[str]) -> dict[str, list[float]]:
     """`--init NAME=VALUE` items, as --set: one number or comma-separated numbers."""
-    out: dict[str, list[float]] = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        name = name.strip()
-        if not sep or not name:
-            raise error(f"--init '{item}': expected NAME=VALUE, e.g. --init eta=300 or --init a=6,6,6")
-        try:
-            numbers = [float(x) for x in value.split(",")]
-        except ValueError:
-            raise error(f"--init '{item}': '{value}' is not a number or comma-separated numbers") from None
-        if not all(np.isfinite(numbers)):
-            raise error(f"--init '{item}': values must be finite")
+    out = parse_set(items, "--init")
+    for name in out:
         program.param(name)
-        out[name] = numbers
     return out
 
 

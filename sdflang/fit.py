@@ -101,7 +101,7 @@ class Volume:
         return nx, ny, nz
 
 
-def _load_npy(path: str, what: str) -> np.ndarray:
+def load_npy(path: str, what: str) -> np.ndarray:
     try:
         arr = np.load(path, allow_pickle=False)
     except FileNotFoundError:
@@ -118,7 +118,7 @@ def _load_npy(path: str, what: str) -> np.ndarray:
 
 def load_volume(path: str, what: str = "--target") -> Volume:
     """Read a volume and its sidecar, with a clear error for every way they can be wrong."""
-    arr = _load_npy(path, what)
+    arr = load_npy(path, what)
     if arr.ndim != 3:
         raise error(f"{what} '{path}': expected a 3-D grid of shape (nz, ny, nx), got shape {arr.shape}")
     if arr.dtype.kind != "f" or arr.dtype.itemsize not in (4, 8):

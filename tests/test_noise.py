@@ -195,6 +195,8 @@ def test_compact_support_rule_accepts_windows_inside_the_neighbourhood():
     (_tents(shift="0.2"), "leaves [-0.5, 1.5]"),                            # the window off-centre
     ("sdf f(p) = sum c in cells2(p) { length(p - c.cell) };", "leaves [-0.5, 1.5]"),  # no window at all
     ("sdf f(p) = sum c in cells3(p) { max(1.0 - length(p - c.cell - c.rand3(0)) / 1.1, 0.0) };", "leaves [-1, 2]"),
+    # a filter that depends on the point jumps on its own
+    (_tents().replace("cells2(x + 0.5)", "cells2(x + 0.5) where x.x > 0.3"), "a comparison"),
 ])
 def test_compact_support_rule_refuses_what_it_cannot_show(text, why):
     b = _bound(text)
