@@ -46,7 +46,7 @@ RUNTIME_MAX_NODES = 400  # larger entries get the table (the interval code grows
 TRY_DIMS = 4  # components tried per split (the widest relative to their declared range)
 # The table stops splitting once its analyses have evaluated this many nodes (a count, so the
 # table is the same on every machine): large entries (noise sums, fBm) get fewer leaves.
-TABLE_WORK = 150_000
+TABLE_WORK = 60_000
 
 
 @dataclass(frozen=True)

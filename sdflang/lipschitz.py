@@ -23,6 +23,7 @@ cell) and that of the reach.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -53,6 +54,9 @@ _EDGE = 1e-9
 _PIECES = 32
 _UNI_NODES = 48
 _DOM_DEPTH = 12
+_SUBWIN = 2  # pieces per axis of the centre's position in its cell (_Analysis._sum_by_pieces)
+_SUBWIN_NODES = 400  # the most body nodes re-evaluated per piece
+_SUBWIN_WORK = 8000  # the most node evaluations for one reduction (else the plain rule alone)
 _SUBDIVIDED: dict = {}  # sub-expression key -> (range, derivative): the same fade in every cell is subdivided once
 _SUBDIVIDED_MAX = 20000
 _UNI_OPS = {Op.NEG, Op.ADD, Op.SUB, Op.MUL, Op.DIV, Op.MIN, Op.MAX, Op.ABS, Op.SIN, Op.COS, Op.EXP, Op.LOG,
@@ -237,6 +241,7 @@ class _Analysis:
         # Cell-relative coordinates: rid -> the window of u = centre - cell over the neighbourhood's cells,
         # and node -> {rid: Lin} for the nodes that are affine in one centre component and its cell's.
         self.windows: dict[int, Interval] = {}
+        self.sub_windows: dict[int, tuple[Interval, Interval, Interval]] = {}  # rid -> a piece of its window
         self.hood_centres: dict[int, dict[int, int]] = {}  # rid -> axis -> centre node (from the cells' bases)
         self.rev: dict[int, dict[int, Lin]] = {}
         self.lin: dict[int, dict[int, Lin]] = {}
@@ -449,7 +454,8 @@ class _Analysis:
             rng = nb.range
             for rid, f in forms.items():
                 if f.relative and rid in self.windows:
-                    r = _meet(rng, f.values(self.windows[rid]))
+                    w = self.sub_windows[rid][f.axis] if rid in self.sub_windows else self.windows[rid]
+                    r = _meet(rng, f.values(w))
                     if r.lo <= r.hi:
                         rng = r
             if rng != nb.range:
@@ -714,6 +720,13 @@ class _Analysis:
             rng = Interval(min(0.0, value.range.lo) * count, max(0.0, value.range.hi) * count).hull(fallback.range)
             grad = _grad_hull(_grad_scale(Interval(0.0, count), value.grad), fallback.grad)
             struct = max(count * value.struct, fallback.struct)
+            if nid in self.supported and not _empty(box):
+                finer = self._sum_by_pieces(n.args[0], rid, size, box)
+                if finer is not None:
+                    met = [_meet(x, y) for x, y in zip(grad, _grad_hull(finer[0], fallback.grad))]
+                    if all(m.lo <= m.hi for m in met):
+                        grad = tuple(met)  # type: ignore[assignment]
+                    struct = min(struct, max(finer[1], fallback.struct))
             rule = f"sum over cells{size}: {count:g} times the body's bound"
             if nid in self.supported:
                 rule += (" (the body vanishes outside the neighbourhood's window, so the sum is continuous; at most "
@@ -721,6 +734,56 @@ class _Analysis:
         elif kind == "min":
             rule += " (clamped to the reach: continuous)"
         return NodeBound(rng, grad, struct, rule, jumps)
+
+    def _sum_by_pieces(self, body: int, rid: int, size: int, support: Box):
+        """The gradient of a sum reduction from its cells evaluated together: the centre's position in
+        its cell, v, is cut into _SUBWIN^3 pieces V; in V, the cell at offset o of the neighbourhood
+        has u = centre - cell in V + 1 - o on each axis, so every node that is a function of u is
+        narrowed to that box (all of them see the same u), the cells' gradients are added, and the
+        hull over the pieces bounds the sum. This keeps both the correlation between a kernel's value
+        and its slope and the positions of the cells relative to each other, which one interval over
+        the whole window loses. Cells whose box misses the support add nothing. (grad, struct), or
+        None when the body is too large or holds another reduction."""
+        order, dep = [], set()
+        for i in self.g.reachable([body]):
+            n = self.g.nodes[i]
+            rel = i in self.lin and rid in self.lin[i] and self.lin[i][rid].relative
+            if rel or any(a in dep for a in n.args):
+                if n.op in (Op.REDUCE, Op.REACH) or len(order) >= _SUBWIN_NODES:
+                    return None
+                dep.add(i)
+                order.append(i)
+        if body not in dep:
+            return None
+        v = Interval(-0.5, 0.5) if size == 2 else Interval(0.0, 1.0)  # centre - round(centre), - floor(centre)
+        pieces = [Interval(v.lo + (v.hi - v.lo) * k / _SUBWIN, v.lo + (v.hi - v.lo) * (k + 1) / _SUBWIN)
+                  for k in range(_SUBWIN)]
+        def boxes(piece):
+            for offset in itertools.product(range(size), repeat=3):
+                box = tuple(Interval(p.lo + 1 - o, p.hi + 1 - o) for p, o in zip(piece, offset))
+                if not any(b.hi <= s.lo or b.lo >= s.hi for b, s in zip(box, support)):
+                    yield box  # (a cell whose box misses the support adds nothing there)
+
+        if len(order) * sum(1 for piece in itertools.product(pieces, repeat=3) for _ in boxes(piece)) > _SUBWIN_WORK:
+            return None
+        saved = {i: self.nodes[i] for i in order}
+        grad, struct = None, 0.0
+        try:
+            for piece in itertools.product(pieces, repeat=3):
+                total, total_struct = NO_GRAD, 0.0
+                for box in boxes(piece):
+                    self.sub_windows[rid] = box  # type: ignore[assignment]
+                    for i in order:
+                        self.nodes[i] = self._univariate(i, self._refine(i, self.node(i)))
+                    out = self.nodes[body]
+                    total = _grad_add(total, out.grad)
+                    total_struct += out.struct
+                grad = total if grad is None else _grad_hull(grad, total)
+                struct = max(struct, total_struct)
+        finally:
+            self.sub_windows.pop(rid, None)
+            self.nodes.update(saved)
+        return grad, struct
 
     def _cell_of(self, nid: int, rid: int) -> bool:
         n = self.g.nodes[nid]

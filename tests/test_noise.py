@@ -289,3 +289,22 @@ def test_fig4_noise_pile_against_its_recipe():
     b = p + np.random.default_rng(18).normal(0, 1e-3, p.shape)
     assert np.all(np.abs(fig.evaluate(b, "noise_pile", double=True) - got / cells)
                   <= L * np.linalg.norm(b - p, axis=1) * (1 + 1e-6))
+
+
+def test_cells_evaluated_together_tighten_sums_soundly():
+    """A sum of tents with random heights (trilinear interpolation of values in [0, 1)) has slope
+    at most sqrt(3); evaluating the cells together over pieces of the cell must stay above every
+    sampled slope and beat the count-times-body bound (8 times the body's)."""
+    text = _tents().replace("{ max(", "{ c.rand(0) * max(", 1)
+    prog = load_source(Source("<test>", text))
+    b = analyze(prog, "f")
+    rng = np.random.default_rng(19)
+    a = rng.uniform(-3, 3, (100000, 3))
+    c = a + rng.normal(0, 1e-4, a.shape)
+    slope = np.abs(prog.evaluate(a, "f", double=True) - prog.evaluate(c, "f", double=True)) / np.linalg.norm(a - c, axis=1)
+    assert slope.max() <= b.lipschitz
+    # 8 cells times the body's bound over the whole window gives 27.7 (x = 2 p); together: 7.79
+    assert b.lipschitz < 8.0
+    assert 1.5 < slope.max()
+    # gradient noise: the plain rule gave 117.6
+    assert analyze(sdflang.load(WRAPPER), "perlin_field").lipschitz < 45
