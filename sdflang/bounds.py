@@ -46,7 +46,7 @@ RUNTIME_MAX_NODES = 400  # larger entries get the table (the interval code grows
 TRY_DIMS = 4  # components tried per split (the widest relative to their declared range)
 # The table stops splitting once its analyses have evaluated this many nodes (a count, so the
 # table is the same on every machine): large entries (noise sums, fBm) get fewer leaves.
-TABLE_WORK = 60_000
+TABLE_WORK = 150_000
 
 
 @dataclass(frozen=True)
@@ -177,7 +177,9 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
             ivs = {n: [Interval.point(x) for x in v] for n, v in values.items()}
             for (n, k), (lo, hi) in zip(dims, box):
                 ivs[n][k] = Interval(lo, hi)
-            b = analyze_box(program, entry, {n: tuple(v) for n, v in ivs.items()})
+            # (the leaves skip the cell-by-cell pieces of sum reductions: sound, looser, and cheap
+            # enough for the many boxes; the bound at the defaults keeps them)
+            b = analyze_box(program, entry, {n: tuple(v) for n, v in ivs.items()}, sum_pieces=False)
             spent[0] += b.work
             out = max(out, _value(b))
         return out

@@ -230,7 +230,8 @@ def _deriv(op: Op, r: Interval) -> tuple[Interval, str]:
 
 
 class _Analysis:
-    def __init__(self, graph: Graph, params: dict[str, tuple[Interval, ...]]):
+    def __init__(self, graph: Graph, params: dict[str, tuple[Interval, ...]], sum_pieces: bool = True):
+        self.sum_pieces = sum_pieces  # evaluate sum reductions cell by cell over pieces of the cell
         self.g = graph
         self.params = params
         self.nodes: dict[int, NodeBound] = {}
@@ -720,7 +721,7 @@ class _Analysis:
             rng = Interval(min(0.0, value.range.lo) * count, max(0.0, value.range.hi) * count).hull(fallback.range)
             grad = _grad_hull(_grad_scale(Interval(0.0, count), value.grad), fallback.grad)
             struct = max(count * value.struct, fallback.struct)
-            if nid in self.supported and not _empty(box):
+            if nid in self.supported and not _empty(box) and self.sum_pieces:
                 finer = self._sum_by_pieces(n.args[0], rid, size, box)
                 if finer is not None:
                     met = [_meet(x, y) for x, y in zip(grad, _grad_hull(finer[0], fallback.grad))]
@@ -1072,11 +1073,12 @@ def analyze(program, entry: str | None = None, params: dict | None = None, over_
     return analyze_box(program, entry, param_intervals(program, params, over_ranges))
 
 
-def analyze_box(program, entry: str | None, intervals: dict[str, tuple[Interval, ...]]) -> Bound:
+def analyze_box(program, entry: str | None, intervals: dict[str, tuple[Interval, ...]],
+                sum_pieces: bool = True) -> Bound:
     """The Lipschitz bound of an entry valid for every param value in the given intervals (one
     per component of each param)."""
     e = program.entry(entry)
-    a = _Analysis(program.graph, intervals)
+    a = _Analysis(program.graph, intervals, sum_pieces)
     a.run(e.root)
     top = a.nodes[e.root]
     grad_bound, struct = top.grad_bound, top.struct
