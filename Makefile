@@ -30,8 +30,8 @@ demo: $(STAMP)
 	@rm -f demo_points.npy demo_values.npy demo_stats.json
 
 test: $(STAMP)
-	$(BIN)/ruff check sdflang tests bench
-	$(BIN)/python -m pytest
+	$(BIN)/ruff check sdflang backends tests bench
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python bench/frontend.py

@@ -342,24 +342,31 @@ def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -
     return b if math.isfinite(b) else math.inf
 
 
-_BUILT: dict[tuple[int, str, int], tuple[object, BoundFunction]] = {}
-_BUILT_MAX = 256
+_BUILT: dict[tuple, BoundFunction] = {}
+_BUILT_MAX = 2048
+
+
+def _content_key(program, name: str, leaves: int) -> tuple:
+    """What a bound depends on: the entry's IR (the graph's nodes, which a program built from the
+    same text reproduces exactly), the params' declarations, the entry and the leaves."""
+    params = tuple((p.name, p.type.size, p.default, p.lo, p.hi) for p in program.params)
+    return (name, leaves, program.entry(name).root, params, tuple(program.graph.nodes))
 
 
 def build(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> BoundFunction:
     """The bound of an entry as a function of its params: interval code or a k-d tree. Cached
-    per (program, entry, leaves): emitting one entry for several targets, precisions or math
-    modes analyses it once (a program is not changed after loading)."""
+    by content (the same program text loaded twice is analysed once, and so is one entry emitted
+    for several targets, precisions or math modes; a program is not changed after loading).
+    Least recently used entries leave the cache first."""
     name = program.entry(entry).name
-    key = (id(program), name, leaves)
-    hit = _BUILT.get(key)
-    if hit is not None and hit[0] is program:
-        return hit[1]
-    fn = _build(program, name, leaves)
-    if len(_BUILT) >= _BUILT_MAX:
-        _BUILT.pop(next(iter(_BUILT)))  # the oldest
-    _BUILT[key] = (program, fn)
-    return fn
+    key = _content_key(program, name, leaves)
+    hit = _BUILT.pop(key, None)
+    if hit is None:
+        hit = _build(program, name, leaves)
+        if len(_BUILT) >= _BUILT_MAX:
+            _BUILT.pop(next(iter(_BUILT)))  # the least recently used
+    _BUILT[key] = hit
+    return hit
 
 
 def _build(program, name: str, leaves: int) -> BoundFunction:
