@@ -136,6 +136,11 @@ def _read(rel: str) -> str:
     return (HERE / rel).read_text(encoding="utf-8")
 
 
+def read_prelude(rel: str) -> str:
+    """A prelude file of this package (e.g. "opencl/prelude_vec.cl")."""
+    return _read(rel)
+
+
 def c_dialect() -> Dialect:
     ops = _common_ops("{name}$f({{0}})")
     ops.update(_c_like_int_ops("sdf_"))

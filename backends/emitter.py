@@ -31,6 +31,18 @@ GLSL_VERSIONS = ("450", "300es")
 _PREFIX_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _REDUCE_OP = {"min": Op.MIN, "max": Op.MAX}
 UNROLL_NODES = 2400  # cells x body nodes up to which C and OpenCL unroll a cell reduction
+VECTOR_WIDTH = 16  # the lanes of the OpenCL P_gridv kernel's values (prelude_vec.cl's types)
+GRIDV_RUN = 128  # consecutive points along x per work-item of P_gridv (its row prefix once for them)
+_VEC = {Ty.F: "sdfv_float", Ty.I: "sdfv_int", Ty.U: "sdfv_uint", Ty.B: "sdfv_int"}  # masks: -1 true, 0 false
+_VCAST = {  # (to, from) -> the 16-lane spelling of a cast (OpenCL: the same values as the scalar casts)
+    (Ty.F, Ty.B): "select((sdfv_float)0.0f, (sdfv_float)1.0f, {0})",
+    (Ty.F, Ty.I): "convert_float16({0})", (Ty.F, Ty.U): "convert_float16({0})",
+    (Ty.I, Ty.F): "convert_int16_sat_rtz({0})", (Ty.U, Ty.F): "convert_uint16_sat_rtz({0})",
+    (Ty.I, Ty.U): "as_int16({0})", (Ty.I, Ty.B): "(-{0})",
+    (Ty.U, Ty.I): "as_uint16({0})", (Ty.U, Ty.B): "as_uint16(-{0})",
+    (Ty.B, Ty.F): "({0} != 0.0f)", (Ty.B, Ty.I): "({0} != 0)", (Ty.B, Ty.U): "({0} != 0u)",
+}
+_HELPER_RE = re.compile(r"(?<![\w.>])sdf_")  # a prelude helper's name in a template
 
 
 @dataclass(frozen=True)
@@ -128,6 +140,7 @@ class _Emitter:
         self._loops: dict[int, frozenset[int]] = {}  # reduction id -> the loops open in its body
         self._squared: set[int] = set()  # LENGTH nodes emitted as their squared sum (see grid_body)
         self._uses: dict[int, int] | None = None  # users per node, where min/max reductions may defer sqrt
+        self._vary: set[int] | None = None  # P_gridv: the nodes that hold 16 lanes (they depend on px)
 
     # --- names and types -------------------------------------------------------------------------
     def tname(self, ty: Ty) -> str:
@@ -209,7 +222,10 @@ class _Emitter:
                 rid, size, axis = node.attr
                 k = f"k{rid}"
                 offset = {0: f"({k} % {size})", 1: f"(({k} / {size}) % {size})", 2: f"({k} / {size * size})"}[axis]
-                self._define(nid, node.ty, self._apply(Op.ADD, Ty.I, [self.expr[node.args[0]], offset]), out, pad)
+                if self._lanes(nid):
+                    offset = self._broadcast(offset, Ty.I)
+                self._define(nid, node.ty, self._apply(Op.ADD, Ty.I, [self.expr[node.args[0]], offset],
+                                                       vector=self._lanes(nid)), out, pad)
             elif node.op in (Op.SHL, Op.SHR) and node.ty is Ty.U and self._const_shift(node) is not None:
                 # uint shifts by a constant below 32 need no masking helper
                 op = "<<" if node.op is Op.SHL else ">>"
@@ -217,13 +233,43 @@ class _Emitter:
             elif nid in self._squared:
                 self._define(nid, node.ty, "(" + " + ".join(f"{a} * {a}" for a in (self.expr[a] for a in node.args)) + ")",
                              out, pad)
+            elif self._lanes(nid):
+                self._define(nid, node.ty, self._vector_apply(node), out, pad)
             else:
                 args = [self.expr[a] for a in node.args]
                 arg_ty = self.g.nodes[node.args[0]].ty if node.args else None
                 self._define(nid, node.ty, self._apply(node.op, node.ty, args, arg_ty, node.attr), out, pad)
 
-    def grid_body(self, row_depth: int) -> tuple[list[str], list[str], str]:
-        """The entry split for the C P_grid: (row prefix, per-point lines, result expression).
+    # --- P_gridv: 16 lanes -----------------------------------------------------------------------
+    def _lanes(self, nid: int) -> bool:
+        """Whether node nid holds 16 lanes (in P_gridv, the nodes that depend on px)."""
+        return self._vary is not None and nid in self._vary
+
+    @staticmethod
+    def _broadcast(text: str, ty: Ty) -> str:
+        if ty is Ty.B:
+            return f"((sdfv_int)(-(int)({text})))"  # true -> -1 in every lane
+        return f"(({_VEC[ty]})({text}))"
+
+    def _lane_arg(self, a: int) -> str:
+        """Operand a of a 16-lane node: its lanes, or its scalar value in every lane."""
+        return self.expr[a] if self._lanes(a) else self._broadcast(self.expr[a], self.g.nodes[a].ty)
+
+    def _vector_apply(self, node: Node) -> str:
+        args = [self._lane_arg(a) for a in node.args]
+        arg_ty = self.g.nodes[node.args[0]].ty if node.args else None
+        if node.op is Op.CAST:
+            return _VCAST[(node.ty, arg_ty)].format(args[0])
+        if node.op is Op.SELECT:
+            cond = node.args[0]
+            if self._lanes(cond):
+                return f"select({args[2]}, {args[1]}, {args[0]})"
+            return f"({self.expr[cond]} ? {args[1]} : {args[2]})"
+        return self._apply(node.op, node.ty, args, arg_ty, node.attr, vector=True)
+
+    def grid_body(self, row_depth: int, lanes: bool = False) -> tuple[list[str], list[str], str]:
+        """The entry split for the C P_grid and the OpenCL P_gridv: (row prefix, per-point lines,
+        result expression).
 
         The row prefix, once per (j, k) row at depth row_depth, holds every node that does not
         depend on px (the y and z parts and the params). A top-level cell reduction that depends
@@ -231,11 +277,14 @@ class _Emitter:
         depend on px are computed in the prefix too, once per cell, into arrays `cN[cells]` that
         the per-point loop reads: the cell loop keeps its order and semantics, every node keeps
         its operation and operands, so the values are the entry's bit for bit. Params are read
-        from the grid function's local copy.
+        from the grid function's local copy (C) or the kernel's by-value struct (OpenCL).
+
+        lanes=True (P_gridv): the per-point nodes hold 16 lanes, 16 consecutive points along x
+        (float16, int16, uint16; bools as int16 masks); the prefix stays scalar.
         """
         g, root = self.g, self.entry.root
         ids = g.reachable([root])
-        self.expr, self._param_base, self._squared = {}, "local.", set()
+        self.expr, self._param_base, self._squared = {}, "params." if lanes else "local.", set()
         self._trig = self._trig_pairs(ids)
         self._uses = {}
         for nid in ids:
@@ -278,9 +327,11 @@ class _Emitter:
             for n in stored:
                 self.expr[n] = f"c{n}[{k}]"
         lines: list[str] = []
+        self._vary = xdep if lanes else None
         self._scope(point, frozenset(), lines, row_depth + 1)
-        self._param_base, self._uses = "params->", None
-        return prefix, lines, self.expr[root]
+        result = self._lane_arg(root) if lanes else self.expr[root]
+        self._param_base, self._uses, self._vary = "params->", None, None
+        return prefix, lines, result
 
     def _trig_pairs(self, ids: list[int]) -> dict[int, tuple[int, int]]:
         """sin and cos of one argument (in one loop scope) share one sdf_fast_sincos call."""
@@ -302,8 +353,9 @@ class _Emitter:
         s, c = pair
         arg = self.expr[self.g.nodes[s].args[0]]
         ref = "" if self.glsl else "&"
-        out.append(f"{pad}{self.real} v{s}, v{c};")
-        out.append(f"{pad}sdf_fast_sincos({arg}, {ref}v{s}, {ref}v{c});")
+        lanes = self._lanes(s)
+        out.append(f"{pad}{_VEC[Ty.F] if lanes else self.real} v{s}, v{c};")
+        out.append(f"{pad}{'sdfv' if lanes else 'sdf'}_fast_sincos({arg}, {ref}v{s}, {ref}v{c});")
         self.expr[s], self.expr[c] = f"v{s}", f"v{c}"
 
     def _const_shift(self, node: Node) -> str | None:
@@ -312,25 +364,32 @@ class _Emitter:
             return None
         return f"{amount.attr}u"
 
-    def _apply(self, op: Op, ty: Ty, args: list[str], arg_ty: Ty | None = None, attr=None) -> str:
+    def _apply(self, op: Op, ty: Ty, args: list[str], arg_ty: Ty | None = None, attr=None,
+               vector: bool = False) -> str:
+        """An op's spelling over argument expressions; vector=True: the 16-lane helper (sdfv_)
+        where the scalar spelling calls a prelude helper (sdf_), every argument 16 lanes."""
+        def fmt(template: str) -> str:
+            return (_HELPER_RE.sub("sdfv_", template) if vector else template).format(*args)
+
         if op is Op.REACH:
             sfx = "" if self.opts.double or self.opts.target != "c" else "f"
-            return f"sdf_reach{attr}{sfx}({', '.join(args)})"
+            slots = ", ".join("{" + str(i) + "}" for i in range(len(args)))
+            return fmt(f"sdf_reach{attr}{sfx}({slots})")
         if op is Op.LENGTH:
             squares = " + ".join(f"{a} * {a}" for a in args)
             inner = f"({squares})"
             return self.d.template(Op.SQRT, Ty.F, None, self.opts.double).format(inner)
         if op in (Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE, Op.CAST):
-            return self.d.template(op, ty, arg_ty, self.opts.double).format(*args)
+            return fmt(self.d.template(op, ty, arg_ty, self.opts.double))
         own = self.d.math_template(op, self.opts.math, self.opts.double)
         if own is not None:
-            return own.format(*args)
-        return self.d.template(op, ty, None, self.opts.double).format(*args)
+            return fmt(own)
+        return fmt(self.d.template(op, ty, None, self.opts.double))
 
     def _define(self, nid: int, ty: Ty, text: str, out: list[str], pad: str) -> None:
         name = f"v{nid}"
         const = "" if self.glsl else "const "
-        out.append(f"{pad}{const}{self.tname(ty)} {name} = {text};")
+        out.append(f"{pad}{const}{_VEC[ty] if self._lanes(nid) else self.tname(ty)} {name} = {text};")
         self.expr[nid] = name
 
     def _reduce(self, nid: int, node: Node, ids: list[int], active, out: list[str], depth: int) -> None:
@@ -339,8 +398,10 @@ class _Emitter:
         pad = "    " * depth
         acc, hit, k = f"a{nid}", f"h{nid}", f"k{rid}"
         int_t = self.tname(Ty.I)
-        out.append(f"{pad}{self.real} {acc} = {float_literal(0.0, self.d, self.opts.double)};")
-        out.append(f"{pad}bool {hit} = false;")
+        lanes, cond_lanes = self._lanes(nid), self._lanes(cond)  # P_gridv: 16-lane accumulator, mask
+        zero = float_literal(0.0, self.d, self.opts.double)
+        out.append(f"{pad}{_VEC[Ty.F] if lanes else self.real} {acc} = {self._broadcast(zero, Ty.F) if lanes else zero};")
+        out.append(f"{pad}{'sdfv_int' if cond_lanes else 'bool'} {hit} = {self._broadcast('false', Ty.B) if cond_lanes else 'false'};")
         body_ids = [m for m in ids if rid in self._nest(m)]
         if size ** 3 * len(body_ids) <= UNROLL_NODES:
             # unrolled, the loop over points around it can vectorize (compilers vectorize innermost loops)
@@ -357,17 +418,22 @@ class _Emitter:
         if deferred:
             self._squared.add(value)
         self._scope(body_ids, inner, out, depth + 1, rid)
-        v, c = self.expr[value], self.expr[cond]
+        v, c = (self._lane_arg(value) if lanes else self.expr[value]), self.expr[cond]
         combine = (self._apply(_REDUCE_OP[kind], Ty.F, [acc, v]) if kind in _REDUCE_OP else f"({acc} + {v})")
         if self.g.nodes[cond].op is Op.CONST and self.g.nodes[cond].attr:
             out.append(f"{pad}    {acc} = {hit} ? {combine} : {v};")
             out.append(f"{pad}    {hit} = true;")
+        elif cond_lanes:
+            out.append(f"{pad}    {acc} = select({acc}, select({v}, {combine}, {hit}), {c});")
+            out.append(f"{pad}    {hit} = {hit} || {c};")
         else:
             out.append(f"{pad}    {acc} = {c} ? ({hit} ? {combine} : {v}) : {acc};")
             out.append(f"{pad}    {hit} = {hit} || {c};")
         out.append(f"{pad}}}")
         result = self.d.template(Op.SQRT, Ty.F, None, self.opts.double).format(acc) if deferred else acc
-        self._define(nid, Ty.F, f"{hit} ? {result} : {self.expr[fallback]}", out, pad)
+        other = self._lane_arg(fallback) if lanes else self.expr[fallback]
+        chosen = f"select({other}, {result}, {hit})" if cond_lanes else f"{hit} ? {result} : {other}"
+        self._define(nid, Ty.F, chosen, out, pad)
 
     # --- the whole file --------------------------------------------------------------------------
     def struct_fields(self) -> list[str]:
@@ -537,7 +603,47 @@ class _Emitter:
                 "    if (i >= nx || j >= ny || k >= nz) {", "        return;", "    }",
                 f"    values[((size_t)k * ny + j) * nx + i] = {N['eval']}(ox + sx * ({R})i, oy + sy * ({R})j, oz + sz * ({R})k, &params);",
                 "}", ""]
+        if not self.opts.double:
+            out += self._render_gridv()
         return "\n".join(out)
+
+    def _render_gridv(self) -> list[str]:
+        """The OpenCL P_gridv kernel: P_grid's grid with GRIDV_RUN consecutive points along x per
+        work-item, the row prefix once and the rest in 16-lane values (float only; spec/abi.md,
+        "Grids")."""
+        from .dialects import read_prelude
+
+        N, W, run = self.names(), VECTOR_WIDTH, GRIDV_RUN
+        prefix, point, result = self.grid_body(1, lanes=True)
+        used = {self.g.nodes[n].attr for n in self.g.reachable([self.entry.root]) if self.g.nodes[n].op is Op.POINT}
+        unused = " ".join(f"(void)p{'xyz'[a]};" for a in (1, 2) if a not in used)
+        lane_ids = ", ".join(f"{i}u" for i in range(W))
+        out = [read_prelude("opencl/prelude_vec.cl").rstrip(), "",
+               f"/* The grid of {N['grid']}, {run} consecutive points along x per work-item (global size",
+               f" * (ceil(nx / {run}), ny, nz)): what does not depend on x once, the rest {W} points at a time in",
+               f" * {W}-lane values, vectorized by construction (CPU compilers do not always vectorize",
+               f" * across work-items). The values are {N['grid']}'s bit for bit. */",
+               f"__kernel void {N['grid']}v(__global float *values, const {N['params']} params, const float ox, const float oy,",
+               "                           const float oz, const float sx, const float sy, const float sz, const uint nx,",
+               "                           const uint ny, const uint nz) {",
+               f"    const uint start = (uint)get_global_id(0) * {run}u, j = (uint)get_global_id(1), k = (uint)get_global_id(2);",
+               "    if (start >= nx || j >= ny || k >= nz) {", "        return;", "    }",
+               "    const float py = oy + sy * (float)j, pz = oz + sz * (float)k;",
+               "    (void)params;" + (" " + unused if unused else "")]
+        out += ["    /* what does not depend on px */"] if prefix else []
+        out += prefix
+        out += [f"    const uint end = nx - start > {run}u ? start + {run}u : nx;",
+                "    __global float *row = values + ((size_t)k * ny + j) * nx;",
+                f"    for (uint i0 = start; i0 < end; i0 += {W}u) {{",
+                f"        const sdfv_float px = ox + sx * convert_float{W}((uint{W})(i0) + (uint{W})({lane_ids}));"]
+        out += [] if 0 in used else ["        (void)px;"]
+        out += point
+        out += [f"        const sdfv_float v = {result};",
+                f"        if (end - i0 >= {W}u) {{", "            vstore16(v, 0, row + i0);", "        } else {",
+                f"            float tail[{W}];", "            vstore16(v, 0, tail);",
+                "            for (uint l = 0; l < end - i0; ++l) {", "                row[i0 + l] = tail[l];", "            }",
+                "        }", "    }", "}", ""]
+        return out
 
     def _render_glsl(self, body: list[str]) -> str:
         N = self.names()

@@ -25,7 +25,7 @@ from sdflang.program import Program
 from sdflang.types import Type
 
 from .dialects import DEFAULT_MATH, MATH_MODES
-from .emitter import Options, default_prefix, emit, param_layout, symbol
+from .emitter import GRIDV_RUN, Options, default_prefix, emit, param_layout, symbol
 
 BACKENDS = ("numpy", "c", "opencl", "glsl")
 # -O1: these libraries check values (sdfc eval --backend c, the tests), and the generated code gives
@@ -426,10 +426,26 @@ def grid_local_size(device, shape):
     return GRID_LOCAL_SIZE
 
 
+def use_gridv(device, double: bool) -> bool:
+    """Whether the OpenCL grid runs the 16-lane P_gridv kernel: on CPU devices in float (their
+    compilers do not always vectorize P_grid across work-items; GPUs run P_grid, one point per
+    work-item). SDFLANG_CL_GRID=scalar or =vector overrides (float only)."""
+    import pyopencl as cl
+
+    choice = os.environ.get("SDFLANG_CL_GRID", "")
+    if double:
+        return False
+    if choice in ("scalar", "vector"):
+        return choice == "vector"
+    return bool(device.type & cl.device_type.CPU)
+
+
 def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry: str | None = None,
-                  params: dict | None = None, double: bool = False, math: str = DEFAULT_MATH) -> np.ndarray:
+                  params: dict | None = None, double: bool = False, math: str = DEFAULT_MATH,
+                  vector: bool | None = None) -> np.ndarray:
     """The entry on the grid origin + spacing * (i, j, k), shape (nx, ny, nz), as an array of
-    shape (nz, ny, nx), through the generated grid function (C, OpenCL) or the reference (numpy)."""
+    shape (nz, ny, nx), through the generated grid function (C, OpenCL) or the reference (numpy).
+    OpenCL: vector=True runs P_gridv, False P_grid, None picks by use_gridv."""
     check_math(math)
     nx, ny, nz = (int(n) for n in shape)
     if min(nx, ny, nz) < 1:
@@ -467,12 +483,16 @@ def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry:
         if double and "cl_khr_fp64" not in ctx.devices[0].extensions:
             raise BackendUnavailable(f"the OpenCL device {opencl_device_name()} has no double precision (cl_khr_fp64)")
         prog = build_opencl(emit(program, e.name, Options("opencl", double=double, math=math)))
-        kernel = cl.Kernel(prog, symbol(prefix, "grid"))
+        lanes = use_gridv(ctx.devices[0], double) if vector is None else (vector and not double)
+        kernel = cl.Kernel(prog, symbol(prefix, "gridv" if lanes else "grid"))
         if not program.params:
             struct = np.zeros(1, dtype=np.int32)
         buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
         kernel.set_args(buf, struct.tobytes(), *o, *s, np.uint32(nx), np.uint32(ny), np.uint32(nz))
-        cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), grid_local_size(ctx.devices[0], (nx, ny, nz)))
+        if lanes:
+            cl.enqueue_nd_range_kernel(queue, kernel, (-(-nx // GRIDV_RUN), ny, nz), None)
+        else:
+            cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), grid_local_size(ctx.devices[0], (nx, ny, nz)))
         cl.enqueue_copy(queue, out, buf)
         queue.finish()
         return out

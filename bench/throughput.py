@@ -9,9 +9,10 @@ reports Mevals/s (the median over rounds) and the ratio to the best hand-tuned C
   (glibc's vector sinf/cosf, every core);
 - C, generated `P_grid` under `--math fast` (the default) and `--math precise`, compiled with the
   flags spec/abi.md recommends: `-O3 -march=native -std=c99 -fno-math-errno -fopenmp`;
-- OpenCL on the first platform (PoCL here), the generated `P_grid` kernel under each `--math`
-  mode with the default work-group size of sdflang.backends.runners (GRID_LOCAL_SIZE), and the
-  hand-tuned kernels of bench/hand/tuned.cl; `--local-sizes` also times other work-group sizes;
+- OpenCL on the first platform (PoCL here), the generated `P_gridv` kernel (16 lanes, 128 points
+  per work-item) and `P_grid` kernel (one point per work-item, with the default work-group size
+  of sdflang.backends.runners, GRID_LOCAL_SIZE) under each `--math` mode, and the hand-tuned
+  kernels of bench/hand/tuned.cl; `--local-sizes` also times other work-group sizes of P_grid;
 - the numpy reference evaluator (Program.evaluate, float32), precise and fast, on the grid's
   points (made once, not timed).
 
@@ -38,6 +39,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+# OpenMP's threads spin for a while after each parallel region by default, which takes the cores
+# from the OpenCL variant timed next; passive waiting keeps the turns independent (set before
+# any OpenMP library is loaded)
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -115,9 +121,9 @@ def opencl_runs(name: str, program, n: int, local_sizes: bool) -> tuple[dict, st
     buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * n**3)
     runs = {}
 
-    def launch(kernel, local):
+    def launch(kernel, local, lanes=1):
         def run(out):
-            cl.enqueue_nd_range_kernel(queue, kernel, (n, n, n), local)
+            cl.enqueue_nd_range_kernel(queue, kernel, (-(-n // lanes), n, n), local)
             cl.enqueue_copy(queue, out, buf)
             queue.finish()
         return run
@@ -125,9 +131,12 @@ def opencl_runs(name: str, program, n: int, local_sizes: bool) -> tuple[dict, st
     default = runners.grid_local_size(ctx.devices[0], (n, n, n))
     for math in ("fast", "native", "precise"):
         prog = runners.build_opencl(emit(program, name, Options("opencl", math=math)))
+        kv = cl.Kernel(prog, f"{name}_gridv")
+        kv.set_args(buf, struct.tobytes(), o, o, o, s, s, s, np.uint32(n), np.uint32(n), np.uint32(n))
+        runs[f"OpenCL generated P_gridv (16 lanes, 128 points per work-item), --math {math}"] = launch(kv, None, runners.GRIDV_RUN)
         k = cl.Kernel(prog, f"{name}_grid")
         k.set_args(buf, struct.tobytes(), o, o, o, s, s, s, np.uint32(n), np.uint32(n), np.uint32(n))
-        runs[f"OpenCL generated, --math {math}"] = launch(k, default)
+        runs[f"OpenCL generated P_grid, --math {math}"] = launch(k, default)
         if local_sizes and math == "fast":
             most = k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, ctx.devices[0])
             for local in (None, (16, 1, 1), (64, 1, 1), (128, 1, 1), (256, 1, 1), (16, 16, 1), (8, 8, 4)):
@@ -197,7 +206,7 @@ def main() -> int:
                 ratio = statistics.median(tb / ta for ta, tb in zip(times[k], times[base]))
                 print(f"| {k} | {rate:.0f} | {ratio:.2f}x |")
             ratio = {k: statistics.median(tb / ta for ta, tb in zip(times[k], times[base])) for k in runs}
-            goals = [("OpenCL generated, --math fast", 0.5), ("C generated, --math fast", 0.9)]
+            goals = [("OpenCL generated P_gridv (16 lanes, 128 points per work-item), --math fast", 0.5), ("C generated, --math fast", 0.9)]
             for k, goal in goals:
                 if k in ratio:
                     ok = ratio[k] >= goal
