@@ -487,13 +487,22 @@ def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry:
         kernel = cl.Kernel(prog, symbol(prefix, "gridv" if lanes else "grid"))
         if not program.params:
             struct = np.zeros(1, dtype=np.int32)
-        buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
+        # a CPU device writes into `out` itself (a buffer over host memory, mapped to read back);
+        # other devices into their memory, copied back
+        cpu = bool(ctx.devices[0].type & cl.device_type.CPU)
+        mf = cl.mem_flags
+        buf = (cl.Buffer(ctx, mf.WRITE_ONLY | mf.USE_HOST_PTR, hostbuf=out) if cpu
+               else cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes))
         kernel.set_args(buf, struct.tobytes(), *o, *s, np.uint32(nx), np.uint32(ny), np.uint32(nz))
         if lanes:
             cl.enqueue_nd_range_kernel(queue, kernel, (-(-nx // GRIDV_RUN), ny, nz), None)
         else:
             cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), grid_local_size(ctx.devices[0], (nx, ny, nz)))
-        cl.enqueue_copy(queue, out, buf)
+        if cpu:
+            view, _ = cl.enqueue_map_buffer(queue, buf, cl.map_flags.READ, 0, out.shape, out.dtype)
+            del view  # unmapped when released
+        else:
+            cl.enqueue_copy(queue, out, buf)
         queue.finish()
         return out
     raise error(f"grid evaluation: backend '{backend}' has no grid function; choose numpy, c or opencl")

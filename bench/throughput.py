@@ -118,13 +118,25 @@ def opencl_runs(name: str, program, n: int, local_sizes: bool) -> tuple[dict, st
     vals = program.param_values(None)
     struct = flat_params(program, vals, np.float32)
     s, o = np.float32(2.0 / (n - 1)), np.float32(-1.0)
-    buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * n**3)
+    buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * n**3)  # the kernels' argument until run replaces it
     runs = {}
+    cpu = bool(ctx.devices[0].type & cl.device_type.CPU)
 
     def launch(kernel, local, lanes=1):
         def run(out):
+            # on a CPU device the kernel writes into `out` itself (a buffer over host memory, mapped
+            # to read), as the C functions do; elsewhere into device memory, copied back
+            if cpu:
+                dest = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=out)
+            else:
+                dest = buf
+            kernel.set_arg(0, dest)
             cl.enqueue_nd_range_kernel(queue, kernel, (-(-n // lanes), n, n), local)
-            cl.enqueue_copy(queue, out, buf)
+            if cpu:
+                view, _ = cl.enqueue_map_buffer(queue, dest, cl.map_flags.READ, 0, out.shape, out.dtype)
+                del view  # unmapped when released
+            else:
+                cl.enqueue_copy(queue, out, dest)
             queue.finish()
         return run
 

@@ -199,7 +199,10 @@ class _Run:
             return np.array([self.params[name][index]], dtype=self.fdt)
         raise AssertionError(node.op)
 
-    def run(self, ids: list[int], env: dict, active: frozenset[int]) -> None:
+    def run(self, ids: list[int], env: dict, active: frozenset[int], free: dict[int, list[int]] | None = None) -> None:
+        """Compute the nodes of ids that belong in the loops `active`; free[nid] lists the
+        arrays that are dead once nid is computed (the top level drops them, which keeps the
+        working set in cache)."""
         for nid in ids:
             if nid in env or not self.g.reductions_of(nid) <= active:
                 continue
@@ -214,6 +217,9 @@ class _Run:
             else:
                 args = [env[a] for a in node.args]
                 env[nid] = apply_op(node, args, [self.g.nodes[a].ty for a in node.args], self.fdt, self.math)
+            if free is not None:
+                for dead in free.get(nid, ()):
+                    del env[dead]
 
     def reduce(self, nid: int, env: dict, active: frozenset[int]):
         node = self.g.nodes[nid]
@@ -244,9 +250,37 @@ def evaluate_nodes(graph: Graph, roots: list[int], points, params: dict, float_d
     """Evaluate the given root nodes at N points; returns one (N,) array per root."""
     pts = np.asarray(points, dtype=float_dtype)
     run = _Run(graph, np.ascontiguousarray(pts.T), params, float_dtype, math)  # one contiguous row per axis
+    ids, free = _plan(graph, roots)
     env: dict = {}
-    ids = graph.reachable(roots)
     with np.errstate(all="ignore"):
-        run.run(ids, env, frozenset())
+        run.run(ids, env, frozenset(), free)
     n = pts.shape[0]
     return [np.broadcast_to(env[r], (n,)).copy() for r in roots]
+
+
+def _plan(graph: Graph, roots: list[int]) -> tuple[list[int], dict[int, list[int]]]:
+    """The nodes to compute for roots, in order, and after which top-level node each top-level
+    array is dead (kept on the graph: a program's graph does not change once it is built)."""
+    plans = graph.__dict__.setdefault("_eval_plans", {})
+    key = tuple(roots)
+    if key in plans:
+        return plans[key]
+    ids = graph.reachable(roots)
+    top = [n for n in ids if not graph.reductions_of(n)]
+    last: dict[int, int] = {}  # top-level node -> the last top-level node that reads it
+    for nid in top:
+        for a in graph.nodes[nid].args:
+            if not graph.reductions_of(a):  # (a reduction's value and condition live in its loop)
+                last[a] = nid
+        if graph.nodes[nid].op is Op.REDUCE:  # what runs in its loops (nested ones too) reads top-level nodes
+            for m in graph.reachable(graph.nodes[nid].args):
+                if graph.reductions_of(m):
+                    for a in graph.nodes[m].args:
+                        if not graph.reductions_of(a):
+                            last[a] = nid
+    free: dict[int, list[int]] = {}
+    for a, user in last.items():
+        if a not in roots:
+            free.setdefault(user, []).append(a)
+    plans[key] = (ids, free)
+    return ids, free

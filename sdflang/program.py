@@ -35,7 +35,7 @@ def stdlib_dirs() -> list[Path]:
     return dirs
 
 
-EVAL_CHUNK = 131072  # points per pass of the reference evaluator
+EVAL_CHUNK = 262144  # points per pass of the reference evaluator (gyroid_3d at 256^3: 94 -> 113 Mevals/s from 131072)
 _ALLOCATOR_TUNED = False
 
 
