@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from .ir import Node, Op, Ty
 
@@ -18,12 +17,22 @@ INF = math.inf
 TWO_PI = 2.0 * math.pi
 
 
-@dataclass(frozen=True)
 class Interval:
-    """The closed interval [lo, hi] (lo <= hi; either may be infinite)."""
+    """The closed interval [lo, hi] (lo <= hi; either may be infinite). A value: compared and
+    hashed by its ends, never changed after it is made (a plain slotted class, not a frozen
+    dataclass, because the analysis makes millions of them and a frozen init is 3x slower)."""
 
-    lo: float
-    hi: float
+    __slots__ = ("lo", "hi")
+
+    def __init__(self, lo: float, hi: float) -> None:
+        self.lo = lo
+        self.hi = hi
+
+    def __eq__(self, o: object) -> bool:
+        return isinstance(o, Interval) and self.lo == o.lo and self.hi == o.hi
+
+    def __hash__(self) -> int:
+        return hash((self.lo, self.hi))
 
     @staticmethod
     def point(x: float) -> Interval:
@@ -46,7 +55,8 @@ class Interval:
         return Interval(min(self.lo, other.lo), max(self.hi, other.hi))
 
     def __add__(self, o: Interval) -> Interval:
-        return Interval(_add(self.lo, o.lo, -INF), _add(self.hi, o.hi, INF))
+        lo, hi = self.lo + o.lo, self.hi + o.hi
+        return Interval(-INF if lo != lo else lo, INF if hi != hi else hi)  # inf - inf: unbounded
 
     def __sub__(self, o: Interval) -> Interval:
         return self + (-o)
@@ -55,8 +65,13 @@ class Interval:
         return Interval(-self.hi, -self.lo)
 
     def __mul__(self, o: Interval) -> Interval:
-        products = [_mul(a, b) for a in (self.lo, self.hi) for b in (o.lo, o.hi)]
-        return Interval(min(products), max(products))
+        # 0 * inf is 0 here (as in _mul): an infinite end stands for unboundedly large finite values
+        a, b, c, d = self.lo, self.hi, o.lo, o.hi
+        ac = a * c if a and c else 0.0
+        ad = a * d if a and d else 0.0
+        bc = b * c if b and c else 0.0
+        bd = b * d if b and d else 0.0
+        return Interval(min(ac, ad, bc, bd), max(ac, ad, bc, bd))
 
     def scale(self, k: float) -> Interval:
         return self * Interval.point(k)
