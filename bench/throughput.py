@@ -206,6 +206,7 @@ def main() -> int:
             for r in range(args.repeats):
                 progress(f"{name}: round {r + 1} of {args.repeats}")
                 for k, run in runs.items():
+                    time.sleep(0.25)  # the previous variant's threads (OpenMP, PoCL) go idle first
                     t0 = time.perf_counter()
                     run(out[k])
                     times[k].append(time.perf_counter() - t0)
