@@ -799,6 +799,9 @@ class _Analysis:
         if n.op is Op.LENGTH and len(n.args) == 3:
             return self._centre_box(n.args, rid)
         if n.op in (Op.ADD, Op.SUB):
+            joint = self._joint_sphere_box(n, rid)
+            if joint is not None:
+                return joint
             for i, j in ((0, 1), (1, 0)) if n.op is Op.ADD else ((0, 1),):
                 if self._cell_constant(n.args[j]):
                     box = self.particle_box(n.args[i], rid)
@@ -823,6 +826,50 @@ class _Analysis:
         if n.op is Op.MAX:
             boxes = [b for b in (self.particle_box(a, rid) for a in n.args) if b is not None]
             return boxes[0] if boxes else None
+        return None
+
+    def _joint_sphere_box(self, n: Node, rid: int):
+        """For length(centre - (cell + o)) - r (o and r constant in the cell, r >= 0): the box of the
+        ball, o - r to o + r per axis, with o and r taken together. Where o and r are multilinear
+        in the values they are made of (params, the cell's random numbers: each of degree at most
+        one, as in r + (1 - 2 r) u), their extremes lie at the corners of those values' box, so
+        the range is exact where separate intervals would forget that the two r are one value
+        (and a ranged radius would seem to leave its cell). None where this does not apply."""
+        if n.op is not Op.SUB or not self._cell_constant(n.args[1]) or self.nodes[n.args[1]].range.lo < 0.0:
+            return None
+        body = self.g.nodes[n.args[0]]
+        centre = self.centres.get(rid)
+        if body.op is not Op.LENGTH or len(body.args) != 3 or centre is None:
+            return None
+        radius = n.args[1]
+        box = []
+        for axis, c in enumerate(body.args):
+            comp = self.g.nodes[c]
+            if comp.op is not Op.SUB or centre[axis] not in comp.args:
+                return None
+            other = comp.args[0] if comp.args[1] == centre[axis] else comp.args[1]
+            terms = self._cell_offset_terms(other, rid, axis)
+            if terms is None:
+                return None
+            lo = _multilinear_range(self.g, self.nodes, terms + [(-1.0, radius)])
+            hi = _multilinear_range(self.g, self.nodes, terms + [(1.0, radius)])
+            if lo is None or hi is None:
+                return None
+            box.append(Interval(lo.lo, hi.hi))
+        return tuple(box)
+
+    def _cell_offset_terms(self, nid: int, rid: int, axis: int) -> list[tuple[float, int]] | None:
+        """_cell_offset as signed terms: node = the cell's coordinate + sum of sign * term."""
+        n = self.g.nodes[nid]
+        if n.op is Op.CAST and n.ty is Ty.F:
+            cell = self.g.nodes[n.args[0]]
+            return [] if cell.op is Op.CELL and cell.attr[0] == rid and cell.attr[2] == axis else None
+        if n.op in (Op.ADD, Op.SUB):
+            for i, j in ((0, 1), (1, 0)) if n.op is Op.ADD else ((0, 1),):
+                if self._cell_constant(n.args[j]):
+                    inner = self._cell_offset_terms(n.args[i], rid, axis)
+                    if inner is not None:
+                        return inner + [(1.0 if n.op is Op.ADD else -1.0, n.args[j])]
         return None
 
     def _centre_box(self, comps, rid: int):
@@ -1246,6 +1293,72 @@ def angle_box(graph: Graph, nid: int, box: dict):
         return None
     n, (lo, hi) = m[0], box[m[1]]
     return (n * lo, n * hi) if n > 0 else (n * hi, n * lo)
+
+
+_MULTILINEAR_LEAVES = 10  # at most 2^10 corners
+
+
+def _multilinear_range(graph: Graph, nodes: dict[int, NodeBound], terms: list[tuple[float, int]]) -> Interval | None:
+    """The exact range of sum(sign * node) when it is multilinear in its leaves (the nodes below
+    it that are not +, -, negation or products and do not hold a single value: params, the cell's
+    random numbers, taken as independent over their ranges, which only widens): each leaf of
+    degree at most one, so the extremes are at the corners of the leaves' box. None otherwise."""
+    degree: dict[int, dict[int, int] | None] = {}
+    leaves: dict[int, Interval] = {}
+
+    def deg(i: int) -> dict[int, int] | None:
+        if i in degree:
+            return degree[i]
+        n, r = graph.nodes[i], nodes[i].range
+        out: dict[int, int] | None
+        if not (math.isfinite(r.lo) and math.isfinite(r.hi)):
+            out = None
+        elif r.lo == r.hi:
+            out = {}
+        elif n.op in (Op.ADD, Op.SUB, Op.NEG, Op.MUL) and n.ty is Ty.F:
+            parts = [deg(a) for a in n.args]
+            if any(p is None for p in parts):
+                out = None
+            else:
+                out = {}
+                for p in parts:
+                    for v, d in p.items():
+                        out[v] = (out.get(v, 0) + d) if n.op is Op.MUL else max(out.get(v, 0), d)
+                if any(d > 1 for d in out.values()):
+                    out = None
+        else:
+            leaves[i] = r
+            out = {i: 1}
+        degree[i] = out
+        return out
+
+    if any(deg(t) is None for _, t in terms) or len(leaves) > _MULTILINEAR_LEAVES:
+        return None
+    order = sorted(leaves)
+    lo, hi = math.inf, -math.inf
+
+    def ev(i: int, value: dict[int, float]) -> float:
+        if i in value:
+            return value[i]
+        n, r = graph.nodes[i], nodes[i].range
+        if r.lo == r.hi:
+            out = r.lo
+        elif n.op is Op.NEG:
+            out = -ev(n.args[0], value)
+        elif n.op is Op.ADD:
+            out = ev(n.args[0], value) + ev(n.args[1], value)
+        elif n.op is Op.SUB:
+            out = ev(n.args[0], value) - ev(n.args[1], value)
+        else:
+            out = ev(n.args[0], value) * ev(n.args[1], value)
+        value[i] = out
+        return out
+
+    for corner in range(2 ** len(order)):
+        value = {v: (leaves[v].hi if (corner >> k) & 1 else leaves[v].lo) for k, v in enumerate(order)}
+        total = sum(sign * ev(t, value) for sign, t in terms)
+        lo, hi = min(lo, total), max(hi, total)
+    return Interval(lo, hi)
 
 
 def _gradient_free(nb: NodeBound) -> bool:

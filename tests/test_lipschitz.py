@@ -195,6 +195,34 @@ def test_particles_reaching_outside_their_cells_are_reported():
     assert b.lipschitz is None and "cannot show that each cell's particle stays inside its cell" in b.reason
 
 
+RANGED_RADIUS = """
+param r: float = 0.2 in [LO, HI];
+sdf s(p) = min c in cells2(p) { length(c.cell + r + (1.0 - 2.0 * r) * c.rand3(0) - p) - r };
+"""
+
+
+def test_a_ranged_radius_used_twice_keeps_its_particles_in_their_cells():
+    """r + (1 - 2 r) u +- r lies in [0, 1] for every r in [0, 0.5]: the two r are one value, which
+    the corners of (r, u) see and separate intervals do not ([0.05, 0.45]: -0.4 to 1.4)."""
+    prog = sdflang.loads(RANGED_RADIUS.replace("LO", "0.05").replace("HI", "0.45"))
+    over = analyze(prog, over_ranges=True)
+    assert over.lipschitz == pytest.approx(1.0, rel=1e-6), over.reason
+    for r in (0.05, 0.3, 0.45):  # the bound holds at values across the range
+        _check_pairs(prog, None, over.lipschitz, *_pairs(np.random.default_rng(int(r * 100)), 1500), params={"r": r})
+    from sdflang import bounds
+
+    fn = bounds.build(prog)  # the runtime bound away from the default is finite too (it was +inf)
+    assert fn({"r": (0.4,)}) == pytest.approx(1.0, rel=1e-6)
+    # where r can pass 0.5, the particles do leave their cells (r = 0.7, u = 1: 0.3 - 0.7 < 0)
+    wide = analyze(sdflang.loads(RANGED_RADIUS.replace("LO", "0.05").replace("HI", "0.7")), over_ranges=True)
+    assert wide.lipschitz is None and "may reach outside their cells" in wide.reason
+    # a radius of degree two (4 r^2, inside the cell for every r <= 0.25) is not multilinear: the
+    # separate intervals decide, which cannot show it (sound, conservative); at the default it is
+    square = RANGED_RADIUS.replace("LO", "0.05").replace("HI", "0.25").replace("- r }", "- r * r * 4.0 }")
+    assert analyze(sdflang.loads(square), over_ranges=True).lipschitz is None
+    assert analyze(sdflang.loads(square)).lipschitz == pytest.approx(1.0, rel=1e-6)
+
+
 def test_warps_are_not_isometries():
     """The seed treats p + h(p) as an isometry (bound 1); its bound is 1 + L(h)."""
     prog = sdflang.loads("sdf s(p) = length(p + 0.5 * sin(p * 2.0)) - 1.0;")
