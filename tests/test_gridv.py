@@ -4,6 +4,8 @@ namesakes lane by lane, and the kernel gives P_grid's values bit for bit."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from test_backends import require
@@ -12,6 +14,8 @@ from test_grid import _grid_programs, same_bits
 import sdflang
 from sdflang.backends import Options, emit, runners
 from sdflang.backends.dialects import read_prelude
+
+ROOT = Path(__file__).resolve().parent.parent
 
 # every kind of operation in 16-lane values: int and uint arithmetic with zero and -1 divisors,
 # shifts, bit operations, casts both ways, bools as masks, selects on lane and scalar conditions,
@@ -222,12 +226,7 @@ def test_the_grid_kernel_choice(monkeypatch):
     assert runners.use_gridv(ctx.devices[0], False) is False
     monkeypatch.setenv("SDFLANG_CL_GRID", "vector")
     assert runners.use_gridv(ctx.devices[0], False) is True
-    prog = sdflang.load(runners_root() / "examples/dataset/spheres_2d.sdf")
+    prog = sdflang.load(ROOT / "examples/dataset/spheres_2d.sdf")
     assert "spheres_2d_gridv(" in emit(prog, None, Options("opencl"))
     assert "gridv" not in emit(prog, None, Options("opencl", double=True))
 
-
-def runners_root():
-    from pathlib import Path
-
-    return Path(__file__).resolve().parent.parent
