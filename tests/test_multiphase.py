@@ -273,10 +273,10 @@ def test_fig2_is_the_multiphase_cloud_of_eq_4_5(fig2, prog):
     rng = np.random.default_rng(4)
     p = np.concatenate([rng.uniform(-1.3, 1.3, (3000, 3)), rng.uniform(-5, 5, (200, 3))])
     for params in ({}, {"A": [0.8, 0.3, 0.0, 0.1, 0.9, 0.2, 0.0, 0.4, 0.6], "w": 1.6, "o": [-2.0, 0.5, 1.0],
-                        "cells": 3.0, "vary": 0.1}):
-        m = {"A": np.eye(3).ravel(), "w": 1.0, "o": WINDOW, "cells": 2.0, "vary": 0.3} | params
+                        "cells": 3.0, "vary": 0.1, "R": 0.42}):
+        m = {"A": np.eye(3).ravel(), "w": 1.0, "o": WINDOW, "cells": 2.0, "vary": 0.3, "R": 0.3} | params
         A = np.asarray(m["A"], float).reshape(3, 3)
-        d = cloud(warp(clamp_box(p, B) + np.asarray(m["o"]), A, m["w"]), m["cells"], 0, [0.3] * 3, 0.0, m["vary"],
+        d = cloud(warp(clamp_box(p, B) + np.asarray(m["o"]), A, m["w"]), m["cells"], 0, [m["R"]] * 3, 0.0, m["vary"],
                   False, 0)
         np.testing.assert_allclose(fig2.evaluate(p, "multiphase", params=params, double=True),
                                    np.maximum(d, box_bound(p, B)), rtol=1e-10, atol=1e-11)
@@ -312,9 +312,14 @@ def test_fig2_bounds(fig2, capsys):
         c = rng.uniform(-1, 1, (20000, 3))
         _check_pairs(fig2, entry, L, c, c + rng.normal(0, 1e-4, c.shape))
         assert _grad_norms(fig2, entry, c)[0].max() <= L
-    # over the whole declared param box a bound exists too (a radius param would lose it: the
-    # particles could not be shown to stay in their cells), and the bound grows with the window
+    # over the whole declared param box a bound exists too, the radius R in [0.05, 0.5] included
+    # (its particles are shown to stay in their cells at the corners of R and the jitter), the
+    # runtime bound is finite off the defaults, and the bound grows with the window
     assert math.isfinite(analyze(fig2, "multiphase", over_ranges=True).lipschitz)
+    from sdflang import bounds
+
+    off = fig2.param_values({"R": 0.45, "vary": 0.6})
+    assert math.isfinite(bounds.build(fig2, "multiphase")(off))
     assert analyze(fig2, "multiphase", params={"o": [4.0, 4.0, 4.0]}).lipschitz > 9.3
 
 
