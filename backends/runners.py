@@ -433,6 +433,8 @@ def use_gridv(device, double: bool) -> bool:
     import pyopencl as cl
 
     choice = os.environ.get("SDFLANG_CL_GRID", "")
+    if choice not in ("", "scalar", "vector"):
+        raise error(f"SDFLANG_CL_GRID='{choice}': choose scalar or vector (or leave it unset)")
     if double:
         return False
     if choice in ("scalar", "vector"):

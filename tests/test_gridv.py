@@ -226,6 +226,9 @@ def test_the_grid_kernel_choice(monkeypatch):
     assert runners.use_gridv(ctx.devices[0], False) is False
     monkeypatch.setenv("SDFLANG_CL_GRID", "vector")
     assert runners.use_gridv(ctx.devices[0], False) is True
+    monkeypatch.setenv("SDFLANG_CL_GRID", "lanes")
+    with pytest.raises(sdflang.SdfError, match="SDFLANG_CL_GRID='lanes': choose scalar or vector"):
+        runners.use_gridv(ctx.devices[0], False)
     prog = sdflang.load(ROOT / "examples/dataset/spheres_2d.sdf")
     assert "spheres_2d_gridv(" in emit(prog, None, Options("opencl"))
     assert "gridv" not in emit(prog, None, Options("opencl", double=True))
