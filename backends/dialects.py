@@ -160,6 +160,8 @@ def c_dialect() -> Dialect:
         types={Ty.F: "float", Ty.I: "int32_t", Ty.U: "uint32_t", Ty.B: "bool"},
         double_types={Ty.F: "double", Ty.I: "int32_t", Ty.U: "uint32_t", Ty.B: "bool"},
         ops=ops, math_suffix_float="f", keywords=KEYWORDS,
+        # C has no hardware approximations of its own: sdflang's own math, with fused multiply-adds
+        native=dict(_FAST),
     )
 
 

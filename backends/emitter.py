@@ -533,7 +533,8 @@ class _Emitter:
     def _render_c(self, body: list[str]) -> str:
         R, N = self.real, self.names()
         guard = f"SDFLANG_{self.prefix.upper()}_{'D' if self.opts.double else 'F'}_H"
-        out = self.header() + [f"#ifndef {guard}", f"#define {guard}", "", self.d.prelude.rstrip(), ""]
+        out = self.header() + [f"#ifndef {guard}", f"#define {guard}", ""] + self._c_contract_push()
+        out += [self.d.prelude.rstrip(), ""]
         out += [f"typedef struct {N['params']} {{"] + self.struct_fields() + [f"}} {N['params']};", ""]
         out += [f"static inline {N['params']} {N['defaults']}(void) {{",
                 f"    {N['params']} params = {{ {self.defaults_initializer()} }};", "    return params;", "}", ""]
@@ -574,15 +575,36 @@ class _Emitter:
         out += point + [f"                row[i] = {result};", "            }",
                         "            for (long i = n32; i < nx; ++i) {",
                         f"                row[i] = {N['eval']}(ox + sx * ({R})i, py, pz, &local);",
-                        "            }", "        }", "    }", "}", "", f"#endif /* {guard} */", ""]
+                        "            }", "        }", "    }", "}", ""]
+        out += ["#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(pop)", "#endif", "",
+                f"#endif /* {guard} */", ""]
         return "\n".join(out)
+
+    def contracts(self) -> bool:
+        """Whether the float code may contract into fused multiply-adds: `--math native` in float
+        (spec/abi.md, "Math modes"); every other mode is evaluated as written."""
+        return self.opts.math == "native" and not self.opts.double
+
+    def _c_contract_push(self) -> list[str]:
+        """The C header's floating-point contraction setting under Clang, for the header's own code
+        (popped at its end): Clang fuses multiplies and adds within statements by default, which
+        would change `fast`'s bits. GCC does not contract in ISO modes (-std=c99) and gets no
+        pragma: a function under `#pragma GCC optimize` is not inlined into callers without it, so
+        a user's loop around the entry would no longer vectorize (spec/abi.md, "Math modes")."""
+        if self.contracts():
+            return ["/* --math native: fused multiplies and adds allowed (Clang here; GCC with -ffp-contract=fast) */",
+                    "#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(push)",
+                    "#pragma clang fp contract(fast)", "#endif", ""]
+        return ["/* evaluated as written: no fused multiplies and adds (Clang here; GCC in ISO modes, -std=c99) */",
+                "#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(push)",
+                "#pragma STDC FP_CONTRACT OFF", "#endif", ""]
 
     def _render_opencl(self, body: list[str]) -> str:
         R, N = self.real, self.names()
         out = self.header()
         if self.opts.double:
             out += ["#pragma OPENCL EXTENSION cl_khr_fp64 : enable", "#define SDFLANG_DOUBLE"]
-        out += ["#pragma OPENCL FP_CONTRACT OFF", "", self.d.prelude.rstrip(), ""]
+        out += [f"#pragma OPENCL FP_CONTRACT {'ON' if self.contracts() else 'OFF'}", "", self.d.prelude.rstrip(), ""]
         out += ["typedef struct {"] + self.struct_fields() + [f"}} {N['params']};", ""]
         out += [f"{N['params']} {N['defaults']}(void) {{", f"    {N['params']} params = {{ {self.defaults_initializer()} }};",
                 "    return params;", "}", ""]

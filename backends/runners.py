@@ -32,6 +32,9 @@ BACKENDS = ("numpy", "c", "opencl", "glsl")
 # the same bits at every optimization level (no contraction, no fast-math); -O1 compiles the
 # conformance library a third faster than -O2. Speed is measured with the flags of spec/abi.md.
 C_FLAGS = ("-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
+# --math native lets the compiler fuse multiplies and adds (spec/abi.md, "Math modes"): GCC needs
+# the flag, the CPU's FMA instructions (-march=native) and -O2 (GCC fuses from -O2 on)
+C_NATIVE_FLAGS = ("-O2", "-march=native", "-ffp-contract=fast")
 _CACHE_DIR: Path | None = None
 
 
@@ -123,15 +126,20 @@ def _c_wrapper(header: str, prefix: str, double: bool, fn: str, function: str = 
             f"    }}\n}}\n")
 
 
-def compile_c_source(source: str) -> ctypes.CDLL:
+def c_flags(math: str = DEFAULT_MATH) -> tuple[str, ...]:
+    """The flags these libraries are compiled with under a math mode."""
+    return C_FLAGS + (C_NATIVE_FLAGS if math == "native" else ())
+
+
+def compile_c_source(source: str, flags: tuple[str, ...] = C_FLAGS) -> ctypes.CDLL:
     """Compile C source into a shared library with the warning-free flags (cached by hash)."""
     cc = c_compiler()
-    key = hashlib.sha256((cc + "\0" + " ".join(C_FLAGS) + "\0" + source).encode()).hexdigest()[:24]
+    key = hashlib.sha256((cc + "\0" + " ".join(flags) + "\0" + source).encode()).hexdigest()[:24]
     lib = _cache_dir() / f"c-{key}.so"
     if not lib.exists():
         work = Path(tempfile.mkdtemp(dir=_cache_dir()))
         (work / "batch.c").write_text(source, encoding="utf-8")
-        proc = subprocess.run([cc, *C_FLAGS, "-o", str(work / "lib.so"), str(work / "batch.c"), "-lm"],
+        proc = subprocess.run([cc, *flags, "-o", str(work / "lib.so"), str(work / "batch.c"), "-lm"],
                               capture_output=True, text=True)
         if proc.returncode != 0:
             raise AssertionError(f"generated C does not compile:\n{proc.stderr}")
@@ -157,7 +165,7 @@ def prepare_c(items, math: str = DEFAULT_MATH) -> None:
         parts.append(_c_wrapper(emit(program, entry, opts), prefix, double, fn))
         names.append(((id(program), program.entry(entry).name, double, math), fn))
     if parts:
-        lib = compile_c_source("".join(parts))
+        lib = compile_c_source("".join(parts), c_flags(math))
         for key, fn in names:
             _C_PREPARED[key] = (lib, fn)
 
@@ -170,7 +178,7 @@ def run_c(program: Program, pts, entry, values, double, function: str = "eval",
     if found is None:
         prefix = default_prefix(e.name)
         header = emit(program, e.name, Options("c", double=double, math=math))
-        lib, fn = compile_c_source(_c_wrapper(header, prefix, double, "sdf_batch", function)), "sdf_batch"
+        lib, fn = compile_c_source(_c_wrapper(header, prefix, double, "sdf_batch", function), c_flags(math)), "sdf_batch"
     else:
         lib, fn = found
     batch = getattr(lib, fn)
@@ -471,7 +479,7 @@ def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry:
         src += (f"\nvoid sdf_grid_batch({real} *v, const {symbol(prefix, 'params')} *p, const {real} *g, long nx, long ny,"
                 f" long nz);\nvoid sdf_grid_batch({real} *v, const {symbol(prefix, 'params')} *p, const {real} *g, long nx,"
                 f" long ny, long nz) {{\n    {symbol(prefix, 'grid')}(v, p, g[0], g[1], g[2], g[3], g[4], g[5], nx, ny, nz);\n}}\n")
-        fn = compile_c_source(src).sdf_grid_batch
+        fn = compile_c_source(src, c_flags(math)).sdf_grid_batch
         ptr = ctypes.c_void_p
         fn.argtypes = [ptr, ptr, ptr, ctypes.c_long, ctypes.c_long, ctypes.c_long]
         fn.restype = None

@@ -57,6 +57,8 @@ HAND_C_FLAGS = ["-O3", "-march=native", "-ffast-math", "-fdisable-tree-sincos", 
                 "-fopenmp", "-fPIC", "-shared"]
 GEN_C_FLAGS = ["-O3", "-march=native", "-std=c99", "-fno-math-errno", "-fno-trapping-math", "-mprefer-vector-width=512",
                "-fopenmp", "-fPIC", "-shared"]
+# --math native lets the compiler fuse multiplies and adds: GCC needs the flag (spec/abi.md)
+NATIVE_C_FLAGS = ["-ffp-contract=fast"]
 SDFS = {"gyroid_3d": ["eta", "a", "t"], "spheres_2d": ["eta", "r"]}
 TOL = {"fast": 2e-5, "precise": 2e-5, "native": 2e-4}  # |difference| / (1 / eta) against the reference
 
@@ -93,7 +95,7 @@ def c_runs(name: str, program, n: int, work: Path) -> dict:
     fn.restype = None
     fn.argtypes = [ctypes.c_void_p] + [ctypes.c_float] * (len(params) + 4) + [ctypes.c_long] * 3
     runs["C hand-tuned"] = lambda out, fn=fn: fn(out.ctypes.data, *params, o, o, o, s, n, n, n)
-    for math in ("fast", "precise"):
+    for math in ("fast", "native", "precise"):
         header = work / f"{name}_{math}.h"
         header.write_text(emit(program, name, Options("c", math=math)), encoding="utf-8")
         src = work / f"{name}_{math}.c"
@@ -101,7 +103,7 @@ def c_runs(name: str, program, n: int, work: Path) -> dict:
                        f"void batch(float *v, const {name}_params *p, float o, float s, long n) {{\n"
                        f"    {name}_grid(v, p, o, o, o, s, s, s, n, n, n);\n}}\n", encoding="utf-8")
         so = work / f"{name}_{math}.so"
-        build([c_compiler(), *GEN_C_FLAGS, "-o", str(so), str(src), "-lm"])
+        build([c_compiler(), *GEN_C_FLAGS, *(NATIVE_C_FLAGS if math == "native" else []), "-o", str(so), str(src), "-lm"])
         g = ctypes.CDLL(str(so)).batch
         g.restype = None
         g.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_float, ctypes.c_float, ctypes.c_long]

@@ -99,9 +99,11 @@ def test_vector(vector, evaluator):
 MATH_TOLERANCE = {"precise": 1.0, "native": 10.0}
 
 
-# native differs from precise only in OpenCL (C, GLSL and numpy evaluate it as precise, which
-# tests/test_math_modes.py checks on the generated text), so only OpenCL runs it here.
-MODE_RUNS = [("numpy", "precise"), ("c", "precise"), ("opencl", "precise"), ("opencl", "native"), ("glsl", "precise")]
+# native differs from precise in OpenCL (native_* and fused multiply-adds) and C (sdflang's own
+# math, fused multiply-adds: runners.C_NATIVE_FLAGS); GLSL and numpy evaluate it as precise
+# (tests/test_math_modes.py checks GLSL's text), so they do not run it here.
+MODE_RUNS = [("numpy", "precise"), ("c", "precise"), ("c", "native"), ("opencl", "precise"), ("opencl", "native"),
+             ("glsl", "precise")]
 
 
 @pytest.mark.parametrize("evaluator, math", MODE_RUNS, ids=[f"{e}-{m}" for e, m in MODE_RUNS])

@@ -45,7 +45,7 @@ def test_fast_is_the_default_and_shares_one_sincos_per_argument():
 
 @pytest.mark.parametrize("target, mode, present, absent", [
     ("c", "precise", ["sinf(", "cosf(", "tanf(", "expf(", "logf(", "powf(", "atan2f("], ["sdf_fast_"]),
-    ("c", "native", ["sinf(", "powf("], ["sdf_fast_", "native_"]),
+    ("c", "native", ["sdf_fast_sincos(", "sdf_fast_pow(", "sdf_fast_atan2("], ["sinf(", "powf(", "native_"]),
     ("c", "fast", ["sdf_fast_sincos(", "sdf_fast_tan(", "sdf_fast_exp(", "sdf_fast_log(", "sdf_fast_pow(",
                    "sdf_fast_atan2(", "sdf_fast_asin(", "sdf_fast_acos(", "sdf_fast_atan("], ["sinf(", "powf("]),
     ("opencl", "native", ["native_sin(", "native_cos(", "native_tan(", "native_exp(", "native_log(",
@@ -62,11 +62,124 @@ def test_each_mode_spells_the_functions(target, mode, present, absent):
         assert word not in code, (target, mode, word)
 
 
-@pytest.mark.parametrize("target", ["c", "glsl"])
-def test_native_is_precise_where_the_target_has_no_approximations(target):
+def test_native_is_precise_in_glsl():
+    """GLSL's builtins are already the hardware's approximations."""
     prog = sdflang.load(GYROID)
-    native, precise = (emit(prog, None, Options(target, math=m)) for m in ("native", "precise"))
+    native, precise = (emit(prog, None, Options("glsl", math=m)) for m in ("native", "precise"))
     assert native.replace("--math native", "--math precise") == precise
+
+
+def _contract_block(code: str) -> list[str]:
+    lines = code.splitlines()
+    i = next(i for i, line in enumerate(lines) if "fused multiplies and adds" in line)
+    return lines[i:lines.index("#endif", i) + 1]
+
+
+def test_native_c_is_fast_with_contraction_allowed():
+    """C has no hardware approximations of its own: native is sdflang's own math with fused
+    multiply-adds allowed (Clang: a pragma in the header; GCC: -ffp-contract=fast). Nothing else
+    differs from fast."""
+    prog = sdflang.load(GYROID)
+    native, fast = (emit(prog, None, Options("c", math=m)) for m in ("native", "fast"))
+    assert _contract_block(native) == [
+        "/* --math native: fused multiplies and adds allowed (Clang here; GCC with -ffp-contract=fast) */",
+        "#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(push)",
+        "#pragma clang fp contract(fast)", "#endif"]
+    assert _contract_block(fast)[3] == "#pragma STDC FP_CONTRACT OFF"
+    block = _contract_block(native)
+    strip = [line.replace("--math native", "--math fast") for line in native.splitlines() if line not in block]
+    assert strip == [line for line in fast.splitlines() if line not in _contract_block(fast)]
+    # the float_control state is popped at the end, so code after the header is unaffected
+    assert native.count("#pragma float_control(pop)") == fast.count("#pragma float_control(pop)") == 1
+    # double precision is the library's math in every mode, evaluated as written
+    assert "FP_CONTRACT OFF" in emit(prog, None, Options("c", math="native", double=True))
+
+
+def test_native_opencl_allows_contraction():
+    prog = sdflang.load(GYROID)
+    assert "#pragma OPENCL FP_CONTRACT ON" in emit(prog, None, Options("opencl", math="native"))
+    for mode in ("fast", "precise"):
+        assert "#pragma OPENCL FP_CONTRACT OFF" in emit(prog, None, Options("opencl", math=mode))
+    assert "#pragma OPENCL FP_CONTRACT OFF" in emit(prog, None, Options("opencl", math="native", double=True))
+
+
+def _has_fast_fma(cc: list[str]) -> bool:
+    """Whether the compiler, for this CPU, has a hardware fused multiply-add for float."""
+    proc = subprocess.run([*cc, "-march=native", "-dM", "-E", "-x", "c", "/dev/null"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return any(f"#define {m} " in proc.stdout for m in ("__FP_FAST_FMAF", "__FMA__", "__ARM_FEATURE_FMA"))
+
+
+def test_native_c_fuses_where_the_cpu_has_fma():
+    """Under GCC with the runner's native flags, gyroid_3d's native values differ from fast's
+    model in some bits exactly when the CPU has FMA; they stay close either way."""
+    require("c")
+    prog = sdflang.load(GYROID)
+    pts = np.random.default_rng(8).uniform(-1, 1, (4096, 3)).astype(np.float32)
+    fast = prog.evaluate(pts, math="fast")
+    native = runners.evaluate("c", prog, pts, math="native")
+    same = np.array_equal(native.view(np.uint32), fast.view(np.uint32))
+    assert same != _has_fast_fma([runners.c_compiler()])
+    np.testing.assert_allclose(native, fast, rtol=0, atol=1e-7)
+
+
+def clang() -> list[str]:
+    """A Clang driver, or a skip with the reason (scripts/system-deps.sh installs one)."""
+    import glob
+    import shutil
+
+    found = shutil.which("clang") or next(iter(sorted(glob.glob("/usr/bin/clang-[0-9]*"), reverse=True)), None)
+    if not found:
+        pytest.skip("clang unavailable: install Debian's clang (scripts/system-deps.sh does)")
+    return [found]
+
+
+def _build_batch(tmp_path, cc: list[str], header: str, name: str, flags: list[str]):
+    import ctypes
+
+    (tmp_path / f"{name}.h").write_text(header)
+    (tmp_path / f"{name}.c").write_text(
+        f'#include "{name}.h"\n'
+        f"void run(const float *p, float *o, long n, const {name}_params *q);\n"
+        f"void run(const float *p, float *o, long n, const {name}_params *q) {{\n"
+        f"    for (long i = 0; i < n; ++i) o[i] = {name}_eval(p[3 * i], p[3 * i + 1], p[3 * i + 2], q);\n}}\n")
+    so = tmp_path / f"{name}-{len(list(tmp_path.iterdir()))}.so"
+    proc = subprocess.run([*cc, *flags, "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared", "-o", str(so),
+                           str(tmp_path / f"{name}.c"), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    fn = ctypes.CDLL(str(so)).run
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p]
+    fn.restype = None
+
+    def run(prog, pts):
+        out = np.empty(len(pts), dtype=np.float32)
+        struct = runners.flat_params(prog, prog.param_values(None), np.float32)
+        fn(pts.ctypes.data, out.ctypes.data, len(pts), struct.ctypes.data)
+        return out
+    return run
+
+
+@pytest.mark.parametrize("std", ["-std=c99", "-std=gnu99"])
+def test_fast_c_keeps_its_bits_under_clang(tmp_path, std):
+    """Clang fuses multiplies and adds within statements by default (-ffp-contract=on), which
+    changed gyroid_3d's bits at -O3 -march=native before the header's float_control pragma."""
+    cc = clang()
+    prog = sdflang.load(GYROID)
+    pts = np.random.default_rng(9).uniform(-1, 1, (20000, 3)).astype(np.float32)
+    run = _build_batch(tmp_path, cc, emit(prog, None, Options("c")), "gyroid_3d", [std, "-O3", "-march=native"])
+    assert np.array_equal(run(prog, pts).view(np.uint32), prog.evaluate(pts, math="fast").view(np.uint32))
+
+
+def test_native_c_fuses_under_clang_with_no_flag(tmp_path):
+    """The native header's pragma alone lets Clang fuse (with FMA hardware); close to fast."""
+    cc = clang()
+    prog = sdflang.load(GYROID)
+    pts = np.random.default_rng(10).uniform(-1, 1, (20000, 3)).astype(np.float32)
+    run = _build_batch(tmp_path, cc, emit(prog, None, Options("c", math="native")), "gyroid_3d",
+                       ["-std=c99", "-O3", "-march=native"])
+    got, fast = run(prog, pts), prog.evaluate(pts, math="fast")
+    assert np.array_equal(got.view(np.uint32), fast.view(np.uint32)) != _has_fast_fma(cc)
+    np.testing.assert_allclose(got, fast, rtol=0, atol=1e-7)
 
 
 def test_double_precision_uses_the_library_in_every_mode():

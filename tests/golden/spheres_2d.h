@@ -5,6 +5,12 @@
 #ifndef SDFLANG_SPHERES_2D_F_H
 #define SDFLANG_SPHERES_2D_F_H
 
+/* evaluated as written: no fused multiplies and adds (Clang here; GCC in ISO modes, -std=c99) */
+#if defined(__clang__) && __clang_major__ >= 13
+#pragma float_control(push)
+#pragma STDC FP_CONTRACT OFF
+#endif
+
 /* sdflang C prelude: what C99 lacks for sdflang's semantics (sdflang/evaluate.py is the
  * reference). Integer helpers give 32-bit wrap-around and a zero result for a zero divisor;
  * float helpers exist in float (suffix f) and double precision. Header-only, C99 and C++. */
@@ -621,5 +627,9 @@ static inline void spheres_2d_grid(float *values, const spheres_2d_params *param
         }
     }
 }
+
+#if defined(__clang__) && __clang_major__ >= 13
+#pragma float_control(pop)
+#endif
 
 #endif /* SDFLANG_SPHERES_2D_F_H */
