@@ -7,8 +7,10 @@ reports Mevals/s (the median over rounds) and the ratio to the best hand-tuned C
 - C, hand-tuned (bench/hand/tuned.c), with the flags of issue #7's best C:
   `-O3 -march=native -ffast-math -fdisable-tree-sincos -mprefer-vector-width=512 -fopenmp`
   (glibc's vector sinf/cosf, every core);
-- C, generated `P_grid` under `--math fast` (the default) and `--math precise`, compiled with the
-  flags spec/abi.md recommends: `-O3 -march=native -std=c99 -fno-math-errno -fopenmp`;
+- C, generated `P_grid` under `--math fast` (the default), `--math native` and `--math precise`,
+  compiled with the flags spec/abi.md recommends: `-O3 -march=native -std=c99 -fno-math-errno
+  -fno-trapping-math -mprefer-vector-width=512 -fopenmp`, plus `-ffp-contract=fast` for native
+  (fused multiply-adds, which the hand-tuned C's -ffast-math also allows);
 - OpenCL on the first platform (PoCL here), the generated `P_gridv` kernel (16 lanes, 128 points
   per work-item) and `P_grid` kernel (one point per work-item, with the default work-group size
   of sdflang.backends.runners, GRID_LOCAL_SIZE) under each `--math` mode, and the hand-tuned
@@ -20,7 +22,7 @@ Every result is compared with the numpy reference before anything is timed. All 
 one SDF run in turns, round after round, and a ratio is the median over rounds of the ratio
 within a round, so load from other processes hits every side alike. The targets of issue #7
 (generated OpenCL >= 0.5x and generated C >= 0.9x the best hand-tuned C for both SDFs; numpy
->= 100 Mevals/s on gyroid_3d) are printed as met or missed.
+>= 100 Mevals/s on gyroid_3d) are printed as met or missed, the C one for fast and for native.
 
 Run: .venv/bin/python bench/throughput.py [--n 256] [--repeats 7] [--local-sizes]
 """
@@ -221,7 +223,8 @@ def main() -> int:
                 ratio = statistics.median(tb / ta for ta, tb in zip(times[k], times[base]))
                 print(f"| {k} | {rate:.0f} | {ratio:.2f}x |")
             ratio = {k: statistics.median(tb / ta for ta, tb in zip(times[k], times[base])) for k in runs}
-            goals = [("OpenCL generated P_gridv (16 lanes, 128 points per work-item), --math fast", 0.5), ("C generated, --math fast", 0.9)]
+            goals = [("OpenCL generated P_gridv (16 lanes, 128 points per work-item), --math fast", 0.5),
+                     ("C generated, --math fast", 0.9), ("C generated, --math native", 0.9)]
             for k, goal in goals:
                 if k in ratio:
                     ok = ratio[k] >= goal
