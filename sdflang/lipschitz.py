@@ -920,7 +920,7 @@ class _Analysis:
         if op is Op.ADD:
             gated = self._gated_sum(n)
             if gated:
-                return _grad_hull(a[0].grad, a[1].grad), max(a[0].struct, a[1].struct), \
+                return _grad_hull(a[0].grad, a[1].grad), max(a[0].bound, a[1].bound), \
                     "sum of terms that never vary together (the outside and inside parts of a box): the larger bound"
         if op in (Op.ADD, Op.SUB):
             sign = Interval.point(1.0 if op is Op.ADD else -1.0)
@@ -942,8 +942,9 @@ class _Analysis:
             m = inv.mag
             struct = _prod(m, a[0].struct) + _prod(a[0].range.mag * m * m, a[1].struct)
             return grad, struct, "quotient: (L(f) sup|g| + sup|f| L(g)) / inf|g|^2"
-        if op in (Op.MIN, Op.MAX):
-            return _grad_hull(a[0].grad, a[1].grad), max(a[0].struct, a[1].struct), f"{op.value}: the larger bound"
+        if op in (Op.MIN, Op.MAX):  # each operand's best bound (its gradient's, or as a rotated vector's row)
+            return (_grad_hull(a[0].grad, a[1].grad), max(self._best(n.args[0]), self._best(n.args[1])),
+                    f"{op.value}: the larger bound")
         if op is Op.SMIN:
             grad = _grad_add(_grad_hull(a[0].grad, a[1].grad), _grad_scale(Interval(-0.25, 0.0), a[2].grad))
             return grad, max(a[0].struct, a[1].struct) + 0.25 * a[2].struct, "smooth min: the larger bound"
@@ -955,7 +956,7 @@ class _Analysis:
         if op is Op.SELECT:
             return _grad_hull(a[1].grad, a[2].grad), max(a[1].struct, a[2].struct), "select: the larger bound"
         if op is Op.LENGTH:
-            return self._length(a)
+            return self._length(a, n.args)
         if op is Op.REACH:
             grad = tuple(_sym(max(x.grad[j].mag for x in a)) for j in range(3))
             return grad, max(x.struct for x in a), "reach: 1-Lipschitz in the centre"  # type: ignore[return-value]
@@ -964,7 +965,7 @@ class _Analysis:
         if op is Op.POW:
             parts = self._pnorm_parts(n)
             if parts is not None:  # (sum |u_i|^e)^(1/e) with e >= 2: a norm, bounded like length
-                grad, struct, _ = self._length([self.nodes[u] for u in parts])
+                grad, struct, _ = self._length([self.nodes[u] for u in parts], parts)
                 return grad, struct, "an e-norm with e >= 2 (at most the Euclidean norm's bound)"
             return self._pow(a)
         if op is Op.ATAN2:
@@ -1071,7 +1072,181 @@ class _Analysis:
             return grad, _prod(dx.mag, x.struct) + _prod(dy.mag, y.struct), "pow: y x^(y-1) dx + ln(x) x^y dy"
         return (FULL, FULL, FULL), INF, "pow of a base that may be <= 0 with a varying exponent"
 
-    def _length(self, a: list[NodeBound]) -> tuple[Grad, float, str]:
+    def _peel(self, nid: int) -> tuple[float, int]:
+        """(d, v): node nid is g(v) for a scalar map g with slope at most d, made of abs, negation,
+        adding, subtracting, multiplying or dividing by values constant in p, and max or min with
+        them (the components of sd_box's max(abs(p) - b, 0)). The vector of such g_i(v_i) has at
+        most max d_i times the slope of the vector of the v_i."""
+        d = 1.0
+        for _ in range(16):
+            n = self.g.nodes[nid]
+            if n.ty is not Ty.F:
+                break
+            const = [k for k in n.args if self._cell_constant(k)]
+            vary = [k for k in n.args if not self._cell_constant(k)]
+            if n.op in (Op.ABS, Op.NEG):
+                nid = n.args[0]
+            elif n.op in (Op.ADD, Op.SUB, Op.MIN, Op.MAX) and len(vary) == 1 and len(const) == 1:
+                nid = vary[0]
+            elif n.op is Op.MUL and len(vary) == 1 and len(const) == 1:
+                d *= self.nodes[const[0]].range.mag
+                nid = vary[0]
+            elif (n.op is Op.DIV and len(vary) == 1 and n.args[0] == vary[0] and self._cell_constant(n.args[1])
+                  and self.nodes[n.args[1]].range.mig > 0):
+                d /= self.nodes[n.args[1]].range.mig
+                nid = vary[0]
+            else:
+                break
+        return d, nid
+
+    def _joint(self, ids, depth: int = 0) -> tuple[float, str]:
+        """A bound on the slope of the vector of the nodes ids (the spectral norm of their joint
+        Jacobian), through _peel: the smaller of the interval Jacobian's norm by its midpoint plus
+        its radius (exact for point intervals: a rotation by a known angle keeps its norm 1) and,
+        where the vector is an orthogonal matrix constant in p times another vector (a rotation by
+        a param or a cell's random angle), that vector's bound."""
+        peeled = [self._peel(i) for i in ids]
+        d = max(x[0] for x in peeled)
+        if d == 0.0:
+            return 0.0, "the components are constant"
+        core = [v for _, v in peeled]
+        rows = [self.nodes[v].grad for v in core]
+        mid = np.array([[0.5 * (g.lo + g.hi) for g in r] for r in rows])
+        rad = np.array([[0.5 * (g.hi - g.lo) for g in r] for r in rows])
+        norm, why = INF, ""
+        if np.all(np.isfinite(mid)) and np.all(np.isfinite(rad)):
+            norm = float(np.linalg.norm(mid, 2)) + float(np.linalg.norm(rad, 2))
+            why = "length of coordinatewise 1-Lipschitz maps of a vector: its Jacobian's midpoint and radius"
+        rot = self._rotated(core) if depth < 4 else None
+        if rot is not None:
+            inner, extra = rot
+            below = self._joint(inner, depth + 1)[0] + extra
+            if below < norm:
+                norm = below
+                why = ("length of a rotation (an orthogonal matrix constant in p) of a vector: that vector's bound"
+                       if extra == 0.0 else "length of a rotation R(a) w by a varying angle: L(w) + sup|R'(a) w| L(a)")
+        return _prod(d, norm), why
+
+    def _best(self, nid: int) -> float:
+        """The node's best slope bound: its gradient's or its rules', or (for a component of a
+        vector rotated by an angle constant in p, a row of an orthogonal matrix) the vector's."""
+        nb = self.nodes[nid]
+        best = nb.bound
+        if best > 0.0 and self.g.nodes[nid].ty is Ty.F:
+            best = min(best, self._joint([nid])[0])
+        return best
+
+    def _linear_terms(self, nid: int) -> dict[int, tuple[float, str, int]] | None:
+        """nid as sum_j c_j w_j + (a constant in p): {w_j: (sign, kind, angle)} with each c_j
+        one of 1, cos(angle), sin(angle) times the sign, and the angle constant in p; None when
+        it is not of that form."""
+        terms: dict[int, tuple[float, str, int]] = {}
+        todo = [(nid, 1.0)]
+        while todo:
+            i, sign = todo.pop()
+            n = self.g.nodes[i]
+            if len(terms) > 6 or n.ty is not Ty.F:
+                return None
+            if self._cell_constant(i):
+                continue
+            if n.op in (Op.ADD, Op.SUB):
+                todo += [(n.args[0], sign), (n.args[1], sign if n.op is Op.ADD else -sign)]
+                continue
+            if n.op is Op.NEG:
+                todo.append((n.args[0], -sign))
+                continue
+            coef: tuple[float, str, int] = (sign, "one", -1)
+            if n.op is Op.MUL and sum(self._cell_constant(k) for k in n.args) == 1:
+                k, i = (n.args if self._cell_constant(n.args[0]) else n.args[::-1])
+                c = self._trig_coef(k)
+                if c is None:
+                    return None
+                coef = (sign * c[0], c[1], c[2])
+                if coef[1] == "zero":
+                    continue
+            elif n.op is Op.MUL:  # cos(a) w with an angle a that varies: one factor must be the trig
+                trig = [(k, self._trig_coef(k)) for k in n.args]
+                trig = [(k, c) for k, c in trig if c is not None and c[1] in ("cos", "sin")]
+                if len(trig) == 1:
+                    k, c = trig[0]
+                    i = n.args[1] if k == n.args[0] else n.args[0]
+                    coef = (sign * c[0], c[1], c[2])
+            if i in terms:
+                return None
+            terms[i] = coef
+        return terms
+
+    def _trig_coef(self, k: int) -> tuple[float, str, int] | None:
+        sign = 1.0
+        while self.g.nodes[k].op is Op.NEG:
+            sign, k = -sign, self.g.nodes[k].args[0]
+        n = self.g.nodes[k]
+        if n.op is Op.CONST and n.ty is Ty.F and float(n.attr) in (0.0, 1.0, -1.0):
+            v = float(n.attr)
+            return (sign * v, "one", -1) if v else (0.0, "zero", -1)
+        if n.op in (Op.COS, Op.SIN):
+            return sign, n.op.value, n.args[0]
+        return None
+
+    def _rotated(self, core: list[int]) -> tuple[list[int], float] | None:
+        """(w, e) with core = C(a) w for a matrix C whose rows or columns are orthonormal for every
+        value of its one angle a (checked exactly as a trigonometric identity of degree 2: zero at
+        7 distinct angles), so that the slope of core is at most w's plus e: e = 0 for an angle
+        constant in p, else sup |C'(a) w| L(a) (below). None where core is not of that form."""
+        full = [self._linear_terms(v) for v in core]
+        if not any(c[1] != "one" for f in full if f for c in f.values()):
+            return None  # no angle: a matrix of signs, which the Jacobian's midpoint already gives exactly
+        # a component may also stand for itself (a rotation about x passes x through, whose own
+        # form may be another rotation's): every choice, the fullest first
+        for mask in range(2 ** len(core) - 1):
+            forms = [{v: (1.0, "one", -1)} if mask >> k & 1 else full[k] for k, v in enumerate(core)]
+            if all(forms):
+                found = self._orthogonal(forms, core)
+                if found is not None:
+                    return found
+        return None
+
+    _ANGLES = (0.3, 1.1, 1.9, 2.6, 3.7, 4.4, 5.5)
+
+    def _orthogonal(self, forms, core) -> tuple[list[int], float] | None:
+        cols = sorted({w for f in forms for w in f})
+        angles = {c[2] for f in forms for c in f.values() if c[1] != "one"}
+        if len(angles) != 1 or len(cols) > 3 or cols == sorted(core):
+            return None
+        (angle,) = angles
+
+        def matrix(t: float, deriv: bool = False) -> np.ndarray:
+            val = ({"one": 0.0, "cos": -math.sin(t), "sin": math.cos(t)} if deriv else
+                   {"one": 1.0, "cos": math.cos(t), "sin": math.sin(t)})
+            return np.array([[f[w][0] * val[f[w][1]] if w in f else 0.0 for w in cols] for f in forms])
+
+        rows_ok = cols_ok = True
+        for t in self._ANGLES:
+            C = matrix(t)
+            rows_ok = rows_ok and np.allclose(C @ C.T, np.eye(len(core)), rtol=0.0, atol=1e-12)
+            cols_ok = cols_ok and np.allclose(C.T @ C, np.eye(len(cols)), rtol=0.0, atol=1e-12)
+        if not (rows_ok or cols_ok):
+            return None
+        if self._cell_constant(angle):
+            return cols, 0.0
+        # A varying angle: d(C w) = C dw + C'(a) w da. Where C is square and orthogonal, C' = C K
+        # with K = C^T C' skew; where K is the same at every angle (a trigonometric identity of
+        # degree 2 again), |C' w| = |K w|, bounded by interval arithmetic over w's ranges.
+        if len(cols) != len(core) or not cols_ok:
+            return None
+        K = matrix(self._ANGLES[0]).T @ matrix(self._ANGLES[0], deriv=True)
+        if not all(np.allclose(matrix(t).T @ matrix(t, deriv=True), K, rtol=0.0, atol=1e-12) for t in self._ANGLES):
+            return None
+        w = [self.nodes[c].range for c in cols]
+        kw = [sum((w[j] * Interval.point(float(K[i, j])) for j in range(len(cols)) if K[i, j] != 0.0), ZERO)
+              for i in range(len(cols))]
+        size = math.hypot(*(x.mag for x in kw))
+        slope = self.nodes[angle].bound
+        if not (math.isfinite(size) and math.isfinite(slope)):
+            return None
+        return cols, _prod(size, slope)
+
+    def _length(self, a: list[NodeBound], ids=None) -> tuple[Grad, float, str]:
         # d_j |u| = sum_i w_i d_j u_i with |w| <= 1, so |d_j |u|| <= |(d_j u_i)_i| (Cauchy-Schwarz)
         grad = tuple(_sym(math.hypot(*(x.grad[j].mag for x in a))) for j in range(3))
         frob = math.hypot(*(x.struct for x in a))
@@ -1094,6 +1269,10 @@ class _Analysis:
             disjoint = max(x.bound for x in a)
             if disjoint < best:
                 best, rule = disjoint, "length of components varying along disjoint axes: the largest bound"
+        if ids is not None:
+            joint, why = self._joint(ids)
+            if joint < best:
+                best, rule = joint, why
         return grad, best, rule  # type: ignore[return-value]
 
 
@@ -1129,6 +1308,11 @@ def analyze_box(program, entry: str | None, intervals: dict[str, tuple[Interval,
     a.run(e.root)
     top = a.nodes[e.root]
     grad_bound, struct = top.grad_bound, top.struct
+    if program.graph.nodes[e.root].ty is Ty.F and not top.jumps:
+        joint, why = a._joint([e.root])  # a component of a rotated vector (a row of an orthogonal matrix)
+        if joint < struct and why.startswith("length of a rotation"):
+            struct = top.struct = joint
+            top.rule = why.replace("length of a rotation", "a component of a rotation")
     bound = Bound(None, grad_bound, struct, nodes=a.nodes, graph=program.graph, root=e.root, work=a.work)
     if top.jumps:
         origin = min(top.jumps, key=lambda j: (j not in a.escapes, program.graph.nodes[j].op is Op.CELL,

@@ -311,3 +311,83 @@ def test_box_and_torus_bounds_are_exact():
     g = np.stack([(shared.evaluate(x + h * e, double=True) - shared.evaluate(x - h * e, double=True)) / (2 * h)
                   for e in np.eye(3)], axis=1)
     assert np.linalg.norm(g, axis=1).max() <= b
+
+
+# --- rotations: orthogonal matrices keep the slope of the vector they rotate ------------------
+ROTATIONS = """
+import shapes;
+param a: float = 0.7 in [0.0, 6.3];
+param b: float = -0.4 in [-3.0, 3.0];
+sdf ball(p) = length(rotate_y(a) * p) - 0.5;
+sdf box(p) = sd_box(rotate_z(b) * (rotate_x(a) * (p - vec3(0.1, 0.2, 0.3))), vec3(0.3, 0.2, 0.6));
+sdf row(p) = (rotate_x(a) * (rotate_y(2.0 * a) * p)).z;
+sdf shear(p) = length(vec2(cos(a) * p.x - sin(a) * p.y, cos(a) * p.x + sin(a) * p.y));
+sdf twisted(p) {
+    let q = clamp(p, vec3(-1.0, -0.5, -2.0), vec3(1.0, 0.5, 2.0));
+    sd_box(rotate_z(0.5 * q.z) * q, vec3(0.3, 0.2, 0.6))
+}
+"""
+
+
+def test_rotations_by_params_keep_the_bound_one_over_the_ranges():
+    """R p for a rotation R by a param angle (or two nested ones) has slope 1 for every angle:
+    the bound is 1 at the defaults and over the params' ranges, where each entry of R ranges over
+    [-1, 1] and the entrywise bound was 1.41 (one rotation) or 1.73 (two)."""
+    prog = sdflang.loads(ROTATIONS)
+    for entry in ("ball", "box", "row"):
+        for over in (False, True):
+            assert analyze(prog, entry, over_ranges=over).lipschitz == pytest.approx(1.0, rel=1e-8), (entry, over)
+    rng = np.random.default_rng(21)
+    a, b = _pairs(rng, 5000)
+    for angle in (0.0, 1.3, 2.9, 4.4, 6.2):
+        for entry in ("ball", "box", "row"):
+            _check_pairs(prog, entry, 1.0 + 1e-8, a, b, params={"a": angle, "b": angle - 3.0})
+
+
+def test_a_matrix_of_sines_that_is_not_a_rotation_keeps_its_larger_bound():
+    """(cos a x - sin a y, cos a x + sin a y) looks like a rotation but is not orthogonal: at a = 0
+    it is (x, x), of slope sqrt(2), which the bound must cover."""
+    prog = sdflang.loads(ROTATIONS)
+    L = analyze(prog, "shear", params={"a": 0.0}).lipschitz
+    assert L >= math.sqrt(2.0)
+    assert analyze(prog, "shear", over_ranges=True).lipschitz >= math.sqrt(2.0)
+    x = np.array([[1.0, 0.0, 0.0]])
+    slope = (prog.evaluate(x * 1.001, entry="shear", params={"a": 0.0}, double=True)
+             - prog.evaluate(x, entry="shear", params={"a": 0.0}, double=True))[0] / 0.001
+    assert slope == pytest.approx(math.sqrt(2.0), rel=1e-9)
+
+
+def test_a_rotation_by_a_varying_angle_adds_the_radius_times_the_angles_slope():
+    """R(a(q)) q with a = 0.5 q.z on the clamped box |x| <= 1, |y| <= 0.5: d(R q) = R dq + R' q da,
+    so the slope is at most 1 + sup |(q.x, q.y)| L(a) = 1 + 0.5 sqrt(1.25) (the entrywise bound
+    was 1 + 2 * 1.5 * 0.5 = 2.5 and more). The bound holds on pairs and where the box is steepest."""
+    prog = sdflang.loads(ROTATIONS)
+    L = analyze(prog, "twisted").lipschitz
+    assert L == pytest.approx(1.0 + 0.5 * math.hypot(1.0, 0.5), rel=1e-8)
+    rng = np.random.default_rng(22)
+    a, b = _pairs(rng, 20000)
+    _check_pairs(prog, "twisted", L, a, b)
+    c = rng.uniform(-1.2, 1.2, (20000, 3))
+    assert _finite_difference_max(prog, "twisted", c) <= L
+
+
+@pytest.mark.parametrize("body", [
+    "sd_box(rotate_y(0.8 * q.x + 0.3 * q.z) * q, vec3(0.3, 0.2, 0.6))",
+    "length(rotate_x(sin(2.0 * q.y)) * (q + 0.2 * sin(q * 3.0))) - 0.4",
+    "(rotate_z(q.x * q.y) * q).x + 0.5 * (rotate_z(q.x * q.y) * q).y",
+    "sd_box(rotate_x(a) * (rotate_z(1.5 * q.z) * q), vec3(0.5, 0.1, 0.3))",
+])
+def test_rotations_by_varying_angles_are_sound(body):
+    """Rotations whose angle depends on the point (and on a ranged param): the bound holds on
+    random pairs, where finite differences are largest, and at several param values."""
+    prog = sdflang.loads("import shapes; param a: float = 0.4 in [-3.0, 3.0];\n"
+                         "sdf f(p) { let q = clamp(p, vec3(-1.0, -0.7, -1.2), vec3(1.0, 0.7, 1.2)); " + body + " }")
+    rng = np.random.default_rng(23)
+    a, b = _pairs(rng, 10000)
+    c = rng.uniform(-1.3, 1.3, (20000, 3))
+    L = analyze(prog, over_ranges=True).lipschitz
+    assert L is not None and math.isfinite(L)
+    for angle in (-2.9, 0.4, 1.7):
+        _check_pairs(prog, "f", L, a, b, params={"a": angle})
+        _check_pairs(prog, "f", L, c, c + rng.normal(0, 1e-4, c.shape), params={"a": angle})
+    assert _finite_difference_max(prog, "f", c) <= analyze(prog).lipschitz

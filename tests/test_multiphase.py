@@ -445,7 +445,7 @@ def test_fig3_bound_is_one_and_sound(fig3):
 
 @pytest.mark.parametrize("target", ["c", "opencl", "glsl"])
 def test_figures_compile_to_every_target(tmp_path, capsys, target):
-    for path, entry, bound in ((FIG2, "multiphase", "9.248264"), (FIG3, "mesoscale_texture", "1.0")):
+    for path, entry, bound in ((FIG2, "multiphase", "8.418549"), (FIG3, "mesoscale_texture", "1.0")):
         out = tmp_path / f"{entry}.{target}"
         assert main(["compile", str(path), "--target", target, "-o", str(out)]) == 0
         text = out.read_text()

@@ -235,10 +235,10 @@ def _largest_slope(prog, entry, rng, n=60000, keep=30, rounds=40):
 # the analysis' bound at the defaults, and the largest slope found (bench/lipschitz.py's method):
 # the bound must hold, and the ratio documents how tight it is (spec/stdlib.md, warps)
 BOUNDS = {
-    "twist_box": (3.06281, 1.344), "bend_box": (2.30095, 1.298), "rotate_x_box": (2.17270, 1.109),
-    "rotate_y_box": (2.00505, 1.166), "rotate_z_box": (2.88633, 1.267), "pile_rotation_box": (1.25386, 1.005),
-    "twist_offset_box": (2.73207, 1.250), "box_bound_only": (1.0, 1.0), "scale_aniso_sphere": (1.0, 1.0),
-    "displace_sphere": (1.24261, 1.197), "displace_waves_box": (1.32, 1.202), "pile_point_sphere": (1.42469, 1.249),
+    "twist_box": (2.04705, 1.344), "bend_box": (1.78489, 1.298), "rotate_x_box": (1.72408, 1.109),
+    "rotate_y_box": (1.81977, 1.166), "rotate_z_box": (1.91453, 1.267), "pile_rotation_box": (1.01984, 1.005),
+    "twist_offset_box": (1.79780, 1.250), "box_bound_only": (1.0, 1.0), "scale_aniso_sphere": (1.0, 1.0),
+    "displace_sphere": (1.24261, 1.197), "displace_waves_box": (1.32, 1.202), "pile_point_sphere": (1.25, 1.249),
 }
 
 
