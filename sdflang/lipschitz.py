@@ -1136,11 +1136,11 @@ class _Analysis:
             best = min(best, self._joint([nid])[0])
         return best
 
-    def _linear_terms(self, nid: int) -> dict[int, tuple[float, str, int]] | None:
-        """nid as sum_j c_j w_j + (a constant in p): {w_j: (sign, kind, angle)} with each c_j
-        one of 1, cos(angle), sin(angle) times the sign, and the angle constant in p; None when
-        it is not of that form."""
-        terms: dict[int, tuple[float, str, int]] = {}
+    def _linear_terms(self, nid: int) -> dict[int, tuple[float, int]] | None:
+        """nid as sum_j s_j c_j w_j + (a constant in p): {w_j: (s_j, c_j)}, c_j a coefficient node
+        (-1 for the coefficient 1): constant in p, or a sine or cosine of a varying angle. None
+        when nid is not of that form."""
+        terms: dict[int, tuple[float, int]] = {}
         todo = [(nid, 1.0)]
         while todo:
             i, sign = todo.pop()
@@ -1155,93 +1155,166 @@ class _Analysis:
             if n.op is Op.NEG:
                 todo.append((n.args[0], -sign))
                 continue
-            coef: tuple[float, str, int] = (sign, "one", -1)
+            coef = -1
             if n.op is Op.MUL and sum(self._cell_constant(k) for k in n.args) == 1:
-                k, i = (n.args if self._cell_constant(n.args[0]) else n.args[::-1])
-                c = self._trig_coef(k)
-                if c is None:
-                    return None
-                coef = (sign * c[0], c[1], c[2])
-                if coef[1] == "zero":
-                    continue
+                coef, i = (n.args if self._cell_constant(n.args[0]) else n.args[::-1])
+                c = self.g.nodes[coef]
+                if c.op is Op.CONST and float(c.attr) in (0.0, 1.0, -1.0):
+                    if float(c.attr) == 0.0:
+                        continue
+                    sign, coef = sign * float(c.attr), -1
             elif n.op is Op.MUL:  # cos(a) w with an angle a that varies: one factor must be the trig
-                trig = [(k, self._trig_coef(k)) for k in n.args]
-                trig = [(k, c) for k, c in trig if c is not None and c[1] in ("cos", "sin")]
+                trig = [k for k in n.args if self._trig_of(k) is not None]
                 if len(trig) == 1:
-                    k, c = trig[0]
-                    i = n.args[1] if k == n.args[0] else n.args[0]
-                    coef = (sign * c[0], c[1], c[2])
+                    coef = trig[0]
+                    i = n.args[1] if coef == n.args[0] else n.args[0]
             if i in terms:
                 return None
-            terms[i] = coef
+            terms[i] = (sign, coef)
         return terms
 
-    def _trig_coef(self, k: int) -> tuple[float, str, int] | None:
-        sign = 1.0
+    def _trig_of(self, k: int) -> int | None:
+        """The angle of a node that is +-sin or +-cos of it, else None."""
         while self.g.nodes[k].op is Op.NEG:
-            sign, k = -sign, self.g.nodes[k].args[0]
+            k = self.g.nodes[k].args[0]
         n = self.g.nodes[k]
-        if n.op is Op.CONST and n.ty is Ty.F and float(n.attr) in (0.0, 1.0, -1.0):
-            v = float(n.attr)
-            return (sign * v, "one", -1) if v else (0.0, "zero", -1)
-        if n.op in (Op.COS, Op.SIN):
-            return sign, n.op.value, n.args[0]
-        return None
+        return n.args[0] if n.op in (Op.COS, Op.SIN) else None
+
+    def _coef_angles(self, k: int, memo: dict) -> dict[int, int] | None:
+        """The angles of a coefficient and its degree in each (in cos and sin of it together): a
+        polynomial in sines and cosines of angle nodes made of constants, +, -, * and negation;
+        None otherwise (a param or any other value: not a matrix of rotations)."""
+        if k in memo:
+            return memo[k]
+        n = self.g.nodes[k]
+        out: dict[int, int] | None
+        if n.op is Op.CONST and n.ty is Ty.F:
+            out = {}
+        elif n.op in (Op.COS, Op.SIN):
+            out = {n.args[0]: 1}
+        elif n.op in (Op.NEG, Op.ADD, Op.SUB, Op.MUL) and n.ty is Ty.F:
+            parts = [self._coef_angles(a, memo) for a in n.args]
+            if any(x is None for x in parts):
+                out = None
+            else:
+                out = {}
+                for x in parts:
+                    for t, d in x.items():  # type: ignore[union-attr]
+                        out[t] = out.get(t, 0) + d if n.op is Op.MUL else max(out.get(t, 0), d)
+        else:
+            out = None
+        memo[k] = out
+        return out
+
+    def _coef_value(self, k: int, at: dict, memo: dict) -> tuple:
+        """A coefficient's values at the angles `at` (arrays of the grid's points), and its
+        derivative in the one varying angle (at[-1] names it; 0 without)."""
+        if k in memo:
+            return memo[k]
+        n = self.g.nodes[k]
+        if n.op is Op.CONST:
+            out = (float(n.attr), 0.0)
+        elif n.op in (Op.COS, Op.SIN):
+            t = at[n.args[0]]
+            dt = 1.0 if n.args[0] == at.get(-1) else 0.0
+            out = (np.cos(t), -np.sin(t) * dt) if n.op is Op.COS else (np.sin(t), np.cos(t) * dt)
+        else:
+            v = [self._coef_value(a, at, memo) for a in n.args]
+            if n.op is Op.NEG:
+                out = (-v[0][0], -v[0][1])
+            elif n.op is Op.ADD:
+                out = (v[0][0] + v[1][0], v[0][1] + v[1][1])
+            elif n.op is Op.SUB:
+                out = (v[0][0] - v[1][0], v[0][1] - v[1][1])
+            else:
+                out = (v[0][0] * v[1][0], v[0][0] * v[1][1] + v[0][1] * v[1][0])
+        memo[k] = out
+        return out
 
     def _rotated(self, core: list[int]) -> tuple[list[int], float] | None:
-        """(w, e) with core = C(a) w for a matrix C whose rows or columns are orthonormal for every
-        value of its one angle a (checked exactly as a trigonometric identity of degree 2: zero at
-        7 distinct angles), so that the slope of core is at most w's plus e: e = 0 for an angle
-        constant in p, else sup |C'(a) w| L(a) (below). None where core is not of that form."""
+        """(w, e) with core = C w for a matrix C whose rows or columns are orthonormal for every
+        value of its angles (at most 3; a product of rotations is one too), so that the slope of
+        core is at most w's plus e: e = 0 where the angles are constant in p, else (one angle a)
+        sup |C'(a) w| L(a) (below). None where core is not of that form."""
+        key = tuple(core)
+        memo = self.__dict__.setdefault("_rotations", {})
+        if key not in memo:
+            memo[key] = self._find_rotation(core)
+        return memo[key]
+
+    def _find_rotation(self, core: list[int]) -> tuple[list[int], float] | None:
         full = [self._linear_terms(v) for v in core]
-        if not any(c[1] != "one" for f in full if f for c in f.values()):
+        if not any(c >= 0 for f in full if f for _, c in f.values()):
             return None  # no angle: a matrix of signs, which the Jacobian's midpoint already gives exactly
         # a component may also stand for itself (a rotation about x passes x through, whose own
         # form may be another rotation's): every choice, the fullest first
         for mask in range(2 ** len(core) - 1):
-            forms = [{v: (1.0, "one", -1)} if mask >> k & 1 else full[k] for k, v in enumerate(core)]
+            forms = [{v: (1.0, -1)} if mask >> k & 1 else full[k] for k, v in enumerate(core)]
             if all(forms):
                 found = self._orthogonal(forms, core)
                 if found is not None:
                     return found
         return None
 
-    _ANGLES = (0.3, 1.1, 1.9, 2.6, 3.7, 4.4, 5.5)
+    # Distinct angles at which an identity of degree <= 2 in each angle is checked: a trigonometric
+    # polynomial of degree 2 that is not 0 has at most 4 zeros in [0, 2 pi), so one that vanishes on
+    # the grid of these values in every angle (one angle after the other) is identically 0.
+    _ANGLES = (0.3, 1.4, 2.6, 3.9, 5.3)
 
     def _orthogonal(self, forms, core) -> tuple[list[int], float] | None:
         cols = sorted({w for f in forms for w in f})
-        angles = {c[2] for f in forms for c in f.values() if c[1] != "one"}
-        if len(angles) != 1 or len(cols) > 3 or cols == sorted(core):
+        if len(cols) > 3 or cols == sorted(core):
             return None
-        (angle,) = angles
+        memo: dict = {}
+        angles: set[int] = set()
+        for f in forms:
+            for _, c in f.values():
+                if c >= 0:
+                    deg = self._coef_angles(c, memo)
+                    if deg is None or any(d > 1 for d in deg.values()):
+                        return None
+                    angles |= set(deg)
+        order = sorted(angles)
+        varying = [t for t in order if not self._cell_constant(t)]
+        if not order or len(order) > 3 or len(varying) > 1 or (varying and len(order) > 1):
+            return None
 
-        def matrix(t: float, deriv: bool = False) -> np.ndarray:
-            val = ({"one": 0.0, "cos": -math.sin(t), "sin": math.cos(t)} if deriv else
-                   {"one": 1.0, "cos": math.cos(t), "sin": math.sin(t)})
-            return np.array([[f[w][0] * val[f[w][1]] if w in f else 0.0 for w in cols] for f in forms])
+        # every point of the grid at once: C[g, i, j] at the grid's point g
+        points = np.array(list(itertools.product(self._ANGLES, repeat=len(order))))
+        at: dict = {t: points[:, k] for k, t in enumerate(order)}
+        at[-1] = varying[0] if varying else -2
+        values: dict = {}
+        size = len(points)
 
-        rows_ok = cols_ok = True
-        for t in self._ANGLES:
-            C = matrix(t)
-            rows_ok = rows_ok and np.allclose(C @ C.T, np.eye(len(core)), rtol=0.0, atol=1e-12)
-            cols_ok = cols_ok and np.allclose(C.T @ C, np.eye(len(cols)), rtol=0.0, atol=1e-12)
+        def entry(f, w: int, part: int) -> np.ndarray:
+            if w not in f:
+                return np.zeros(size)
+            sign, c = f[w]
+            v = self._coef_value(c, at, values)[part] if c >= 0 else (1.0 - part)
+            return np.broadcast_to(sign * np.asarray(v, dtype=float), (size,))
+
+        C = np.stack([np.stack([entry(f, w, 0) for w in cols], axis=-1) for f in forms], axis=1)
+        rows_ok = np.allclose(C @ C.transpose(0, 2, 1), np.eye(len(core)), rtol=0.0, atol=1e-12)
+        cols_ok = np.allclose(C.transpose(0, 2, 1) @ C, np.eye(len(cols)), rtol=0.0, atol=1e-12)
         if not (rows_ok or cols_ok):
             return None
-        if self._cell_constant(angle):
+        if not varying:
             return cols, 0.0
-        # A varying angle: d(C w) = C dw + C'(a) w da. Where C is square and orthogonal, C' = C K
-        # with K = C^T C' skew; where K is the same at every angle (a trigonometric identity of
-        # degree 2 again), |C' w| = |K w|, bounded by interval arithmetic over w's ranges.
+        # A varying angle a: d(C w) = C dw + C'(a) w da. Where C is square and orthogonal, C' = C K
+        # with K = C^T C' skew; where K is the same at every angle (an identity of degree 2 again),
+        # |C' w| = |K w|, bounded by interval arithmetic over w's ranges.
         if len(cols) != len(core) or not cols_ok:
             return None
-        K = matrix(self._ANGLES[0]).T @ matrix(self._ANGLES[0], deriv=True)
-        if not all(np.allclose(matrix(t).T @ matrix(t, deriv=True), K, rtol=0.0, atol=1e-12) for t in self._ANGLES):
+        D = np.stack([np.stack([entry(f, w, 1) for w in cols], axis=-1) for f in forms], axis=1)
+        KK = C.transpose(0, 2, 1) @ D
+        K = KK[0]
+        if not np.allclose(KK, K, rtol=0.0, atol=1e-12):
             return None
         w = [self.nodes[c].range for c in cols]
         kw = [sum((w[j] * Interval.point(float(K[i, j])) for j in range(len(cols)) if K[i, j] != 0.0), ZERO)
               for i in range(len(cols))]
         size = math.hypot(*(x.mag for x in kw))
-        slope = self.nodes[angle].bound
+        slope = self.nodes[varying[0]].bound
         if not (math.isfinite(size) and math.isfinite(slope)):
             return None
         return cols, _prod(size, slope)
