@@ -57,6 +57,8 @@ _DOM_DEPTH = 12
 _SUBWIN = 2  # pieces per axis of the centre's position in its cell (_Analysis._sum_by_pieces)
 _SUBWIN_NODES = 400  # the most body nodes re-evaluated per piece
 _SUBWIN_WORK = 8000  # the most node evaluations for one reduction (else the plain rule alone)
+_PEELED = {Op.ABS, Op.NEG, Op.ADD, Op.SUB, Op.MIN, Op.MAX, Op.MUL, Op.DIV}  # the scalar maps _Analysis._peel sees through
+_ORTHOGONAL: dict = {}  # the structure of a matrix of sines and cosines -> _Analysis._orthogonality's answer
 _SUBDIVIDED: dict = {}  # sub-expression key -> (range, derivative): the same fade in every cell is subdivided once
 _SUBDIVIDED_MAX = 20000
 _UNI_OPS = {Op.NEG, Op.ADD, Op.SUB, Op.MUL, Op.DIV, Op.MIN, Op.MAX, Op.ABS, Op.SIN, Op.COS, Op.EXP, Op.LOG,
@@ -1080,7 +1082,7 @@ class _Analysis:
         d = 1.0
         for _ in range(16):
             n = self.g.nodes[nid]
-            if n.ty is not Ty.F:
+            if n.ty is not Ty.F or n.op not in _PEELED:
                 break
             const = [k for k in n.args if self._cell_constant(k)]
             vary = [k for k in n.args if not self._cell_constant(k)]
@@ -1110,13 +1112,16 @@ class _Analysis:
         if d == 0.0:
             return 0.0, "the components are constant"
         core = [v for _, v in peeled]
-        rows = [self.nodes[v].grad for v in core]
-        mid = np.array([[0.5 * (g.lo + g.hi) for g in r] for r in rows])
-        rad = np.array([[0.5 * (g.hi - g.lo) for g in r] for r in rows])
         norm, why = INF, ""
-        if np.all(np.isfinite(mid)) and np.all(np.isfinite(rad)):
-            norm = float(np.linalg.norm(mid, 2)) + float(np.linalg.norm(rad, 2))
-            why = "length of coordinatewise 1-Lipschitz maps of a vector: its Jacobian's midpoint and radius"
+        if len(core) == 1:  # one component: its own bound (a midpoint and radius cannot beat its gradient's)
+            norm, why = self.nodes[core[0]].bound, "its bound"
+        else:
+            rows = [self.nodes[v].grad for v in core]
+            mid = np.array([[0.5 * (g.lo + g.hi) for g in r] for r in rows])
+            rad = np.array([[0.5 * (g.hi - g.lo) for g in r] for r in rows])
+            if np.all(np.isfinite(mid)) and np.all(np.isfinite(rad)):
+                norm = float(np.linalg.norm(mid, 2)) + float(np.linalg.norm(rad, 2))
+                why = "length of coordinatewise 1-Lipschitz maps of a vector: its Jacobian's midpoint and radius"
         rot = self._rotated(core) if depth < 4 else None
         if rot is not None:
             inner, extra = rot
@@ -1279,6 +1284,44 @@ class _Analysis:
         if not order or len(order) > 3 or len(varying) > 1 or (varying and len(order) > 1):
             return None
 
+        # The check depends only on the matrix's expressions, the same in every cell and every
+        # analysis of a program: keyed by their structure, with the angles numbered
+        index = {t: k for k, t in enumerate(order)}
+        shapes: dict = {}
+
+        def shape(k: int):
+            if k not in shapes:
+                n = self.g.nodes[k]
+                shapes[k] = (("const", float(n.attr)) if n.op is Op.CONST else
+                             (n.op.value, index[n.args[0]]) if n.op in (Op.COS, Op.SIN) else
+                             (n.op.value,) + tuple(shape(a) for a in n.args))
+            return shapes[k]
+
+        key = (len(core), bool(varying), tuple(tuple((f[w][0], shape(f[w][1]) if f[w][1] >= 0 else 1) if w in f else 0
+                                                     for w in cols) for f in forms))
+        if key not in _ORTHOGONAL:
+            if len(_ORTHOGONAL) > 4096:
+                _ORTHOGONAL.clear()
+            _ORTHOGONAL[key] = self._orthogonality(forms, core, cols, order, varying)
+        found = _ORTHOGONAL[key]
+        if found is None:
+            return None
+        if not varying:
+            return cols, 0.0
+        K = found
+        w = [self.nodes[c].range for c in cols]
+        kw = [sum((w[j] * Interval.point(float(K[i, j])) for j in range(len(cols)) if K[i, j] != 0.0), ZERO)
+              for i in range(len(cols))]
+        size = math.hypot(*(x.mag for x in kw))
+        slope = self.nodes[varying[0]].bound
+        if not (math.isfinite(size) and math.isfinite(slope)):
+            return None
+        return cols, _prod(size, slope)
+
+    def _orthogonality(self, forms, core, cols, order, varying):
+        """None unless the rows or the columns of C are orthonormal at every angle; then K = C^T C'
+        for one varying angle (None unless it is the same at every angle: see _orthogonal), or
+        True for constant angles."""
         # every point of the grid at once: C[g, i, j] at the grid's point g
         points = np.array(list(itertools.product(self._ANGLES, repeat=len(order))))
         at: dict = {t: points[:, k] for k, t in enumerate(order)}
@@ -1299,7 +1342,7 @@ class _Analysis:
         if not (rows_ok or cols_ok):
             return None
         if not varying:
-            return cols, 0.0
+            return True
         # A varying angle a: d(C w) = C dw + C'(a) w da. Where C is square and orthogonal, C' = C K
         # with K = C^T C' skew; where K is the same at every angle (an identity of degree 2 again),
         # |C' w| = |K w|, bounded by interval arithmetic over w's ranges.
@@ -1308,16 +1351,7 @@ class _Analysis:
         D = np.stack([np.stack([entry(f, w, 1) for w in cols], axis=-1) for f in forms], axis=1)
         KK = C.transpose(0, 2, 1) @ D
         K = KK[0]
-        if not np.allclose(KK, K, rtol=0.0, atol=1e-12):
-            return None
-        w = [self.nodes[c].range for c in cols]
-        kw = [sum((w[j] * Interval.point(float(K[i, j])) for j in range(len(cols)) if K[i, j] != 0.0), ZERO)
-              for i in range(len(cols))]
-        size = math.hypot(*(x.mag for x in kw))
-        slope = self.nodes[varying[0]].bound
-        if not (math.isfinite(size) and math.isfinite(slope)):
-            return None
-        return cols, _prod(size, slope)
+        return K if np.allclose(KK, K, rtol=0.0, atol=1e-12) else None
 
     def _length(self, a: list[NodeBound], ids=None) -> tuple[Grad, float, str]:
         # d_j |u| = sum_i w_i d_j u_i with |w| <= 1, so |d_j |u|| <= |(d_j u_i)_i| (Cauchy-Schwarz)

@@ -278,3 +278,20 @@ def test_check_json_gives_every_cloud_a_finite_bound(capsys):
     assert bounds["cloud_multi_spheres"] == pytest.approx(1.0) and bounds["cloud3_spheres"] == pytest.approx(1.0)
     assert bounds["cloud_multi_boxes"] == pytest.approx(bounds["cloud_round_boxes"])
     assert bounds["cloud3_capsules"] == pytest.approx(bounds["cloud_capsules"])
+
+
+@pytest.mark.parametrize("entry", ["cloud_round_boxes", "cloud_capsules", "cell_particle_box", "cloud_multi_boxes",
+                                   "cloud3_round_boxes", "cloud3_capsules"])
+def test_randomly_rotated_particles_keep_the_bound_one(entry):
+    """The random rotation rotate_z rotate_y rotate_x of three angles per cell is orthogonal for
+    every angle (spec/lipschitz.md, "Rotations"), so rotated rounded boxes and capsules, whose
+    distances are 1-Lipschitz, get the bound 1 (4.56 when each entry of the matrix was bounded on
+    its own); the field steepens to nearly 1 at the particles' faces."""
+    prog = sdflang.load(WRAPPER)
+    L = analyze(prog, entry).lipschitz
+    assert L == pytest.approx(1.0, rel=1e-8)
+    rng = np.random.default_rng(6)
+    a = rng.uniform(-1, 1, (40000, 3))
+    b = a + rng.normal(0, 1e-4, a.shape)
+    slope = np.abs(prog.evaluate(a, entry, double=True) - prog.evaluate(b, entry, double=True)) / np.linalg.norm(a - b, axis=1)
+    assert 0.9 < slope.max() <= L * (1 + 1e-6)
