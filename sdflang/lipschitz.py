@@ -1122,7 +1122,7 @@ class _Analysis:
             if np.all(np.isfinite(mid)) and np.all(np.isfinite(rad)):
                 norm = float(np.linalg.norm(mid, 2)) + float(np.linalg.norm(rad, 2))
                 why = "length of coordinatewise 1-Lipschitz maps of a vector: its Jacobian's midpoint and radius"
-        rot = self._rotated(core) if depth < 4 else None
+        rot = self._rotated(core) if depth < 4 and any(self._has_trig(v) for v in core) else None
         if rot is not None:
             inner, extra = rot
             below = self._joint(inner, depth + 1)[0] + extra
@@ -1132,12 +1132,21 @@ class _Analysis:
                        if extra == 0.0 else "length of a rotation R(a) w by a varying angle: L(w) + sup|R'(a) w| L(a)")
         return _prod(d, norm), why
 
+    def _has_trig(self, nid: int) -> bool:
+        """Whether a sine or cosine lies below the node (a rotation's coefficient can): kept on
+        the graph, which only grows, and filled in id order (arguments come first)."""
+        has: list[bool] = self.g.__dict__.setdefault("_has_trig", [])
+        for i in range(len(has), len(self.g.nodes)):
+            n = self.g.nodes[i]
+            has.append(n.op in (Op.SIN, Op.COS) or any(has[a] for a in n.args))
+        return has[nid]
+
     def _best(self, nid: int) -> float:
         """The node's best slope bound: its gradient's or its rules', or (for a component of a
         vector rotated by an angle constant in p, a row of an orthogonal matrix) the vector's."""
         nb = self.nodes[nid]
         best = nb.bound
-        if best > 0.0 and self.g.nodes[nid].ty is Ty.F:
+        if best > 0.0 and self.g.nodes[nid].ty is Ty.F and self._has_trig(nid):
             best = min(best, self._joint([nid])[0])
         return best
 
@@ -1241,13 +1250,8 @@ class _Analysis:
         value of its angles (at most 3; a product of rotations is one too), so that the slope of
         core is at most w's plus e: e = 0 where the angles are constant in p, else (one angle a)
         sup |C'(a) w| L(a) (below). None where core is not of that form."""
-        key = tuple(core)
-        memo = self.__dict__.setdefault("_rotations", {})
-        if key not in memo:
-            memo[key] = self._find_rotation(core)
-        return memo[key]
-
-    def _find_rotation(self, core: list[int]) -> tuple[list[int], float] | None:
+        # (not memoized per node: the subdivisions re-evaluate nodes over pieces of their ranges,
+        # and the univariate one makes a constant node the variable, which changes the answer)
         full = [self._linear_terms(v) for v in core]
         if not any(c >= 0 for f in full if f for _, c in f.values()):
             return None  # no angle: a matrix of signs, which the Jacobian's midpoint already gives exactly

@@ -208,8 +208,8 @@ def _sup_jacobian(A, w, o, rng, n=40000):
 # documented tightness (the analysis may get tighter: the bound is asserted from above only)
 BOUNDS = {
     "phase_matrix_form": (2.29145, 2.2648), "turbulence_form": (0.974968, 0.8042),
-    "phase_warp_sphere": (7.36973, 5.5305), "phase_warp_box": (17.1770, 4.3519),
-    "multiphase_spheres": (9.24826, 5.0649), "multiphase_boxes": (87.8784, 5.5177),
+    "phase_warp_sphere": (7.36973, 5.5305), "phase_warp_box": (8.41855, 4.3519),
+    "multiphase_spheres": (8.41855, 5.0649), "multiphase_boxes": (12.0033, 5.5177),
 }
 
 
