@@ -23,6 +23,7 @@ cell) and that of the reach.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -177,6 +178,7 @@ class Bound:
     graph: Graph | None = None
     root: int = -1
     work: int = 0  # node evaluations the analysis took (a deterministic measure of its cost)
+    refinements: list = field(default_factory=list)  # (node, bound, how) of each angle refinement used
 
 
     def explain(self) -> str:
@@ -1458,9 +1460,11 @@ def analyze_box(program, entry: str | None, intervals: dict[str, tuple[Interval,
             what = _JUMP_WHY.get(program.graph.nodes[origin].op, program.graph.nodes[origin].op.value)
             bound.reason = f"{what} of a value that varies with the point makes the field jump"
         return bound
-    refined = refine_tree(program.graph, e.root, a.nodes)
+    notes: list = []
+    refined = refine_tree(program.graph, e.root, a.nodes, notes=notes)
     if refined is not None and refined < grad_bound:
         grad_bound = bound.gradient_bound = refined
+        bound.refinements = notes
     best = min(grad_bound, struct)
     if not math.isfinite(best):
         worst = [i for i, nb in a.nodes.items() if not math.isfinite(nb.bound)]
@@ -1503,6 +1507,11 @@ def explain(b: Bound) -> str:
                 f"{nb.grad_bound:.6g}, rules {nb.struct:.6g}]  `{text}`")
         if not lines or lines[-1] != line:  # a block and its result expression can print alike
             lines.append(line)
+    for nid, value, how in b.refinements:
+        span = g.spans[nid]
+        where = f"{span.source.path}:{span.line}:{span.column}: " if span is not None else ""
+        lines.append(f"{where}angle refinement: |grad| <= {value:.6g} over {how} (the gradient intervals "
+                     f"per box; the rules above gave {b.nodes[nid].grad_bound:.6g})")
     if b.lipschitz is not None:
         lines.append(f"bound: {b.lipschitz:.9g} (gradient intervals {b.gradient_bound:.9g}, structural rules "
                      f"{b.structural_bound:.9g}: the smaller, inflated by {INFLATE:g} for rounding)")
@@ -1549,6 +1558,30 @@ def _v_sin(lo, hi):
 
 
 TWO_PI_ = 2.0 * math.pi
+HALF_PI_ = 0.5 * math.pi
+
+
+def _v_sincos(lo, hi):
+    """The ranges of sin and of cos over [lo, hi], elementwise, from one classification of the
+    quarter points j pi / 2 inside (sin peaks at j = 1 mod 4 and dips at 3, cos at 0 and 2),
+    widened by 1e-15 like :func:`_v_sin`; widths of 2 pi or more (or NaN) give [-1, 1]."""
+    if lo is hi:  # points: no classification (an extremum at a point is its value)
+        x = np.asarray(lo, dtype=np.float64)
+        sn, cs = np.sin(x), np.cos(x)
+        return ((np.maximum(-1.0, sn - 1e-15), np.minimum(1.0, sn + 1e-15)),
+                (np.maximum(-1.0, cs - 1e-15), np.minimum(1.0, cs + 1e-15)))
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    sa, sb, ca, cb = np.sin(lo), np.sin(hi), np.cos(lo), np.cos(hi)
+    q0 = np.ceil(lo * (1.0 / HALF_PI_))
+    span = np.floor(hi * (1.0 / HALF_PI_)) - q0  # quarter points inside, minus one
+    wide = ~(span < 3.0)  # all four residues inside (also infinite or NaN ends)
+    first = q0.astype(np.int64) & 3  # garbage where wide (never read there)
+    has = [wide | (((r - first) & 3) <= span) for r in range(4)]  # a point j = r mod 4 inside
+    s_lo = np.where(has[3], -1.0, np.maximum(-1.0, np.minimum(sa, sb) - 1e-15))
+    s_hi = np.where(has[1], 1.0, np.minimum(1.0, np.maximum(sa, sb) + 1e-15))
+    c_lo = np.where(has[2], -1.0, np.maximum(-1.0, np.minimum(ca, cb) - 1e-15))
+    c_hi = np.where(has[0], 1.0, np.minimum(1.0, np.maximum(ca, cb) + 1e-15))
+    return (s_lo, s_hi), (c_lo, c_hi)
 
 
 def select_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> list[int] | None:
@@ -1587,6 +1620,9 @@ def angle_box(graph: Graph, nid: int, box: dict):
     if m is None or m[1] not in box:
         return None
     n, (lo, hi) = m[0], box[m[1]]
+    if lo is hi:  # points stay one array (see _v_sincos)
+        x = n * lo
+        return x, x
     return (n * lo, n * hi) if n > 0 else (n * hi, n * lo)
 
 
@@ -1660,24 +1696,42 @@ def _gradient_free(nb: NodeBound) -> bool:
     return all(g.lo == 0.0 and g.hi == 0.0 for g in nb.grad) and not nb.jumps
 
 
-def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes: int = MAX_BOXES) -> float | None:
+def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes: int = MAX_BOXES,
+                notes: list | None = None) -> float | None:
     """The angle refinement applied branch by branch: |grad min(a, b)| and |grad max(a, b)| are at
     most the larger of |grad a| and |grad b| (almost everywhere, and the field is continuous),
-    and a factor constant in p scales the bound; each branch then boxes its own (at most 4)
-    angles, where the whole entry may have more. The smaller of this and the plain gradient
-    bound of each node is kept."""
+    |grad |a||, |grad -a| and |grad (a + c)| are |grad a| for c constant in p, and a factor
+    constant in p scales the bound; each branch then boxes its own (at most 4) angles, where the
+    whole entry may have more. The smaller of this and the plain gradient bound of each node is
+    kept. ``notes`` receives (node, bound, how) for each branch refined."""
+    def strip(nid: int) -> tuple[int, float]:
+        """The node under the maps that keep or scale the slope, and the scale (a loop: sums of
+        thousands of constants must not recurse)."""
+        scale = 1.0
+        while True:
+            n = graph.nodes[nid]
+            if n.ty is not Ty.F:
+                return nid, scale
+            if n.op in (Op.NEG, Op.ABS):
+                nid = n.args[0]
+            elif n.op in (Op.ADD, Op.SUB, Op.MUL) and any(_gradient_free(nodes[x]) for x in n.args):
+                k, other = n.args if _gradient_free(nodes[n.args[0]]) else n.args[::-1]
+                if n.op is Op.MUL:
+                    scale *= nodes[k].range.mag
+                nid = other
+            elif n.op is Op.DIV and _gradient_free(nodes[n.args[1]]) and nodes[n.args[1]].range.mig > 0:
+                scale /= nodes[n.args[1]].range.mig
+                nid = n.args[0]
+            else:
+                return nid, scale
+
     def leaves(nid: int) -> list[int]:
-        n = graph.nodes[nid]
+        core, _ = strip(nid)
+        n = graph.nodes[core]
         if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F:
             return leaves(n.args[0]) + leaves(n.args[1])
-        if n.op is Op.NEG:
-            return leaves(n.args[0])
-        if n.op is Op.MUL and n.ty is Ty.F and any(_gradient_free(nodes[x]) for x in n.args):
-            return leaves(n.args[1] if _gradient_free(nodes[n.args[0]]) else n.args[0])
-        if n.op is Op.DIV and _gradient_free(nodes[n.args[1]]) and nodes[n.args[1]].range.mig > 0:
-            return leaves(n.args[0])
-        angles = select_angles(graph, nid, nodes)
-        return [nid] if angles and len(angles) <= 6 else []
+        angles = select_angles(graph, core, nodes)
+        return [core] if angles and len(angles) <= 6 else []
 
     # The branches share a budget of box-nodes (boxes times the nodes evaluated per box), so the
     # cost stays that of one refinement of a gyroid-sized entry.
@@ -1686,26 +1740,38 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
     total = sum(len(graph.reachable([i])) for i in refined)
     share = max(1, min(max_boxes, work // max(1, total)))
 
-    def go(nid: int) -> float:
-        n = graph.nodes[nid]
+    def go(nid: int, floor: float) -> float:
+        # floor: a bound already known for a sibling under a max: refining below it gains nothing
         plain = nodes[nid].grad_bound
+        core, scale = strip(nid)
+        if scale == 0.0:  # times a constant zero
+            return 0.0
+        inner = floor / scale
+        n = graph.nodes[core]
         out = None
         if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F:
-            out = max(go(n.args[0]), go(n.args[1]))
-        elif n.op is Op.NEG:
-            out = go(n.args[0])
-        elif n.op is Op.MUL and n.ty is Ty.F and any(_gradient_free(nodes[x]) for x in n.args):
-            k, other = (n.args if _gradient_free(nodes[n.args[0]]) else n.args[::-1])
-            out = _prod(nodes[k].range.mag, go(other))
-        elif n.op is Op.DIV and _gradient_free(nodes[n.args[1]]) and nodes[n.args[1]].range.mig > 0:
-            out = go(n.args[0]) / nodes[n.args[1]].range.mig
+            first, second = sorted(n.args, key=lambda x: -nodes[x].grad_bound)  # the looser first
+            a = go(first, inner)
+            out = max(a, go(second, max(inner, a)))
         else:
-            angles = select_angles(graph, nid, nodes)
+            angles = select_angles(graph, core, nodes)
             if angles and len(angles) <= 6:  # with many more angles than boxed ones it rarely pays
-                out = refine_over_angles(graph, nid, nodes, angles=_most_used(graph, nid, angles), max_boxes=share)
+                boxed = _most_used(graph, core, angles)
+                info: dict = {}
+                out = refine_symmetric(graph, core, nodes, boxed, max_boxes=share, floor=inner, info=info)
+                if out is not None:
+                    how = (f"{info['boxes']} boxes of {len(boxed)} angles, searched from the fundamental boxes of "
+                           f"{info['symmetries']} symmetries of |grad|")
+                else:
+                    out = refine_over_angles(graph, core, nodes, angles=boxed, max_boxes=share)
+                    how = f"a grid of {box_side(len(boxed), share) ** len(boxed)} boxes of {len(boxed)} angles"
+                if notes is not None and out is not None and out < nodes[core].grad_bound:
+                    notes.append((core, out, how))
+        if out is not None and core != nid:
+            out = _prod(scale, min(out, nodes[core].grad_bound))
         return plain if out is None or not out < plain else out
 
-    best = go(root)
+    best = go(root, 0.0)
     return best if math.isfinite(best) else None
 
 
@@ -1733,12 +1799,12 @@ def box_side(m: int, max_boxes: int) -> int:
 
 def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int] | None = None,
                        max_boxes: int = MAX_BOXES) -> float | None:
-    """A tighter gradient bound for a sum of trigonometric products, or None when not applicable.
+    """A tighter gradient bound for a sum of trigonometric products, or None when not applicable:
+    the largest bound over a uniform grid of boxes of the angles.
 
     With ``angles`` given (at most 4), those nodes are boxed whatever their count: the runtime
     bound of the generated code (:mod:`backends.bound`) is this computation at the params' values.
     """
-    ids = graph.reachable([root])
     if angles is None:
         angles = select_angles(graph, root, nodes)
         if angles is None or not 2 <= len(angles) <= 4:
@@ -1746,82 +1812,318 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], ang
     m = len(angles)
     s = box_side(m, max_boxes)
     edges = np.linspace(0.0, TWO_PI_, s + 1)
-    grid = np.meshgrid(*([np.arange(s)] * m), indexing="ij")
-    box = {a: (edges[g.ravel()], edges[g.ravel() + 1]) for a, g in zip(angles, grid)}
-    count = s ** m
-    ones = np.ones(count)
+    grid = [g.ravel() for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
+    norms = box_norms(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid])
+    best = float(np.max(norms))
+    return best if math.isfinite(best) else None
+
+
+SEARCH_TOL = 0.01  # the search splits boxes whose bound exceeds the best centre's value by 1%
+SEARCH_START = 4  # boxes per angle of the search's first grid (a multiple of 4)
+SEARCH_BATCH = 32  # the fewest boxes split at once
+SEARCH_CENTRES = 128  # centres evaluated per round (of the new boxes with the largest bounds)
+
+
+SYMMETRY_MAX_POINTS = 4096  # the largest check grid (M^m points) of the symmetry search: 16^3
+SYMMETRY_TOL = 1e-13  # relative: |G|^2 must agree this well at every check point (see angle_symmetries)
+
+
+def trig_degrees(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int]) -> list[int] | None:
+    """Per boxed angle, the degree of node ``root`` as a trigonometric polynomial in the angles
+    (``sin(n a)`` and ``cos(n a)`` have degree |n| in ``a``; products add degrees, sums take the
+    larger), or None when it is not one: an op other than arithmetic, sin and cos, a division
+    by a non-constant, or sin/cos of an argument that varies but is not a boxed angle. Leaves
+    count as constants; :func:`angle_symmetries` checks that they are."""
+    index = {a: k for k, a in enumerate(angles)}
+    m = len(angles)
+    deg: dict[int, tuple[int, ...] | None] = {}
+    none = (0,) * m
+    for i in graph.reachable([root]):
+        n = graph.nodes[i]
+        if n.op in (Op.CONST, Op.PARAM, Op.POINT):
+            deg[i] = none
+            continue
+        d = [deg[a] for a in n.args]
+        if any(x is None for x in d):
+            deg[i] = None
+        elif n.op in (Op.ADD, Op.SUB):
+            deg[i] = tuple(max(x, y) for x, y in zip(*d))
+        elif n.op is Op.NEG:
+            deg[i] = d[0]
+        elif n.op is Op.MUL:
+            deg[i] = tuple(x + y for x, y in zip(*d))
+        elif n.op is Op.DIV:
+            deg[i] = d[0] if d[1] == none else None
+        elif n.op in (Op.SIN, Op.COS):
+            u = n.args[0]
+            k, mult = index.get(u), 1
+            if k is None and (mo := multiple_of(graph, u)) is not None and mo[1] in index:
+                mult, k = mo[0], index[mo[1]]
+            if k is not None:
+                deg[i] = tuple(abs(mult) if j == k else 0 for j in range(m))
+            else:
+                r = nodes[u].range
+                deg[i] = none if r.lo == r.hi else None
+        else:
+            deg[i] = None
+    out = deg[root]
+    return None if out is None else list(out)
+
+
+def angle_symmetries(graph: Graph, root: int, nodes: dict[int, NodeBound],
+                     angles: list[int]) -> list[tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]] | None:
+    """The maps T(t)_k = s_k t_{P(k)} + q_k pi / 2 of the angles (P a permutation, s_k = +-1,
+    q_k in 0..3) under which |G|^2 is invariant, G being the gradient in p as a function of the
+    angles; as (P, s, q) triples, the identity first. None when G is not such a function.
+
+    The check is exact. G must be a trigonometric polynomial of the angles alone: its degrees
+    come from the structure (:func:`trig_degrees`), and its interval value at every check point
+    must be a single number (no other input moves it). Then |G|^2(T t) - |G|^2(t) is a
+    trigonometric polynomial of degree at most D = 2 max deg in each angle, and one that
+    vanishes on an equispaced grid of M >= 2 D + 1 points per angle is zero: its coefficients are
+    the grid's discrete Fourier transform. M is a multiple of 4, so every T maps the grid to
+    itself, and all shifts q of one (P, s) are tested at once by a cross-correlation."""
+    m = len(angles)
+    if not 1 <= m <= 3:
+        return None
+    degrees = trig_degrees(graph, root, nodes, angles)
+    if degrees is None or max(degrees) == 0:
+        return None
+    big_d = 2 * max(degrees)
+    M = 4 * -(-(2 * big_d + 1) // 4)
+    if M**m > SYMMETRY_MAX_POINTS:
+        return None
+    ticks = np.arange(M) * (TWO_PI_ / M)
+    grid = [g.ravel() for g in np.meshgrid(*([np.arange(M)] * m), indexing="ij")]
+    at = [ticks[g] for g in grid]
+    g = box_grad(graph, root, nodes, angles, at, at)
+    lo = np.stack([x[0] for x in g])
+    hi = np.stack([x[1] for x in g])
+    scale = float(np.max(np.maximum(abs(lo), abs(hi)))) if lo.size else 0.0
+    if not (math.isfinite(scale) and scale > 0) or float(np.max(hi - lo)) > 1e-12 * scale:
+        return None
+    mid = 0.5 * (lo + hi)
+    A = np.sum(mid * mid, axis=0).reshape((M,) * m)
+    tol = SYMMETRY_TOL * float(np.max(A))
+    flat = A.ravel()
+    maps, shifts, inv, shifted_at = _symmetry_tables(M, m)
+    # B_c[i] = A[T0^-1 i] with T0(j)_k = s_k j_P(k); A(T t) = A(t) on the grid iff A[i + q] = B_c[i]
+    # for every i (q the shift in grid steps). The squared distances of every (map, shift) pair
+    # come from one product of matrices, which screens the candidates; each is then checked
+    # point by point.
+    B = flat[inv]  # (maps, N)
+    shifted = flat[shifted_at]  # (shifts, N)
+    sq = float(np.sum(flat * flat))
+    dist = sq + np.sum(B * B, axis=1)[None, :] - 2.0 * (shifted @ B.T)  # (shifts, maps)
+    cand = np.argwhere(dist <= 1e-6 * sq)
+    if len(cand) == 0:
+        return []
+    ok = np.max(abs(shifted[cand[:, 0]] - B[cand[:, 1]]), axis=1) <= tol
+    found = [(maps[c][0], maps[c][1], shifts[k]) for (k, c), good in zip(cand.tolist(), ok) if good]
+    found.sort(key=lambda x: (x[0] != tuple(range(m)) or x[1] != (1,) * m or x[2] != (0,) * m, x))
+    return found
+
+
+@functools.lru_cache(maxsize=16)
+def _symmetry_tables(M: int, m: int):
+    """For a grid of M^m points: the signed permutations, the quarter shifts, and as flat indices
+    the points T0^-1 i of each signed permutation and i + q of each shift (constants of M and m)."""
+    idx = np.indices((M,) * m).reshape(m, -1)
+    weights = M ** np.arange(m - 1, -1, -1)
+    maps = [(perm, signs) for perm in itertools.permutations(range(m)) for signs in itertools.product((1, -1), repeat=m)]
+    inv = np.empty((len(maps), m, idx.shape[1]), dtype=np.int64)
+    for c, (perm, signs) in enumerate(maps):
+        for k in range(m):
+            inv[c, perm[k]] = (signs[k] * idx[k]) % M
+    shifts = list(itertools.product(range(4), repeat=m))
+    q = np.array(shifts).T[:, :, None] * (M // 4)  # (m, shifts, 1)
+    shifted_at = np.einsum("k,ksn->sn", weights, (idx[:, None, :] + q) % M)
+    return maps, shifts, np.einsum("k,ckn->cn", weights, inv), shifted_at
+
+
+def orbit_representatives(symmetries, s: int, m: int) -> np.ndarray:
+    """The boxes (flat indices of a grid of s^m boxes of [0, 2 pi)^m, s a multiple of 4) that are
+    the smallest of their orbit under the maps: every box is the image of one of them."""
+    idx = np.indices((s,) * m).reshape(m, -1)
+    perms = np.array([x[0] for x in symmetries])  # (G, m)
+    signs = np.array([x[1] for x in symmetries])[:, :, None]
+    shifts = np.array([x[2] for x in symmetries])[:, :, None] * (s // 4)
+    b = idx[perms]  # (G, m, N): b[g, k] = box index along P(k)
+    b = (np.where(signs > 0, b, s - 1 - b) + shifts) % s
+    flat = np.tensordot(s ** np.arange(m - 1, -1, -1), b, axes=([0], [1]))  # (G, N)
+    best = flat.min(axis=0)
+    return np.flatnonzero(best == np.arange(s**m))
+
+
+def refine_symmetric(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
+                     max_boxes: int = MAX_BOXES, tol: float = SEARCH_TOL, floor: float = 0.0,
+                     info: dict | None = None) -> float | None:
+    """The angle refinement for a gradient norm with symmetries (:func:`angle_symmetries`; None
+    when it has none), by branch and bound over a fundamental set of boxes.
+
+    It starts from the boxes of a coarse grid that represent their orbits: by the symmetry the
+    sup of |G| over a box's images is the sup over the box, so the representatives' bounds bound
+    the whole torus. Then, level by level, the boxes whose bound exceeds the largest value of |G|
+    found at a box centre by more than ``tol`` are halved in every angle, the worst first, while
+    the total stays within ``max_boxes`` evaluations. A box that is not split keeps its bound;
+    the result is the largest bound over the final boxes, whose orbits cover [0, 2 pi)^m."""
+    m = len(angles)
+    symmetries = angle_symmetries(graph, root, nodes, angles)
+    if symmetries is None or len(symmetries) < 2:
+        return None
+    s = SEARCH_START
+    edges = np.linspace(0.0, TWO_PI_, s + 1)
+    grid = [g.ravel()[orbit_representatives(symmetries, s, m)]
+            for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
+    lo = np.stack([edges[g] for g in grid], axis=1)
+    hi = np.stack([edges[g + 1] for g in grid], axis=1)
+    upper = np.empty(0)
+    new_lo, new_hi = lo, hi
+    lo, hi = lo[:0], hi[:0]
+    used, found = 0, 0.0
+    corners = np.array(list(itertools.product((0, 1), repeat=m)), dtype=bool)
+    while True:
+        n = len(new_lo)
+        new_upper = box_norms(graph, root, nodes, angles, list(new_lo.T), list(new_hi.T))
+        if not np.all(np.isfinite(new_upper)):
+            return None
+        used += n
+        # |G| at the centres of the new boxes with the largest bounds (where the sup will be)
+        top = np.argsort(-new_upper, kind="stable")[:SEARCH_CENTRES]
+        mid = list((0.5 * (new_lo[top] + new_hi[top])).T)
+        found = max(found, float(np.max(box_norms(graph, root, nodes, angles, mid, mid))))
+        lo, hi, upper = np.concatenate([lo, new_lo]), np.concatenate([hi, new_hi]), np.concatenate([upper, new_upper])
+        cand = np.flatnonzero(upper > max(found * (1.0 + tol), floor))
+        room = (max_boxes - used) // 2**m
+        if len(cand) == 0 or room == 0:
+            if info is not None:
+                info.update(symmetries=len(symmetries), boxes=used)
+            return float(np.max(upper))
+        # the worst half of the candidates (at least SEARCH_BATCH of them) are halved in every angle
+        take = min(room, max(SEARCH_BATCH, (len(cand) + 1) // 2), len(cand))
+        split = cand[np.argsort(-upper[cand], kind="stable")[:take]]
+        smid = 0.5 * (lo[split] + hi[split])
+        new_lo = np.where(corners[None, :, :], smid[:, None, :], lo[split][:, None, :]).reshape(-1, m)
+        new_hi = np.where(corners[None, :, :], hi[split][:, None, :], smid[:, None, :]).reshape(-1, m)
+        keep = np.ones(len(upper), dtype=bool)
+        keep[split] = False
+        lo, hi, upper = lo[keep], hi[keep], upper[keep]
+
+
+def box_norms(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
+              lows: list, highs: list) -> np.ndarray:
+    """Upper bounds of |grad f| of node ``root`` over boxes of the angles: ``lows[k][b]`` and
+    ``highs[k][b]`` are box b's ends for ``angles[k]`` (within [0, 2 pi]; equal ends are a point
+    of the angles). The other nodes keep their ranges from ``nodes``."""
+    return _norms(box_grad(graph, root, nodes, angles, lows, highs))
+
+
+def _norms(g: list) -> np.ndarray:
+    """|v| at its largest for vectors of intervals (lo, hi) of arrays; NaN counts as infinite."""
+    mags = [np.maximum(abs(x[0]), abs(x[1])) for x in g]
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.hypot(np.hypot(mags[0], mags[1]), mags[2])
+    return np.where(np.isnan(norms), np.inf, norms)
+
+
+def _fmul(a, b):
+    """Interval products of (lo, hi) pairs of arrays or floats; None is an exact zero. A NaN end
+    (0 * inf on both candidate ends) propagates, and the caller reads it as no bound."""
+    if a is None or b is None:
+        return None
+    alo, ahi = a
+    blo, bhi = b
+    if type(alo) is float and alo == ahi:  # a constant factor: a scaling
+        return (alo * blo, alo * bhi) if alo >= 0 else (alo * bhi, alo * blo)
+    if type(blo) is float and blo == bhi:
+        return (blo * alo, blo * ahi) if blo >= 0 else (blo * ahi, blo * alo)
+    p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
+    return np.fmin(np.fmin(p1, p2), np.fmin(p3, p4)), np.fmax(np.fmax(p1, p2), np.fmax(p3, p4))
+
+
+def _fadd(a, b, sign: float = 1.0):
+    """a + sign * b for (lo, hi) pairs; None is an exact zero."""
+    if b is None:
+        return a
+    if sign < 0:
+        b = (-b[1], -b[0])
+    if a is None:
+        return b
+    return a[0] + b[0], a[1] + b[1]
+
+
+def box_grad(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
+             lows: list, highs: list) -> list:
+    """The interval gradient of node ``root`` over boxes of the angles (as :func:`box_norms`):
+    three (lo, hi) pairs of arrays (or floats where constant)."""
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        return _box_grad(graph, root, nodes, angles, lows, highs)
+
+
+def _box_grad(graph, root, nodes, angles, lows, highs):
+    ids = graph.reachable([root])
+    box = {a: (lo, hi) for a, lo, hi in zip(angles, lows, highs)}
     rng: dict[int, tuple] = {}
     grad: dict[int, list] = {}
+    trig: dict[int, tuple] = {}
     for i in ids:
         n = graph.nodes[i]
         nb = nodes[i]
         if n.op in (Op.CONST, Op.PARAM, Op.POINT):
-            rng[i] = (nb.range.lo * ones, nb.range.hi * ones)
-            grad[i] = [(g.lo * ones, g.hi * ones) for g in nb.grad]
+            rng[i] = (nb.range.lo, nb.range.hi)
+            grad[i] = [None if g.lo == 0.0 and g.hi == 0.0 else (g.lo, g.hi) for g in nb.grad]
             continue
         ar = [rng[a] for a in n.args]
         ag = [grad[a] for a in n.args]
         if n.op in (Op.ADD, Op.SUB):
             sign = 1.0 if n.op is Op.ADD else -1.0
-            b_lo, b_hi = (ar[1][0], ar[1][1]) if sign > 0 else (-ar[1][1], -ar[1][0])
-            with np.errstate(invalid="ignore", over="ignore"):
-                rng[i] = (ar[0][0] + b_lo, ar[0][1] + b_hi)
-                grad[i] = [(x[0] + (y[0] if sign > 0 else -y[1]), x[1] + (y[1] if sign > 0 else -y[0]))
-                           for x, y in zip(ag[0], ag[1])]
-            rng[i] = tuple(np.nan_to_num(v, nan=-np.inf if k == 0 else np.inf) for k, v in enumerate(rng[i]))
+            lo, hi = _fadd(ar[0], ar[1], sign)
+            rng[i] = (np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi))
+            grad[i] = [_fadd(x, y, sign) for x, y in zip(ag[0], ag[1])]
         elif n.op is Op.NEG:
             rng[i] = (-ar[0][1], -ar[0][0])
-            grad[i] = [(-g[1], -g[0]) for g in ag[0]]
+            grad[i] = [None if g is None else (-g[1], -g[0]) for g in ag[0]]
         elif n.op is Op.MUL:
-            rng[i] = _v_mul(*ar[0], *ar[1])
-            grad[i] = []
-            for ga, gb in zip(ag[0], ag[1]):
-                p = _v_mul(*ar[0], *gb)
-                q = _v_mul(*ar[1], *ga)
-                grad[i].append((p[0] + q[0], p[1] + q[1]))
+            rng[i] = _fmul(ar[0], ar[1])
+            grad[i] = [_fadd(_fmul(ar[0], gb), _fmul(ar[1], ga)) for ga, gb in zip(ag[0], ag[1])]
         elif n.op is Op.DIV:
-            with np.errstate(divide="ignore"):
-                zero = (ar[1][0] <= 0) & (ar[1][1] >= 0)
-                inv = (np.where(zero, -np.inf, 1.0 / ar[1][1]), np.where(zero, np.inf, 1.0 / ar[1][0]))
-            rng[i] = _v_mul(*ar[0], *inv)
-            inv2 = _v_mul(*inv, *inv)
-            coef = _v_mul(*ar[0], *inv2)
-            grad[i] = []
-            for ga, gb in zip(ag[0], ag[1]):
-                p = _v_mul(*inv, *ga)
-                q = _v_mul(*coef, *gb)
-                grad[i].append((p[0] - q[1], p[1] - q[0]))
+            zero = (ar[1][0] <= 0) & (ar[1][1] >= 0)
+            inv = (np.where(zero, -np.inf, 1.0 / ar[1][1]), np.where(zero, np.inf, 1.0 / ar[1][0]))
+            rng[i] = _fmul(ar[0], inv)
+            coef = _fmul(ar[0], _fmul(inv, inv))
+            grad[i] = [_fadd(_fmul(inv, ga), _fmul(coef, gb), -1.0) for ga, gb in zip(ag[0], ag[1])]
         elif n.op in (Op.SIN, Op.COS):
-            boxed = angle_box(graph, n.args[0], box)
-            lo, hi = boxed if boxed is not None else ar[0]
-            shift = 0.0 if n.op is Op.SIN else math.pi / 2
-            rng[i] = _v_sin(lo + shift, hi + shift)
-            d = _v_sin(lo + math.pi / 2, hi + math.pi / 2) if n.op is Op.SIN else (
-                lambda t: (-t[1], -t[0]))(_v_sin(lo, hi))
-            grad[i] = [_v_mul(*d, *g) for g in ag[0]]
-        elif n.op in (Op.MIN, Op.MAX):
-            f = np.minimum if n.op is Op.MIN else np.maximum
-            rng[i] = (f(ar[0][0], ar[1][0]), f(ar[0][1], ar[1][1]))
-            grad[i] = [(np.minimum(x[0], y[0]), np.maximum(x[1], y[1])) for x, y in zip(ag[0], ag[1])]
-        elif n.op is Op.ABS:
-            lo, hi = ar[0]
-            rng[i] = (np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(abs(lo), abs(hi))), np.maximum(abs(lo), abs(hi)))
-            grad[i] = []
-            for g in ag[0]:
-                mag = np.maximum(abs(g[0]), abs(g[1]))
-                grad[i].append((np.where(lo >= 0, g[0], np.where(hi <= 0, -g[1], -mag)),
-                                np.where(lo >= 0, g[1], np.where(hi <= 0, -g[0], mag))))
-        elif n.op is Op.LENGTH:
-            mig = [np.where((r[0] <= 0) & (r[1] >= 0), 0.0, np.minimum(abs(r[0]), abs(r[1]))) for r in ar]
-            mag = [np.maximum(abs(r[0]), abs(r[1])) for r in ar]
-            with np.errstate(over="ignore"):
+            u = n.args[0]
+            if u not in trig:  # sin and cos of one argument share its classification
+                boxed = angle_box(graph, u, box)
+                trig[u] = _v_sincos(*(boxed if boxed is not None else ar[0]))
+            sn, cs = trig[u]
+            rng[i], d = (sn, cs) if n.op is Op.SIN else (cs, (-sn[1], -sn[0]))
+            grad[i] = [_fmul(d, g) for g in ag[0]]
+        else:
+            ag = [[(0.0, 0.0) if x is None else x for x in g] for g in ag]
+            if n.op in (Op.MIN, Op.MAX):
+                f = np.minimum if n.op is Op.MIN else np.maximum
+                rng[i] = (f(ar[0][0], ar[1][0]), f(ar[0][1], ar[1][1]))
+                grad[i] = [(np.minimum(x[0], y[0]), np.maximum(x[1], y[1])) for x, y in zip(ag[0], ag[1])]
+            elif n.op is Op.ABS:
+                lo, hi = ar[0]
+                rng[i] = (np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(abs(lo), abs(hi))),
+                          np.maximum(abs(lo), abs(hi)))
+                grad[i] = []
+                for g in ag[0]:
+                    mag = np.maximum(abs(g[0]), abs(g[1]))
+                    grad[i].append((np.where(lo >= 0, g[0], np.where(hi <= 0, -g[1], -mag)),
+                                    np.where(lo >= 0, g[1], np.where(hi <= 0, -g[0], mag))))
+            else:  # LENGTH
+                mig = [np.where((r[0] <= 0) & (r[1] >= 0), 0.0, np.minimum(abs(r[0]), abs(r[1]))) for r in ar]
+                mag = [np.maximum(abs(r[0]), abs(r[1])) for r in ar]
                 rng[i] = (np.sqrt(sum(x * x for x in mig)), np.sqrt(sum(x * x for x in mag)))
-            grad[i] = []
-            for j in range(3):  # d_j |u| = sum_i w_i d_j u_i with |w| <= 1: Cauchy-Schwarz
-                m = np.sqrt(sum(np.maximum(abs(g[j][0]), abs(g[j][1])) ** 2 for g in ag))
-                grad[i].append((-m, m))
-    mags = [np.maximum(abs(g[0]), abs(g[1])) for g in grad[root]]
-    with np.errstate(over="ignore", invalid="ignore"):
-        norms = np.hypot(np.hypot(mags[0], mags[1]), mags[2])
-    best = float(np.max(norms))
-    return best if math.isfinite(best) else None
+                grad[i] = []
+                for j in range(3):  # d_j |u| = sum_i w_i d_j u_i with |w| <= 1: Cauchy-Schwarz
+                    m = np.sqrt(sum(np.maximum(abs(g[j][0]), abs(g[j][1])) ** 2 for g in ag))
+                    grad[i].append((-m, m))
+    count = len(lows[0]) if lows else 1
+    return [(np.broadcast_to(np.float64(0.0), (count,)),) * 2 if g is None else
+            tuple(np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in g) for g in grad[root]]
+
