@@ -3,6 +3,7 @@ sound for cell reductions against brute force, explained with spans."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -15,6 +16,7 @@ from hypothesis import strategies as st
 from test_fuzz import fuzz_settings, param_overrides, programs
 
 import sdflang
+from sdflang import lipschitz
 from sdflang.cli import main
 from sdflang.lipschitz import analyze
 
@@ -391,3 +393,177 @@ def test_rotations_by_varying_angles_are_sound(body):
         _check_pairs(prog, "f", L, a, b, params={"a": angle})
         _check_pairs(prog, "f", L, c, c + rng.normal(0, 1e-4, c.shape), params={"a": angle})
     assert _finite_difference_max(prog, "f", c) <= analyze(prog).lipschitz
+
+
+# --- symmetries: the angle refinement searches the fundamental boxes of |grad|'s symmetries --------
+GYROID = "sdf f(p) = sin(p.x) * cos(p.y) + sin(p.y) * cos(p.z) + sin(p.z) * cos(p.x);"
+LIDINOID = ("sdf f(p) = 0.5 * (sin(2.0 * p.x) * cos(p.z) * sin(p.y) + sin(2.0 * p.y) * cos(p.x) * sin(p.z)"
+            " + sin(2.0 * p.z) * cos(p.y) * sin(p.x)) - 0.5 * (cos(2.0 * p.x) * cos(2.0 * p.y)"
+            " + cos(2.0 * p.y) * cos(2.0 * p.z) + cos(2.0 * p.z) * cos(2.0 * p.x)) + 0.15;")
+FKS = ("sdf f(p) = cos(2.0 * p.x) * sin(p.y) * cos(p.z) + cos(2.0 * p.y) * sin(p.z) * cos(p.x)"
+       " + cos(2.0 * p.z) * sin(p.x) * cos(p.y);")
+
+
+def _angle_setup(prog, params=None, over_ranges=False):
+    """The analysis' view of an entry whose angles are the point's coordinates: the graph, the root,
+    the nodes' bounds, the boxed angles and, for each, the axis it reads (from its gradient)."""
+    e = prog.entries[0]
+    a = lipschitz._Analysis(prog.graph, lipschitz.param_intervals(prog, params, over_ranges))
+    a.run(e.root)
+    angles = lipschitz.select_angles(prog.graph, e.root, a.nodes)
+    axes = [[g.lo for g in a.nodes[x].grad].index(1.0) for x in angles]
+    return prog.graph, e.root, a.nodes, angles, axes
+
+
+def _apply(sym, theta):
+    """T(t)_k = s_k t_P(k) + q_k pi / 2, on rows of angles (the convention of angle_symmetries)."""
+    perm, signs, q = sym
+    return np.stack([signs[k] * theta[:, perm[k]] + q[k] * math.pi / 2 for k in range(len(perm))], axis=1)
+
+
+def _grad_norm_fd(prog, pts, h=1e-6):
+    g = [(prog.evaluate(pts + h * e, double=True) - prog.evaluate(pts - h * e, double=True)) / (2 * h) for e in np.eye(3)]
+    return np.linalg.norm(np.stack(g, axis=1), axis=1)
+
+
+@pytest.mark.parametrize("source", [GYROID, LIDINOID, FKS])
+def test_every_symmetry_found_keeps_the_gradient_norm(source):
+    """Each map the search returns is a symmetry of |grad f|, checked on random points with finite
+    differences of the reference evaluator (nothing of the analysis), and there are 96 of them."""
+    prog = sdflang.loads(source)
+    g, root, nodes, angles, axes = _angle_setup(prog)
+    syms = lipschitz.angle_symmetries(g, root, nodes, angles)
+    assert len(syms) == 96 and syms[0] == ((0, 1, 2), (1, 1, 1), (0, 0, 0))
+    rng = np.random.default_rng(31)
+    theta = rng.uniform(0, 2 * math.pi, (400, 3))
+    pts = np.empty_like(theta)
+    pts[:, axes] = theta
+    base = _grad_norm_fd(prog, pts)
+    for sym in syms:
+        moved = np.empty_like(theta)
+        moved[:, axes] = _apply(sym, theta)
+        assert np.allclose(_grad_norm_fd(prog, moved), base, rtol=1e-6, atol=1e-6), sym
+
+
+def test_the_symmetries_of_the_gyroid_are_all_of_them():
+    """Brute force over every signed permutation with every quarter shift (3072 maps), with the
+    gyroid's gradient written out by hand: exactly the maps the search returns keep |grad|."""
+    def grad2(t):
+        x, y, z = t[:, 0], t[:, 1], t[:, 2]
+        gx = np.cos(x) * np.cos(y) - np.sin(z) * np.sin(x)
+        gy = np.cos(y) * np.cos(z) - np.sin(x) * np.sin(y)
+        gz = np.cos(z) * np.cos(x) - np.sin(y) * np.sin(z)
+        return gx * gx + gy * gy + gz * gz
+
+    rng = np.random.default_rng(32)
+    theta = rng.uniform(0, 2 * math.pi, (64, 3))
+    truth = set()
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1, -1), repeat=3):
+            for q in itertools.product(range(4), repeat=3):
+                if np.allclose(grad2(_apply((perm, signs, q), theta)), grad2(theta), atol=1e-12):
+                    truth.add((perm, signs, q))
+    prog = sdflang.loads(GYROID)
+    g, root, nodes, angles, axes = _angle_setup(prog)
+    assert axes == [0, 1, 2]
+    assert set(lipschitz.angle_symmetries(g, root, nodes, angles)) == truth
+
+
+@pytest.mark.parametrize("source", [
+    "sdf f(p) = p.x * sin(p.y) + sin(p.z);",  # the gradient depends on the point, not only the angles
+    "param k: float = 1.0 in [0.5, 2.0];\nsdf f(p) = k * sin(p.x) * cos(p.y) + sin(p.y) * cos(p.x);",  # a ranged coefficient
+    "sdf f(p) = sin(p.x) * cos(p.y) + max(sin(p.y), 0.2) * cos(p.x);",  # not a trigonometric polynomial
+])
+def test_no_symmetries_without_a_trigonometric_polynomial_of_the_angles(source):
+    prog = sdflang.loads(source)
+    g, root, nodes, angles, _ = _angle_setup(prog, over_ranges=True)
+    assert lipschitz.angle_symmetries(g, root, nodes, angles) is None
+
+
+def test_a_broken_symmetry_is_not_used():
+    """The gyroid plus a small term in x alone: the maps that swap x with another angle no longer
+    keep |grad|, and the search keeps only the ones that still do."""
+    prog = sdflang.loads(GYROID.replace(";", " + 0.05 * sin(2.0 * p.x);"))
+    g, root, nodes, angles, axes = _angle_setup(prog)
+    syms = lipschitz.angle_symmetries(g, root, nodes, angles)
+    assert 1 <= len(syms) < 96
+    x_axis = axes.index(0)
+    assert all(perm[x_axis] == x_axis for perm, _, _ in syms)
+    theta = np.random.default_rng(33).uniform(0, 2 * math.pi, (300, 3))
+    pts = np.empty_like(theta)
+    pts[:, axes] = theta
+    for sym in syms:
+        moved = np.empty_like(theta)
+        moved[:, axes] = _apply(sym, theta)
+        assert np.allclose(_grad_norm_fd(prog, moved), _grad_norm_fd(prog, pts), rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("s", [4, 8])
+def test_orbit_representatives_cover_every_box(s):
+    """Every box of the grid is the image of a representative under one of the maps (the boxes
+    mapped here by hand: a sign flips box b to s - 1 - b, a quarter shift adds s / 4)."""
+    prog = sdflang.loads(LIDINOID)
+    g, root, nodes, angles, _ = _angle_setup(prog)
+    syms = lipschitz.angle_symmetries(g, root, nodes, angles)
+    reps = lipschitz.orbit_representatives(syms, s, 3)
+    assert len(reps) < s**3 / 10
+    covered = set()
+    for r in reps:
+        b = np.unravel_index(r, (s, s, s))
+        for perm, signs, q in syms:
+            img = tuple(((b[perm[k]] if signs[k] > 0 else s - 1 - b[perm[k]]) + q[k] * s // 4) % s for k in range(3))
+            covered.add(img)
+    assert len(covered) == s**3
+
+
+@pytest.mark.parametrize("source,true_max,within", [
+    (GYROID, math.sqrt(3.0), 1.02),
+    (LIDINOID, 1.5 * math.sqrt(3.0), 1.15),
+    ("sdf f(p) = sin(p.x) * sin(p.y) * sin(p.z) + sin(p.x) * cos(p.y) * cos(p.z)"
+     " + cos(p.x) * sin(p.y) * cos(p.z) + cos(p.x) * cos(p.y) * sin(p.z);", math.sqrt(3.0), 1.05),
+])
+def test_the_symmetric_search_is_sound_and_tight(source, true_max, within):
+    """Known maxima of |grad| (the gyroid and Schwarz D: sqrt 3; the Lidinoid: 3 sqrt(3) / 2 at
+    x = y = z = pi / 4), and the bound holds on random pairs and near its steepest points."""
+    prog = sdflang.loads(source)
+    b = analyze(prog)
+    assert true_max <= b.lipschitz <= within * true_max
+    assert any("symmetries" in how for _, _, how in b.refinements)
+    rng = np.random.default_rng(34)
+    _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 4000))
+    c = rng.uniform(-3.2, 3.2, (40000, 3))
+    assert _finite_difference_max(prog, None, c) <= b.lipschitz
+
+
+def test_fischer_koch_s_is_within_five_percent_of_its_steepest_point():
+    """No closed form: the largest slope found by sampling and climbing is the reference."""
+    prog = sdflang.loads(FKS)
+    L = analyze(prog).lipschitz
+    rng = np.random.default_rng(35)
+    pts = rng.uniform(0, 2 * math.pi, (60000, 3))
+    norms = _grad_norm_fd(prog, pts)
+    best = pts[np.argsort(norms)[-20:]]
+    best_n = _grad_norm_fd(prog, best)
+    step = 0.05
+    for _ in range(60):
+        trial = best + rng.normal(0, step, best.shape)
+        tn = _grad_norm_fd(prog, trial)
+        better = tn > best_n
+        best[better], best_n[better] = trial[better], tn[better]
+        step *= 0.93
+    found = float(best_n.max())
+    assert found <= L <= 1.05 * found
+    _check_pairs(prog, None, L, *_pairs(rng, 4000))
+
+
+def test_a_min_of_a_symmetric_and_an_asymmetric_branch_is_sound():
+    """The branch refined second starts from the first one's bound (refining below it gains
+    nothing); the bound still covers both branches."""
+    src = ("sdf f(p) = min(sin(p.x) * cos(p.y) + sin(p.y) * cos(p.z) + sin(p.z) * cos(p.x),"
+           " 1.3 * sin(p.x + 0.4 * p.y) * cos(p.z));")
+    prog = sdflang.loads(src)
+    L = analyze(prog).lipschitz
+    assert L >= 1.3 * math.hypot(1.0, 0.4)  # the second branch's slope at x + 0.4 y = 0, z = 0
+    rng = np.random.default_rng(36)
+    _check_pairs(prog, None, L, *_pairs(rng, 6000))
+    assert _finite_difference_max(prog, None, rng.uniform(-3.2, 3.2, (40000, 3))) <= L
