@@ -199,7 +199,8 @@ def _grad_hull(a: Grad, b: Grad) -> Grad:
 
 
 def _is_zero(g: Grad) -> bool:
-    return all(x.lo == 0.0 and x.hi == 0.0 for x in g)
+    a, b, c = g
+    return a.lo == 0.0 and a.hi == 0.0 and b.lo == 0.0 and b.hi == 0.0 and c.lo == 0.0 and c.hi == 0.0
 
 
 def _sym(m: float) -> Interval:
@@ -253,6 +254,8 @@ class _Analysis:
         self.work = 0
         self.doms: dict[int, tuple[int, ...]] = {}  # node -> its nearest dominators in p (see _dominators)
         self.supported: dict[int, tuple] = {}  # sum REDUCE nodes shown compactly supported -> the support box
+        self._coef_memo: dict = {}  # node -> its angles as a rotation coefficient (structure only)
+        self._orth_memo: dict = {}  # (forms, core, varying angles) -> the orthogonality check's answer
 
     def run(self, root: int) -> None:
         ids = self.g.reachable([root])
@@ -1276,7 +1279,7 @@ class _Analysis:
         cols = sorted({w for f in forms for w in f})
         if len(cols) > 3 or cols == sorted(core):
             return None
-        memo: dict = {}
+        memo = self._coef_memo  # the coefficients' structure: the same in every call
         angles: set[int] = set()
         for f in forms:
             for _, c in f.values():
@@ -1303,13 +1306,17 @@ class _Analysis:
                              (n.op.value,) + tuple(shape(a) for a in n.args))
             return shapes[k]
 
-        key = (len(core), bool(varying), tuple(tuple((f[w][0], shape(f[w][1]) if f[w][1] >= 0 else 1) if w in f else 0
-                                                     for w in cols) for f in forms))
-        if key not in _ORTHOGONAL:
-            if len(_ORTHOGONAL) > 4096:
-                _ORTHOGONAL.clear()
-            _ORTHOGONAL[key] = self._orthogonality(forms, core, cols, order, varying)
-        found = _ORTHOGONAL[key]
+        local = (tuple(tuple(sorted(f.items())) for f in forms), tuple(core), tuple(varying))
+        if local in self._orth_memo:  # the same matrix and vector in another node of this analysis
+            found = self._orth_memo[local]
+        else:
+            key = (len(core), bool(varying), tuple(tuple((f[w][0], shape(f[w][1]) if f[w][1] >= 0 else 1) if w in f
+                                                         else 0 for w in cols) for f in forms))
+            if key not in _ORTHOGONAL:
+                if len(_ORTHOGONAL) > 4096:
+                    _ORTHOGONAL.clear()
+                _ORTHOGONAL[key] = self._orthogonality(forms, core, cols, order, varying)
+            found = self._orth_memo[local] = _ORTHOGONAL[key]
         if found is None:
             return None
         if not varying:
@@ -1588,10 +1595,19 @@ def select_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> list[
     """The arguments of sin/cos whose range is the whole line (the angles the refinement boxes),
     or None when the entry uses an op the refinement does not model."""
     angles: list[int] = []
-    for i in graph.reachable([root]):
+    seen: set[int] = set()
+    stack = [root]
+    while stack:  # depth first, stopping at the first op the refinement does not model
+        i = stack.pop()
+        if i in seen:
+            continue
+        seen.add(i)
         n = graph.nodes[i]
         if n.op not in _REFINABLE or (n.ty is not Ty.F):
             return None
+        stack.extend(n.args)
+    for i in sorted(seen):
+        n = graph.nodes[i]
         if n.op in (Op.SIN, Op.COS) and math.isinf(nodes[n.args[0]].range.lo) and n.args[0] not in angles:
             angles.append(n.args[0])  # each point has one angle, in one box: sound for any gradient
     # n * a for an integer n and another angle a is not independent: sin(n a) and cos(n a)
