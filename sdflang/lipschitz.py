@@ -1979,10 +1979,12 @@ def refine_symmetric(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
 
     It starts from the boxes of a coarse grid that represent their orbits: by the symmetry the
     sup of |G| over a box's images is the sup over the box, so the representatives' bounds bound
-    the whole torus. Then, level by level, the boxes whose bound exceeds the largest value of |G|
-    found at a box centre by more than ``tol`` are halved in every angle, the worst first, while
-    the total stays within ``max_boxes`` evaluations. A box that is not split keeps its bound;
-    the result is the largest bound over the final boxes, whose orbits cover [0, 2 pi)^m."""
+    the whole torus. Then, round by round, the worse half of the boxes whose bound exceeds the
+    largest value of |G| found at a box centre by more than ``tol`` (and exceeds ``floor``, a
+    bound known elsewhere that refining below gains nothing) are halved in every angle, while the
+    total stays within ``max_boxes`` evaluations. A box that is not split keeps its bound; the
+    result is the largest bound over the final boxes, whose orbits cover [0, 2 pi)^m. ``info``
+    receives the number of symmetries and of boxes evaluated."""
     m = len(angles)
     symmetries = angle_symmetries(graph, root, nodes, angles)
     if symmetries is None or len(symmetries) < 2:
@@ -2010,7 +2012,7 @@ def refine_symmetric(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
         found = max(found, float(np.max(box_norms(graph, root, nodes, angles, mid, mid))))
         lo, hi, upper = np.concatenate([lo, new_lo]), np.concatenate([hi, new_hi]), np.concatenate([upper, new_upper])
         cand = np.flatnonzero(upper > max(found * (1.0 + tol), floor))
-        room = (max_boxes - used) // 2**m
+        room = max(0, max_boxes - used) // 2**m
         if len(cand) == 0 or room == 0:
             if info is not None:
                 info.update(symmetries=len(symmetries), boxes=used)

@@ -567,3 +567,15 @@ def test_a_min_of_a_symmetric_and_an_asymmetric_branch_is_sound():
     rng = np.random.default_rng(36)
     _check_pairs(prog, None, L, *_pairs(rng, 6000))
     assert _finite_difference_max(prog, None, rng.uniform(-3.2, 3.2, (40000, 3))) <= L
+
+
+@pytest.mark.parametrize("budget", [1, 3, 40, 400])
+def test_the_symmetric_search_stays_sound_on_any_budget(budget):
+    """Budgets smaller than the first grid's representatives, or than one split, stop the search
+    where it stands: the result is still a bound (here of the Lidinoid's 3 sqrt(3) / 2), and more
+    boxes never make it looser."""
+    prog = sdflang.loads(LIDINOID)
+    g, root, nodes, angles, _ = _angle_setup(prog)
+    got = lipschitz.refine_tree(g, root, nodes, max_boxes=budget)
+    assert got >= 1.5 * math.sqrt(3.0)
+    assert lipschitz.refine_tree(g, root, nodes, max_boxes=budget * 10) <= got * (1 + 1e-12)
