@@ -1876,7 +1876,11 @@ def trig_degrees(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: l
             if k is None and (mo := multiple_of(graph, u)) is not None and mo[1] in index:
                 mult, k = mo[0], index[mo[1]]
             if k is not None:
-                deg[i] = tuple(abs(mult) if j == k else 0 for j in range(m))
+                # the angle's own gradient must not vary with the angles: G holds cos(u) grad u,
+                # whose degree the angle's box does not show (p.x + cos(4 p.y) is boxed alone)
+                base = u if u in index else mo[1]
+                deg[i] = (tuple(abs(mult) if j == k else 0 for j in range(m))
+                          if deg.get(u, none) == none and deg.get(base, none) == none else None)
             else:
                 r = nodes[u].range
                 deg[i] = none if r.lo == r.hi else None
@@ -2051,9 +2055,9 @@ def _fmul(a, b):
         return None
     alo, ahi = a
     blo, bhi = b
-    if type(alo) is float and alo == ahi:  # a constant factor: a scaling
+    if isinstance(alo, float) and alo == ahi:  # a constant factor (float or numpy scalar): a scaling
         return (alo * blo, alo * bhi) if alo >= 0 else (alo * bhi, alo * blo)
-    if type(blo) is float and blo == bhi:
+    if isinstance(blo, float) and blo == bhi:
         return (blo * alo, blo * ahi) if blo >= 0 else (blo * ahi, blo * alo)
     p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
     return np.fmin(np.fmin(p1, p2), np.fmin(p3, p4)), np.fmax(np.fmax(p1, p2), np.fmax(p3, p4))
@@ -2088,7 +2092,8 @@ def _box_grad(graph, root, nodes, angles, lows, highs):
         n = graph.nodes[i]
         nb = nodes[i]
         if n.op in (Op.CONST, Op.PARAM, Op.POINT):
-            rng[i] = (nb.range.lo, nb.range.hi)
+            # numpy scalars, not Python floats: a division by a zero end must give inf, not raise
+            rng[i] = (np.float64(nb.range.lo), np.float64(nb.range.hi))
             grad[i] = [None if g.lo == 0.0 and g.hi == 0.0 else (g.lo, g.hi) for g in nb.grad]
             continue
         ar = [rng[a] for a in n.args]

@@ -579,3 +579,28 @@ def test_the_symmetric_search_stays_sound_on_any_budget(budget):
     got = lipschitz.refine_tree(g, root, nodes, max_boxes=budget)
     assert got >= 1.5 * math.sqrt(3.0)
     assert lipschitz.refine_tree(g, root, nodes, max_boxes=budget * 10) <= got * (1 + 1e-12)
+
+
+def test_an_angle_whose_slope_varies_with_the_angles_gets_no_symmetry_search():
+    """Found in review: in sin(a) with a = p.x + cos(4 p.y), G holds cos(a) grad a, whose degree
+    in p.y (4) the angle's box does not show, so the check grid was too coarse and accepted false
+    symmetries (swapping a and p.y): the bound fell to 4.54 where the slope reaches 5.03. Such an
+    angle now refuses the search; the grid's bound covers the slope, computed here from the
+    gradient (cos a, cos y - 4 sin(4 y) cos a, 0) written out by hand."""
+    prog = sdflang.loads("sdf f(p) { let a = p.x + cos(4.0 * p.y); sin(a) + sin(p.y) }")
+    g, root, nodes, angles, _ = _angle_setup(prog)
+    assert lipschitz.angle_symmetries(g, root, nodes, angles) is None
+    y = np.linspace(0.0, 2 * math.pi, 200001)
+    true = max(float(np.max(np.hypot(1.0, np.cos(y) - s * 4.0 * np.sin(4.0 * y)))) for s in (1.0, -1.0))
+    L = analyze(prog).lipschitz
+    assert true > 5.0 and L >= true
+    _check_pairs(prog, None, L, *_pairs(np.random.default_rng(37), 4000))
+
+
+@pytest.mark.parametrize("src,over", [
+    ("param k: float = 0.0; sdf f(p) = sin(p.x) / k;", False),
+    ("param k: float = 1.0 in [0.0, 1.0]; sdf f(p) = sin(p.x) / k;", True),
+])
+def test_a_division_by_a_zero_param_in_the_angle_boxes_has_no_bound_and_no_crash(src, over):
+    """Found in review: the box evaluator divided Python floats, which raise on zero."""
+    assert analyze(sdflang.loads(src), over_ranges=over).lipschitz is None
