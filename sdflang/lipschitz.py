@@ -1539,6 +1539,7 @@ _REFINABLE = {Op.CONST, Op.PARAM, Op.POINT, Op.ADD, Op.SUB, Op.MUL, Op.NEG, Op.D
               Op.MIN, Op.MAX, Op.ABS, Op.LENGTH}
 MAX_BOXES = 5832  # 18^3: tight enough for the TPMS (<= 1.5x), within the 20 ms budget
 WORK_NODES = 27  # entries (or branches together) larger than this get proportionally fewer boxes
+TREE_DEPTH = 200  # min/max nesting refined branch by branch (deeper chains keep their plain bounds)
 
 
 def _v_mul(alo, ahi, blo, bhi):
@@ -1741,34 +1742,57 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
             else:
                 return nid, scale
 
-    def leaves(nid: int) -> list[int]:
-        core, _ = strip(nid)
-        n = graph.nodes[core]
-        if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F:
-            return leaves(n.args[0]) + leaves(n.args[1])
-        angles = select_angles(graph, core, nodes)
-        return [core] if angles and len(angles) <= 6 else []
+    def cores(start: int) -> list[int]:
+        """The branches under the min/max tree (a loop with a visited set: the branches of a
+        shared value are visited once, and long chains of min do not recurse)."""
+        out, seen, todo = [], set(), [start]
+        while todo:
+            core, _ = strip(todo.pop())
+            if core in seen:
+                continue
+            seen.add(core)
+            n = graph.nodes[core]
+            if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F:
+                todo.extend(n.args)
+            else:
+                angles = select_angles(graph, core, nodes)
+                if angles and len(angles) <= 6:
+                    out.append(core)
+        return out
 
     # The branches share a budget of box-nodes (boxes times the nodes evaluated per box), so the
     # cost stays that of one refinement of a gyroid-sized entry.
     work = max_boxes * WORK_NODES
-    refined = sorted(set(leaves(root)))
+    refined = sorted(cores(root))
     total = sum(len(graph.reachable([i])) for i in refined)
     share = max(1, min(max_boxes, work // max(1, total)))
+    done: dict[int, tuple[float, float]] = {}  # core -> (its bound, the floor it was refined to)
 
-    def go(nid: int, floor: float) -> float:
+    def go(nid: int, floor: float, depth: int = 0) -> float:
         # floor: a bound already known for a sibling under a max: refining below it gains nothing
         plain = nodes[nid].grad_bound
         core, scale = strip(nid)
         if scale == 0.0:  # times a constant zero
             return 0.0
         inner = floor / scale
+        hit = done.get(core)
+        if hit is not None and (hit[1] <= inner or hit[0] <= inner):  # refined at least this far
+            out = hit[0]
+        else:
+            out = refine_core(core, inner, depth)
+            done[core] = (out, inner)
+        if core != nid:
+            out = _prod(scale, out)
+        return out if out < plain else plain
+
+    def refine_core(core: int, inner: float, depth: int) -> float:
         n = graph.nodes[core]
         out = None
         if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F:
-            first, second = sorted(n.args, key=lambda x: -nodes[x].grad_bound)  # the looser first
-            a = go(first, inner)
-            out = max(a, go(second, max(inner, a)))
+            if depth < TREE_DEPTH:  # deeper min/max trees keep their plain bounds below here
+                first, second = sorted(n.args, key=lambda x: -nodes[x].grad_bound)  # the looser first
+                a = go(first, inner, depth + 1)
+                out = max(a, go(second, max(inner, a), depth + 1))
         else:
             angles = select_angles(graph, core, nodes)
             if angles and len(angles) <= 6:  # with many more angles than boxed ones it rarely pays
@@ -1783,8 +1807,7 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
                     how = f"a grid of {box_side(len(boxed), share) ** len(boxed)} boxes of {len(boxed)} angles"
                 if notes is not None and out is not None and out < nodes[core].grad_bound:
                     notes.append((core, out, how))
-        if out is not None and core != nid:
-            out = _prod(scale, min(out, nodes[core].grad_bound))
+        plain = nodes[core].grad_bound
         return plain if out is None or not out < plain else out
 
     best = go(root, 0.0)

@@ -604,3 +604,24 @@ def test_an_angle_whose_slope_varies_with_the_angles_gets_no_symmetry_search():
 def test_a_division_by_a_zero_param_in_the_angle_boxes_has_no_bound_and_no_crash(src, over):
     """Found in review: the box evaluator divided Python floats, which raise on zero."""
     assert analyze(sdflang.loads(src), over_ranges=over).lipschitz is None
+
+
+def test_a_value_shared_by_both_branches_of_a_max_is_refined_once():
+    """Found in review: max(d - 0.1, -(d + 0.1)) peels to d in both branches, and a chain of them
+    visited 2^N branches. Each branch is refined once now, and the bound still covers the slope."""
+    lines = ["let d0 = sin(p.x) * cos(p.y) + sin(p.y) * cos(p.z);"]
+    lines += [f"let d{i + 1} = max(d{i} - 0.1, -(d{i} + 0.1));" for i in range(12)]
+    prog = sdflang.loads("sdf f(p) {\n" + "\n".join(lines) + "\nd12\n}")
+    b = analyze(prog)
+    assert len(b.refinements) == 1
+    rng = np.random.default_rng(38)
+    _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 4000))
+    assert _finite_difference_max(prog, None, rng.uniform(-3.2, 3.2, (40000, 3))) <= b.lipschitz
+
+
+def test_a_long_chain_of_min_does_not_hit_the_recursion_limit():
+    """Found in review: 1200 nested unions crashed in the refinement's walk of the min/max tree."""
+    lines = ["let d0 = length(p) - 1.0;"]
+    lines += [f"let d{i + 1} = min(d{i}, length(p - vec3({i}.0, 0.0, 0.0)) - 0.5);" for i in range(1500)]
+    prog = sdflang.loads("sdf f(p) {\n" + "\n".join(lines) + "\nd1500\n}")
+    assert analyze(prog).lipschitz == pytest.approx(1.0)
