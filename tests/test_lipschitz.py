@@ -91,6 +91,18 @@ def test_explain_names_rules_and_spans(capsys):
     assert "sin(p.x * eta)" in out and "bound: 1.73205081" in out
 
 
+def test_explain_names_each_angle_refinement(capsys):
+    """The derivation says which expression the angle refinement bounded, to what, and how: the
+    gyroid's sum by the symmetric search, fibers_2d's branches by grids."""
+    assert main(["check", str(ROOT / "examples/figures/tpms_gallery.sdf"), "--explain"]) == 0
+    out = capsys.readouterr().out
+    assert "stdlib/tpms.sdf:11:5: angle refinement: |grad| <= 21.94" in out
+    assert "searched from the fundamental boxes of 96 symmetries of |grad|" in out
+    assert main(["check", str(ROOT / "examples/dataset/fibers_2d.sdf"), "--explain"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("angle refinement:") == 2 and "a grid of 1296 boxes of 4 angles" in out
+
+
 @pytest.mark.parametrize("source,why,col", [
     ("sdf s(p) = floor(p.x) + p.y;", "floor of a value that varies with the point", 12),
     ("sdf s(p) = p.x < 0.0 ? -p.x : p.y;", "a comparison", 12),
