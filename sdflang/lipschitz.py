@@ -58,6 +58,7 @@ _DOM_DEPTH = 12
 _SUBWIN = 2  # pieces per axis of the centre's position in its cell (_Analysis._sum_by_pieces)
 _SUBWIN_NODES = 400  # the most body nodes re-evaluated per piece
 _SUBWIN_WORK = 8000  # the most node evaluations for one reduction (else the plain rule alone)
+_SUBWIN_SHARE = True  # reuse a body node's bound across the boxes with the same projection onto its axes
 _PEELED = {Op.ABS, Op.NEG, Op.ADD, Op.SUB, Op.MIN, Op.MAX, Op.MUL, Op.DIV}  # the scalar maps _Analysis._peel sees through
 _ORTHOGONAL: dict = {}  # the structure of a matrix of sines and cosines -> _Analysis._orthogonality's answer
 _SUBDIVIDED: dict = {}  # sub-expression key -> (range, derivative): the same fade in every cell is subdivided once
@@ -776,13 +777,28 @@ class _Analysis:
             return None
         saved = {i: self.nodes[i] for i in order}
         grad, struct = None, 0.0
+        # A node's bound depends on the box only through the axes of u it is a function of (its
+        # relative forms' axes and its operands'), so it is computed once per projection of the
+        # boxes onto those axes: the one-axis nodes of a kernel (fades, per-axis offsets) 4 times
+        # instead of 64. The axes come from the structure, before any box.
+        dep_axes: dict[int, tuple[int, ...]] = {}
+        for i in order:
+            ax = {f.axis for r, f in self._forms(i).items() if r == rid and f.relative}
+            for a in self.g.nodes[i].args:
+                ax.update(dep_axes.get(a, ()))
+            dep_axes[i] = tuple(sorted(ax))
+        memo: dict[tuple, NodeBound] = {}
         try:
             for piece in itertools.product(pieces, repeat=3):
                 total, total_struct = NO_GRAD, 0.0
                 for box in boxes(piece):
                     self.sub_windows[rid] = box  # type: ignore[assignment]
                     for i in order:
-                        self.nodes[i] = self._univariate(i, self._refine(i, self.node(i)))
+                        key = (i, tuple((box[k].lo, box[k].hi) for k in dep_axes[i]))
+                        hit = memo.get(key) if _SUBWIN_SHARE else None
+                        if hit is None:
+                            hit = memo[key] = self._univariate(i, self._refine(i, self.node(i)))
+                        self.nodes[i] = hit
                     out = self.nodes[body]
                     total = _grad_add(total, out.grad)
                     total_struct += out.struct

@@ -308,3 +308,21 @@ def test_cells_evaluated_together_tighten_sums_soundly():
     assert 1.5 < slope.max()
     # gradient noise: the plain rule gave 117.6
     assert analyze(sdflang.load(WRAPPER), "perlin_field").lipschitz < 45
+
+
+@pytest.mark.parametrize("entry", ["perlin_field", "value_field", "fbm_field", "noisy_sphere"])
+def test_shared_projections_give_the_bound_of_every_box_evaluated(entry, monkeypatch):
+    """The cell-by-cell evaluation reuses a body node's bound between the boxes that agree on the
+    axes it depends on; evaluating every node in every box must give the same bound, to the bit."""
+    from sdflang import lipschitz
+
+    prog = sdflang.load(WRAPPER)
+    lipschitz._SUBDIVIDED.clear()
+    shared = analyze(prog, entry)
+    monkeypatch.setattr(lipschitz, "_SUBWIN_SHARE", False)
+    lipschitz._SUBDIVIDED.clear()
+    every = analyze(prog, entry)
+    assert shared.lipschitz == every.lipschitz
+    assert shared.gradient_bound == every.gradient_bound
+    assert shared.structural_bound == every.structural_bound
+    assert shared.work < every.work  # (the sharing happened: fewer node evaluations)
