@@ -63,6 +63,8 @@ _PEELED = {Op.ABS, Op.NEG, Op.ADD, Op.SUB, Op.MIN, Op.MAX, Op.MUL, Op.DIV}  # th
 _ORTHOGONAL: dict = {}  # the structure of a matrix of sines and cosines -> _Analysis._orthogonality's answer
 _SUBDIVIDED: dict = {}  # sub-expression key -> (range, derivative): the same fade in every cell is subdivided once
 _SUBDIVIDED_MAX = 20000
+_VECTOR_PIECES = True  # _subdivide evaluates all pieces at once in arrays where it can
+_ARRAY_OPS = {Op.NEG, Op.ADD, Op.SUB, Op.MUL, Op.DIV, Op.MIN, Op.MAX, Op.ABS, Op.SIN, Op.COS}
 _UNI_OPS = {Op.NEG, Op.ADD, Op.SUB, Op.MUL, Op.DIV, Op.MIN, Op.MAX, Op.ABS, Op.SIN, Op.COS, Op.EXP, Op.LOG,
             Op.SQRT, Op.POW, Op.SMIN, Op.ATAN}
 
@@ -408,6 +410,10 @@ class _Analysis:
 
     def _subdivide(self, sub: list[int], t: int, r: Interval, tb: NodeBound) -> tuple[Interval, Interval]:
         """The hull of the node's ranges and of its derivatives in t over the pieces of t's range."""
+        if _VECTOR_PIECES:
+            out = self._subdivide_arrays(sub, t, r)
+            if out is not None:
+                return out
         saved = {k: self.nodes[k] for k in [t, *sub] if k in self.nodes}
         rng, deriv = None, None
         try:
@@ -427,6 +433,95 @@ class _Analysis:
             for k in sub:
                 self.nodes.pop(k, None)
             self.nodes.update(saved)
+        return rng, deriv
+
+    def _subdivide_arrays(self, sub: list[int], t: int, r: Interval) -> tuple[Interval, Interval] | None:
+        """_subdivide's computation for all the pieces (and their centres) at once, in arrays: the
+        same rules as :meth:`node` for the ops that sub-expressions of one variable mostly hold
+        (arithmetic, min, max, abs, sin, cos); None when the sub-expression has another op or a sum
+        :meth:`_gated_sum` treats specially (then the scalar path runs)."""
+        for x in sub:
+            xn = self.g.nodes[x]
+            if xn.op not in _ARRAY_OPS or xn.op is Op.ADD and self._gated_sum(xn):
+                return None
+        k = np.arange(_PIECES, dtype=np.float64)
+        lo = r.lo + (r.hi - r.lo) * k / _PIECES
+        hi = np.append(lo[1:], r.hi)
+        mid = 0.5 * (lo + hi)
+        # the pieces, then their centres (points)
+        val: dict[int, tuple] = {t: (np.concatenate([lo, mid]), np.concatenate([hi, mid]))}
+        der: dict[int, tuple | None] = {t: (1.0, 1.0)}
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            for x in sub:
+                xn = self.g.nodes[x]
+                for a in xn.args:
+                    if a not in val:  # constant in p: its range, slope 0
+                        ra = self.nodes[a].range
+                        val[a], der[a] = (np.float64(ra.lo), np.float64(ra.hi)), None
+                va = [val[a] for a in xn.args]
+                da = [der[a] for a in xn.args]
+                op = xn.op
+                if op in (Op.ADD, Op.SUB):
+                    sign = 1.0 if op is Op.ADD else -1.0
+                    v = _fadd(va[0], va[1], sign)
+                    d = _fadd(da[0], da[1], sign)
+                elif op is Op.NEG:
+                    v = (-va[0][1], -va[0][0])
+                    d = None if da[0] is None else (-da[0][1], -da[0][0])
+                elif op is Op.MUL:
+                    if xn.args[0] == xn.args[1]:  # a square: [mig^2, mag^2]
+                        mag = np.maximum(abs(va[0][0]), abs(va[0][1]))
+                        mig = np.where((va[0][0] <= 0) & (va[0][1] >= 0), 0.0, np.minimum(abs(va[0][0]), abs(va[0][1])))
+                        v = (mig * mig, mag * mag)
+                    else:
+                        v = _amul(va[0], va[1])
+                    d = _fadd(_amul_opt(va[0], da[1]), _amul_opt(va[1], da[0]))
+                elif op is Op.DIV:
+                    zero = (va[1][0] <= 0) & (va[1][1] >= 0)
+                    inv = (np.where(zero, -np.inf, 1.0 / va[1][1]), np.where(zero, np.inf, 1.0 / va[1][0]))
+                    v = _amul(va[0], inv)
+                    v = (np.where(zero, -np.inf, v[0]), np.where(zero, np.inf, v[1]))
+                    d = _fadd(_amul_opt(inv, da[0]), _amul_opt(_amul(va[0], _amul(inv, inv)), da[1]), -1.0)
+                    if d is not None:
+                        d = (np.where(zero, -np.inf, d[0]), np.where(zero, np.inf, d[1]))
+                elif op in (Op.MIN, Op.MAX):
+                    f = np.minimum if op is Op.MIN else np.maximum
+                    v = (f(va[0][0], va[1][0]), f(va[0][1], va[1][1]))
+                    d = _ahull(da[0], da[1])
+                elif op is Op.ABS:
+                    alo, ahi = va[0]
+                    mag = np.maximum(abs(alo), abs(ahi))
+                    v = (np.where((alo <= 0) & (ahi >= 0), 0.0, np.minimum(abs(alo), abs(ahi))), mag)
+                    if da[0] is None:
+                        d = None
+                    else:
+                        gm = np.maximum(abs(da[0][0]), abs(da[0][1]))
+                        d = (np.where(alo >= 0, da[0][0], np.where(ahi <= 0, -da[0][1], -gm)),
+                             np.where(alo >= 0, da[0][1], np.where(ahi <= 0, -da[0][0], gm)))
+                else:  # SIN, COS: the ranges of both from one classification
+                    sn, cs = _v_sincos(*va[0])
+                    v, dv = (sn, cs) if op is Op.SIN else (cs, (-sn[1], -sn[0]))
+                    d = _amul_opt(dv, da[0])
+                v = (np.where(np.isnan(v[0]), -np.inf, v[0]), np.where(np.isnan(v[1]), np.inf, v[1]))
+                if d is not None:
+                    d = (np.where(np.isnan(d[0]), -np.inf, d[0]), np.where(np.isnan(d[1]), np.inf, d[1]))
+                val[x], der[x] = v, d
+        top = sub[-1]
+        vlo, vhi = (np.broadcast_to(np.asarray(e, dtype=np.float64), (2 * _PIECES,)) for e in val[top])
+        dlo, dhi = ((np.zeros(2 * _PIECES),) * 2 if der[top] is None else
+                    (np.broadcast_to(np.asarray(e, dtype=np.float64), (2 * _PIECES,)) for e in der[top]))
+        P = _PIECES
+        # the mean value form: f(piece) within f(mid) + f'(piece) (piece - mid)
+        off = _amul((dlo[:P], dhi[:P]), (lo - mid, hi - mid))
+        with np.errstate(invalid="ignore"):
+            mlo, mhi = vlo[P:] + off[0], vhi[P:] + off[1]
+        plo, phi = np.maximum(vlo[:P], mlo), np.minimum(vhi[:P], mhi)
+        bad = ~(plo <= phi)  # an empty meet (or NaN): the plain range
+        plo, phi = np.where(bad, vlo[:P], plo), np.where(bad, vhi[:P], phi)
+        rng = Interval(float(np.min(plo)), float(np.max(phi)))
+        deriv = Interval(float(np.min(dlo[:P])), float(np.max(dhi[:P])))
+        if math.isnan(rng.lo) or math.isnan(rng.hi) or math.isnan(deriv.lo) or math.isnan(deriv.hi):
+            return None
         return rng, deriv
 
     def _evaluate_between(self, sub: list[int], t: int, r: Interval, tb: NodeBound) -> NodeBound:
@@ -2100,6 +2195,32 @@ def _fmul(a, b):
         return (blo * alo, blo * ahi) if blo >= 0 else (blo * ahi, blo * alo)
     p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
     return np.fmin(np.fmin(p1, p2), np.fmin(p3, p4)), np.fmax(np.fmax(p1, p2), np.fmax(p3, p4))
+
+
+def _amul(a, b):
+    """Interval products of (lo, hi) pairs of arrays or numbers, with 0 * inf = 0 (as
+    :class:`Interval`: an infinite end stands for unboundedly large finite values)."""
+    prods = []
+    for x in a:
+        for y in b:
+            p = np.asarray(x, dtype=np.float64) * y
+            prods.append(np.where((np.asarray(x) == 0) | (np.asarray(y) == 0), 0.0, p))
+    return (np.minimum(np.minimum(prods[0], prods[1]), np.minimum(prods[2], prods[3])),
+            np.maximum(np.maximum(prods[0], prods[1]), np.maximum(prods[2], prods[3])))
+
+
+def _amul_opt(a, b):
+    """_amul with None an exact zero."""
+    return None if a is None or b is None else _amul(a, b)
+
+
+def _ahull(a, b):
+    """The hull of two (lo, hi) pairs; None (an exact zero) counts as [0, 0]."""
+    if a is None and b is None:
+        return None
+    a = (0.0, 0.0) if a is None else a
+    b = (0.0, 0.0) if b is None else b
+    return np.minimum(a[0], b[0]), np.maximum(a[1], b[1])
 
 
 def _fadd(a, b, sign: float = 1.0):

@@ -326,3 +326,32 @@ def test_shared_projections_give_the_bound_of_every_box_evaluated(entry, monkeyp
     assert shared.gradient_bound == every.gradient_bound
     assert shared.structural_bound == every.structural_bound
     assert shared.work < every.work  # (the sharing happened: fewer node evaluations)
+
+
+@pytest.mark.parametrize("path,entry", [(WRAPPER, "perlin_field"), (WRAPPER, "sparse_field"), (WRAPPER, "fade_curve"),
+                                        (ROOT / "examples/figures/rock_pile.sdf", "rock_pile_twisted")])
+def test_pieces_in_arrays_match_the_scalar_subdivision(path, entry, monkeypatch):
+    """The univariate subdivision evaluates its pieces in arrays where it can; the scalar path,
+    piece by piece through the analysis's own rules, must give the same bounds (to rounding)."""
+    from sdflang import lipschitz
+
+    prog = sdflang.load(path)
+    used = []
+    arrays = lipschitz._Analysis._subdivide_arrays
+
+    def counted(self, *args):
+        out = arrays(self, *args)
+        used.append(out is not None)
+        return out
+
+    monkeypatch.setattr(lipschitz._Analysis, "_subdivide_arrays", counted)
+    lipschitz._SUBDIVIDED.clear()
+    fast = analyze(prog, entry)
+    assert any(used)
+    monkeypatch.setattr(lipschitz, "_VECTOR_PIECES", False)
+    lipschitz._SUBDIVIDED.clear()
+    slow = analyze(prog, entry)
+    lipschitz._SUBDIVIDED.clear()
+    assert fast.gradient_bound == pytest.approx(slow.gradient_bound, rel=1e-12)
+    assert fast.structural_bound == pytest.approx(slow.structural_bound, rel=1e-12)
+    assert fast.lipschitz == pytest.approx(slow.lipschitz, rel=1e-12)
