@@ -1236,7 +1236,7 @@ class _Analysis:
             mid = np.array([[0.5 * (g.lo + g.hi) for g in r] for r in rows])
             rad = np.array([[0.5 * (g.hi - g.lo) for g in r] for r in rows])
             if np.all(np.isfinite(mid)) and np.all(np.isfinite(rad)):
-                norm = float(np.linalg.norm(mid, 2)) + float(np.linalg.norm(rad, 2))
+                norm = _spectral(mid) + _spectral(rad)
                 why = "length of coordinatewise 1-Lipschitz maps of a vector: its Jacobian's midpoint and radius"
         rot = self._rotated(core) if depth < 4 and any(self._has_trig(v) for v in core) else None
         if rot is not None:
@@ -1484,11 +1484,11 @@ class _Analysis:
         exact = all(g.lo == g.hi for x in a for g in x.grad)
         if exact:
             J = np.array([[g.lo for g in x.grad] for x in a])
-            spectral = float(np.linalg.norm(J, 2))
+            spectral = _spectral(J)
             rule = "length of a linear map of p: its spectral norm"
         else:
             M = np.array([[g.mag for g in x.grad] for x in a])
-            spectral = float(np.linalg.norm(M, 2)) if np.all(np.isfinite(M)) else INF
+            spectral = _spectral(M) if np.all(np.isfinite(M)) else INF
             rule = "length: the spectral norm of the Jacobian's bounds"
         if frob < spectral:
             rule = "length: sqrt of the sum of the components' squared bounds"
@@ -1505,6 +1505,12 @@ class _Analysis:
             if joint < best:
                 best, rule = joint, why
         return grad, best, rule  # type: ignore[return-value]
+
+
+def _spectral(M: np.ndarray) -> float:
+    """The spectral norm (largest singular value) of a small finite matrix: numpy.linalg.norm(M, 2)'s
+    value, from the same LAPACK routine without its wrapper (twice as fast for 3x3)."""
+    return float(np.linalg.svd(M, compute_uv=False)[0])
 
 
 def _prod(m: float, L: float) -> float:

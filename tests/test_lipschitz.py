@@ -637,3 +637,16 @@ def test_a_long_chain_of_min_does_not_hit_the_recursion_limit():
     lines += [f"let d{i + 1} = min(d{i}, length(p - vec3({i}.0, 0.0, 0.0)) - 0.5);" for i in range(1500)]
     prog = sdflang.loads("sdf f(p) {\n" + "\n".join(lines) + "\nd1500\n}")
     assert analyze(prog).lipschitz == pytest.approx(1.0)
+
+
+def test_spectral_norm_of_small_matrices():
+    """_spectral (the analysis's spectral norm) is the largest singular value: the square root of
+    the largest eigenvalue of M^T M, for the row counts the analysis uses (1 to 3 components)."""
+    from sdflang.lipschitz import _spectral
+
+    rng = np.random.default_rng(5)
+    for shape in [(1, 3), (2, 3), (3, 3), (3, 1)]:
+        for _ in range(50):
+            M = rng.normal(size=shape) * rng.uniform(1e-3, 1e3)
+            want = math.sqrt(float(np.max(np.linalg.eigvalsh(M.T @ M))))
+            assert _spectral(M) == pytest.approx(want, rel=1e-12)
