@@ -157,6 +157,8 @@ class BoundEmitter:
             parts = [self.plan_value(p, pad, inf) for p in plan.parts]
             if plan.kind == "max":
                 return self.var(f"({parts[0]} >= {parts[1]} || {parts[1]} != {parts[1]}) ? {parts[0]} : {parts[1]}")
+            if plan.kind == "sum":
+                return self.var(f"{parts[0]} + {parts[1]}")
             self.emit_nodes([i for i in self.em.g.reachable([plan.k]) if i not in self._rng], self._rng, self._grad, {}, inf)
             k = self._rng[plan.k]
             if plan.kind == "scale":

@@ -30,16 +30,19 @@ import numpy as np
 from .intervals import Interval
 from .ir import Op
 from .lipschitz import (
+    SPLIT_HOW,
     _Analysis,
     _most_used,
     analyze_box,
     box_side,
     param_intervals,
     refine_over_angles,
+    refine_tree,
     select_angles,
 )
 
 DEFAULT_LEAVES = 16  # backends.emitter.Options.bound_leaves has the same default
+RUNTIME_PART_BOXES = 4096  # the boxes of each operand of a split sum (16^3: the static parts are searched)
 RUNTIME_BOXES = 1296  # angle boxes of each loop nest of the interval code (6^4, 10^3): the static analysis uses 18^3
 F32_MAX = float(np.finfo(np.float32).max)
 RUNTIME_MAX_NODES = 400  # larger entries get the table (the interval code grows with the entry)
@@ -250,9 +253,10 @@ class Boxed:
 
 @dataclass(frozen=True)
 class Combine:
-    """``max``: the larger of the parts' bounds (min and max of fields); ``scale``: the part's
-    bound times |k| (a factor ``k`` constant in p); ``div``: the part's bound over the smallest
-    |k| (+inf where k may be 0)."""
+    """``max``: the larger of the parts' bounds (min and max of fields); ``sum``: the sum of the
+    two parts' bounds (a sum the static refinement splits, by the triangle inequality);
+    ``scale``: the part's bound times |k| (a factor ``k`` constant in p); ``div``: the part's
+    bound over the smallest |k| (+inf where k may be 0)."""
 
     kind: str
     parts: tuple  # of Boxed | Combine
@@ -288,7 +292,8 @@ class BoundFunction:
 def runtime_plan(program, entry: str | None = None) -> RuntimePlan | None:
     """The interval code's structure for an entry, or None when it uses an op the code does not
     model (the table is used then). The same split as the static refinement
-    (:func:`sdflang.lipschitz.refine_tree`), decided on the structure, not on param values."""
+    (:func:`sdflang.lipschitz.refine_tree`), decided on the structure, not on param values: the
+    sums it splits into separately refined operands at the defaults are split here too."""
     e = program.entry(entry)
     g = program.graph
     if len(g.reachable([e.root])) > RUNTIME_MAX_NODES:
@@ -297,23 +302,28 @@ def runtime_plan(program, entry: str | None = None) -> RuntimePlan | None:
     a.run(e.root)
     if select_angles(g, e.root, a.nodes) is None:
         return None
+    notes: list = []
+    refine_tree(g, e.root, a.nodes, notes=notes)
+    split = {core for core, _, how in notes if how.startswith(SPLIT_HOW)}
 
     def constant(nid: int) -> bool:
         return all(g.nodes[i].op is not Op.POINT for i in g.reachable([nid]))
 
-    def plan(nid: int) -> RuntimePlan:
+    def plan(nid: int, boxes: int = RUNTIME_BOXES) -> RuntimePlan:
         n = g.nodes[nid]
         if n.op in (Op.MIN, Op.MAX):
-            return Combine("max", (plan(n.args[0]), plan(n.args[1])))
+            return Combine("max", (plan(n.args[0], boxes), plan(n.args[1], boxes)))
         if n.op is Op.NEG:
-            return plan(n.args[0])
+            return plan(n.args[0], boxes)
         if n.op is Op.MUL and any(constant(x) for x in n.args):
             k, other = n.args if constant(n.args[0]) else n.args[::-1]
-            return Combine("scale", (plan(other),), k)
+            return Combine("scale", (plan(other, boxes),), k)
         if n.op is Op.DIV and constant(n.args[1]):
-            return Combine("div", (plan(n.args[0]),), n.args[1])
+            return Combine("div", (plan(n.args[0], boxes),), n.args[1])
+        if nid in split:
+            return Combine("sum", (plan(n.args[0], RUNTIME_PART_BOXES), plan(n.args[1], RUNTIME_PART_BOXES)))
         angles = _most_used(g, nid, select_angles(g, nid, a.nodes))  # boxing any subset is sound
-        return Boxed(nid, tuple(angles), box_side(len(angles), RUNTIME_BOXES))
+        return Boxed(nid, tuple(angles), box_side(len(angles), boxes))
 
     return plan(e.root)
 
@@ -333,6 +343,8 @@ def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -
         parts = [go(x) for x in p.parts]
         if p.kind == "max":
             return max(parts)
+        if p.kind == "sum":
+            return parts[0] + parts[1]
         r = a.nodes[p.k].range
         if p.kind == "scale":
             return 0.0 if parts[0] == 0.0 else parts[0] * r.mag

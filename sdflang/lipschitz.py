@@ -1507,6 +1507,11 @@ class _Analysis:
         return grad, best, rule  # type: ignore[return-value]
 
 
+def _sum_bound(a: float, b: float) -> float:
+    s = a + b
+    return INF if math.isnan(s) else s
+
+
 def _spectral(M: np.ndarray) -> float:
     """The spectral norm (largest singular value) of a small finite matrix: numpy.linalg.norm(M, 2)'s
     value, from the same LAPACK routine without its wrapper (twice as fast for 3x3)."""
@@ -1634,8 +1639,8 @@ def explain(b: Bound) -> str:
     for nid, value, how in b.refinements:
         span = g.spans[nid]
         where = f"{span.source.path}:{span.line}:{span.column}: " if span is not None else ""
-        lines.append(f"{where}angle refinement: |grad| <= {value:.6g} over {how} (the gradient intervals "
-                     f"per box; the rules above gave {b.nodes[nid].grad_bound:.6g})")
+        lines.append(f"{where}angle refinement: |grad| <= {value:.6g} {how} (the rules above gave "
+                     f"{b.nodes[nid].grad_bound:.6g})")
     if b.lipschitz is not None:
         lines.append(f"bound: {b.lipschitz:.9g} (gradient intervals {b.gradient_bound:.9g}, structural rules "
                      f"{b.structural_bound:.9g}: the smaller, inflated by {INFLATE:g} for rounding)")
@@ -1657,6 +1662,9 @@ _REFINABLE = {Op.CONST, Op.PARAM, Op.POINT, Op.ADD, Op.SUB, Op.MUL, Op.NEG, Op.D
 MAX_BOXES = 5832  # 18^3: tight enough for the TPMS (<= 1.5x), within the 20 ms budget
 WORK_NODES = 27  # entries (or branches together) larger than this get proportionally fewer boxes
 TREE_DEPTH = 200  # min/max nesting refined branch by branch (deeper chains keep their plain bounds)
+SPLIT_DEPTH = 3  # sums split into separately refined operands, at most this many levels deep
+SPLIT_HOW = "as the sum of its two operands' refined bounds, by the triangle inequality"  # (--explain)
+SPLIT_ANGLES = 12  # the most angles of a sum that is split (larger sums rarely gain and cost time)
 
 
 def _v_mul(alo, ahi, blo, bhi):
@@ -1885,7 +1893,7 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
     share = max(1, min(max_boxes, work // max(1, total)))
     done: dict[int, tuple[float, float]] = {}  # core -> (its bound, the floor it was refined to)
 
-    def go(nid: int, floor: float, depth: int = 0) -> float:
+    def go(nid: int, floor: float, depth: int = 0, splits: int = 0, budget: int = share) -> float:
         # floor: a bound already known for a sibling under a max: refining below it gains nothing
         plain = nodes[nid].grad_bound
         core, scale = strip(nid)
@@ -1896,34 +1904,45 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
         if hit is not None and (hit[1] <= inner or hit[0] <= inner):  # refined at least this far
             out = hit[0]
         else:
-            out = refine_core(core, inner, depth)
+            out = refine_core(core, inner, depth, splits, budget)
             done[core] = (out, inner)
         if core != nid:
             out = _prod(scale, out)
         return out if out < plain else plain
 
-    def refine_core(core: int, inner: float, depth: int) -> float:
+    def refine_core(core: int, inner: float, depth: int, splits: int, budget: int) -> float:
         n = graph.nodes[core]
         out = None
         if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F:
             if depth < TREE_DEPTH:  # deeper min/max trees keep their plain bounds below here
                 first, second = sorted(n.args, key=lambda x: -nodes[x].grad_bound)  # the looser first
-                a = go(first, inner, depth + 1)
-                out = max(a, go(second, max(inner, a), depth + 1))
+                a = go(first, inner, depth + 1, splits, budget)
+                out = max(a, go(second, max(inner, a), depth + 1, splits, budget))
         else:
             angles = select_angles(graph, core, nodes)
+            how = ""
             if angles and len(angles) <= 6:  # with many more angles than boxed ones it rarely pays
                 boxed = _most_used(graph, core, angles)
                 info: dict = {}
-                out = refine_symmetric(graph, core, nodes, boxed, max_boxes=share, floor=inner, info=info)
+                out = refine_symmetric(graph, core, nodes, boxed, max_boxes=budget, floor=inner, info=info)
                 if out is not None:
-                    how = (f"{info['boxes']} boxes of {len(boxed)} angles, searched from the fundamental boxes of "
-                           f"{info['symmetries']} symmetries of |grad|")
-                else:
-                    out = refine_over_angles(graph, core, nodes, angles=boxed, max_boxes=share)
-                    how = f"a grid of {box_side(len(boxed), share) ** len(boxed)} boxes of {len(boxed)} angles"
-                if notes is not None and out is not None and out < nodes[core].grad_bound:
-                    notes.append((core, out, how))
+                    how = (f"by the gradient intervals over {info['boxes']} boxes of {len(boxed)} "
+                           f"angle{'s' * (len(boxed) > 1)}, searched "
+                           f"from the fundamental boxes of {info['symmetries']} symmetries of |grad|")
+            if (out is None and angles and len(angles) <= SPLIT_ANGLES and n.op in (Op.ADD, Op.SUB)
+                    and n.ty is Ty.F and splits < SPLIT_DEPTH):
+                # |grad (a +- b)| <= |grad a| + |grad b|: each operand refined alone has fewer angles (a
+                # symmetric search where the whole had too many, or too high a degree, for one). Where
+                # this applies it beat the uniform grid of the whole in every example, so that is skipped.
+                out = _sum_bound(go(n.args[0], 0.0, depth + 1, splits + 1, budget),
+                                 go(n.args[1], 0.0, depth + 1, splits + 1, budget))
+                how = SPLIT_HOW
+            elif out is None and angles and len(angles) <= 6:
+                out = refine_over_angles(graph, core, nodes, angles=boxed, max_boxes=budget)
+                how = (f"by the gradient intervals over a grid of {box_side(len(boxed), budget) ** len(boxed)} "
+                       f"boxes of {len(boxed)} angle{'s' * (len(boxed) > 1)}")
+            if notes is not None and out is not None and out < nodes[core].grad_bound:
+                notes.append((core, out, how))
         plain = nodes[core].grad_bound
         return plain if out is None or not out < plain else out
 

@@ -68,11 +68,15 @@ def test_runtime_bound_is_sound_at_random_params(path):
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: str(p.relative_to(ROOT / "examples")))
 def test_at_the_defaults_it_is_the_static_bound(path):
+    """At the defaults the function is the static analysis there, at the float64 defaults and at
+    their float32 roundings (which float code holds): the larger of the two."""
     prog = sdflang.load(path)
+    rounded = {p.name: tuple(float(np.float32(x)) for x in p.default) for p in prog.params}
     for e in prog.entries:
-        static = analyze(prog, e.name).lipschitz
+        static = [analyze(prog, e.name, params=values).lipschitz for values in (None, rounded)]
+        want = math.inf if None in static else max(static)
         got = bounds.build(prog, e.name)(prog.param_values(None))
-        assert got == pytest.approx(static if static is not None else math.inf, rel=1e-6)
+        assert got == pytest.approx(want, rel=1e-6)
 
 
 @pytest.mark.parametrize("name", ["gyroid_1d", "gyroid_3d", "gyroid_5d", "fibers_2d", "porous_28d"])

@@ -93,14 +93,20 @@ def test_explain_names_rules_and_spans(capsys):
 
 def test_explain_names_each_angle_refinement(capsys):
     """The derivation says which expression the angle refinement bounded, to what, and how: the
-    gyroid's sum by the symmetric search, fibers_2d's branches by grids."""
+    gyroid's sum by the symmetric search; fibers_2d's branches (sums of two squared gyroids, with
+    6 angles in the rotated one) as the sums of their operands' bounds, each operand searched."""
     assert main(["check", str(ROOT / "examples/figures/tpms_gallery.sdf"), "--explain"]) == 0
     out = capsys.readouterr().out
     assert "stdlib/tpms.sdf:11:5: angle refinement: |grad| <= 21.94" in out
     assert "searched from the fundamental boxes of 96 symmetries of |grad|" in out
     assert main(["check", str(ROOT / "examples/dataset/fibers_2d.sdf"), "--explain"]) == 0
     out = capsys.readouterr().out
-    assert out.count("angle refinement:") == 2 and "a grid of 1296 boxes of 4 angles" in out
+    lines = [x for x in out.splitlines() if "angle refinement:" in x]
+    assert len(lines) == 6
+    split = [x for x in lines if "as the sum of its two operands' refined bounds, by the triangle inequality" in x]
+    assert [x.split(":")[1:3] for x in split] == [["20", "9"], ["20", "22"]]  # the two branches of the min
+    assert sum("searched from the fundamental boxes" in x for x in lines) == 4  # u of each operand
+    assert "boxes of 1 angle, searched" in out  # u((x.y, x.y, x.y)) has one
 
 
 @pytest.mark.parametrize("source,why,col", [
@@ -650,3 +656,69 @@ def test_spectral_norm_of_small_matrices():
             M = rng.normal(size=shape) * rng.uniform(1e-3, 1e3)
             want = math.sqrt(float(np.max(np.linalg.eigvalsh(M.T @ M))))
             assert _spectral(M) == pytest.approx(want, rel=1e-12)
+
+
+# --- sums split into operands refined apart -----------------------------------------------------
+def _fibers_branch_sup(rotated: bool, rng) -> float:
+    """sup |grad| of a branch of fibers_2d's h (eta = 1), from its gradient written out by hand,
+    over its angles taken as independent (they are dense on the torus: sqrt 2 and the rounding
+    residue of cos - sin at pi / 4 are irrational multiples), by sampling then Nelder-Mead."""
+    from scipy.optimize import minimize
+
+    def du(x0, x1, x2):
+        s = np.sin(x0) * np.cos(x1) + np.sin(x1) * np.cos(x2) + np.sin(x2) * np.cos(x0)
+        return (2 * s * (np.cos(x0) * np.cos(x1) - np.sin(x2) * np.sin(x0)),
+                2 * s * (np.cos(x1) * np.cos(x2) - np.sin(x0) * np.sin(x1)),
+                2 * s * (np.cos(x2) * np.cos(x0) - np.sin(x1) * np.sin(x2)))
+
+    def sq(v):  # |grad|^2; the rotation leaves |grad u(T x)| and the y component alone
+        a, b, c, e, w = v
+        g0, g1, g2 = du(a, b, c)
+        if rotated:  # u(T d) with T d = (sqrt 2 y, y, w)
+            h0, h1, _ = du(e, b, w)
+            extra = math.sqrt(2.0) * h0 + h1
+        else:  # u(y, y, y)
+            h0, h1, h2 = du(b, b, b)
+            extra = h0 + h1 + h2
+        return g0 * g0 + g2 * g2 + (g1 + extra) ** 2
+
+    x = rng.uniform(0, 2 * np.pi, (400000, 5))
+    vals = sq(x.T)
+    best = 0.0
+    for x0 in x[np.argsort(vals)[-10:]]:
+        r = minimize(lambda v: -sq(v), x0, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-12})
+        best = max(best, -r.fun)
+    return math.sqrt(best)
+
+
+def test_sums_of_searched_operands_bound_fibers_within_1_5x():
+    """fibers_2d is the min of two sums of squared gyroids, one rotated (6 angles, beyond the
+    search). Each sum is bounded by the sum of its operands' bounds, each searched by its own
+    symmetries: 33.5 became 8.98, within 1.5x of sup |grad| = 6.371 (the unrotated branch's)."""
+    prog = sdflang.load(ROOT / "examples/dataset/fibers_2d.sdf")
+    rng = np.random.default_rng(11)
+    true = max(_fibers_branch_sup(False, rng), _fibers_branch_sup(True, rng))  # eta cancels
+    assert true == pytest.approx(6.3711, abs=1e-3)
+    b = analyze(prog)
+    assert true <= b.lipschitz <= 1.5 * true
+    assert sum(how == lipschitz.SPLIT_HOW for _, _, how in b.refinements) == 2
+
+
+@pytest.mark.parametrize("source", [
+    # four angles in one sum: the whole is beyond the symmetric search, each operand is not
+    "sdf s(p) = sin(3.0 * p.x) * cos(2.0 * p.y) + sin(p.z + p.y) * cos(5.0 * p.x - p.z);",
+    "sdf s(p) = (sin(p.x) * cos(p.y) + sin(p.y) * cos(p.z)) * (sin(p.x) * cos(p.y) + sin(p.y) * cos(p.z))"
+    " - 2.0 * sin(1.5 * p.z - p.x) * sin(0.5 * p.y + p.x);",
+])
+def test_split_sums_are_sound(source):
+    prog = sdflang.loads(source)
+    b = analyze(prog)
+    assert any(how == lipschitz.SPLIT_HOW for _, _, how in b.refinements)
+    rng = np.random.default_rng(12)
+    _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 20000))
+    # against the largest slope sampled: sound and not loose beyond the triangle inequality's 2x
+    a = rng.uniform(-4, 4, (200000, 3))
+    d = rng.normal(0, 1, a.shape)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    slope = np.abs(prog.evaluate(a + 1e-6 * d, double=True) - prog.evaluate(a - 1e-6 * d, double=True)) / 2e-6
+    assert slope.max() <= b.lipschitz <= 2.5 * slope.max()
