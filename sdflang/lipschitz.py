@@ -1996,7 +1996,7 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], ang
 SEARCH_TOL = 0.01  # the search splits boxes whose bound exceeds the best centre's value by 1%
 SEARCH_START = 4  # boxes per angle of the search's first grid (a multiple of 4)
 SEARCH_BATCH = 32  # the fewest boxes split at once
-SEARCH_CENTRES = 128  # centres evaluated per round (of the new boxes with the largest bounds)
+SEARCH_CENTRES = 512  # centres evaluated per round (of the new boxes with the largest bounds)
 
 
 SYMMETRY_MAX_POINTS = 4096  # the largest check grid (M^m points) of the symmetry search: 16^3
@@ -2165,14 +2165,23 @@ def refine_symmetric(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
     corners = np.array(list(itertools.product((0, 1), repeat=m)), dtype=bool)
     while True:
         n = len(new_lo)
-        new_upper = box_norms(graph, root, nodes, angles, list(new_lo.T), list(new_hi.T))
+        # |G| at box centres (a lower bound of its sup): of the new boxes with the largest bounds,
+        # where the sup will be, or of all of them, evaluated with the boxes, while a batch is small
+        # enough that one evaluation's overhead outweighs the extra points
+        if n <= SEARCH_CENTRES:
+            mid = 0.5 * (new_lo + new_hi)
+            both = box_norms(graph, root, nodes, angles, list(np.concatenate([new_lo, mid]).T),
+                             list(np.concatenate([new_hi, mid]).T))
+            new_upper, at_centres = both[:n], both[n:]
+        else:
+            new_upper = box_norms(graph, root, nodes, angles, list(new_lo.T), list(new_hi.T))
+            top = np.argsort(-new_upper, kind="stable")[:SEARCH_CENTRES]
+            mid = list((0.5 * (new_lo[top] + new_hi[top])).T)
+            at_centres = box_norms(graph, root, nodes, angles, mid, mid)
         if not np.all(np.isfinite(new_upper)):
             return None
         used += n
-        # |G| at the centres of the new boxes with the largest bounds (where the sup will be)
-        top = np.argsort(-new_upper, kind="stable")[:SEARCH_CENTRES]
-        mid = list((0.5 * (new_lo[top] + new_hi[top])).T)
-        found = max(found, float(np.max(box_norms(graph, root, nodes, angles, mid, mid))))
+        found = max(found, float(np.max(at_centres)))
         lo, hi, upper = np.concatenate([lo, new_lo]), np.concatenate([hi, new_hi]), np.concatenate([upper, new_upper])
         cand = np.flatnonzero(upper > max(found * (1.0 + tol), floor))
         room = max(0, max_boxes - used) // 2**m
