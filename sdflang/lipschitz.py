@@ -777,7 +777,17 @@ class _Analysis:
             return NodeBound(r, rule="cell coordinate (constant within a cell)", jumps=(jumps - own) | {nid})
         if n.op is Op.REDUCE:
             return self._reduce(nid, n, args, jumps)
-        rng = apply_rule(n, [a.range for a in args], [self.g.nodes[a].ty for a in n.args])
+        if n.op is Op.SELECT and args[0].range.lo == args[0].range.hi:
+            # a condition with one value everywhere (of params, say): the select is its branch
+            pick = args[1] if args[0].range.lo != 0.0 else args[2]
+            return NodeBound(pick.range, pick.grad, pick.struct,
+                             "select with a condition constant in p: its branch's bound", pick.jumps)
+        arg_types = [self.g.nodes[a].ty for a in n.args]
+        if n.ty is not Ty.F and args and all(a.range.lo == a.range.hi and math.isfinite(a.range.lo) for a in args):
+            folded = _fold_point(n, [a.range.lo for a in args], arg_types)
+            if folded is not None:  # integer and bool ops of single values: the value itself
+                return NodeBound(Interval.point(folded), rule="integer or bool of constants (its value)", jumps=jumps)
+        rng = apply_rule(n, [a.range for a in args], arg_types)
         if n.ty is not Ty.F or n.op in JUMPING or n.op is Op.CAST and n.ty is not Ty.F:
             varies = any(not _is_zero(a.grad) or a.struct > 0 for a in args)
             if n.op in JUMPING or (n.op is Op.CAST and self.g.nodes[n.args[0]].ty is Ty.F):  # noqa: SIM102
@@ -1505,6 +1515,24 @@ class _Analysis:
             if joint < best:
                 best, rule = joint, why
         return grad, best, rule  # type: ignore[return-value]
+
+
+_FOLD_DTYPE = {Ty.F: np.float64, Ty.I: np.int32, Ty.U: np.uint32, Ty.B: np.bool_}
+
+
+def _fold_point(n: Node, values: list[float], arg_types: list[Ty]) -> float | None:
+    """The value of an integer or bool node whose operands each hold one value, by the reference
+    evaluator's own op (so wrapping, shifts and casts are the language's); None where it does not
+    give one number."""
+    from .evaluate import apply_op
+
+    try:
+        a = [np.array([v], dtype=_FOLD_DTYPE[t]) for v, t in zip(values, arg_types)]
+        with np.errstate(all="ignore"):
+            out = float(np.asarray(apply_op(n, a, arg_types, np.float64))[0])
+    except (KeyError, ValueError, TypeError, OverflowError, ZeroDivisionError):
+        return None
+    return out if math.isfinite(out) else None
 
 
 def _sum_bound(a: float, b: float) -> float:

@@ -722,3 +722,27 @@ def test_split_sums_are_sound(source):
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     slope = np.abs(prog.evaluate(a + 1e-6 * d, double=True) - prog.evaluate(a - 1e-6 * d, double=True)) / 2e-6
     assert slope.max() <= b.lipschitz <= 2.5 * slope.max()
+
+
+# --- conditions of params: the select is its branch -----------------------------------------------
+@pytest.mark.parametrize("k,want", [(2.0, 1.0), (3.0, 3.0), (6.0, 1.0), (7.0, 3.0)])
+def test_select_on_a_param_condition_takes_its_branch(k, want):
+    """Integer and bool ops of single values are folded to their value (by the reference
+    evaluator's ops), so a select whose condition depends on params only is its branch: the bound
+    is that branch's, not the larger of both."""
+    src = ("param k: float = 2.0 in [0.0, 9.0];\n"
+           "sdf s(p) = (int(k) & 1) != 0 ? 3.0 * p.x : p.x;\n"
+           "sdf t(p) = ((int(k) << 2) ^ 5) == 13 ? 1.0 * p.y : 4.0 * p.y;")
+    prog = sdflang.loads(src)
+    assert analyze(prog, "s", params={"k": k}).lipschitz == pytest.approx(want)
+    n = int(k)
+    assert analyze(prog, "t", params={"k": k}).lipschitz == pytest.approx(1.0 if ((n << 2) ^ 5) == 13 else 4.0)
+    # over the declared range the condition is not one value: both branches count
+    assert lipschitz.analyze(prog, "s", over_ranges=True).lipschitz == pytest.approx(3.0)
+
+
+def test_power_selected_by_a_param_is_bounded_as_that_power():
+    """stdlib trig_pow picks t^k by the bits of int(k): at k = 2 it is t^2 with t = 0.9 cos(2 x +
+    phase), whose product rule gives 2 * 0.9 * (0.9 * 2) = 3.24 (it was 10.5, every power's hull)."""
+    prog = sdflang.load(ROOT / "spec/conformance/programs/stdlib_trig.sdf")
+    assert analyze(prog, "pow_param").lipschitz == pytest.approx(3.24, rel=1e-6)
