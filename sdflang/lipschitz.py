@@ -1870,8 +1870,8 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
                 notes: list | None = None) -> float | None:
     """The angle refinement applied branch by branch: |grad min(a, b)| and |grad max(a, b)| are at
     most the larger of |grad a| and |grad b| (almost everywhere, and the field is continuous),
-    |grad |a||, |grad -a| and |grad (a + c)| are |grad a| for c constant in p, and a factor
-    constant in p scales the bound; each branch then boxes its own (at most 4) angles, where the
+    |grad |a||, |grad -a| and |grad (a + c)| are |grad a| for c constant in p, a select on a
+    condition with one value is its branch, and a factor constant in p scales the bound; each branch then boxes its own (at most 4) angles, where the
     whole entry may have more. The smaller of this and the plain gradient bound of each node is
     kept. ``notes`` receives (node, bound, how) for each branch refined."""
     def strip(nid: int) -> tuple[int, float]:
@@ -1892,6 +1892,8 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
             elif n.op is Op.DIV and _gradient_free(nodes[n.args[1]]) and nodes[n.args[1]].range.mig > 0:
                 scale /= nodes[n.args[1]].range.mig
                 nid = n.args[0]
+            elif n.op is Op.SELECT and nodes[n.args[0]].range.lo == nodes[n.args[0]].range.hi:
+                nid = n.args[1] if nodes[n.args[0]].range.lo != 0.0 else n.args[2]  # its branch
             else:
                 return nid, scale
 

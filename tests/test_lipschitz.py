@@ -743,6 +743,10 @@ def test_select_on_a_param_condition_takes_its_branch(k, want):
 
 def test_power_selected_by_a_param_is_bounded_as_that_power():
     """stdlib trig_pow picks t^k by the bits of int(k): at k = 2 it is t^2 with t = 0.9 cos(2 x +
-    phase), whose product rule gives 2 * 0.9 * (0.9 * 2) = 3.24 (it was 10.5, every power's hull)."""
+    phase), whose slope is at most 0.81 * 2 |sin(2 (2 x + phase))| = 1.62. The selects are its
+    branches, so the product rule gives 2 * 0.9 * 1.8 = 3.24 (it was 10.5, every power's hull),
+    and the angle refinement, which sees through them too, nearly 1.62."""
     prog = sdflang.load(ROOT / "spec/conformance/programs/stdlib_trig.sdf")
-    assert analyze(prog, "pow_param").lipschitz == pytest.approx(3.24, rel=1e-6)
+    b = analyze(prog, "pow_param")
+    assert 1.62 <= b.lipschitz <= 1.05 * 1.62
+    assert b.structural_bound == pytest.approx(3.24, rel=1e-6)
