@@ -3,7 +3,8 @@
 For each entry, at its default params: the static bound L (sdflang.lipschitz.analyze), the
 largest slope found numerically, their ratio (>= 1 when the bound is sound; close to 1 when
 it is tight), and the analysis time (median of 20 runs, after loading). The slope search takes
-central-difference gradients on 300k random points of [-1, 1]^3, climbs from the 40 best, and
+central-difference gradients on 400k random points (200k of [-1, 1]^3, 100k each of [-10, 10]^3
+and [-100, 100]^3: the bounds hold over all space), climbs from the 40 best, and
 reports the largest true difference quotient |f(x + h d) - f(x - h d)| / 2h along the
 normalized gradient direction d there (a lower bound of the Lipschitz constant: at a kink, a
 vector of one-sided differences is not a gradient and may overstate it).
@@ -42,9 +43,14 @@ def grad_norm(prog, entry, pts):
     return np.where(np.isfinite(n), n, 0.0)
 
 
+# (half-width, points): the unit box, and wider ones, since the bound holds over all space and
+# fields of incommensurate angles (the octave forms) reach their steepest points only far out
+REGIONS = ((1.0, 200_000), (10.0, 100_000), (100.0, 100_000))
+
+
 def empirical_max(prog, entry, rng) -> float:
     """Dense sampling, then hill climbing on |grad f| from the best samples."""
-    pts = rng.uniform(-1, 1, (300_000, 3))
+    pts = np.concatenate([rng.uniform(-w, w, (n, 3)) for w, n in REGIONS])
     norms = grad_norm(prog, entry, pts)
     best = pts[np.argsort(norms)[-40:]]
     best_n = grad_norm(prog, entry, best)

@@ -30,6 +30,7 @@ import numpy as np
 from .intervals import Interval
 from .ir import Op
 from .lipschitz import (
+    INFLATE,
     SPLIT_HOW,
     _Analysis,
     _most_used,
@@ -266,7 +267,9 @@ class Combine:
 RuntimePlan = Boxed | Combine
 @dataclass
 class BoundFunction:
-    """What the generated ``P_lipschitz(params)`` computes, modelled in Python (float64)."""
+    """What the generated ``P_lipschitz(params)`` computes, modelled in Python (float64): the
+    interval code's result is taken at the values and at their float32 roundings, the larger,
+    inflated by lipschitz.INFLATE (the generated code inflates its own float32 result by 1e-4)."""
 
     program: object
     entry: str
@@ -285,7 +288,13 @@ class BoundFunction:
         if self.table is not None:
             out = self.table(flat)
         if self.plan is not None:
-            out = min(out, runtime_bound(self.program, self.entry, self.plan, flat))
+            # at the float64 values and at their float32 roundings, which float code holds (as the
+            # bound at the defaults), inflated for the rounding of the float64 intervals
+            rounded = {n: tuple(float(np.float32(x)) for x in v) for n, v in flat.items()}
+            b = runtime_bound(self.program, self.entry, self.plan, flat)
+            if rounded != flat:
+                b = max(b, runtime_bound(self.program, self.entry, self.plan, rounded))
+            out = min(out, b * (1.0 + INFLATE))
         return out
 
 

@@ -291,3 +291,15 @@ def test_review_regression_table_tries_every_param():
     fn = bounds.build(sdflang.loads(src, path="<kd>"))
     for s in (1.5, 3.0, 7.0):
         assert fn({"r": (0.2, 0.25), "s": (s,)}) <= 1.3  # the truth is 1; one leaf gave 8
+
+
+def test_model_covers_the_float32_params_of_float_code():
+    """Float code holds a param as float32: sin(k p.x) at k = 0.1 has slope float32(0.1) =
+    0.10000000149 there, above 0.1. The Python model of the interval code takes the larger of the
+    two roundings (and inflates), as the bound at the defaults does (found by a review)."""
+    prog = sdflang.loads("param k: float = 1.0 in [0.01, 5.0]; sdf s(p) = sin(k * p.x);")
+    fn = bounds.build(prog)
+    assert fn.plan is not None
+    for k in (0.1, 0.3, 1.7):
+        assert fn({"k": (k,)}) >= max(k, float(np.float32(k)))
+        assert fn({"k": (k,)}) <= max(k, float(np.float32(k))) * (1 + 1e-8)
