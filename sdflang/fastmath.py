@@ -46,9 +46,15 @@ def _f32(x) -> np.ndarray:
     return np.asarray(x, dtype=F)
 
 
-def _clamp1(v: np.ndarray) -> np.ndarray:
-    """v > 1 ? 1 : (v < -1 ? -1 : v): keeps NaN (a clamp with fmin/fmax would not)."""
-    return np.where(v > ONE, ONE, np.where(v < -ONE, -ONE, v))
+R_MAX = F(0.8)  # above every reduced argument while |x| <= 65536 (at most 0.7893 there)
+
+
+def _clamp_r(r: np.ndarray) -> np.ndarray:
+    """r > 0.8 ? 0.8 : (r < -0.8 ? -0.8 : r): the reduced argument, which only the inexact
+    reduction beyond |x| = 65536 takes past 0.8; the polynomials then stay within [-1, 1] (the sine's
+    is at most 0.72 in magnitude over [-0.8, 0.8], the cosine's between 0.69 and 1). The reduction
+    never gives NaN, so a min/max spelling gives the same bits."""
+    return np.where(r > R_MAX, R_MAX, np.where(r < -R_MAX, -R_MAX, r))
 
 
 def _reduce(x: np.ndarray):
@@ -82,13 +88,14 @@ def sincos(x):
     with np.errstate(all="ignore"):
         x = _f32(x)
         r, q = _reduce(x)
+        r = _clamp_r(r)
         s, c = _sin_poly(r), _cos_poly(r)
         odd = (q == ONE) | (q == F(3))  # two-way selects only: compilers if-convert them
         ss, cc = np.where(odd, c, s), np.where(odd, s, c)
         sin = np.where(q >= F(2), -ss, ss)
         cos = np.where((q == ONE) | (q == F(2)), -cc, cc)
         nan = x - x  # 0, or NaN for infinite and NaN x (the reduction used 0 for them)
-        return _clamp1(sin) + nan, _clamp1(cos) + nan
+        return sin + nan, cos + nan
 
 
 def sin(x):

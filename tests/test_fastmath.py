@@ -56,6 +56,22 @@ def test_sin_cos_error(name):
     assert np.all(np.abs(getattr(fm, name)(huge)) <= 1)
 
 
+def test_sincos_clamp_leaves_the_exact_range_alone():
+    """sincos clamps the reduced argument to [-0.8, 0.8]. Within |x| <= 65536 it never reaches
+    that (at most (0.5 + 0.0037) pi / 2 = 0.7912: the rounding of x * 2/pi moves j by 0.0037), so
+    the clamp changes no bit there; beyond, the reduction is inexact and the values stay in [-1, 1]."""
+    # the float32 values nearest the midpoints between multiples of pi / 2, where |r| is largest
+    mid = ((np.arange(-41722, 41722) + 0.5) * (np.pi / 2)).astype(F)
+    x = np.concatenate([mid, np.nextafter(mid, F(np.inf)), np.nextafter(mid, F(-np.inf)),
+                        _spread(-65536, 65536, 400_000)])
+    r, _ = fm._reduce(x)
+    assert float(np.max(np.abs(r))) <= (0.5 + 0.0037) * np.pi / 2 < float(fm.R_MAX)
+    assert np.array_equal(fm._clamp_r(r), r)
+    far = np.concatenate([_spread(65536, 2.0**30, 200_000), -_spread(65536, 2.0**30, 200_000)])
+    s, c = fm.sincos(far)
+    assert np.all(np.abs(s) <= 1) and np.all(np.abs(c) <= 1)
+
+
 def test_tan_error():
     x = np.concatenate([_spread(-100, 100, 400_000), _spread(-1.5, 1.5, 200_000)])
     exact = np.tan(x.astype(np.float64))

@@ -139,7 +139,7 @@ _SPECIAL = [0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999997, 1.0, -1.0, 3
 _INTS = [0, 1, -1, 2, -2, 31, 32, 33, -33, 7, -7, 2**31 - 1, -(2**31), 12345, -12345]
 # (name, argument kind: f float, i int, u uint; arity)
 _HELPERS = [("mod", "f", 2), ("sign", "f", 1), ("smin", "f", 3), ("reach_axis2", "f", 1), ("reach_axis3", "f", 1),
-            ("reach2", "f", 3), ("reach3", "f", 3), ("fast_clamp1", "f", 1), ("fast_sin", "f", 1),
+            ("reach2", "f", 3), ("reach3", "f", 3), ("fast_clamp_r", "f", 1), ("fast_sin", "f", 1),
             ("fast_cos", "f", 1), ("fast_tan", "f", 1), ("fast_exp", "f", 1), ("fast_log", "f", 1),
             ("fast_atan", "f", 1), ("fast_atan2", "f", 2), ("fast_asin", "f", 1), ("fast_acos", "f", 1),
             ("fast_pow", "f", 2), ("rint", "f", 1),

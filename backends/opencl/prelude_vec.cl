@@ -67,8 +67,8 @@ SDF_INLINE sdfv_uint sdfv_ushl(sdfv_uint a, sdfv_uint b) { return a << (b & 31u)
 SDF_INLINE sdfv_uint sdfv_ushr(sdfv_uint a, sdfv_uint b) { return a >> (b & 31u); }
 
 /* `--math fast`: prelude.cl's sdf_fast_* lane by lane. */
-SDF_INLINE sdfv_float sdfv_fast_clamp1(sdfv_float v) {
-    return select(select(v, (sdfv_float)-1.0f, v < -1.0f), (sdfv_float)1.0f, v > 1.0f);
+SDF_INLINE sdfv_float sdfv_fast_clamp_r(sdfv_float r) {
+    return select(select(r, (sdfv_float)-0.8f, r < -0.8f), (sdfv_float)0.8f, r > 0.8f);
 }
 SDF_INLINE sdfv_float sdfv_fast_reduce(sdfv_float x, sdfv_float *q) {
     const sdfv_float xr = select((sdfv_float)0.0f, x, fabs(x) < 1073741824.0f);
@@ -94,12 +94,12 @@ SDF_INLINE sdfv_float sdfv_fast_cospoly(sdfv_float r) {
 }
 SDF_INLINE void sdfv_fast_sincos(sdfv_float x, sdfv_float *sin_x, sdfv_float *cos_x) {
     sdfv_float q;
-    const sdfv_float r = sdfv_fast_reduce(x, &q);
+    const sdfv_float r = sdfv_fast_clamp_r(sdfv_fast_reduce(x, &q));
     const sdfv_float s = sdfv_fast_sinpoly(r), c = sdfv_fast_cospoly(r);
     const sdfv_int odd = q == 1.0f || q == 3.0f;
     const sdfv_float ss = select(s, c, odd), cc = select(c, s, odd);
-    *sin_x = sdfv_fast_clamp1(select(ss, -ss, q >= 2.0f)) + (x - x);
-    *cos_x = sdfv_fast_clamp1(select(cc, -cc, q == 1.0f || q == 2.0f)) + (x - x);
+    *sin_x = select(ss, -ss, q >= 2.0f) + (x - x);
+    *cos_x = select(cc, -cc, q == 1.0f || q == 2.0f) + (x - x);
 }
 SDF_INLINE sdfv_float sdfv_fast_sin(sdfv_float x) { sdfv_float s, c; sdfv_fast_sincos(x, &s, &c); return s; }
 SDF_INLINE sdfv_float sdfv_fast_cos(sdfv_float x) { sdfv_float s, c; sdfv_fast_sincos(x, &s, &c); return c; }

@@ -93,7 +93,9 @@ SDF_INLINE sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
  * sdflang/fastmath.py (the reference evaluator's model), so that every target computes the same
  * bits when it evaluates float expressions as written (no contraction into fused multiply-adds,
  * no -cl-fast-relaxed-math). Selects instead of branches, so loops over points vectorize. */
-SDF_INLINE float sdf_fast_clamp1(float v) { return v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v); }
+/* The reduced argument clamped to [-0.8, 0.8] (only the inexact reduction beyond |x| = 65536 goes past
+ * it; the polynomials then stay within [-1, 1]). */
+SDF_INLINE float sdf_fast_clamp_r(float r) { return r > 0.8f ? 0.8f : (r < -0.8f ? -0.8f : r); }
 /* x - j pi/2 with j = rint(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
  * is exact while |j| < 2^16); *q = j mod 4. */
 SDF_INLINE float sdf_fast_reduce(float x, float *q) {
@@ -120,12 +122,12 @@ SDF_INLINE float sdf_fast_cospoly(float r) {
 }
 SDF_INLINE void sdf_fast_sincos(float x, float *sin_x, float *cos_x) {
     float q;
-    const float r = sdf_fast_reduce(x, &q);
+    const float r = sdf_fast_clamp_r(sdf_fast_reduce(x, &q));
     const float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
     const bool odd = q == 1.0f || q == 3.0f;  /* two-way selects only: compilers if-convert them */
     const float ss = odd ? c : s, cc = odd ? s : c;
-    *sin_x = sdf_fast_clamp1(q >= 2.0f ? -ss : ss) + (x - x);
-    *cos_x = sdf_fast_clamp1((q == 1.0f || q == 2.0f) ? -cc : cc) + (x - x);
+    *sin_x = (q >= 2.0f ? -ss : ss) + (x - x);
+    *cos_x = ((q == 1.0f || q == 2.0f) ? -cc : cc) + (x - x);
 }
 SDF_INLINE float sdf_fast_sin(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return s; }
 SDF_INLINE float sdf_fast_cos(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return c; }
@@ -418,8 +420,8 @@ SDF_INLINE sdfv_uint sdfv_ushl(sdfv_uint a, sdfv_uint b) { return a << (b & 31u)
 SDF_INLINE sdfv_uint sdfv_ushr(sdfv_uint a, sdfv_uint b) { return a >> (b & 31u); }
 
 /* `--math fast`: prelude.cl's sdf_fast_* lane by lane. */
-SDF_INLINE sdfv_float sdfv_fast_clamp1(sdfv_float v) {
-    return select(select(v, (sdfv_float)-1.0f, v < -1.0f), (sdfv_float)1.0f, v > 1.0f);
+SDF_INLINE sdfv_float sdfv_fast_clamp_r(sdfv_float r) {
+    return select(select(r, (sdfv_float)-0.8f, r < -0.8f), (sdfv_float)0.8f, r > 0.8f);
 }
 SDF_INLINE sdfv_float sdfv_fast_reduce(sdfv_float x, sdfv_float *q) {
     const sdfv_float xr = select((sdfv_float)0.0f, x, fabs(x) < 1073741824.0f);
@@ -445,12 +447,12 @@ SDF_INLINE sdfv_float sdfv_fast_cospoly(sdfv_float r) {
 }
 SDF_INLINE void sdfv_fast_sincos(sdfv_float x, sdfv_float *sin_x, sdfv_float *cos_x) {
     sdfv_float q;
-    const sdfv_float r = sdfv_fast_reduce(x, &q);
+    const sdfv_float r = sdfv_fast_clamp_r(sdfv_fast_reduce(x, &q));
     const sdfv_float s = sdfv_fast_sinpoly(r), c = sdfv_fast_cospoly(r);
     const sdfv_int odd = q == 1.0f || q == 3.0f;
     const sdfv_float ss = select(s, c, odd), cc = select(c, s, odd);
-    *sin_x = sdfv_fast_clamp1(select(ss, -ss, q >= 2.0f)) + (x - x);
-    *cos_x = sdfv_fast_clamp1(select(cc, -cc, q == 1.0f || q == 2.0f)) + (x - x);
+    *sin_x = select(ss, -ss, q >= 2.0f) + (x - x);
+    *cos_x = select(cc, -cc, q == 1.0f || q == 2.0f) + (x - x);
 }
 SDF_INLINE sdfv_float sdfv_fast_sin(sdfv_float x) { sdfv_float s, c; sdfv_fast_sincos(x, &s, &c); return s; }
 SDF_INLINE sdfv_float sdfv_fast_cos(sdfv_float x) { sdfv_float s, c; sdfv_fast_sincos(x, &s, &c); return c; }

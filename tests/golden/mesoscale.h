@@ -136,9 +136,9 @@ static inline double sdf_ivsinlo(double lo, double hi) { return -sdf_ivsinhi(lo 
  * no -ffast-math). Selects instead of branches, so loops over points vectorize. */
 static inline float sdf_fast_bits2f(uint32_t u) { float f; memcpy(&f, &u, sizeof f); return f; }
 static inline uint32_t sdf_fast_f2bits(float f) { uint32_t u; memcpy(&u, &f, sizeof u); return u; }
-/* v clamped to [-1, 1] (NaN and -0 kept): one compare and a sign copy, which GCC vectorizes in fewer
- * instructions than two selects (the same value for every input). */
-static inline float sdf_fast_clamp1(float v) { return fabsf(v) > 1.0f ? copysignf(1.0f, v) : v; }
+/* The reduced argument clamped to [-0.8, 0.8]: only the inexact reduction beyond |x| = 65536 goes
+ * past it, and the polynomials then stay within [-1, 1]. Never NaN, so GCC spells it vminps and vmaxps. */
+static inline float sdf_fast_clamp_r(float r) { return r > 0.8f ? 0.8f : (r < -0.8f ? -0.8f : r); }
 /* x - j pi/2 with j = rint(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
  * is exact while |j| < 2^16); *q = j mod 4. */
 static inline float sdf_fast_reduce(float x, float *q) {
@@ -164,8 +164,7 @@ static inline float sdf_fast_cospoly(float r) {
     return p * z * z - 0.5f * z + 1.0f;
 }
 /* The quadrant as an int (j is integral and below 2^30 in magnitude: j & 3 is j mod 4), and the
- * signs by xor of the sign bit after the clamp (which is odd: clamp(-v) = -clamp(v)): the same
- * bits as the other preludes' selects on q (q >= 2 flips the sine, q == 1 or 2 the cosine), in
+ * signs by xor of the sign bit: the same bits as the other preludes' selects on q (q >= 2 flips the sine, q == 1 or 2 the cosine), in
  * fewer vector instructions (gyroid_3d's grid about 5% faster). */
 static inline void sdf_fast_sincos(float x, float *sin_x, float *cos_x) {
     const float xr = fabsf(x) < 1073741824.0f ? x : 0.0f;
@@ -173,14 +172,14 @@ static inline void sdf_fast_sincos(float x, float *sin_x, float *cos_x) {
     float r = xr - j * 1.5703125f;
     r = r - j * 0.0004825592f;
     r = r - j * 1.2665987e-06f;
-    r = r - j * 9.920935e-10f;
+    r = sdf_fast_clamp_r(r - j * 9.920935e-10f);
     const int32_t q = (int32_t)j & 3;
     const float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
     const bool odd = (q & 1) != 0;  /* two-way selects only: compilers if-convert them */
     const float ss = odd ? c : s, cc = odd ? s : c;
     const uint32_t sflip = (uint32_t)(q & 2) << 30, cflip = (uint32_t)((q + 1) & 2) << 30;
-    *sin_x = sdf_fast_bits2f(sdf_fast_f2bits(sdf_fast_clamp1(ss)) ^ sflip) + (x - x);
-    *cos_x = sdf_fast_bits2f(sdf_fast_f2bits(sdf_fast_clamp1(cc)) ^ cflip) + (x - x);
+    *sin_x = sdf_fast_bits2f(sdf_fast_f2bits(ss) ^ sflip) + (x - x);
+    *cos_x = sdf_fast_bits2f(sdf_fast_f2bits(cc) ^ cflip) + (x - x);
 }
 static inline float sdf_fast_sin(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return s; }
 static inline float sdf_fast_cos(float x) { float s, c; sdf_fast_sincos(x, &s, &c); return c; }

@@ -179,7 +179,9 @@ float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, 
 #define SDF_PRECISE
 #endif
 bool sdf_fast_signbit(float x) { return (floatBitsToUint(x) >> 31) != 0u; }
-float sdf_fast_clamp1(float v) { return v > 1.0 ? 1.0 : (v < -1.0 ? -1.0 : v); }
+// The reduced argument clamped to [-0.8, 0.8] (only the inexact reduction beyond |x| = 65536 goes past
+// it; the polynomials then stay within [-1, 1]).
+float sdf_fast_clamp_r(float r) { return r > 0.8 ? 0.8 : (r < -0.8 ? -0.8 : r); }
 // x - j pi/2 with j = roundEven(x 2/pi), pi/2 in four parts (the first three of 8 bits, so j * part
 // is exact while |j| < 2^16); q = j mod 4.
 float sdf_fast_reduce(float x, out float q) {
@@ -208,12 +210,12 @@ float sdf_fast_cospoly(float r) {
 }
 void sdf_fast_sincos(float x, out float sin_x, out float cos_x) {
     SDF_PRECISE float q;
-    SDF_PRECISE float r = sdf_fast_reduce(x, q);
+    SDF_PRECISE float r = sdf_fast_clamp_r(sdf_fast_reduce(x, q));
     SDF_PRECISE float s = sdf_fast_sinpoly(r), c = sdf_fast_cospoly(r);
     bool odd = q == 1.0 || q == 3.0;  // two-way selects only: compilers if-convert them
     SDF_PRECISE float ss = odd ? c : s, cc = odd ? s : c;
-    sin_x = sdf_fast_clamp1(q >= 2.0 ? -ss : ss) + (x - x);
-    cos_x = sdf_fast_clamp1((q == 1.0 || q == 2.0) ? -cc : cc) + (x - x);
+    sin_x = (q >= 2.0 ? -ss : ss) + (x - x);
+    cos_x = ((q == 1.0 || q == 2.0) ? -cc : cc) + (x - x);
 }
 float sdf_fast_sin(float x) { float s, c; sdf_fast_sincos(x, s, c); return s; }
 float sdf_fast_cos(float x) { float s, c; sdf_fast_sincos(x, s, c); return c; }
