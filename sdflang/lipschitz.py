@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from fractions import Fraction
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,6 +56,8 @@ _EDGE = 1e-9
 _PIECES = 32
 _UNI_NODES = 48
 _DOM_DEPTH = 12
+_PERIOD_PIECES = 128  # pieces of one period (_Analysis._period): sums of harmonics need finer pieces
+_PERIOD_MULTIPLE = 64  # the highest harmonic a periodic sub-expression may hold (_Analysis._period)
 _SUBWIN = 2  # pieces per axis of the centre's position in its cell (_Analysis._sum_by_pieces)
 _SUBWIN_NODES = 400  # the most body nodes re-evaluated per piece
 _SUBWIN_WORK = 8000  # the most node evaluations for one reduction (else the plain rule alone)
@@ -365,17 +368,28 @@ class _Analysis:
         t = dom[1]
         tb = self.nodes[t]
         r = tb.range
-        if not (math.isfinite(r.lo) and math.isfinite(r.hi)) or r.lo == r.hi:
+        if r.lo == r.hi:
             return nb
         sub = self._between(nid, t)
         if sub is None or len(sub) == 1 and n.op is Op.MUL and n.args[0] == n.args[1]:
             return nb  # (a square of t alone is already exact)
+        pieces = _PIECES
         key = self._sub_key(sub, t, r)
         hit = _SUBDIVIDED.get(key) if key is not None else None
         if hit is not None:
+            if hit == ():  # not periodic
+                return nb
             rng, deriv = hit
         else:
-            rng, deriv = self._subdivide(sub, t, r, tb)
+            if not (math.isfinite(r.lo) and math.isfinite(r.hi)):
+                period = self._period(sub, t)
+                if period is None:
+                    if key is not None:
+                        _SUBDIVIDED[key] = ()
+                    return nb
+                r = Interval(0.0, period)  # one period holds every value and slope
+                pieces = _PERIOD_PIECES
+            rng, deriv = self._subdivide(sub, t, r, tb, pieces)
             if key is not None:
                 if len(_SUBDIVIDED) >= _SUBDIVIDED_MAX:
                     _SUBDIVIDED.clear()
@@ -389,8 +403,58 @@ class _Analysis:
         struct = min(nb.struct, _prod(deriv.mag, tb.struct))
         if new_range == nb.range and grad == nb.grad and struct == nb.struct:
             return nb
-        return NodeBound(new_range, grad, struct, nb.rule + f" (subdivided over {_PIECES} pieces of one operand)",
+        what = "one operand" if math.isfinite(tb.range.lo) and math.isfinite(tb.range.hi) else "one period of an operand"
+        return NodeBound(new_range, grad, struct, nb.rule + f" (subdivided over {pieces} pieces of {what})",
                          nb.jumps)
+
+    def _period(self, sub: list[int], t: int) -> float | None:
+        """The period in t of the sub-expression when it is periodic: its t reaches it only through
+        sines and cosines of c t + b (b constant in p), with the c integer multiples of the smallest,
+        w, so that 2 pi / w is a period (a little more, for the rounding of the division: a longer
+        window only adds values). The c are tracked as exact rationals of the float constants, so an
+        integer ratio is one in the real arithmetic the analysis models. None otherwise."""
+        coef: dict[int, Fraction] = {t: Fraction(1)}
+        periodic: set[int] = set()
+        freqs: list[Fraction] = []
+        for x in sub:
+            xn = self.g.nodes[x]
+            dep = [a for a in xn.args if a in coef or a in periodic]
+            if dep and all(a in periodic for a in dep):
+                periodic.add(x)
+                continue
+            if any(a in periodic for a in dep) or not dep:
+                return None
+            if xn.op in (Op.SIN, Op.COS):
+                freqs.append(coef[dep[0]])
+                periodic.add(x)
+                continue
+            args = xn.args
+            if xn.op in (Op.ADD, Op.SUB):
+                c0 = coef.get(args[0], Fraction(0))
+                c1 = coef.get(args[1], Fraction(0))
+                c = c0 + c1 if xn.op is Op.ADD else c0 - c1
+            elif xn.op is Op.NEG:
+                c = -coef[args[0]]
+            elif xn.op in (Op.MUL, Op.DIV):
+                k = args[1] if args[0] in coef else args[0]
+                kr = self.nodes[k].range
+                if k in coef or kr.lo != kr.hi or not math.isfinite(kr.lo) or (
+                        xn.op is Op.DIV and (k == args[0] or kr.lo == 0.0)):
+                    return None
+                c = coef[args[0] if k == args[1] else args[1]]
+                c = c * Fraction(kr.lo) if xn.op is Op.MUL else c / Fraction(kr.lo)
+            else:
+                return None
+            coef[x] = c
+        if sub[-1] not in periodic:
+            return None
+        steps = [abs(f) for f in freqs if f != 0]
+        if not steps:
+            return None
+        w = min(steps)
+        if any((f / w).denominator != 1 or f / w > _PERIOD_MULTIPLE for f in steps):
+            return None
+        return TWO_PI_ / float(w) * (1.0 + 1e-12)
 
     def _sub_key(self, sub: list[int], t: int, r: Interval):
         """The sub-expression up to renaming (ops, attributes, and the ranges of the inputs other
@@ -408,18 +472,19 @@ class _Analysis:
             local[x] = len(local)
         return tuple(items), r
 
-    def _subdivide(self, sub: list[int], t: int, r: Interval, tb: NodeBound) -> tuple[Interval, Interval]:
+    def _subdivide(self, sub: list[int], t: int, r: Interval, tb: NodeBound,
+                   pieces: int = _PIECES) -> tuple[Interval, Interval]:
         """The hull of the node's ranges and of its derivatives in t over the pieces of t's range."""
         if _VECTOR_PIECES:
-            out = self._subdivide_arrays(sub, t, r)
+            out = self._subdivide_arrays(sub, t, r, pieces)
             if out is not None:
                 return out
         saved = {k: self.nodes[k] for k in [t, *sub] if k in self.nodes}
         rng, deriv = None, None
         try:
-            for k in range(_PIECES):
-                lo = r.lo + (r.hi - r.lo) * k / _PIECES
-                hi = r.hi if k == _PIECES - 1 else r.lo + (r.hi - r.lo) * (k + 1) / _PIECES
+            for k in range(pieces):
+                lo = r.lo + (r.hi - r.lo) * k / pieces
+                hi = r.hi if k == pieces - 1 else r.lo + (r.hi - r.lo) * (k + 1) / pieces
                 out = self._evaluate_between(sub, t, Interval(lo, hi), tb)
                 mid = 0.5 * (lo + hi)
                 centre = self._evaluate_between(sub, t, Interval.point(mid), tb).range
@@ -435,7 +500,7 @@ class _Analysis:
             self.nodes.update(saved)
         return rng, deriv
 
-    def _subdivide_arrays(self, sub: list[int], t: int, r: Interval) -> tuple[Interval, Interval] | None:
+    def _subdivide_arrays(self, sub: list[int], t: int, r: Interval, pieces: int = _PIECES) -> tuple[Interval, Interval] | None:
         """_subdivide's computation for all the pieces (and their centres) at once, in arrays: the
         same rules as :meth:`node` for the ops that sub-expressions of one variable mostly hold
         (arithmetic, min, max, abs, sin, cos); None when the sub-expression has another op or a sum
@@ -444,8 +509,8 @@ class _Analysis:
             xn = self.g.nodes[x]
             if xn.op not in _ARRAY_OPS or xn.op is Op.ADD and self._gated_sum(xn):
                 return None
-        k = np.arange(_PIECES, dtype=np.float64)
-        lo = r.lo + (r.hi - r.lo) * k / _PIECES
+        k = np.arange(pieces, dtype=np.float64)
+        lo = r.lo + (r.hi - r.lo) * k / pieces
         hi = np.append(lo[1:], r.hi)
         mid = 0.5 * (lo + hi)
         # the pieces, then their centres (points)
@@ -507,10 +572,10 @@ class _Analysis:
                     d = (np.where(np.isnan(d[0]), -np.inf, d[0]), np.where(np.isnan(d[1]), np.inf, d[1]))
                 val[x], der[x] = v, d
         top = sub[-1]
-        vlo, vhi = (np.broadcast_to(np.asarray(e, dtype=np.float64), (2 * _PIECES,)) for e in val[top])
-        dlo, dhi = ((np.zeros(2 * _PIECES),) * 2 if der[top] is None else
-                    (np.broadcast_to(np.asarray(e, dtype=np.float64), (2 * _PIECES,)) for e in der[top]))
-        P = _PIECES
+        vlo, vhi = (np.broadcast_to(np.asarray(e, dtype=np.float64), (2 * pieces,)) for e in val[top])
+        dlo, dhi = ((np.zeros(2 * pieces),) * 2 if der[top] is None else
+                    (np.broadcast_to(np.asarray(e, dtype=np.float64), (2 * pieces,)) for e in der[top]))
+        P = pieces
         # the mean value form: f(piece) within f(mid) + f'(piece) (piece - mid)
         off = _amul((dlo[:P], dhi[:P]), (lo - mid, hi - mid))
         with np.errstate(invalid="ignore"):
@@ -1667,7 +1732,8 @@ def explain(b: Bound) -> str:
     for nid, value, how in b.refinements:
         span = g.spans[nid]
         where = f"{span.source.path}:{span.line}:{span.column}: " if span is not None else ""
-        lines.append(f"{where}angle refinement: |grad| <= {value:.6g} {how} (the rules above gave "
+        label = "refinement" if how == RIDGE_HOW else "angle refinement"
+        lines.append(f"{where}{label}: |grad| <= {value:.6g} {how} (the rules above gave "
                      f"{b.nodes[nid].grad_bound:.6g})")
     if b.lipschitz is not None:
         lines.append(f"bound: {b.lipschitz:.9g} (gradient intervals {b.gradient_bound:.9g}, structural rules "
@@ -1951,6 +2017,7 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
         else:
             angles = select_angles(graph, core, nodes)
             how = ""
+            mark = len(notes) if notes is not None else 0
             if angles and len(angles) <= 6:  # with many more angles than boxed ones it rarely pays
                 boxed = _most_used(graph, core, angles)
                 info: dict = {}
@@ -1971,12 +2038,141 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
                 out = refine_over_angles(graph, core, nodes, angles=boxed, max_boxes=budget)
                 how = (f"by the gradient intervals over a grid of {box_side(len(boxed), budget) ** len(boxed)} "
                        f"boxes of {len(boxed)} angle{'s' * (len(boxed) > 1)}")
+            if n.op in (Op.ADD, Op.SUB) and n.ty is Ty.F:
+                ridge = ridge_bound(graph, core, nodes)
+                if ridge is not None and (out is None or ridge < out):
+                    if notes is not None:
+                        del notes[mark:]  # the operands' refinements are not used
+                    out, how = ridge, RIDGE_HOW
             if notes is not None and out is not None and out < nodes[core].grad_bound:
                 notes.append((core, out, how))
         plain = nodes[core].grad_bound
         return plain if out is None or not out < plain else out
 
     best = go(root, 0.0)
+    return best if math.isfinite(best) else None
+
+
+# --- sums of functions of linear forms -------------------------------------------------------------
+# A term h(u . p) of a sum has its gradient h'(u . p) u along the fixed direction u; the intervals of
+# the gradient's components lose that: sin(u . p) + sin(v . p) gets the box with corners
+# +-(|u_j| + |v_j|), whose corners no point reaches unless u and v are parallel or orthogonal. Treating
+# the terms' slopes along their directions as independent (a superset of what the points give, so
+# sound), the gradient lies in a zonotope: c + sum_m r_m [-1, 1] d_m. Its largest norm is at one of its
+# vertices, the sign choices of the generators.
+RIDGE_GENERATORS = 12  # the most generators enumerated exactly (2^12 vertices); smaller ones are boxed
+RIDGE_TERMS = 256  # sums with more terms are left to the other rules
+RIDGE_PARALLEL = 1e-12  # |d1 x d2| below which two unit directions count as one (relative rounding)
+RIDGE_HOW = "by the directions of its terms: a sum of functions of linear forms, maximized over the vertices of the zonotope of their gradients"
+
+
+def _cross_norm(a: tuple, b: tuple) -> float:
+    return math.hypot(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _directions(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> dict[int, tuple | None]:
+    """For each float node under root whose gradient is not zero: a unit vector d when the gradient is
+    parallel to d at every point (an affine node, whose gradient intervals are points, or a function of
+    such nodes with parallel gradients), else None."""
+    out: dict[int, tuple | None] = {}
+    for nid in graph.reachable([root]):
+        n = graph.nodes[nid]
+        nb = nodes.get(nid)
+        if nb is None or n.ty is not Ty.F or _gradient_free(nb):
+            continue
+        if nb.jumps or graph.reductions_of(nid) or n.op in (Op.REDUCE, Op.CELL, Op.REACH):
+            out[nid] = None
+            continue
+        g0, g1, g2 = nb.grad
+        if g0.lo == g0.hi and g1.lo == g1.hi and g2.lo == g2.hi:
+            norm = math.hypot(g0.lo, g1.lo, g2.lo)
+            out[nid] = (g0.lo / norm, g1.lo / norm, g2.lo / norm) if 0.0 < norm < INF else None
+            continue
+        d = None
+        for a in n.args:
+            if a not in out:
+                if graph.nodes[a].ty is not Ty.F and not _gradient_free(nodes[a]):
+                    d = None
+                    break
+                continue
+            da = out[a]
+            if da is None or d is not None and _cross_norm(d, da) > RIDGE_PARALLEL:
+                d = None
+                break
+            if d is None:
+                d = da
+        out[nid] = d
+    return out
+
+
+def ridge_bound(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> float | None:
+    """A gradient bound for a sum whose terms have fixed directions (see above), or None when fewer
+    than two directions appear, or the sum has too many terms."""
+    dirs = _directions(graph, root, nodes)
+    terms: list[tuple[int, Interval]] = []
+    todo = [(root, ONE)]
+    while todo:
+        nid, w = todo.pop()
+        n, nb = graph.nodes[nid], nodes[nid]
+        if _gradient_free(nb):
+            continue
+        if dirs.get(nid) is not None:  # one direction already (the parts' sum was bounded as a whole)
+            terms.append((nid, w))
+        elif n.ty is Ty.F and n.op in (Op.ADD, Op.SUB):
+            todo.append((n.args[0], w))
+            todo.append((n.args[1], w if n.op is Op.ADD else -w))
+        elif n.ty is Ty.F and n.op is Op.NEG:
+            todo.append((n.args[0], -w))
+        elif n.ty is Ty.F and n.op is Op.MUL and any(_gradient_free(nodes[a]) for a in n.args):
+            k, other = n.args if _gradient_free(nodes[n.args[0]]) else n.args[::-1]
+            todo.append((other, w * nodes[k].range))
+        elif (n.ty is Ty.F and n.op is Op.DIV and _gradient_free(nodes[n.args[1]])
+              and not nodes[n.args[1]].range.contains(0.0)):
+            todo.append((n.args[0], w / nodes[n.args[1]].range))
+        elif n.op is Op.SELECT and nodes[n.args[0]].range.lo == nodes[n.args[0]].range.hi:
+            todo.append((n.args[1] if nodes[n.args[0]].range.lo != 0.0 else n.args[2], w))
+        else:
+            terms.append((nid, w))
+        if len(terms) > RIDGE_TERMS:
+            return None
+    centre = np.zeros(3)
+    gens: list[tuple[tuple, float]] = []  # (unit direction, radius)
+    axes = np.zeros(3)  # radii of the axis-aligned generators (terms without a direction)
+    for nid, w in terms:
+        d = dirs.get(nid)
+        g = nodes[nid].grad
+        if d is None:
+            for j in range(3):
+                r = w * g[j]
+                if not (math.isfinite(r.lo) and math.isfinite(r.hi)):
+                    return None
+                centre[j] += 0.5 * (r.lo + r.hi)
+                axes[j] += 0.5 * (r.hi - r.lo)
+            continue
+        j = max(range(3), key=lambda i: abs(d[i]))
+        s = w * (g[j] / Interval.point(d[j]))  # the slope along d: grad = s d
+        if not (math.isfinite(s.lo) and math.isfinite(s.hi)):
+            return None
+        centre += 0.5 * (s.lo + s.hi) * np.array(d)
+        r = 0.5 * (s.hi - s.lo)
+        for i, (e, q) in enumerate(gens):
+            if _cross_norm(d, e) <= RIDGE_PARALLEL:
+                gens[i] = (e, q + r)
+                break
+        else:
+            gens.append((d, r))
+    gens = [(e, q) for e, q in gens if q > 0.0]
+    if len(gens) < 2:
+        return None
+    gens.sort(key=lambda t: -t[1])
+    keep = RIDGE_GENERATORS - 3
+    for e, q in gens[keep:]:  # the smallest generators go into their bounding box
+        axes += q * np.abs(np.array(e))
+    gens = gens[:keep] + [(tuple(np.eye(3)[j]), float(axes[j])) for j in range(3) if axes[j] > 0.0]
+    G = np.array([[q * x for x in e] for e, q in gens])
+    k = len(gens)
+    signs = 1.0 - 2.0 * ((np.arange(1 << k)[:, None] >> np.arange(k)[None, :]) & 1)
+    best = float(np.max(np.linalg.norm(centre + signs @ G, axis=1)))
     return best if math.isfinite(best) else None
 
 

@@ -104,7 +104,8 @@ def test_explain_names_each_angle_refinement(capsys):
     lines = [x for x in out.splitlines() if "angle refinement:" in x]
     assert len(lines) == 6
     split = [x for x in lines if "as the sum of its two operands' refined bounds, by the triangle inequality" in x]
-    assert [x.split(":")[1:3] for x in split] == [["20", "9"], ["20", "22"]]  # the two branches of the min
+    # the two branches of the min (the looser first, by the plain bounds)
+    assert sorted(x.split(":")[1:3] for x in split) == [["20", "22"], ["20", "9"]]
     assert sum("searched from the fundamental boxes" in x for x in lines) == 4  # u of each operand
     assert "boxes of 1 angle, searched" in out  # u((x.y, x.y, x.y)) has one
 
@@ -750,3 +751,76 @@ def test_power_selected_by_a_param_is_bounded_as_that_power():
     b = analyze(prog, "pow_param")
     assert 1.62 <= b.lipschitz <= 1.05 * 1.62
     assert b.structural_bound == pytest.approx(3.24, rel=1e-6)
+
+
+# --- sums of functions of linear forms; periodic sub-expressions ------------------------------------
+def test_two_waves_in_different_directions_get_the_longer_diagonal():
+    """sin(u . p) + sin(v . p) has gradient cos(a) u + cos(b) v, and a = u . p, b = v . p take every
+    pair of values (u, v independent), so sup |grad| = max(|u + v|, |u - v|) = sqrt(2 + 2 |u . v|)
+    for unit u, v. The gradient intervals give the corner of the box, sqrt(sum_j (|u_j| + |v_j|)^2)."""
+    for u, v, uv in [((0.6, 0.8, 0.0), (0.8, -0.6, 0.0), 0.0), ((0.6, 0.8, 0.0), (0.28, -0.96, 0.0), -0.6)]:
+        prog = sdflang.loads(f"sdf s(p) = sin(dot(vec3{u}, p)) + sin(dot(vec3{v}, p) + 0.3);")
+        b = analyze(prog)
+        want = math.sqrt(2.0 + 2.0 * abs(uv))
+        assert want <= b.lipschitz <= want * (1 + 1e-8)
+        corner = math.hypot(*(abs(a) + abs(c) for a, c in zip(u, v)))
+        assert corner > 1.09 * want  # (what intervals alone say)
+        assert f"refinement: |grad| <= {want:.6g} by the directions of its terms" in b.explain()
+
+
+def test_zonotope_of_many_directions_holds_every_slope():
+    """Random sums of waves, of a two-harmonic periodic profile, of atan ramps (each a function of
+    one linear form) and of a product of two axes (no direction: its gradient's box is added), with
+    random weights: every difference quotient stays below the bound, which is never looser than
+    the plain gradient intervals."""
+    rng = np.random.default_rng(21)
+    prelude = "fn h(t: float) -> float = sin(t) + 0.5 * sin(2.0 * t + 0.7);\n"
+    used = 0
+    for trial in range(25):
+        terms = []
+        for _ in range(rng.integers(2, 8)):
+            u = rng.normal(size=3)
+            lin = f"dot(vec3({u[0]:.4f}, {u[1]:.4f}, {u[2]:.4f}), p) + {rng.uniform(-2, 2):.3f}"
+            kind = rng.integers(4)
+            w = f"{rng.uniform(-2, 2):.3f}"
+            terms.append([f"{w} * sin({lin})", f"{w} * h({lin})", f"{w} * atan({lin})",
+                          f"{w} * sin(p.x) * cos(p.y)"][kind])
+        prog = sdflang.loads(prelude + f"sdf s(p) = {' + '.join(terms)};")
+        b = analyze(prog)
+        assert b.lipschitz is not None
+        assert b.lipschitz <= b.nodes[b.root].grad_bound * (1 + 1e-9)
+        used += any(how == lipschitz.RIDGE_HOW for _, _, how in b.refinements)
+        _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 400))
+    assert used >= 10  # the rule decided the bound in many of them (13 of 25)
+
+
+def test_periodic_sub_expression_is_subdivided_over_one_period():
+    """sin(3 x) + 0.5 sin(6 x + 1) is 2 pi / 3-periodic: its largest slope max |3 cos 3x + 3 cos(6x + 1)|
+    comes from dense sampling of one period, and the subdivision over one period gets within 2% of it
+    (intervals, or angles taken as independent, give 3 + 3 = 6)."""
+    b = analyze(sdflang.loads("sdf s(p) = sin(3.0 * p.x) + 0.5 * sin(6.0 * p.x + 1.0);"))
+    x = np.linspace(0.0, 2.0 * math.pi / 3.0, 2_000_001)
+    true = float(np.max(np.abs(3.0 * np.cos(3.0 * x) + 3.0 * np.cos(6.0 * x + 1.0))))
+    assert true < 5.8
+    assert true <= b.lipschitz <= 1.02 * true
+    assert "subdivided over 128 pieces of one period of an operand" in b.explain()
+
+
+@pytest.mark.parametrize("k", ["6.0000001", "5.9", "6.1 * 1.0"])
+def test_frequencies_without_an_integer_ratio_are_not_taken_as_periodic(k):
+    """With 3 and a second frequency that is not an exact integer multiple of it, the two phases
+    come arbitrarily close to any pair far out, so the slope reaches 3 + 0.5 k: no period may be
+    assumed (the ratio is checked in exact rationals of the float constants)."""
+    b = analyze(sdflang.loads(f"sdf s(p) = sin(3.0 * p.x) + 0.5 * sin({k} * p.x + 1.0);"))
+    kk = eval(k)  # noqa: S307 - the test's own constant expression
+    assert b.lipschitz >= (3.0 + 0.5 * kk) * (1 - 1e-9)
+    assert "one period" not in b.explain()
+
+
+def test_octave_forms_are_bounded_by_their_directions():
+    """stdlib octave matrices: nine octave entries, each a sum of harmonics (lacunarity 2: periodic)
+    of its own direction's linear form; the matrix forms are weighted sums of the nine. Their slopes
+    found numerically (bench/lipschitz.py, up to [-100, 100]^3: 1.54 and 3.05) are within 1.2x."""
+    prog = sdflang.load(ROOT / "spec/conformance/programs/stdlib_trig.sdf")
+    assert 1.5389 <= analyze(prog, "octave_range_form").lipschitz <= 1.2 * 1.5389
+    assert 3.0481 <= analyze(prog, "octave_matrix_form").lipschitz <= 1.2 * 3.0481
