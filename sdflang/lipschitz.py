@@ -58,6 +58,9 @@ _UNI_NODES = 48
 _DOM_DEPTH = 12
 _PERIOD_PIECES = 128  # pieces of one period (_Analysis._period): sums of harmonics need finer pieces
 _PERIOD_MULTIPLE = 64  # the highest harmonic a periodic sub-expression may hold (_Analysis._period)
+_COND_NODES = 400  # the most nodes below X of min(c, X) that conditioned_norm takes
+_COND_PIECES = 24  # pieces of a factor of a product that the condition bounds only jointly
+_COND_RATIO = 2.0 ** 0.5  # their geometric ratio (the smallest starts at 0)
 _SUBWIN = 2  # pieces per axis of the centre's position in its cell (_Analysis._sum_by_pieces)
 _SUBWIN_NODES = 400  # the most body nodes re-evaluated per piece
 _SUBWIN_WORK = 8000  # the most node evaluations for one reduction (else the plain rule alone)
@@ -1600,6 +1603,245 @@ def _fold_point(n: Node, values: list[float], arg_types: list[Ty]) -> float | No
     return out if math.isfinite(out) else None
 
 
+# --- min(c, X): the slope of X only where X < c -------------------------------------------------------
+# min(c, X) with c constant in p equals c wherever X >= c, so its slope is X's only on the points where
+# X < c (max(c, X): where X > c). The ranges of X's parts are narrowed to that condition by one backward
+# sweep (a sum's operand by the other's range, a square's root by the square's bound, a product's
+# factor by a constant factor, or by the other factor's least value when both are non-negative), and
+# the rules of sums and products are applied again with the narrowed ranges, down to the parts below
+# which nothing narrows ("leaves"), whose own (refined) bounds hold everywhere. A product of two
+# non-negative varying factors that only the condition bounds jointly (w nu < eps) is split into cases:
+# geometric pieces of one factor, each of which bounds the other. The bound is the largest over the
+# cases. The structure (which parts, which leaves, which factor is split) is found at the values
+# analysed and then fixed: the generated code (sdflang.bounds, backends/bound.py) repeats the same
+# sweep and rules at the params it is given.
+_COND_STRUCT = {Op.ADD, Op.SUB, Op.NEG, Op.MUL, Op.DIV}  # the ops the rules above go through
+
+
+@dataclass(frozen=True)
+class CondStructure:
+    """What conditioned_eval needs beyond the ranges: the node whose condition is taken (``node``,
+    a min or max), its varying operand ``x`` and constant operand ``const``, the parts above the
+    leaves in id order (``struct``, x last), the ``leaves``, and the factor split into cases."""
+
+    node: int
+    x: int
+    const: int
+    struct: tuple[int, ...]
+    leaves: tuple[int, ...]
+    split: int | None
+
+
+def _narrow(graph: Graph, rng: dict[int, Interval], order, inside: set[int],
+            tgt: dict[int, Interval]) -> dict[int, Interval] | None:
+    """One backward sweep over ``order`` (id order, swept from its end): the ranges the targets imply
+    for the nodes of ``inside`` (the varying ones) below them, each within its range; None when a
+    target cannot be met (no point satisfies the condition)."""
+    tgt = dict(tgt)
+
+    def cur(a: int) -> Interval:
+        return tgt.get(a, rng[a])
+
+    def put(a: int, r: Interval) -> bool:
+        if a not in inside:
+            return True
+        m = _meet(cur(a), r)
+        tgt[a] = m
+        return m.lo <= m.hi
+
+    for y in reversed(order):
+        t = _meet(rng[y], cur(y))
+        if t.lo > t.hi:
+            return None
+        yn = graph.nodes[y]
+        a = yn.args
+        ok = True
+        if yn.op is Op.ADD:
+            ok = put(a[0], t - cur(a[1])) and put(a[1], t - cur(a[0]))
+        elif yn.op is Op.SUB:
+            ok = put(a[0], t + cur(a[1])) and put(a[1], cur(a[0]) - t)
+        elif yn.op is Op.NEG:
+            ok = put(a[0], -t)
+        elif yn.op is Op.MUL and a[0] == a[1]:
+            if t.hi < 0.0:
+                return None
+            s = math.sqrt(t.hi)
+            ok = put(a[0], Interval(-s, s))
+        elif yn.op is Op.MUL:
+            for i in (0, 1):
+                k, o = cur(a[1 - i]), a[i]
+                if a[1 - i] not in inside:
+                    if not k.contains(0.0):
+                        ok = ok and put(o, t / k)
+                elif k.lo > 0.0 and cur(o).lo >= 0.0 and t.hi < INF:
+                    ok = ok and put(o, Interval(0.0, t.hi / k.lo))
+        elif yn.op is Op.DIV and a[1] not in inside and not cur(a[1]).contains(0.0):
+            ok = put(a[0], t * cur(a[1]))
+        if not ok:
+            return None
+    return tgt
+
+
+def cond_target(graph: Graph, st: CondStructure, rng: dict[int, Interval]) -> Interval:
+    """The condition on x: at most sup c under a min, at least inf c under a max (within x's range)."""
+    c = rng[st.const]
+    lim = Interval(-INF, c.hi) if graph.nodes[st.node].op is Op.MIN else Interval(c.lo, INF)
+    return _meet(rng[st.x], lim)
+
+
+def cond_pieces(hi: float) -> list[tuple[float, float]]:
+    """The cases of a split factor with values in [0, hi]: [0, hi r^-(K-1)], then geometric pieces of
+    ratio r = _COND_RATIO up to hi (the last ends at hi itself)."""
+    edges = [0.0] + [hi * _COND_RATIO ** -k for k in range(_COND_PIECES - 1, 0, -1)] + [hi]
+    return list(zip(edges, edges[1:]))
+
+
+def conditioned_eval(graph: Graph, st: CondStructure, rng: dict[int, Interval], leaf_bounds: dict[int, float],
+                     plain: dict[int, float]) -> tuple[float, int]:
+    """The bound of the structure at these ranges (of every node under st.node), with the leaves' bounds, and ``plain``, a bound of each part over all points (each
+    part's bound is the smaller); and the number of cases whose condition can hold."""
+    order = list(st.struct)
+    inside = set(st.struct) | set(st.leaves)
+    first = _narrow(graph, rng, order, inside, {st.x: cond_target(graph, st, rng)})
+    if first is None:
+        return 0.0, 0
+    cases = [first]
+    if st.split is not None:
+        cases = []
+        base = first.get(st.split, rng[st.split])
+        for lo, hi in cond_pieces(base.hi) if 0.0 <= base.hi < INF else ():
+            t = _narrow(graph, rng, order, inside, {**first, st.split: _meet(base, Interval(lo, hi))})
+            if t is not None:
+                cases.append(t)
+        if not 0.0 <= base.hi < INF or base.lo < 0.0:  # (not a non-negative factor here: no cases)
+            cases = [first]
+    best = 0.0
+    for tgt in cases:
+        L = dict(leaf_bounds)
+
+        def r(z: int) -> Interval:
+            return _meet(rng[z], tgt.get(z, FULL))
+
+        def lz(z: int) -> float:
+            return L[z] if z in inside else 0.0
+
+        for y in order:
+            yn = graph.nodes[y]
+            a = yn.args
+            if yn.op in (Op.ADD, Op.SUB):
+                v = _sum_bound(lz(a[0]), lz(a[1]))
+            elif yn.op is Op.NEG:
+                v = lz(a[0])
+            elif yn.op is Op.MUL and a[0] == a[1]:
+                v = _prod(2.0 * r(a[0]).mag, lz(a[0]))
+            elif yn.op is Op.MUL:
+                v = _sum_bound(_prod(r(a[1]).mag, lz(a[0])), _prod(r(a[0]).mag, lz(a[1])))
+            else:  # a quotient by a constant
+                mig = r(a[1]).mig
+                v = INF if mig == 0.0 else lz(a[0]) / mig
+            L[y] = min(v, plain[y])
+        best = max(best, L[st.x])
+    return best, len(cases)
+
+
+def conditioned_operand(graph: Graph, nodes: dict[int, NodeBound], nid: int) -> tuple[int, int] | None:
+    """For min(c, X) or max(c, X) with c constant in p and X varying: (X, c); None otherwise."""
+    n = graph.nodes[nid]
+    if n.op not in (Op.MIN, Op.MAX) or n.ty is not Ty.F or n.args[0] == n.args[1]:
+        return None
+    free = [a for a in n.args if _gradient_free(nodes[a])]
+    if len(free) != 1 or _is_zero(nodes[n.args[1] if free[0] == n.args[0] else n.args[0]].grad):
+        return None
+    return (n.args[1] if free[0] == n.args[0] else n.args[0]), free[0]
+
+
+def _varying_nodes(graph: Graph, nodes: dict[int, NodeBound], x: int) -> list[int] | None:
+    """The nodes that vary with p from x down, in id order (x last), or None when there are too many
+    or one is not a plain float operation."""
+    seen: set[int] = set()
+    todo = [x]
+    while todo:
+        y = todo.pop()
+        if y in seen or _gradient_free(nodes[y]):
+            continue
+        yn = graph.nodes[y]
+        if yn.ty is not Ty.F or graph.reductions_of(y) or yn.op in (Op.REDUCE, Op.CELL) or len(seen) >= _COND_NODES:
+            return None
+        seen.add(y)
+        todo.extend(yn.args)
+    return sorted(seen)
+
+
+def conditioned_structure(graph: Graph, nodes: dict[int, NodeBound], nid: int) -> CondStructure | None:
+    """The structure of a min / max node's condition (see above), found at these nodes' ranges: a
+    sweep over all of X's varying parts; the product nearest X whose factors it leaves unbounded
+    (both from 0) gives the split factor; the products with a factor that some case narrows, and the
+    sums and constant factors above them, are the parts; their other operands are the leaves. None
+    when the node is not such a min / max, or nothing narrows."""
+    ops = conditioned_operand(graph, nodes, nid)
+    if ops is None:
+        return None
+    x, const = ops
+    sub = _varying_nodes(graph, nodes, x)
+    if sub is None or graph.nodes[x].op not in _COND_STRUCT:
+        return None
+    rng = {i: nodes[i].range for i in graph.reachable([nid])}
+    inside = set(sub)
+    trial = CondStructure(nid, x, const, tuple(sub), (), None)
+    target = cond_target(graph, trial, rng)
+    if target == rng[x]:
+        return None
+    first = _narrow(graph, rng, sub, inside, {x: target})
+    if first is None:
+        return CondStructure(nid, x, const, (x,), (), None)  # never holds: the min is its constant
+    split = None
+    for y in reversed(sub):
+        yn = graph.nodes[y]
+        if yn.op is Op.MUL and yn.args[0] != yn.args[1] and all(a in inside for a in yn.args):
+            r = [first.get(a, rng[a]) for a in yn.args]
+            if first.get(y, rng[y]).hi < INF and all(q.lo == 0.0 and 0.0 < q.hi < INF for q in r):
+                split = yn.args[0]
+                break
+    narrowed = {y for y, t in first.items() if t != rng[y]}
+    if split is not None:
+        for lo, hi in cond_pieces(first.get(split, rng[split]).hi):
+            t = _narrow(graph, rng, sub, inside, {**first, split: Interval(lo, hi)})
+            if t is not None:
+                narrowed |= {y for y, v in t.items() if v != rng[y]}
+    # only the product rule uses ranges: the products with a narrowed factor, and what is above them
+    below: set[int] = set()
+    for y in sub:
+        yn = graph.nodes[y]
+        if yn.op is Op.MUL and any(a in narrowed for a in yn.args) or (
+                yn.op in _COND_STRUCT and not (yn.op is Op.DIV and yn.args[1] in inside)
+                and any(a in below for a in yn.args)):
+            below.add(y)
+    struct, todo = set(), [x]
+    while todo:
+        y = todo.pop()
+        if y in struct or y not in below:
+            continue
+        struct.add(y)
+        todo.extend(a for a in graph.nodes[y].args if a in inside)
+    if x not in struct:
+        return None
+    leaves = sorted({a for y in struct for a in graph.nodes[y].args if a in inside and a not in struct})
+    return CondStructure(nid, x, const, tuple(sorted(struct)), tuple(leaves),
+                         split if split in struct or split in leaves else None)
+
+
+def conditioned_norm(graph: Graph, nodes: dict[int, NodeBound], nid: int, leaf) -> tuple[float, int] | None:
+    """The static rule for a min / max node: its structure, each leaf bounded by ``leaf(node, k)``
+    (the refined bound over all points, with 1 / k of the budget for each of the k leaves), and
+    conditioned_eval at the nodes' ranges; (bound, cases), or None where it does not apply."""
+    st = conditioned_structure(graph, nodes, nid)
+    if st is None:
+        return None
+    bounds = {a: min(leaf(a, len(st.leaves)), nodes[a].bound) for a in st.leaves}
+    rng = {i: nodes[i].range for i in graph.reachable([nid])}
+    return conditioned_eval(graph, st, rng, bounds, {y: nodes[y].bound for y in st.struct})
+
+
 def _sum_bound(a: float, b: float) -> float:
     s = a + b
     return INF if math.isnan(s) else s
@@ -1758,6 +2000,8 @@ WORK_NODES = 27  # entries (or branches together) larger than this get proportio
 TREE_DEPTH = 200  # min/max nesting refined branch by branch (deeper chains keep their plain bounds)
 SPLIT_DEPTH = 3  # sums split into separately refined operands, at most this many levels deep
 SPLIT_HOW = "as the sum of its two operands' refined bounds, by the triangle inequality"  # (--explain)
+COND_HOW = ("where its varying operand is {what} {c:.6g} (elsewhere the constant is taken): by the rules of "
+            "sums and products with its parts' ranges narrowed to that, over {cases} cases, and their own refined bounds")
 SPLIT_ANGLES = 12  # the most angles of a sum that is split (larger sums rarely gain and cost time)
 
 
@@ -2010,7 +2254,19 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
         n = graph.nodes[core]
         out = None
         if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F:
-            if depth < TREE_DEPTH:  # deeper min/max trees keep their plain bounds below here
+            # min(c, X): the slope of X only where X < c (the constant's is 0); where this applies,
+            # X's refinement over all points is skipped (it only loses to it: porous_28d 806 vs 30)
+            got = None if depth >= TREE_DEPTH else conditioned_norm(
+                graph, nodes, core, lambda y, k: go(y, 0.0, depth + 1, splits, max(1, budget // k)))
+            if got is not None:
+                out = got[0]
+                if notes is not None and out < nodes[core].grad_bound:
+                    what = "<=" if n.op is Op.MIN else ">="
+                    c = nodes[graph.nodes[core].args[0]]
+                    c = c if _gradient_free(c) else nodes[graph.nodes[core].args[1]]
+                    notes.append((core, out, COND_HOW.format(what=what, c=c.range.hi if n.op is Op.MIN else c.range.lo,
+                                                             cases=got[1])))
+            if out is None and depth < TREE_DEPTH:  # deeper min/max trees keep their plain bounds below here
                 first, second = sorted(n.args, key=lambda x: -nodes[x].grad_bound)  # the looser first
                 a = go(first, inner, depth + 1, splits, budget)
                 out = max(a, go(second, max(inner, a), depth + 1, splits, budget))

@@ -824,3 +824,83 @@ def test_octave_forms_are_bounded_by_their_directions():
     prog = sdflang.load(ROOT / "spec/conformance/programs/stdlib_trig.sdf")
     assert 1.5389 <= analyze(prog, "octave_range_form").lipschitz <= 1.2 * 1.5389
     assert 3.0481 <= analyze(prog, "octave_matrix_form").lipschitz <= 1.2 * 3.0481
+
+
+def test_zonotope_with_more_directions_than_enumerated_boxes_the_smallest():
+    """16 waves: the 9 largest generators are enumerated, the others go into their bounding box
+    (a superset), so the bound still holds every slope, and stays below the intervals' box corner."""
+    rng = np.random.default_rng(5)
+    assert lipschitz.RIDGE_GENERATORS - 3 < 16
+    terms = []
+    for _ in range(16):
+        u = rng.normal(size=3)
+        terms.append(f"{rng.uniform(0.2, 1.0):.3f} * sin(dot(vec3({u[0]:.4f}, {u[1]:.4f}, {u[2]:.4f}), p))")
+    prog = sdflang.loads(f"sdf s(p) = {' + '.join(terms)};")
+    b = analyze(prog)
+    assert any(how == lipschitz.RIDGE_HOW for _, _, how in b.refinements)
+    assert b.lipschitz < 0.95 * b.nodes[b.root].grad_bound
+    _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 2000))
+
+
+# --- min(c, X): X's slope only where X < c ------------------------------------------------------------
+@pytest.mark.parametrize("src", ["sdf s(p) = min(0.04, sin(p.x) * sin(p.x));",
+                                 "sdf s(p) = max(-0.04, -(sin(p.x) * sin(p.x)));"])
+def test_min_with_a_constant_has_the_slope_of_its_operand_only_below_it(src):
+    """min(0.04, sin^2 x) follows sin^2 x only where |sin x| < 0.2, where the slope |sin 2x| is at
+    most 2 * 0.2 * sqrt(1 - 0.04) = 0.392 (at |sin x| = 0.2); the rule bounds it by 2 * 0.2 * 1 (the
+    square's root narrowed to [-0.2, 0.2] times its slope). Unconditioned, the slope is 1."""
+    b = analyze(sdflang.loads(src))
+    assert 2 * 0.2 * math.sqrt(1 - 0.04) <= b.lipschitz <= 0.4 * (1 + 1e-8)
+    assert "where its varying operand is" in b.explain()
+
+
+def test_product_under_a_min_is_split_into_cases_of_one_factor():
+    """min(0.05, u^2 v^2), u = sin x, v = sin y: only the product is bounded by the condition, so one
+    factor is split into geometric pieces, each of which bounds the other. The true slope, from a
+    dense grid of the (x, y) period where u^2 v^2 < 0.05, is within the bound, which is far below the
+    unconditioned 2."""
+    b = analyze(sdflang.loads("sdf s(p) { let u = sin(p.x); let v = sin(p.y); min(0.05, u * u * (v * v)) }"))
+    t = np.linspace(0.0, 2.0 * math.pi, 3001)
+    x, y = np.meshgrid(t, t, indexing="ij")
+    u, v = np.sin(x), np.sin(y)
+    slope = np.hypot(2 * u * np.cos(x) * v * v, 2 * v * np.cos(y) * u * u)
+    true = float(np.max(slope[u * u * v * v < 0.05]))
+    assert true <= b.lipschitz <= 2.0 * true
+    assert b.lipschitz < 0.5 * 2.0
+    assert "over 24 cases" in b.explain()
+
+
+def test_porous_28d_is_bounded_where_its_sum_is_below_epsilon():
+    """porous_28d = min(eps, nu1 + w nu3) / eta: only where the sum is below eps = 0.1 does it vary,
+    so each squared sum's root is at most sqrt(eps) there, and w nu3 < eps bounds one factor in each
+    case of the other. Its largest slope found (bench/lipschitz.py's search, 4 seeds): 15.85."""
+    b = analyze(sdflang.load(ROOT / "examples/dataset/porous_28d.sdf"))
+    assert 15.85 <= b.lipschitz <= 2.0 * 15.85
+    assert "where its varying operand is <= 0.1" in b.explain()
+
+
+def test_conditioned_bounds_hold_on_random_programs():
+    """min / max of a constant and sums and products of squared trigonometric sums, linear terms and
+    constants: every difference quotient stays below the bound."""
+    rng = np.random.default_rng(31)
+    used = 0
+    for trial in range(30):
+        def wave():
+            u = rng.normal(size=3)
+            return f"sin(dot(vec3({u[0]:.3f}, {u[1]:.3f}, {u[2]:.3f}), p) + {rng.uniform(-3, 3):.2f})"
+
+        parts = []
+        for _ in range(rng.integers(1, 4)):
+            s = f"({wave()} + {rng.uniform(-1, 1):.2f} * {wave()})"
+            kind = rng.integers(3)
+            parts.append([f"{s} * {s}", f"{s} * {s} * ({wave()} * {wave()})", f"{rng.uniform(0.1, 2):.2f} * {s}"][kind])
+        x = " + ".join(parts)
+        c = f"{rng.uniform(0.01, 0.5):.3f}"
+        src = f"sdf s(p) = {'min' if trial % 2 == 0 else 'max'}({c if trial % 2 == 0 else '-' + c}, " \
+              f"{'' if trial % 2 == 0 else '-'}({x}));"
+        prog = sdflang.loads(src)
+        b = analyze(prog)
+        assert b.lipschitz is not None
+        used += any(how.startswith("where its varying operand") for _, _, how in b.refinements)
+        _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 600))
+    assert used >= 10  # the rule decided the bound in many of them (14 of 30)
