@@ -17,9 +17,9 @@ from __future__ import annotations
 import math
 import re
 
-from sdflang.bounds import BoundFunction, Boxed, Combine, Leaf, RuntimePlan, Split
+from sdflang.bounds import BoundFunction, Boxed, Combine, Conditioned, Leaf, RuntimePlan, Split
 from sdflang.ir import Op, Ty
-from sdflang.lipschitz import angle_box, multiple_of
+from sdflang.lipschitz import _COND_PIECES, _COND_RATIO, angle_box, multiple_of
 
 # Relative inflation of the runtime result for the rounding of the interval code itself.
 RUNTIME_INFLATE = {False: 1e-4, True: 1e-9}
@@ -153,6 +153,8 @@ class BoundEmitter:
 
     def plan_value(self, plan: RuntimePlan, pad: str, inf: str) -> str:
         zero = self.lit(0.0)
+        if isinstance(plan, Conditioned):
+            return self.conditioned(plan, pad, inf)
         if isinstance(plan, Combine):
             parts = [self.plan_value(p, pad, inf) for p in plan.parts]
             if plan.kind == "max":
@@ -167,6 +169,181 @@ class BoundEmitter:
             m = self.var(self.mig(k))
             return self.var(f"{m} == {zero} ? {inf} : {parts[0]} / {m}")
         return self.boxed(plan, pad, inf)
+
+    def conditioned(self, plan: Conditioned, pad: str, inf: str) -> str:
+        """lipschitz.conditioned_eval at the params, in straight-line code with one loop over the cases
+        of the split factor (the same sweep, rules and pieces; ranges and gradients from emit_nodes)."""
+        em, g, st = self.em, self.em.g, plan.st
+        zero, one = self.lit(0.0), self.lit(1.0)
+        var, mn, mx = self.var, self.mn, self.mx
+        parts = [self.plan_value(p, pad, inf) for p in plan.parts]
+        self._q = pad
+        self.emit_nodes([i for i in g.reachable([st.node]) if i not in self._rng], self._rng, self._grad, {}, inf)
+        R = dict(self._rng)
+
+        def norm(z: int) -> str:
+            comps = [self.mag(x) for x in self._grad[z] if x is not None]
+            if not comps:
+                return zero
+            v = var(self.f(Op.SQRT, " + ".join(f"({c}) * ({c})" for c in comps)))
+            return var(f"{v} != {v} ? {inf} : {v}")
+
+        def mig(a):
+            return var(f"(({a[0]} <= {zero} && {a[1]} >= {zero}) ? {zero} : {mn(self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1]))})")
+
+        def mag(a):
+            return var(mx(self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1])))
+
+        def meet(a, b):
+            return var(mx(a[0], b[0])), var(mn(a[1], b[1]))
+
+        def add(a, b, sign=1.0):
+            if sign > 0:
+                return (var(f"{self.helper('ivlo')}({a[0]} + {b[0]})"), var(f"{self.helper('ivhi')}({a[1]} + {b[1]})"))
+            return (var(f"{self.helper('ivlo')}({a[0]} - {b[1]})"), var(f"{self.helper('ivhi')}({a[1]} - {b[0]})"))
+
+        def mul(a, b):
+            P = self.helper("ivp")
+            ps = [var(f"{P}({x}, {y})") for x in a for y in b]
+            return var(mn(*ps)), var(mx(*ps))
+
+        def has0(a) -> str:
+            return f"({a[0]} <= {zero} && {a[1]} >= {zero})"
+
+        def prod(m: str, L: str) -> str:  # lipschitz._prod: 0 times anything is 0
+            return var(f"({m} == {zero} || {L} == {zero}) ? {zero} : {m} * {L}")
+
+        def total(a: str, b: str) -> str:  # lipschitz._sum_bound: NaN (inf - inf) is inf
+            s = var(f"{a} + {b}")
+            return var(f"{s} != {s} ? {inf} : {s}")
+
+        order = list(st.struct)
+        inside = set(st.struct) | set(st.leaves)
+        for y in order:  # the parts' ranges from their operands' (a square is not a product of two)
+            n = g.nodes[y]
+            ra = [R[z] for z in n.args]
+            if n.op is Op.ADD:
+                v = add(ra[0], ra[1])
+            elif n.op is Op.SUB:
+                v = add(ra[0], ra[1], -1.0)
+            elif n.op is Op.NEG:
+                v = (var(f"-{ra[0][1]}"), var(f"-{ra[0][0]}"))
+            elif n.op is Op.MUL and n.args[0] == n.args[1]:
+                lo, hi = mig(ra[0]), mag(ra[0])
+                v = (var(f"{lo} * {lo}"), var(f"{hi} * {hi}"))
+            elif n.op is Op.MUL:
+                v = mul(ra[0], ra[1])
+            else:
+                d = ra[1]
+                inv = (var(f"{has0(d)} ? (-{inf}) : {one} / {d[1]}"), var(f"{has0(d)} ? {inf} : {one} / {d[0]}"))
+                v = mul(ra[0], inv)
+                v = (var(f"{has0(d)} ? (-{inf}) : {v[0]}"), var(f"{has0(d)} ? {inf} : {v[1]}"))
+            m = meet(R[y], v)
+            R[y] = (var(f"{m[0]} <= {m[1]} ? {m[0]} : {R[y][0]}"), var(f"{m[0]} <= {m[1]} ? {m[1]} : {R[y][1]}"))
+        leaf = {x: var(mn(b, norm(x))) for x, b in zip(st.leaves, parts)}
+        plain = {y: norm(y) for y in order}
+
+        def sweep(tgt: dict, feas: str) -> tuple[dict, str]:
+            """lipschitz._narrow: the targets (pairs of names) and a feasibility flag (1 or 0)."""
+            tgt = dict(tgt)
+
+            def cur(a: int):
+                return tgt.get(a, R[a])
+
+            def put(a: int, r) -> None:
+                nonlocal feas
+                if a not in inside:
+                    return
+                m = meet(cur(a), r)
+                tgt[a] = m
+                feas = var(f"({feas} > {zero} && {m[0]} <= {m[1]}) ? {one} : {zero}")
+
+            for y in reversed(order):
+                t = meet(R[y], cur(y))
+                feas = var(f"({feas} > {zero} && {t[0]} <= {t[1]}) ? {one} : {zero}")
+                n = g.nodes[y]
+                a = n.args
+                if n.op is Op.ADD:
+                    put(a[0], add(t, cur(a[1]), -1.0))
+                    put(a[1], add(t, cur(a[0]), -1.0))
+                elif n.op is Op.SUB:
+                    put(a[0], add(t, cur(a[1])))
+                    put(a[1], add(cur(a[0]), t, -1.0))
+                elif n.op is Op.NEG:
+                    put(a[0], (var(f"-{t[1]}"), var(f"-{t[0]}")))
+                elif n.op is Op.MUL and a[0] == a[1]:
+                    feas = var(f"({feas} > {zero} && {t[1]} >= {zero}) ? {one} : {zero}")
+                    s = var(self.f(Op.SQRT, mx(t[1], zero)))
+                    put(a[0], (var(f"-{s}"), s))
+                elif n.op is Op.MUL:
+                    for i in (0, 1):
+                        k, o = cur(a[1 - i]), a[i]
+                        if a[1 - i] not in inside:
+                            inv = (var(f"{has0(k)} ? {zero} : {one} / {k[1]}"), var(f"{has0(k)} ? {zero} : {one} / {k[0]}"))
+                            q = mul(t, inv)
+                            put(o, (var(f"{has0(k)} ? (-{inf}) : {q[0]}"), var(f"{has0(k)} ? {inf} : {q[1]}")))
+                        else:
+                            ok = f"({k[0]} > {zero} && {cur(o)[0]} >= {zero} && {t[1]} < {inf})"
+                            put(o, (var(f"{ok} ? {zero} : (-{inf})"), var(f"{ok} ? {t[1]} / {k[0]} : {inf}")))
+                elif n.op is Op.DIV and a[1] not in inside:
+                    k = cur(a[1])
+                    q = mul(t, k)
+                    put(a[0], (var(f"{has0(k)} ? (-{inf}) : {q[0]}"), var(f"{has0(k)} ? {inf} : {q[1]}")))
+            return tgt, feas
+
+        def bound(tgt: dict) -> str:
+            """The rules of sums and products over the parts with the narrowed ranges: L of x."""
+            L = dict(leaf)
+
+            def r(z: int):
+                return meet(R[z], tgt[z]) if z in tgt else R[z]
+
+            def lz(z: int) -> str:
+                return L[z] if z in inside else zero
+
+            for y in order:
+                n = g.nodes[y]
+                a = n.args
+                if n.op in (Op.ADD, Op.SUB):
+                    v = total(lz(a[0]), lz(a[1]))
+                elif n.op is Op.NEG:
+                    v = lz(a[0])
+                elif n.op is Op.MUL and a[0] == a[1]:
+                    v = prod(var(f"{self.lit(2.0)} * {mag(r(a[0]))}"), lz(a[0]))
+                elif n.op is Op.MUL:
+                    v = total(prod(mag(r(a[1])), lz(a[0])), prod(mag(r(a[0])), lz(a[1])))
+                else:
+                    m = mig(r(a[1]))
+                    v = var(f"{m} == {zero} ? {inf} : {lz(a[0])} / {m}")
+                L[y] = var(mn(v, plain[y]))
+            return L[st.x]
+
+        c, xr = R[st.const], R[st.x]
+        target = (xr[0], var(mn(xr[1], c[1]))) if g.nodes[st.node].op is Op.MIN else (var(mx(xr[0], c[0])), xr[1])
+        first, feas0 = sweep({st.x: meet(xr, target)}, one)
+        single = bound(first)
+        result = var(f"{feas0} > {zero} ? {single} : {zero}")
+        if st.split is None:
+            return result
+        best = f"best{self.n}"
+        self.n += 1
+        base = first.get(st.split, R[st.split])
+        split_ok = var(f"({base[0]} >= {zero} && {base[1]} >= {zero} && {base[1]} < {inf}) ? {one} : {zero}")
+        K = _COND_PIECES
+        self.lines.append(f"{pad}{em.real} {best} = {zero};")
+        self.lines.append(f"{pad}for (int j = 0; j < {K}; ++j) {{")
+        self._q = pad * 2
+        cast = f"{em.real}(j)" if em.glsl else f"({em.real})j"
+        # the edges of lipschitz.cond_pieces: 0, hi r^-(K-1), ..., hi r^-1, hi
+        ratio = self.lit(_COND_RATIO)
+        lo = var(f"j == 0 ? {zero} : {base[1]} * {self.f(Op.POW, ratio, f'{cast} - {self.lit(float(K))}')}")
+        hi = var(f"j == {K - 1} ? {base[1]} : {base[1]} * {self.f(Op.POW, ratio, f'{cast} + {self.lit(1.0 - K)}')}")
+        piece, feas = sweep({**first, st.split: meet(base, (lo, hi))}, feas0)
+        v = bound(piece)
+        self.lines.append(f"{self._q}{best} = ({feas} > {zero} && {v} > {best}) ? {v} : {best};")
+        self.lines.append(f"{pad}}}")
+        self._q = pad
+        return var(f"{split_ok} > {zero} ? {best} : {result}")
 
     def boxed(self, plan: Boxed, pad: str, inf: str) -> str:
         em, g = self.em, self.em.g

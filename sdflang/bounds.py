@@ -30,12 +30,17 @@ import numpy as np
 from .intervals import Interval
 from .ir import Op
 from .lipschitz import (
+    COND_HOW,
     INFLATE,
     SPLIT_HOW,
+    CondStructure,
     _Analysis,
     _most_used,
     analyze_box,
     box_side,
+    conditioned_eval,
+    conditioned_structure,
+    natural_nodes,
     param_intervals,
     refine_over_angles,
     refine_tree,
@@ -264,7 +269,16 @@ class Combine:
     k: int | None = None  # the node of the constant factor
 
 
-RuntimePlan = Boxed | Combine
+@dataclass(frozen=True)
+class Conditioned:
+    """min(c, X) (or max) bounded where X's condition holds (lipschitz.conditioned_eval): the
+    structure found at the defaults, and the plans of its leaves, in the order of ``st.leaves``."""
+
+    st: CondStructure
+    parts: tuple  # of Boxed | Combine | Conditioned
+
+
+RuntimePlan = Boxed | Combine | Conditioned
 @dataclass
 class BoundFunction:
     """What the generated ``P_lipschitz(params)`` computes, modelled in Python (float64): the
@@ -314,12 +328,17 @@ def runtime_plan(program, entry: str | None = None) -> RuntimePlan | None:
     notes: list = []
     refine_tree(g, e.root, a.nodes, notes=notes)
     split = {core for core, _, how in notes if how.startswith(SPLIT_HOW)}
+    cond_prefix = COND_HOW.split("{")[0]
+    conditioned = {core for core, _, how in notes if how.startswith(cond_prefix)}
 
     def constant(nid: int) -> bool:
         return all(g.nodes[i].op is not Op.POINT for i in g.reachable([nid]))
 
     def plan(nid: int, boxes: int = RUNTIME_BOXES) -> RuntimePlan:
         n = g.nodes[nid]
+        st = conditioned_structure(g, a.nodes, nid) if nid in conditioned else None
+        if st is not None:
+            return Conditioned(st, tuple(plan(x, RUNTIME_PART_BOXES) for x in st.leaves))
         if n.op in (Op.MIN, Op.MAX):
             return Combine("max", (plan(n.args[0], boxes), plan(n.args[1], boxes)))
         if n.op is Op.NEG:
@@ -345,6 +364,11 @@ def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -
     a.run(e.root)
 
     def go(p: RuntimePlan) -> float:
+        if isinstance(p, Conditioned):
+            leaves = [go(x) for x in p.parts]
+            rng, norms = natural_nodes(program.graph, p.st.node, a.nodes)
+            bounds = {x: min(b, norms[x]) for x, b in zip(p.st.leaves, leaves)}
+            return conditioned_eval(program.graph, p.st, rng, bounds, norms)[0]
         if isinstance(p, Boxed):
             b = refine_over_angles(program.graph, p.root, a.nodes, angles=list(p.angles),
                                    max_boxes=p.side ** len(p.angles))

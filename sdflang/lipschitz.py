@@ -1702,6 +1702,22 @@ def conditioned_eval(graph: Graph, st: CondStructure, rng: dict[int, Interval], 
     part's bound is the smaller); and the number of cases whose condition can hold."""
     order = list(st.struct)
     inside = set(st.struct) | set(st.leaves)
+    rng = dict(rng)
+    for y in order:  # the parts' ranges again from their operands' (a square is not a product of two)
+        yn = graph.nodes[y]
+        ra = [rng[z] for z in yn.args]
+        if yn.op is Op.ADD:
+            v = ra[0] + ra[1]
+        elif yn.op is Op.SUB:
+            v = ra[0] - ra[1]
+        elif yn.op is Op.NEG:
+            v = -ra[0]
+        elif yn.op is Op.MUL:
+            v = square(ra[0]) if yn.args[0] == yn.args[1] else ra[0] * ra[1]
+        else:
+            v = ra[0] / ra[1]
+        m = _meet(rng[y], v)
+        rng[y] = m if m.lo <= m.hi else rng[y]
     first = _narrow(graph, rng, order, inside, {st.x: cond_target(graph, st, rng)})
     if first is None:
         return 0.0, 0
@@ -2758,7 +2774,22 @@ def box_grad(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[
         return _box_grad(graph, root, nodes, angles, lows, highs)
 
 
-def _box_grad(graph, root, nodes, angles, lows, highs):
+def natural_nodes(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> tuple[dict[int, Interval], dict[int, float]]:
+    """The range and the gradient bound of every node under root by the plain interval rules of the
+    generated interval code (no angle boxed, no subdivision): what backends/bound.py computes at run
+    time, in float64."""
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        rng, grad = _box_grad(graph, root, nodes, [], [], [], every=True)
+    ranges = {i: Interval(float(lo), float(hi)) for i, (lo, hi) in rng.items()}
+    norms = {}
+    for i, g in grad.items():
+        mags = [0.0 if x is None else max(abs(float(x[0])), abs(float(x[1]))) for x in g]
+        v = math.hypot(*mags)
+        norms[i] = INF if math.isnan(v) else v
+    return ranges, norms
+
+
+def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False):
     ids = graph.reachable([root])
     box = {a: (lo, hi) for a, lo, hi in zip(angles, lows, highs)}
     rng: dict[int, tuple] = {}
@@ -2822,6 +2853,8 @@ def _box_grad(graph, root, nodes, angles, lows, highs):
                 for j in range(3):  # d_j |u| = sum_i w_i d_j u_i with |w| <= 1: Cauchy-Schwarz
                     m = np.sqrt(sum(np.maximum(abs(g[j][0]), abs(g[j][1])) ** 2 for g in ag))
                     grad[i].append((-m, m))
+    if every:
+        return rng, grad
     count = len(lows[0]) if lows else 1
     return [(np.broadcast_to(np.float64(0.0), (count,)),) * 2 if g is None else
             tuple(np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in g) for g in grad[root]]
