@@ -26,8 +26,8 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-from fractions import Fraction
 from dataclasses import dataclass, field
+from fractions import Fraction
 
 import numpy as np
 
@@ -1735,10 +1735,10 @@ def conditioned_eval(graph: Graph, st: CondStructure, rng: dict[int, Interval], 
     for tgt in cases:
         L = dict(leaf_bounds)
 
-        def r(z: int) -> Interval:
+        def r(z: int, tgt: dict = tgt) -> Interval:
             return _meet(rng[z], tgt.get(z, FULL))
 
-        def lz(z: int) -> float:
+        def lz(z: int, L: dict = L) -> float:
             return L[z] if z in inside else 0.0
 
         for y in order:

@@ -776,7 +776,7 @@ def test_zonotope_of_many_directions_holds_every_slope():
     rng = np.random.default_rng(21)
     prelude = "fn h(t: float) -> float = sin(t) + 0.5 * sin(2.0 * t + 0.7);\n"
     used = 0
-    for trial in range(25):
+    for _ in range(25):
         terms = []
         for _ in range(rng.integers(2, 8)):
             u = rng.normal(size=3)
