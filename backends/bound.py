@@ -146,6 +146,7 @@ class BoundEmitter:
         """``best`` = the plan's bound: each boxed part in its own loop nest, then combined."""
         self._q = pad
         self._rng: dict[int, tuple[str, str]] = {}  # values computed outside every loop
+        self._ranges: dict = {}  # a ranged Boxed plan -> its largest |value| (a name)
         self._grad: dict[int, list] = {}
         result = self.plan_value(plan, pad, inf)
         infl = self.lit(1.0 + RUNTIME_INFLATE[self.em.opts.double])
@@ -180,6 +181,11 @@ class BoundEmitter:
         self._q = pad
         self.emit_nodes([i for i in g.reachable([st.node]) if i not in self._rng], self._rng, self._grad, {}, inf)
         R = dict(self._rng)
+        for x, part in zip(st.leaves, plan.parts):  # a leaf's range from its boxes (bounds.Boxed.ranged)
+            if isinstance(part, Boxed) and part.ranged:
+                m = self._ranges[part]
+                lo, hi = var(mx(R[x][0], f"-{m}")), var(mn(R[x][1], m))
+                R[x] = (var(f"{lo} <= {hi} ? {lo} : {R[x][0]}"), var(f"{lo} <= {hi} ? {hi} : {R[x][1]}"))
 
         def norm(z: int) -> str:
             comps = [self.mag(x) for x in self._grad[z] if x is not None]
@@ -362,6 +368,12 @@ class BoundEmitter:
         best = f"best{self.n}"
         self.n += 1
         self.lines.append(f"{pad}{em.real} {best} = {zero};")
+        top = None
+        if plan.ranged:
+            top = f"best{self.n}"
+            self.n += 1
+            self.lines.append(f"{pad}{em.real} {top} = {zero};")
+            self._ranges[plan] = top
         rng, grad = dict(self._rng), dict(self._grad)  # the loop's own values stay in the loop
         box_of = {}
         depth = 1
@@ -378,6 +390,9 @@ class BoundEmitter:
         comps = [self.mag(x) for x in grad[plan.root] if x is not None]
         norm = var(self.f(Op.SQRT, " + ".join(f"({c}) * ({c})" for c in comps)) if comps else zero)
         self.lines.append(f"{q}{best} = ({norm} >= {best}) ? {norm} : (({norm} != {norm}) ? {inf} : {best});")
+        if top is not None:
+            v = var(self.mag(rng[plan.root]))
+            self.lines.append(f"{q}{top} = ({v} >= {top}) ? {v} : (({v} != {v}) ? {inf} : {top});")
         for d in range(len(plan.angles), 0, -1):
             self.lines.append(f"{pad * d}}}")
         self._q = pad

@@ -23,7 +23,7 @@ double generated code select a box that really contains the values.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -40,6 +40,7 @@ from .lipschitz import (
     box_side,
     conditioned_eval,
     conditioned_structure,
+    grid_range,
     natural_nodes,
     param_intervals,
     refine_over_angles,
@@ -250,11 +251,13 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
 @dataclass(frozen=True)
 class Boxed:
     """Interval code for the subgraph at ``root``: its gradient bound with these angle nodes
-    boxed, ``side`` boxes per angle (no angles: the plain forward gradient bound)."""
+    boxed, ``side`` boxes per angle (no angles: the plain forward gradient bound), and with
+    ``ranged`` the largest absolute value of root over the same boxes."""
 
     root: int
     angles: tuple[int, ...]
     side: int
+    ranged: bool = False  # also the largest |value| of root over the boxes (a leaf's range, for Conditioned)
 
 
 @dataclass(frozen=True)
@@ -338,7 +341,11 @@ def runtime_plan(program, entry: str | None = None) -> RuntimePlan | None:
         n = g.nodes[nid]
         st = conditioned_structure(g, a.nodes, nid) if nid in conditioned else None
         if st is not None:
-            return Conditioned(st, tuple(plan(x, RUNTIME_PART_BOXES) for x in st.leaves))
+            parts = [plan(x, RUNTIME_PART_BOXES) for x in st.leaves]
+            # a leaf boxed over at most 3 angles also takes its range from its boxes (the static
+            # analysis searches it: the range of C in w nu3 < eps matters)
+            parts = [replace(x, ranged=True) if isinstance(x, Boxed) and 0 < len(x.angles) <= 3 else x for x in parts]
+            return Conditioned(st, tuple(parts))
         if n.op in (Op.MIN, Op.MAX):
             return Combine("max", (plan(n.args[0], boxes), plan(n.args[1], boxes)))
         if n.op is Op.NEG:
@@ -368,6 +375,11 @@ def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -
             leaves = [go(x) for x in p.parts]
             rng, norms = natural_nodes(program.graph, p.st.node, a.nodes)
             bounds = {x: min(b, norms[x]) for x, b in zip(p.st.leaves, leaves)}
+            for x, part in zip(p.st.leaves, p.parts):
+                if isinstance(part, Boxed) and part.ranged:
+                    m = grid_range(program.graph, part.root, a.nodes, list(part.angles), part.side)
+                    r = Interval(max(rng[x].lo, -m), min(rng[x].hi, m))
+                    rng[x] = r if r.lo <= r.hi else rng[x]
             return conditioned_eval(program.graph, p.st, rng, bounds, norms)[0]
         if isinstance(p, Boxed):
             b = refine_over_angles(program.graph, p.root, a.nodes, angles=list(p.angles),

@@ -59,8 +59,8 @@ _DOM_DEPTH = 12
 _PERIOD_PIECES = 128  # pieces of one period (_Analysis._period): sums of harmonics need finer pieces
 _PERIOD_MULTIPLE = 64  # the highest harmonic a periodic sub-expression may hold (_Analysis._period)
 _COND_NODES = 400  # the most nodes below X of min(c, X) that conditioned_norm takes
-_COND_PIECES = 24  # pieces of a factor of a product that the condition bounds only jointly
-_COND_RATIO = 2.0 ** 0.5  # their geometric ratio (the smallest starts at 0)
+_COND_PIECES = 96  # pieces of a factor of a product that the condition bounds only jointly
+_COND_RATIO = 2.0 ** 0.125  # their geometric ratio (the smallest starts at 0)
 _SUBWIN = 2  # pieces per axis of the centre's position in its cell (_Analysis._sum_by_pieces)
 _SUBWIN_NODES = 400  # the most body nodes re-evaluated per piece
 _SUBWIN_WORK = 8000  # the most node evaluations for one reduction (else the plain rule alone)
@@ -1819,8 +1819,9 @@ def conditioned_structure(graph: Graph, nodes: dict[int, NodeBound], nid: int) -
                 split = yn.args[0]
                 break
     narrowed = {y for y, t in first.items() if t != rng[y]}
-    if split is not None:
-        for lo, hi in cond_pieces(first.get(split, rng[split]).hi):
+    if split is not None:  # (what the first, the middle and the last case narrow: the others are alike)
+        pieces = cond_pieces(first.get(split, rng[split]).hi)
+        for lo, hi in (pieces[0], pieces[len(pieces) // 2], pieces[-1]):
             t = _narrow(graph, rng, sub, inside, {**first, split: Interval(lo, hi)})
             if t is not None:
                 narrowed |= {y for y, v in t.items() if v != rng[y]}
@@ -1851,10 +1852,20 @@ def conditioned_norm(graph: Graph, nodes: dict[int, NodeBound], nid: int, leaf) 
     (the refined bound over all points, with 1 / k of the budget for each of the k leaves), and
     conditioned_eval at the nodes' ranges; (bound, cases), or None where it does not apply."""
     st = conditioned_structure(graph, nodes, nid)
-    if st is None:
-        return None
+    if st is None or not all(math.isfinite(nodes[a].bound) for a in st.leaves):
+        return None  # (an unbounded part: its refinement over the angles cannot bound it either)
     bounds = {a: min(leaf(a, len(st.leaves)), nodes[a].bound) for a in st.leaves}
     rng = {i: nodes[i].range for i in graph.reachable([nid])}
+    first = _narrow(graph, rng, list(st.struct), set(st.struct) | set(st.leaves),
+                    {st.x: cond_target(graph, st, rng)}) or {}
+    for a in st.leaves:  # a trigonometric sum's range over its angles (the gyroid's: 1.5, not 3)
+        if first.get(a, rng[a]) != rng[a]:
+            continue  # the condition itself bounds it (every case narrows it at least this far)
+        angles = select_angles(graph, a, nodes)
+        if angles and len(angles) <= 3:
+            m = refine_range(graph, a, nodes, angles)
+            r = _meet(rng[a], Interval(-m, m)) if m is not None else rng[a]
+            rng[a] = r if r.lo <= r.hi else rng[a]
     return conditioned_eval(graph, st, rng, bounds, {y: nodes[y].bound for y in st.struct})
 
 
@@ -1990,7 +2001,7 @@ def explain(b: Bound) -> str:
     for nid, value, how in b.refinements:
         span = g.spans[nid]
         where = f"{span.source.path}:{span.line}:{span.column}: " if span is not None else ""
-        label = "refinement" if how == RIDGE_HOW else "angle refinement"
+        label = "refinement" if how == RIDGE_HOW or how.startswith(COND_HOW.split("{")[0]) else "angle refinement"
         lines.append(f"{where}{label}: |grad| <= {value:.6g} {how} (the rules above gave "
                      f"{b.nodes[nid].grad_bound:.6g})")
     if b.lipschitz is not None:
@@ -2017,7 +2028,8 @@ TREE_DEPTH = 200  # min/max nesting refined branch by branch (deeper chains keep
 SPLIT_DEPTH = 3  # sums split into separately refined operands, at most this many levels deep
 SPLIT_HOW = "as the sum of its two operands' refined bounds, by the triangle inequality"  # (--explain)
 COND_HOW = ("where its varying operand is {what} {c:.6g} (elsewhere the constant is taken): by the rules of "
-            "sums and products with its parts' ranges narrowed to that, over {cases} cases, and their own refined bounds")
+            "sums and products with its parts' ranges narrowed to that, over {cases} cases, and their own refined "
+            "bounds and ranges")
 SPLIT_ANGLES = 12  # the most angles of a sum that is split (larger sums rarely gain and cost time)
 
 
@@ -2547,8 +2559,8 @@ def trig_degrees(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: l
     return None if out is None else list(out)
 
 
-def angle_symmetries(graph: Graph, root: int, nodes: dict[int, NodeBound],
-                     angles: list[int]) -> list[tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]] | None:
+def angle_symmetries(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
+                     value: bool = False) -> list[tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]] | None:
     """The maps T(t)_k = s_k t_{P(k)} + q_k pi / 2 of the angles (P a permutation, s_k = +-1,
     q_k in 0..3) under which |G|^2 is invariant, G being the gradient in p as a function of the
     angles; as (P, s, q) triples, the identity first. None when G is not such a function.
@@ -2559,7 +2571,8 @@ def angle_symmetries(graph: Graph, root: int, nodes: dict[int, NodeBound],
     trigonometric polynomial of degree at most D = 2 max deg in each angle, and one that
     vanishes on an equispaced grid of M >= 2 D + 1 points per angle is zero: its coefficients are
     the grid's discrete Fourier transform. M is a multiple of 4, so every T maps the grid to
-    itself, and all shifts q of one (P, s) are tested at once by a cross-correlation."""
+    itself, and all shifts q of one (P, s) are tested at once by a cross-correlation. With
+    ``value``, the maps under which the node's own square is invariant (for its range)."""
     m = len(angles)
     if not 1 <= m <= 3:
         return None
@@ -2573,7 +2586,7 @@ def angle_symmetries(graph: Graph, root: int, nodes: dict[int, NodeBound],
     ticks = np.arange(M) * (TWO_PI_ / M)
     grid = [g.ravel() for g in np.meshgrid(*([np.arange(M)] * m), indexing="ij")]
     at = [ticks[g] for g in grid]
-    g = box_grad(graph, root, nodes, angles, at, at)
+    g = [box_value(graph, root, nodes, angles, at, at)] if value else box_grad(graph, root, nodes, angles, at, at)
     lo = np.stack([x[0] for x in g])
     hi = np.stack([x[1] for x in g])
     scale = float(np.max(np.maximum(abs(lo), abs(hi)))) if lo.size else 0.0
@@ -2772,6 +2785,74 @@ def box_grad(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[
     three (lo, hi) pairs of arrays (or floats where constant)."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         return _box_grad(graph, root, nodes, angles, lows, highs)
+
+
+def box_value(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int], lows: list, highs: list):
+    """The interval value of node ``root`` over boxes of the angles (as :func:`box_norms`): (lo, hi)
+    arrays, NaN widened to the whole line."""
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        rng, _ = _box_grad(graph, root, nodes, angles, lows, highs, every=True)
+    count = len(lows[0]) if lows else 1
+    lo, hi = (np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in rng[root])
+    return np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi)
+
+
+def grid_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int], side: int) -> float:
+    """The largest |value| of node root over a uniform grid of side^m boxes of its angles (the
+    generated interval code's range of a leaf, as refine_over_angles is its gradient bound)."""
+    m = len(angles)
+    edges = np.linspace(0.0, TWO_PI_, side + 1)
+    grid = [g.ravel() for g in np.meshgrid(*([np.arange(side)] * m), indexing="ij")]
+    lo, hi = box_value(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid])
+    return float(np.max(np.maximum(abs(lo), abs(hi))))
+
+
+RANGE_BOXES = 512  # the box budget of refine_range's search
+
+
+def refine_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
+                 max_boxes: int = RANGE_BOXES, tol: float = SEARCH_TOL) -> float | None:
+    """sup |node| over the torus of its (at most 3) angles, taken as independent, for a node that
+    is a trigonometric polynomial of them: branch and bound over the fundamental boxes of the
+    symmetries of its square (:func:`angle_symmetries` with ``value``), as :func:`refine_symmetric`
+    does for the gradient: the largest |value| over the final boxes, whose orbits cover the torus.
+    None when it has no symmetry but the identity or a box is unbounded."""
+    m = len(angles)
+    symmetries = angle_symmetries(graph, root, nodes, angles, value=True)
+    if symmetries is None or len(symmetries) < 2:
+        return None
+    s = SEARCH_START
+    edges = np.linspace(0.0, TWO_PI_, s + 1)
+    grid = [g.ravel()[orbit_representatives(symmetries, s, m)]
+            for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
+    new_lo = np.stack([edges[g] for g in grid], axis=1)
+    new_hi = np.stack([edges[g + 1] for g in grid], axis=1)
+    lo, hi, upper = new_lo[:0], new_hi[:0], np.empty(0)
+    corners = np.array(list(itertools.product((0, 1), repeat=m)), dtype=bool)
+    used, found = 0, 0.0
+    while True:
+        n = len(new_lo)
+        mid = 0.5 * (new_lo + new_hi)
+        vlo, vhi = box_value(graph, root, nodes, angles, list(np.concatenate([new_lo, mid]).T),
+                             list(np.concatenate([new_hi, mid]).T))
+        mags = np.maximum(abs(vlo), abs(vhi))
+        if not np.all(np.isfinite(mags[:n])):
+            return None
+        used += n
+        found = max(found, float(np.max(mags[n:])))
+        lo, hi, upper = np.concatenate([lo, new_lo]), np.concatenate([hi, new_hi]), np.concatenate([upper, mags[:n]])
+        cand = np.flatnonzero(upper > found * (1.0 + tol))
+        room = max(0, max_boxes - used) // 2**m
+        if len(cand) == 0 or room == 0:
+            return float(np.max(upper))
+        take = min(room, max(SEARCH_BATCH, (len(cand) + 1) // 2), len(cand))
+        split = cand[np.argsort(-upper[cand], kind="stable")[:take]]
+        smid = 0.5 * (lo[split] + hi[split])
+        new_lo = np.where(corners[None, :, :], smid[:, None, :], lo[split][:, None, :]).reshape(-1, m)
+        new_hi = np.where(corners[None, :, :], hi[split][:, None, :], smid[:, None, :]).reshape(-1, m)
+        keep = np.ones(len(upper), dtype=bool)
+        keep[split] = False
+        lo, hi, upper = lo[keep], hi[keep], upper[keep]
 
 
 def natural_nodes(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> tuple[dict[int, Interval], dict[int, float]]:

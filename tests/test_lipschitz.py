@@ -867,15 +867,17 @@ def test_product_under_a_min_is_split_into_cases_of_one_factor():
     true = float(np.max(slope[u * u * v * v < 0.05]))
     assert true <= b.lipschitz <= 2.0 * true
     assert b.lipschitz < 0.5 * 2.0
-    assert "over 24 cases" in b.explain()
+    assert f"over {lipschitz._COND_PIECES} cases" in b.explain()
 
 
 def test_porous_28d_is_bounded_where_its_sum_is_below_epsilon():
     """porous_28d = min(eps, nu1 + w nu3) / eta: only where the sum is below eps = 0.1 does it vary,
     so each squared sum's root is at most sqrt(eps) there, and w nu3 < eps bounds one factor in each
-    case of the other. Its largest slope found (bench/lipschitz.py's search, 4 seeds): 15.85."""
+    case of the other; nu3's trigonometric sum has range [-1.5, 1.5], found by a search over its
+    angles (intervals say [-3, 3]). Its largest slope found (bench/lipschitz.py's search, 4 seeds):
+    15.85."""
     b = analyze(sdflang.load(ROOT / "examples/dataset/porous_28d.sdf"))
-    assert 15.85 <= b.lipschitz <= 2.0 * 15.85
+    assert 15.85 <= b.lipschitz <= 1.65 * 15.85
     assert "where its varying operand is <= 0.1" in b.explain()
 
 
@@ -904,3 +906,22 @@ def test_conditioned_bounds_hold_on_random_programs():
         used += any(how.startswith("where its varying operand") for _, _, how in b.refinements)
         _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 600))
     assert used >= 10  # the rule decided the bound in many of them (14 of 30)
+
+
+def test_range_of_a_trigonometric_sum_by_its_value_symmetries():
+    """The gyroid sum sin a cos b + sin b cos c + sin c cos a of three angles (a = 2 x, b = 3 y,
+    c = 5 z) has range [-1.5, 1.5]; intervals say [-3, 3]. Its square has 96 symmetries among the
+    signed permutations and quarter shifts of the angles, and the search over their fundamental
+    boxes bounds |s| from above: by at least every sampled value, and within 6% with 4096 boxes."""
+    prog = sdflang.loads("sdf s(p) { let a = 2.0 * p.x; let b = 3.0 * p.y; let c = 5.0 * p.z;\n"
+                         "  sin(a) * cos(b) + sin(b) * cos(c) + sin(c) * cos(a) }")
+    a = lipschitz._Analysis(prog.graph, lipschitz.param_intervals(prog, None, False))
+    root = prog.entry(None).root
+    a.run(root)
+    assert a.nodes[root].range.hi == pytest.approx(3.0)
+    angles = lipschitz.select_angles(prog.graph, root, a.nodes)
+    assert len(lipschitz.angle_symmetries(prog.graph, root, a.nodes, angles, value=True)) == 96
+    m = lipschitz.refine_range(prog.graph, root, a.nodes, angles, max_boxes=4096)
+    t = np.random.default_rng(3).uniform(0, 2 * np.pi, (400_000, 3))
+    s = np.sin(t[:, 0]) * np.cos(t[:, 1]) + np.sin(t[:, 1]) * np.cos(t[:, 2]) + np.sin(t[:, 2]) * np.cos(t[:, 0])
+    assert np.abs(s).max() <= 1.5 <= m <= 1.06 * 1.5
