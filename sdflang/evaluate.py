@@ -245,10 +245,85 @@ class _Run:
         return np.where(hit, acc, env[fallback])
 
 
+# The float ops whose reference value is one numpy ufunc of the operands (apply_op above): graphs
+# made only of these (and leaves) run as a list of ufunc calls into reused buffers (_Compiled).
+_UFUNCS: dict[Op, Callable] = {Op.ADD: np.add, Op.SUB: np.subtract, Op.MUL: np.multiply, Op.DIV: np.divide,
+                               Op.NEG: np.negative, Op.MIN: np.fmin, Op.MAX: np.fmax, Op.ABS: np.abs,
+                               Op.ATAN2: np.arctan2, Op.POW: np.power, Op.FMOD: np.fmod, **_FLOAT_UNARY}
+
+
+class _Compiled:
+    """A float graph without reductions as ufunc calls: each node that varies with the point is
+    written into a buffer of the chunk's size, reused once the node is dead (the working set stays in
+    cache, no allocation per node), and the nodes constant in p are computed once per call, as
+    (1,)-arrays. The same ufuncs on the same operands as apply_op, so the same values, bit for bit
+    (tests/test_evaluate.py)."""
+
+    def __init__(self, graph: Graph, roots: list[int]):
+        ids = graph.reachable(roots)
+        self.graph = graph
+        self.roots = roots
+        varies = set()
+        for i in ids:
+            n = graph.nodes[i]
+            if n.op is Op.POINT or any(a in varies for a in n.args):
+                varies.add(i)
+        last: dict[int, int] = {}
+        for k, i in enumerate(ids):
+            for a in graph.nodes[i].args:
+                last[a] = k
+        self.steps: list[tuple] = []  # (node id, ufunc, arg ids, varies, dead arg ids after it)
+        for k, i in enumerate(ids):
+            n = graph.nodes[i]
+            dead = tuple(a for a in dict.fromkeys(n.args) if last.get(a) == k and a in varies and a not in roots)
+            self.steps.append((i, _UFUNCS.get(n.op), n.args, i in varies, dead))
+
+    @staticmethod
+    def supports(graph: Graph, roots: list[int]) -> bool:
+        for i in graph.reachable(roots):
+            n = graph.nodes[i]
+            if n.ty is not Ty.F or not (n.op in (Op.CONST, Op.PARAM, Op.POINT) or n.op in _UFUNCS):
+                return False
+        return True
+
+    def run(self, rows, params: dict, float_dtype) -> list:
+        n = rows[0].shape[0] if len(rows) else 0
+        env: dict = {}
+        free: list = []
+        g = self.graph
+        for i, f, args, varies, dead in self.steps:
+            node = g.nodes[i]
+            if f is None:
+                if node.op is Op.POINT:
+                    env[i] = rows[node.attr]
+                elif node.op is Op.CONST:
+                    env[i] = np.array([node.attr], dtype=float_dtype)
+                else:
+                    name, index = node.attr
+                    env[i] = np.array([params[name][index]], dtype=float_dtype)
+                continue
+            a = [env[x] for x in args]
+            if varies:
+                out = free.pop() if free else np.empty(n, dtype=float_dtype)
+                env[i] = f(*a, out=out)
+            else:
+                env[i] = f(*a)
+            for x in dead:
+                buf = env.pop(x)
+                if buf.base is None and buf.shape == (n,):  # (a buffer of ours, not a row of the points)
+                    free.append(buf)
+        return [np.broadcast_to(env[r], (n,)).copy() for r in self.roots]
+
+
 def evaluate_nodes(graph: Graph, roots: list[int], points, params: dict, float_dtype=np.float32,
                    math: str = "precise") -> list:
     """Evaluate the given root nodes at N points; returns one (N,) array per root."""
     pts = np.asarray(points, dtype=float_dtype)
+    if math != "fast" or float_dtype != np.float32:
+        compiled = _compiled(graph, roots)
+        if compiled is not None:
+            with np.errstate(all="ignore"):
+                return compiled.run(np.ascontiguousarray(pts.T), params, float_dtype)
     run = _Run(graph, np.ascontiguousarray(pts.T), params, float_dtype, math)  # one contiguous row per axis
     ids, free = _plan(graph, roots)
     env: dict = {}
@@ -256,6 +331,16 @@ def evaluate_nodes(graph: Graph, roots: list[int], points, params: dict, float_d
         run.run(ids, env, frozenset(), free)
     n = pts.shape[0]
     return [np.broadcast_to(env[r], (n,)).copy() for r in roots]
+
+
+def _compiled(graph: Graph, roots: list[int]) -> _Compiled | None:
+    """The graph's compiled form for these roots (kept on the graph, which does not change once
+    built), or None when it has another op, a non-float node or a reduction."""
+    cache = graph.__dict__.setdefault("_eval_compiled", {})
+    key = tuple(roots)
+    if key not in cache:
+        cache[key] = _Compiled(graph, roots) if _Compiled.supports(graph, roots) else None
+    return cache[key]
 
 
 def _plan(graph: Graph, roots: list[int]) -> tuple[list[int], dict[int, list[int]]]:

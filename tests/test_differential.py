@@ -18,6 +18,8 @@ from test_fuzz import fuzz_settings, param_overrides, programs
 
 import sdflang
 from sdflang.backends import runners
+from sdflang.evaluate import evaluate_nodes
+from sdflang.ir import Ty
 
 FLOAT32_AGREEMENT = 0.9  # the fraction of points at which a float32 backend must match
 
@@ -31,6 +33,17 @@ def backends_ready():
 def _scale(values: np.ndarray) -> float:
     finite = np.abs(values[np.isfinite(values)])
     return max(1.0, float(finite.max())) if finite.size else 1.0
+
+
+def _nan_on_the_way(prog, entry: str, pts: np.ndarray, params) -> np.ndarray:
+    """The points where some float value outside the reductions' loops is NaN in the float32
+    reference: GLSL leaves NaN through min and max (and so through clamps, the cells picked, the
+    ints cast from them) to the implementation, so its value there may be anything."""
+    g = prog.graph
+    root = prog.entry(entry).root
+    top = [i for i in g.reachable([root]) if g.nodes[i].ty is Ty.F and not g.reductions_of(i)]
+    values = evaluate_nodes(g, top, pts, prog.param_values(params), np.float32)
+    return np.any(np.isnan(np.stack(values)), axis=0)
 
 
 def _agree(got: np.ndarray, want: np.ndarray, rtol: float, atol: float) -> np.ndarray:
@@ -61,6 +74,6 @@ def test_all_evaluators_agree_on_random_programs(backends_ready, gp, data):
             got = runners.evaluate(backend, prog, pts, entry=entry, params=params).astype(np.float64)
             ok = _agree(got, ref32, 1e-3, 1e-4 * _scale(ref32))
             if backend == "glsl":  # GLSL leaves NaN through min/max to the implementation
-                ok |= np.isnan(got) | np.isnan(ref32)
+                ok |= np.isnan(got) | np.isnan(ref32) | _nan_on_the_way(prog, entry, pts, params)
             assert ok.mean() >= FLOAT32_AGREEMENT, (
                 f"{backend} float32, entry {entry}: {np.flatnonzero(~ok)}: {got[~ok]} vs {ref32[~ok]}")

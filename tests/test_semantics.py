@@ -349,3 +349,43 @@ def test_missing_module_is_an_error(tmp_path, monkeypatch):
     with pytest.raises(sdflang.SdfError) as exc:
         sdflang.loads("import no_such_module;\nsdf f(p) = p.x;\n")
     assert "no_such_module" in str(exc.value)
+
+
+# --- the compiled path of the reference evaluator ----------------------------------------------
+def test_compiled_evaluation_is_the_general_one_bit_for_bit():
+    """Float graphs without reductions run as ufunc calls into reused buffers (evaluate._Compiled);
+    every such entry of the examples and the conformance programs gives the same bits as the
+    general node-by-node path, float32 and float64, at random points and at special ones (zeros,
+    huge values, infinities, NaN), and some entries of each kind take each path."""
+    from pathlib import Path
+
+    from sdflang import evaluate as ev
+
+    root_dir = Path(__file__).resolve().parent.parent
+    files = sorted(root_dir.glob("examples/**/*.sdf")) + sorted((root_dir / "spec/conformance/programs").glob("*.sdf"))
+    rng = np.random.default_rng(12)
+    pts = np.concatenate([rng.uniform(-3, 3, (300, 3)), rng.uniform(-300, 300, (100, 3)),
+                          rng.choice([0.0, -0.0, 1e30, -1e30, np.inf, -np.inf, np.nan, 0.5], (64, 3))])
+    compiled = general = 0
+    for path in files:
+        prog = sdflang.load(path)
+        for e in prog.entries:
+            root = prog.entry(e.name).root
+            if ev._compiled(prog.graph, [root]) is None:
+                general += 1
+                continue
+            compiled += 1
+            values = prog.param_values(None)
+            for dtype in (np.float32, np.float64):
+                (fast,) = ev.evaluate_nodes(prog.graph, [root], pts, values, dtype)
+                x = np.asarray(pts, dtype=dtype)
+                run = ev._Run(prog.graph, np.ascontiguousarray(x.T), values, dtype)
+                ids, free = ev._plan(prog.graph, [root])
+                env: dict = {}
+                with np.errstate(all="ignore"):
+                    run.run(ids, env, frozenset(), free)
+                slow = np.broadcast_to(env[root], (len(x),))
+                assert fast.dtype == slow.dtype
+                np.testing.assert_array_equal(fast.view(np.uint8), np.ascontiguousarray(slow).view(np.uint8),
+                                              err_msg=f"{path.name}:{e.name} {dtype.__name__}")
+    assert compiled >= 20 and general >= 20, (compiled, general)
