@@ -2663,43 +2663,57 @@ def refine_symmetric(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
     symmetries = angle_symmetries(graph, root, nodes, angles)
     if symmetries is None or len(symmetries) < 2:
         return None
-    s = SEARCH_START
-    edges = np.linspace(0.0, TWO_PI_, s + 1)
-    grid = [g.ravel()[orbit_representatives(symmetries, s, m)]
-            for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
-    lo = np.stack([edges[g] for g in grid], axis=1)
-    hi = np.stack([edges[g + 1] for g in grid], axis=1)
-    upper = np.empty(0)
-    new_lo, new_hi = lo, hi
-    lo, hi = lo[:0], hi[:0]
-    used, found = 0, 0.0
-    corners = np.array(list(itertools.product((0, 1), repeat=m)), dtype=bool)
-    while True:
-        n = len(new_lo)
+
+    def evaluate(new_lo, new_hi):
         # |G| at box centres (a lower bound of its sup): of the new boxes with the largest bounds,
         # where the sup will be, or of all of them, evaluated with the boxes, while a batch is small
         # enough that one evaluation's overhead outweighs the extra points
+        n = len(new_lo)
         if n <= SEARCH_CENTRES:
             mid = 0.5 * (new_lo + new_hi)
             both = box_norms(graph, root, nodes, angles, list(np.concatenate([new_lo, mid]).T),
                              list(np.concatenate([new_hi, mid]).T))
-            new_upper, at_centres = both[:n], both[n:]
-        else:
-            new_upper = box_norms(graph, root, nodes, angles, list(new_lo.T), list(new_hi.T))
-            top = np.argsort(-new_upper, kind="stable")[:SEARCH_CENTRES]
-            mid = list((0.5 * (new_lo[top] + new_hi[top])).T)
-            at_centres = box_norms(graph, root, nodes, angles, mid, mid)
+            return both[:n], both[n:]
+        upper = box_norms(graph, root, nodes, angles, list(new_lo.T), list(new_hi.T))
+        top = np.argsort(-upper, kind="stable")[:SEARCH_CENTRES]
+        mid = list((0.5 * (new_lo[top] + new_hi[top])).T)
+        return upper, box_norms(graph, root, nodes, angles, mid, mid)
+
+    got = _orbit_search(symmetries, m, evaluate, max_boxes, tol, floor)
+    if got is None:
+        return None
+    if info is not None:
+        info.update(symmetries=len(symmetries), boxes=got[1])
+    return got[0]
+
+
+def _orbit_search(symmetries, m: int, evaluate, max_boxes: int, tol: float, floor: float = 0.0) -> tuple[float, int] | None:
+    """The branch and bound of refine_symmetric and refine_range over the boxes of [0, 2 pi)^m that
+    represent the orbits of the symmetries: ``evaluate(lo, hi)`` gives upper bounds over the boxes
+    and lower bounds (values at centres); round by round the worse half of the boxes whose bound
+    exceeds the best lower bound by more than ``tol`` (and exceeds ``floor``) are halved in every
+    angle, within ``max_boxes`` evaluations. (The largest bound over the final boxes, the boxes
+    evaluated), or None when a bound is not finite."""
+    s = SEARCH_START
+    edges = np.linspace(0.0, TWO_PI_, s + 1)
+    grid = [g.ravel()[orbit_representatives(symmetries, s, m)]
+            for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
+    new_lo = np.stack([edges[g] for g in grid], axis=1)
+    new_hi = np.stack([edges[g + 1] for g in grid], axis=1)
+    lo, hi, upper = new_lo[:0], new_hi[:0], np.empty(0)
+    used, found = 0, 0.0
+    corners = np.array(list(itertools.product((0, 1), repeat=m)), dtype=bool)
+    while True:
+        new_upper, at_centres = evaluate(new_lo, new_hi)
         if not np.all(np.isfinite(new_upper)):
             return None
-        used += n
+        used += len(new_lo)
         found = max(found, float(np.max(at_centres)))
         lo, hi, upper = np.concatenate([lo, new_lo]), np.concatenate([hi, new_hi]), np.concatenate([upper, new_upper])
         cand = np.flatnonzero(upper > max(found * (1.0 + tol), floor))
         room = max(0, max_boxes - used) // 2**m
         if len(cand) == 0 or room == 0:
-            if info is not None:
-                info.update(symmetries=len(symmetries), boxes=used)
-            return float(np.max(upper))
+            return float(np.max(upper)), used
         # the worst half of the candidates (at least SEARCH_BATCH of them) are halved in every angle
         take = min(room, max(SEARCH_BATCH, (len(cand) + 1) // 2), len(cand))
         split = cand[np.argsort(-upper[cand], kind="stable")[:take]]
@@ -2821,38 +2835,17 @@ def refine_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: l
     symmetries = angle_symmetries(graph, root, nodes, angles, value=True)
     if symmetries is None or len(symmetries) < 2:
         return None
-    s = SEARCH_START
-    edges = np.linspace(0.0, TWO_PI_, s + 1)
-    grid = [g.ravel()[orbit_representatives(symmetries, s, m)]
-            for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
-    new_lo = np.stack([edges[g] for g in grid], axis=1)
-    new_hi = np.stack([edges[g + 1] for g in grid], axis=1)
-    lo, hi, upper = new_lo[:0], new_hi[:0], np.empty(0)
-    corners = np.array(list(itertools.product((0, 1), repeat=m)), dtype=bool)
-    used, found = 0, 0.0
-    while True:
+
+    def evaluate(new_lo, new_hi):
         n = len(new_lo)
         mid = 0.5 * (new_lo + new_hi)
         vlo, vhi = box_value(graph, root, nodes, angles, list(np.concatenate([new_lo, mid]).T),
                              list(np.concatenate([new_hi, mid]).T))
         mags = np.maximum(abs(vlo), abs(vhi))
-        if not np.all(np.isfinite(mags[:n])):
-            return None
-        used += n
-        found = max(found, float(np.max(mags[n:])))
-        lo, hi, upper = np.concatenate([lo, new_lo]), np.concatenate([hi, new_hi]), np.concatenate([upper, mags[:n]])
-        cand = np.flatnonzero(upper > found * (1.0 + tol))
-        room = max(0, max_boxes - used) // 2**m
-        if len(cand) == 0 or room == 0:
-            return float(np.max(upper))
-        take = min(room, max(SEARCH_BATCH, (len(cand) + 1) // 2), len(cand))
-        split = cand[np.argsort(-upper[cand], kind="stable")[:take]]
-        smid = 0.5 * (lo[split] + hi[split])
-        new_lo = np.where(corners[None, :, :], smid[:, None, :], lo[split][:, None, :]).reshape(-1, m)
-        new_hi = np.where(corners[None, :, :], hi[split][:, None, :], smid[:, None, :]).reshape(-1, m)
-        keep = np.ones(len(upper), dtype=bool)
-        keep[split] = False
-        lo, hi, upper = lo[keep], hi[keep], upper[keep]
+        return mags[:n], mags[n:]
+
+    got = _orbit_search(symmetries, m, evaluate, max_boxes, tol)
+    return None if got is None else got[0]
 
 
 def natural_nodes(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> tuple[dict[int, Interval], dict[int, float]]:
