@@ -45,7 +45,8 @@ class BoundEmitter:
 
         if self.em.opts.double or not np.isfinite(x):
             return self.lit(x)
-        y = np.float32(x)
+        with np.errstate(over="ignore"):  # beyond float32: +inf, still not below x
+            y = np.float32(x)
         if float(y) < x:
             y = np.nextafter(y, np.float32(np.inf))
         return self.lit(float(y))

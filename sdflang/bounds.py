@@ -329,7 +329,8 @@ def runtime_plan(program, entry: str | None = None) -> RuntimePlan | None:
     if select_angles(g, e.root, a.nodes) is None:
         return None
     notes: list = []
-    refine_tree(g, e.root, a.nodes, notes=notes)
+    with np.errstate(all="ignore"):  # (as analyze_box: the searches check finiteness themselves)
+        refine_tree(g, e.root, a.nodes, notes=notes)
     split = {core for core, _, how in notes if how.startswith(SPLIT_HOW)}
     cond_prefix = COND_HOW.split("{")[0]
     conditioned = {core for core, _, how in notes if how.startswith(cond_prefix)}
@@ -395,7 +396,8 @@ def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -
             return 0.0 if parts[0] == 0.0 else parts[0] * r.mag
         return math.inf if r.mig == 0.0 else parts[0] / r.mig
 
-    b = go(plan)
+    with np.errstate(all="ignore"):
+        b = go(plan)
     return b if math.isfinite(b) else math.inf
 
 

@@ -457,7 +457,8 @@ class _Analysis:
         w = min(steps)
         if any((f / w).denominator != 1 or f / w > _PERIOD_MULTIPLE for f in steps):
             return None
-        return TWO_PI_ / float(w) * (1.0 + 1e-12)
+        period = TWO_PI_ / float(w) * (1.0 + 1e-12)
+        return period if math.isfinite(period) else None
 
     def _sub_key(self, sub: list[int], t: int, r: Interval):
         """The sub-expression up to renaming (ops, attributes, and the ranges of the inputs other
@@ -1952,7 +1953,8 @@ def analyze_box(program, entry: str | None, intervals: dict[str, tuple[Interval,
             bound.reason = f"{what} of a value that varies with the point makes the field jump"
         return bound
     notes: list = []
-    refined = refine_tree(program.graph, e.root, a.nodes, notes=notes)
+    with np.errstate(all="ignore"):  # (huge values overflow in the searches: they check finiteness themselves)
+        refined = refine_tree(program.graph, e.root, a.nodes, notes=notes)
     if refined is not None and refined < grad_bound:
         grad_bound = bound.gradient_bound = refined
         bound.refinements = notes
