@@ -20,7 +20,10 @@ reports Mevals/s (the median over rounds) and the ratio to the best hand-tuned C
 
 Every result is compared with the numpy reference before anything is timed. All variants of
 one SDF run in turns, round after round, and a ratio is the median over rounds of the ratio
-within a round, so load from other processes hits every side alike. The targets of issue #7
+within a round, so load from other processes hits every side alike. Each timed run follows a
+pause (the previous variant's threads go idle) and an untimed run of the same variant: after a
+pause this machine runs slower for a while (numpy read 124 Mevals/s after 0.25 s of sleep, 56
+after 3 s), which would otherwise charge every variant its own restart. The targets of issue #7
 (generated OpenCL >= 0.5x and generated C >= 0.9x the best hand-tuned C for both SDFs; numpy
 >= 100 Mevals/s on gyroid_3d) are printed as met or missed, the C one for fast and for native.
 
@@ -211,6 +214,7 @@ def main() -> int:
                 progress(f"{name}: round {r + 1} of {args.repeats}")
                 for k, run in runs.items():
                     time.sleep(0.25)  # the previous variant's threads (OpenMP, PoCL) go idle first
+                    run(out[k])  # then an untimed run: the pause leaves this machine slow to restart
                     t0 = time.perf_counter()
                     run(out[k])
                     times[k].append(time.perf_counter() - t0)
