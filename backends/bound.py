@@ -19,7 +19,7 @@ import re
 
 from sdflang.bounds import BoundFunction, Boxed, Combine, Conditioned, Leaf, RuntimePlan, Split
 from sdflang.ir import Op, Ty
-from sdflang.lipschitz import _COND_PIECES, _COND_RATIO, angle_box, multiple_of
+from sdflang.lipschitz import _COND_PIECES, _COND_RATIO, _SUM_PIECES, angle_box, multiple_of
 
 # Relative inflation of the runtime result for the rounding of the interval code itself.
 RUNTIME_INFLATE = {False: 1e-4, True: 1e-9}
@@ -173,8 +173,9 @@ class BoundEmitter:
         return self.boxed(plan, pad, inf)
 
     def conditioned(self, plan: Conditioned, pad: str, inf: str) -> str:
-        """lipschitz.conditioned_eval at the params, in straight-line code with one loop over the cases
-        of the split factor (the same sweep, rules and pieces; ranges and gradients from emit_nodes)."""
+        """lipschitz.conditioned_eval at the params, in straight-line code with a loop over the cases
+        of the split factor, inside one over those of the split summand (the same sweep, rules and
+        pieces; ranges and gradients from emit_nodes)."""
         em, g, st = self.em, self.em.g, plan.st
         zero, one = self.lit(0.0), self.lit(1.0)
         var, mn, mx = self.var, self.mn, self.mx
@@ -328,29 +329,61 @@ class BoundEmitter:
         c, xr = R[st.const], R[st.x]
         target = (xr[0], var(mn(xr[1], c[1]))) if g.nodes[st.node].op is Op.MIN else (var(mx(xr[0], c[0])), xr[1])
         first, feas0 = sweep({st.x: meet(xr, target)}, one)
-        single = bound(first)
-        result = var(f"{feas0} > {zero} ? {single} : {zero}")
-        if st.split is None:
-            return result
+
+        def loop(name: str, K: int, indent: str) -> str:
+            """Opens a loop over K cases (counter ``name``) at ``indent``; the counter as a real."""
+            self.lines.append(f"{indent}for (int {name} = 0; {name} < {K}; ++{name}) {{")
+            self._q = indent + "    "
+            return f"{em.real}({name})" if em.glsl else f"({em.real}){name}"
+
+        def factor_cases(first: dict, feas0: str, indent: str) -> str:
+            """The bound over the cases of the split factor (lipschitz.cond_pieces) below ``first``,
+            or first's own where there is no split factor (or it is not >= 0 here)."""
+            result = var(f"{feas0} > {zero} ? {bound(first)} : {zero}")
+            if st.split is None:
+                return result
+            best = f"best{self.n}"
+            self.n += 1
+            base = first.get(st.split, R[st.split])
+            split_ok = var(f"({base[0]} >= {zero} && {base[1]} >= {zero} && {base[1]} < {inf}) ? {one} : {zero}")
+            K = _COND_PIECES
+            self.lines.append(f"{indent}{em.real} {best} = {zero};")
+            cast = loop("j", K, indent)
+            # the edges of lipschitz.cond_pieces: 0, hi r^-(K-1), ..., hi r^-1, hi
+            ratio = self.lit(_COND_RATIO)
+            lo = var(f"j == 0 ? {zero} : {base[1]} * {self.f(Op.POW, ratio, f'{cast} - {self.lit(float(K))}')}")
+            hi = var(f"j == {K - 1} ? {base[1]} : {base[1]} * {self.f(Op.POW, ratio, f'{cast} + {self.lit(1.0 - K)}')}")
+            piece, feas = sweep({**first, st.split: meet(base, (lo, hi))}, feas0)
+            v = bound(piece)
+            self.lines.append(f"{self._q}{best} = ({feas} > {zero} && {v} > {best}) ? {v} : {best};")
+            self.lines.append(f"{indent}}}")
+            self._q = indent
+            return var(f"{split_ok} > {zero} ? {best} : {result}")
+
+        if st.sum_split is None:
+            return factor_cases(first, feas0, pad)
+        # the cases of the split summand (lipschitz.sum_edges), each with the factor's cases inside
+        whole = factor_cases(first, feas0, pad)
+        base = first.get(st.sum_split, R[st.sum_split])
+        sum_ok = var(f"({base[0]} >= {zero} && {base[1]} < {inf}) ? {one} : {zero}")
         best = f"best{self.n}"
         self.n += 1
-        base = first.get(st.split, R[st.split])
-        split_ok = var(f"({base[0]} >= {zero} && {base[1]} >= {zero} && {base[1]} < {inf}) ? {one} : {zero}")
-        K = _COND_PIECES
+        K = _SUM_PIECES
         self.lines.append(f"{pad}{em.real} {best} = {zero};")
-        self.lines.append(f"{pad}for (int j = 0; j < {K}; ++j) {{")
-        self._q = pad * 2
-        cast = f"{em.real}(j)" if em.glsl else f"({em.real})j"
-        # the edges of lipschitz.cond_pieces: 0, hi r^-(K-1), ..., hi r^-1, hi
-        ratio = self.lit(_COND_RATIO)
-        lo = var(f"j == 0 ? {zero} : {base[1]} * {self.f(Op.POW, ratio, f'{cast} - {self.lit(float(K))}')}")
-        hi = var(f"j == {K - 1} ? {base[1]} : {base[1]} * {self.f(Op.POW, ratio, f'{cast} + {self.lit(1.0 - K)}')}")
-        piece, feas = sweep({**first, st.split: meet(base, (lo, hi))}, feas0)
-        v = bound(piece)
-        self.lines.append(f"{self._q}{best} = ({feas} > {zero} && {v} > {best}) ? {v} : {best};")
+        cast = loop("i", K, pad)
+        inner = self._q
+        t = var(f"{cast} / {self.lit(float(K))}")
+        q = var(f"{one} + {t} * {t}")
+        e0 = var(f"{base[1]} * ({self.lit(4.0)} * ({t} * {t}) / ({q} * {q}))")
+        t1 = var(f"({cast} + {one}) / {self.lit(float(K))}")
+        q1 = var(f"{one} + {t1} * {t1}")
+        e1 = var(f"i == {K - 1} ? {base[1]} : {base[1]} * ({self.lit(4.0)} * ({t1} * {t1}) / ({q1} * {q1}))")
+        piece, feas = sweep({**first, st.sum_split: meet(base, (e0, e1))}, feas0)
+        v = factor_cases(piece, feas, inner)
+        self.lines.append(f"{inner}{best} = ({feas} > {zero} && {v} > {best}) ? {v} : {best};")
         self.lines.append(f"{pad}}}")
         self._q = pad
-        return var(f"{split_ok} > {zero} ? {best} : {result}")
+        return var(f"{sum_ok} > {zero} ? {best} : {whole}")
 
     def boxed(self, plan: Boxed, pad: str, inf: str) -> str:
         em, g = self.em, self.em.g

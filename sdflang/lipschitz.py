@@ -61,6 +61,7 @@ _PERIOD_MULTIPLE = 64  # the highest harmonic a periodic sub-expression may hold
 _COND_NODES = 400  # the most nodes below X of min(c, X) that conditioned_norm takes
 _COND_PIECES = 96  # pieces of a factor of a product that the condition bounds only jointly
 _COND_RATIO = 2.0 ** 0.125  # their geometric ratio (the smallest starts at 0)
+_SUM_PIECES = 24  # pieces of a summand of a sum of two non-negative parts under a min (sum_edges)
 _SUBWIN = 2  # pieces per axis of the centre's position in its cell (_Analysis._sum_by_pieces)
 _SUBWIN_NODES = 400  # the most body nodes re-evaluated per piece
 _SUBWIN_WORK = 8000  # the most node evaluations for one reduction (else the plain rule alone)
@@ -1612,8 +1613,9 @@ def _fold_point(n: Node, values: list[float], arg_types: list[Ty]) -> float | No
 # the rules of sums and products are applied again with the narrowed ranges, down to the parts below
 # which nothing narrows ("leaves"), whose own (refined) bounds hold everywhere. A product of two
 # non-negative varying factors that only the condition bounds jointly (w nu < eps) is split into cases:
-# geometric pieces of one factor, each of which bounds the other. The bound is the largest over the
-# cases. The structure (which parts, which leaves, which factor is split) is found at the values
+# geometric pieces of one factor, each of which bounds the other; a sum of two non-negative parts
+# under a min (nu1 + w nu3 < eps), into pieces of one summand, each of which leaves the other the
+# rest of c. The bound is the largest over the cases. The structure (which parts, which leaves, which factor is split) is found at the values
 # analysed and then fixed: the generated code (sdflang.bounds, backends/bound.py) repeats the same
 # sweep and rules at the params it is given.
 _COND_STRUCT = {Op.ADD, Op.SUB, Op.NEG, Op.MUL, Op.DIV}  # the ops the rules above go through
@@ -1623,7 +1625,8 @@ _COND_STRUCT = {Op.ADD, Op.SUB, Op.NEG, Op.MUL, Op.DIV}  # the ops the rules abo
 class CondStructure:
     """What conditioned_eval needs beyond the ranges: the node whose condition is taken (``node``,
     a min or max), its varying operand ``x`` and constant operand ``const``, the parts above the
-    leaves in id order (``struct``, x last), the ``leaves``, and the factor split into cases."""
+    leaves in id order (``struct``, x last), the ``leaves``, the factor split into cases, and the
+    summand of x split into cases (x = a + b, both >= 0, under a min)."""
 
     node: int
     x: int
@@ -1631,56 +1634,85 @@ class CondStructure:
     struct: tuple[int, ...]
     leaves: tuple[int, ...]
     split: int | None
+    sum_split: int | None = None
+
+
+def _narrow_v(graph: Graph, rng: dict[int, Interval], order, inside: set[int], tgt: dict, n: int):
+    """:func:`_narrow` for ``n`` cases at once: ``tgt`` maps nodes to (lo, hi) arrays of n (or to
+    Intervals, the same in every case). Returns the targets as (lo, hi) arrays and a mask of the
+    cases whose targets can all be met (the other cases' arrays are left as they fell)."""
+    tgt = {a: (np.broadcast_to(float(r.lo), (n,)), np.broadcast_to(float(r.hi), (n,))) if isinstance(r, Interval)
+           else r for a, r in tgt.items()}
+    ok = np.ones(n, dtype=bool)
+
+    def cur(a: int):
+        if a in tgt:
+            return tgt[a]
+        r = rng[a]
+        return np.broadcast_to(r.lo, (n,)), np.broadcast_to(r.hi, (n,))
+
+    def put(a: int, lo, hi, where=None) -> None:
+        nonlocal ok
+        if a not in inside:
+            return
+        c = cur(a)
+        mlo, mhi = np.maximum(c[0], lo), np.minimum(c[1], hi)
+        if where is not None:
+            mlo, mhi = np.where(where, mlo, c[0]), np.where(where, mhi, c[1])
+        tgt[a] = (mlo, mhi)
+        ok &= mlo <= mhi
+
+    def add(alo, ahi, blo, bhi):
+        lo, hi = alo + blo, ahi + bhi
+        return np.where(lo != lo, -INF, lo), np.where(hi != hi, INF, hi)  # inf - inf: unbounded
+
+    with np.errstate(all="ignore"):
+        for y in reversed(order):
+            c, r = cur(y), rng[y]
+            tlo, thi = np.maximum(c[0], r.lo), np.minimum(c[1], r.hi)
+            ok &= tlo <= thi
+            a = graph.nodes[y].args
+            op = graph.nodes[y].op
+            if op is Op.ADD:
+                b = cur(a[1])
+                put(a[0], *add(tlo, thi, -b[1], -b[0]))
+                b = cur(a[0])
+                put(a[1], *add(tlo, thi, -b[1], -b[0]))
+            elif op is Op.SUB:
+                b = cur(a[1])
+                put(a[0], *add(tlo, thi, b[0], b[1]))
+                b = cur(a[0])
+                put(a[1], *add(b[0], b[1], -thi, -tlo))
+            elif op is Op.NEG:
+                put(a[0], -thi, -tlo)
+            elif op is Op.MUL and a[0] == a[1]:
+                ok &= thi >= 0.0
+                s = np.sqrt(np.maximum(thi, 0.0))
+                put(a[0], -s, s)
+            elif op is Op.MUL:
+                for i in (0, 1):
+                    o = a[i]
+                    if a[1 - i] not in inside:
+                        k = rng[a[1 - i]]
+                        if not k.contains(0.0):
+                            put(o, *_v_mul(tlo, thi, 1.0 / k.hi, 1.0 / k.lo))
+                    else:
+                        k = cur(a[1 - i])
+                        m = (k[0] > 0.0) & (cur(o)[0] >= 0.0) & (thi < INF)
+                        put(o, 0.0, thi / np.where(m, k[0], 1.0), where=m)
+            elif op is Op.DIV and a[1] not in inside and not rng[a[1]].contains(0.0):
+                k = rng[a[1]]
+                put(a[0], *_v_mul(tlo, thi, k.lo, k.hi))
+    return tgt, ok
 
 
 def _narrow(graph: Graph, rng: dict[int, Interval], order, inside: set[int],
             tgt: dict[int, Interval]) -> dict[int, Interval] | None:
     """One backward sweep over ``order`` (id order, swept from its end): the ranges the targets imply
     for the nodes of ``inside`` (the varying ones) below them, each within its range; None when a
-    target cannot be met (no point satisfies the condition)."""
-    tgt = dict(tgt)
-
-    def cur(a: int) -> Interval:
-        return tgt.get(a, rng[a])
-
-    def put(a: int, r: Interval) -> bool:
-        if a not in inside:
-            return True
-        m = _meet(cur(a), r)
-        tgt[a] = m
-        return m.lo <= m.hi
-
-    for y in reversed(order):
-        t = _meet(rng[y], cur(y))
-        if t.lo > t.hi:
-            return None
-        yn = graph.nodes[y]
-        a = yn.args
-        ok = True
-        if yn.op is Op.ADD:
-            ok = put(a[0], t - cur(a[1])) and put(a[1], t - cur(a[0]))
-        elif yn.op is Op.SUB:
-            ok = put(a[0], t + cur(a[1])) and put(a[1], cur(a[0]) - t)
-        elif yn.op is Op.NEG:
-            ok = put(a[0], -t)
-        elif yn.op is Op.MUL and a[0] == a[1]:
-            if t.hi < 0.0:
-                return None
-            s = math.sqrt(t.hi)
-            ok = put(a[0], Interval(-s, s))
-        elif yn.op is Op.MUL:
-            for i in (0, 1):
-                k, o = cur(a[1 - i]), a[i]
-                if a[1 - i] not in inside:
-                    if not k.contains(0.0):
-                        ok = ok and put(o, t / k)
-                elif k.lo > 0.0 and cur(o).lo >= 0.0 and t.hi < INF:
-                    ok = ok and put(o, Interval(0.0, t.hi / k.lo))
-        elif yn.op is Op.DIV and a[1] not in inside and not cur(a[1]).contains(0.0):
-            ok = put(a[0], t * cur(a[1]))
-        if not ok:
-            return None
-    return tgt
+    target cannot be met (no point satisfies the condition). (:func:`_narrow_v` for one case.)"""
+    t, ok = _narrow_v(graph, rng, order, inside, tgt, 1)
+    return {a: Interval(float(v[0][0]), float(v[1][0])) for a, v in t.items()} if ok[0] else None
 
 
 def cond_target(graph: Graph, st: CondStructure, rng: dict[int, Interval]) -> Interval:
@@ -1697,10 +1729,36 @@ def cond_pieces(hi: float) -> list[tuple[float, float]]:
     return list(zip(edges, edges[1:]))
 
 
+def sum_edges(hi: float) -> np.ndarray:
+    """The edges of a split summand's cases over [0, hi]: hi sin^2(theta) at theta = 2 atan(j / K),
+    j = 0 .. K (K = _SUM_PIECES), in rationals, 4 t^2 / (1 + t^2)^2 with t = j / K, so every backend
+    computes the same edges with + * / alone; the last is hi itself. (Two summands whose slopes grow
+    as the square roots of their values, a and c - a, add up to at most the hypotenuse of their
+    largest slopes: the pieces of the quarter circle find it.)"""
+    t = np.arange(_SUM_PIECES + 1, dtype=np.float64) / float(_SUM_PIECES)
+    q = 1.0 + t * t
+    e = hi * (4.0 * (t * t) / (q * q))
+    e[-1] = hi
+    return e
+
+
+def cond_fractions() -> np.ndarray:
+    """cond_pieces' edges over [0, 1] (times hi: the edges over [0, hi])."""
+    K = _COND_PIECES
+    return np.array([0.0] + [_COND_RATIO ** -k for k in range(K - 1, 0, -1)] + [1.0])
+
+
+def _rows(t: dict, n: int, take) -> dict:
+    """The cases ``take`` (an index array) of targets of n cases."""
+    return {a: (np.broadcast_to(v[0], (n,))[take], np.broadcast_to(v[1], (n,))[take]) for a, v in t.items()}
+
+
 def conditioned_eval(graph: Graph, st: CondStructure, rng: dict[int, Interval], leaf_bounds: dict[int, float],
                      plain: dict[int, float]) -> tuple[float, int]:
-    """The bound of the structure at these ranges (of every node under st.node), with the leaves' bounds, and ``plain``, a bound of each part over all points (each
-    part's bound is the smaller); and the number of cases whose condition can hold."""
+    """The bound of the structure at these ranges (of every node under st.node), with the leaves'
+    bounds, and ``plain``, a bound of each part over all points (each part's bound is the smaller);
+    and the number of cases whose condition can hold. The cases: the pieces of the split summand
+    (sum_edges), each cut into the pieces of the split factor (cond_pieces), all narrowed at once."""
     order = list(st.struct)
     inside = set(st.struct) | set(st.leaves)
     rng = dict(rng)
@@ -1719,46 +1777,86 @@ def conditioned_eval(graph: Graph, st: CondStructure, rng: dict[int, Interval], 
             v = ra[0] / ra[1]
         m = _meet(rng[y], v)
         rng[y] = m if m.lo <= m.hi else rng[y]
-    first = _narrow(graph, rng, order, inside, {st.x: cond_target(graph, st, rng)})
-    if first is None:
+
+    def span(t: dict, a: int, n: int):
+        lo, hi = t[a] if a in t else (rng[a].lo, rng[a].hi)
+        return np.broadcast_to(lo, (n,)), np.broadcast_to(hi, (n,))
+
+    cases, ok = _narrow_v(graph, rng, order, inside, {st.x: cond_target(graph, st, rng)}, 1)
+    n = 1
+    if ok[0] and st.sum_split is not None:
+        lo, hi = (float(v[0]) for v in span(cases, st.sum_split, 1))
+        if 0.0 <= lo and hi < INF:
+            e = sum_edges(hi)
+            n = len(e) - 1
+            start = _rows(cases, 1, np.zeros(n, dtype=np.intp))
+            start[st.sum_split] = (np.maximum(lo, e[:-1]), np.minimum(hi, e[1:]))
+            cases, ok = _narrow_v(graph, rng, order, inside, start, n)
+    keep = np.flatnonzero(ok)
+    cases, n = _rows(cases, n, keep), len(keep)
+    if n and st.split is not None:
+        blo, bhi = span(cases, st.split, n)
+        whole = np.flatnonzero(~((0.0 <= bhi) & (bhi < INF) & (blo >= 0.0)))  # (no cases: not a factor >= 0 here)
+        cut = np.flatnonzero((0.0 <= bhi) & (bhi < INF) & (blo >= 0.0))
+        f = cond_fractions()
+        k = len(f) - 1
+        start = _rows(cases, n, np.repeat(cut, k))
+        h = np.repeat(bhi[cut], k)
+        start[st.split] = (np.maximum(np.repeat(blo[cut], k), h * np.tile(f[:-1], len(cut))),
+                           np.minimum(h, h * np.tile(f[1:], len(cut))))
+        if len(cut):
+            last = np.arange(k - 1, k * len(cut), k)
+            start[st.split][1][last] = h[last]  # (the last piece ends at hi itself)
+        pieces, ok = _narrow_v(graph, rng, order, inside, start, len(cut) * k)
+        keep = np.flatnonzero(ok)
+        rest = _rows(cases, n, whole)
+        pieces = _rows(pieces, len(cut) * k, keep)
+        cases = {a: (np.concatenate([span(rest, a, len(whole))[0], span(pieces, a, len(keep))[0]]),
+                     np.concatenate([span(rest, a, len(whole))[1], span(pieces, a, len(keep))[1]]))
+                 for a in set(rest) | set(pieces)}
+        n = len(whole) + len(keep)
+    if n == 0:
         return 0.0, 0
-    cases = [first]
-    if st.split is not None:
-        cases = []
-        base = first.get(st.split, rng[st.split])
-        for lo, hi in cond_pieces(base.hi) if 0.0 <= base.hi < INF else ():
-            t = _narrow(graph, rng, order, inside, {**first, st.split: _meet(base, Interval(lo, hi))})
-            if t is not None:
-                cases.append(t)
-        if not 0.0 <= base.hi < INF or base.lo < 0.0:  # (not a non-negative factor here: no cases)
-            cases = [first]
-    best = 0.0
-    for tgt in cases:
-        L = dict(leaf_bounds)
+    L: dict = {a: np.full(n, leaf_bounds[a]) for a in st.leaves}
+    zero = np.zeros(n)
 
-        def r(z: int, tgt: dict = tgt) -> Interval:
-            return _meet(rng[z], tgt.get(z, FULL))
+    def r(z: int):
+        lo, hi = span(cases, z, n)
+        return np.maximum(lo, rng[z].lo), np.minimum(hi, rng[z].hi)
 
-        def lz(z: int, L: dict = L) -> float:
-            return L[z] if z in inside else 0.0
+    def lz(z: int):
+        return L[z] if z in inside else zero
 
-        for y in order:
-            yn = graph.nodes[y]
-            a = yn.args
-            if yn.op in (Op.ADD, Op.SUB):
-                v = _sum_bound(lz(a[0]), lz(a[1]))
-            elif yn.op is Op.NEG:
-                v = lz(a[0])
-            elif yn.op is Op.MUL and a[0] == a[1]:
-                v = _prod(2.0 * r(a[0]).mag, lz(a[0]))
-            elif yn.op is Op.MUL:
-                v = _sum_bound(_prod(r(a[1]).mag, lz(a[0])), _prod(r(a[0]).mag, lz(a[1])))
-            else:  # a quotient by a constant
-                mig = r(a[1]).mig
-                v = INF if mig == 0.0 else lz(a[0]) / mig
-            L[y] = min(v, plain[y])
-        best = max(best, L[st.x])
-    return best, len(cases)
+    def mag(z: int):
+        lo, hi = r(z)
+        return np.maximum(np.abs(lo), np.abs(hi))
+
+    def prod(m, b):  # _prod: 0 times anything is 0
+        with np.errstate(invalid="ignore", over="ignore"):
+            return np.where((m == 0.0) | (b == 0.0), 0.0, m * b)
+
+    def total(a, b):  # _sum_bound: inf - inf is inf
+        s = a + b
+        return np.where(s != s, INF, s)
+
+    for y in order:
+        yn = graph.nodes[y]
+        a = yn.args
+        if yn.op in (Op.ADD, Op.SUB):
+            v = total(lz(a[0]), lz(a[1]))
+        elif yn.op is Op.NEG:
+            v = lz(a[0])
+        elif yn.op is Op.MUL and a[0] == a[1]:
+            v = prod(2.0 * mag(a[0]), lz(a[0]))
+        elif yn.op is Op.MUL:
+            v = total(prod(mag(a[1]), lz(a[0])), prod(mag(a[0]), lz(a[1])))
+        else:  # a quotient by a constant
+            lo, hi = r(a[1])
+            mig = np.where((lo <= 0.0) & (hi >= 0.0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                v = np.where(mig == 0.0, INF, lz(a[0]) / np.where(mig == 0.0, 1.0, mig))
+        L[y] = np.minimum(v, plain[y])
+    return max(0.0, float(L[st.x].max())), n
 
 
 def conditioned_operand(graph: Graph, nodes: dict[int, NodeBound], nid: int) -> tuple[int, int] | None:
@@ -1819,7 +1917,19 @@ def conditioned_structure(graph: Graph, nodes: dict[int, NodeBound], nid: int) -
             if first.get(y, rng[y]).hi < INF and all(q.lo == 0.0 and 0.0 < q.hi < INF for q in r):
                 split = yn.args[0]
                 break
+    # a sum of two non-negative parts under a min: one summand is split into cases (sum_edges), the
+    # one without the split factor (the other's bound is then c less that piece's least value)
+    sum_split = None
+    xn = graph.nodes[x]
+    if xn.op is Op.ADD and graph.nodes[nid].op is Op.MIN and xn.args[0] != xn.args[1] and all(a in inside for a in xn.args):
+        r = [first.get(a, rng[a]) for a in xn.args]
+        if all(q.lo >= 0.0 and q.hi < INF for q in r):
+            sum_split = next((a for a in xn.args if split is None or split not in graph.reachable([a])), None)
     narrowed = {y for y, t in first.items() if t != rng[y]}
+    if sum_split is not None:  # (what a middle piece narrows)
+        t = _narrow(graph, rng, sub, inside, {**first, sum_split: Interval(0.0, 0.5 * first.get(sum_split, rng[sum_split]).hi)})
+        if t is not None:
+            narrowed |= {y for y, v in t.items() if v != rng[y]}
     if split is not None:  # (what the first, the middle and the last case narrow: the others are alike)
         pieces = cond_pieces(first.get(split, rng[split]).hi)
         for lo, hi in (pieces[0], pieces[len(pieces) // 2], pieces[-1]):
@@ -1845,7 +1955,8 @@ def conditioned_structure(graph: Graph, nodes: dict[int, NodeBound], nid: int) -
         return None
     leaves = sorted({a for y in struct for a in graph.nodes[y].args if a in inside and a not in struct})
     return CondStructure(nid, x, const, tuple(sorted(struct)), tuple(leaves),
-                         split if split in struct or split in leaves else None)
+                         split if split in struct or split in leaves else None,
+                         sum_split if sum_split in struct or sum_split in leaves else None)
 
 
 def conditioned_norm(graph: Graph, nodes: dict[int, NodeBound], nid: int, leaf) -> tuple[float, int] | None:

@@ -870,14 +870,30 @@ def test_product_under_a_min_is_split_into_cases_of_one_factor():
     assert f"over {lipschitz._COND_PIECES} cases" in b.explain()
 
 
+@pytest.mark.parametrize("c", [0.04, 0.2])
+def test_sum_under_a_min_is_split_into_cases_of_one_summand(c):
+    """min(c, u^2 + v^2), u = sin x, v = sin y: where the sum is below c, u^2 = a and v^2 < c - a,
+    so the squares' slopes are at most 2 sqrt(a) and 2 sqrt(c - a): 2 sqrt(2 c) at most, at
+    a = c / 2 (the cases of a find it within their spacing), where each summand taken at c alone
+    gives 4 sqrt(c). The true slope, from a dense grid of the (x, y) period, is within."""
+    b = analyze(sdflang.loads(f"sdf s(p) {{ let u = sin(p.x); let v = sin(p.y); min({c}, u * u + v * v) }}"))
+    t = np.linspace(0.0, 2.0 * math.pi, 2001)
+    x, y = np.meshgrid(t, t, indexing="ij")
+    u, v = np.sin(x), np.sin(y)
+    true = float(np.max(np.hypot(np.sin(2 * x), np.sin(2 * y))[u * u + v * v < c]))
+    assert true <= b.lipschitz <= 1.05 * 2.0 * math.sqrt(2.0 * c)
+    assert b.lipschitz < 0.75 * 4.0 * math.sqrt(c)
+    assert f"over {lipschitz._SUM_PIECES} cases" in b.explain()
+
+
 def test_porous_28d_is_bounded_where_its_sum_is_below_epsilon():
     """porous_28d = min(eps, nu1 + w nu3) / eta: only where the sum is below eps = 0.1 does it vary,
     so each squared sum's root is at most sqrt(eps) there, and w nu3 < eps bounds one factor in each
     case of the other; nu3's trigonometric sum has range [-1.5, 1.5], found by a search over its
-    angles (intervals say [-3, 3]). Its largest slope found (bench/lipschitz.py's search, 4 seeds):
-    15.85."""
+    angles (intervals say [-3, 3]); and nu1 < a, w nu3 < eps - a in each case of nu1. Its largest
+    slope found (bench/lipschitz.py's search, 4 seeds): 15.85."""
     b = analyze(sdflang.load(ROOT / "examples/dataset/porous_28d.sdf"))
-    assert 15.85 <= b.lipschitz <= 1.65 * 15.85
+    assert 15.85 <= b.lipschitz <= 1.35 * 15.85
     assert "where its varying operand is <= 0.1" in b.explain()
 
 
