@@ -1637,39 +1637,66 @@ class CondStructure:
     sum_split: int | None = None
 
 
+def _float_mul(alo, ahi, blo, bhi):
+    r = Interval(alo, ahi) * Interval(blo, bhi)
+    return r.lo, r.hi
+
+
+class _FloatEnds:
+    """The elementwise ops of _narrow_v on floats (one case: Python's floats are 10x faster than
+    numpy's scalars)."""
+
+    maximum, minimum, sqrt, mul = max, min, math.sqrt, staticmethod(_float_mul)
+
+    @staticmethod
+    def where(c, a, b):
+        return a if c else b
+
+
+class _ArrayEnds:
+    """The elementwise ops of _narrow_v on arrays of cases."""
+
+    maximum, minimum, sqrt, where = np.maximum, np.minimum, np.sqrt, np.where
+
+    @staticmethod
+    def mul(alo, ahi, blo, bhi):
+        return _v_mul(alo, ahi, blo, bhi)
+
+
 def _narrow_v(graph: Graph, rng: dict[int, Interval], order, inside: set[int], tgt: dict, n: int):
     """:func:`_narrow` for ``n`` cases at once: ``tgt`` maps nodes to (lo, hi) arrays of n (or to
-    Intervals, the same in every case). Returns the targets as (lo, hi) arrays and a mask of the
-    cases whose targets can all be met (the other cases' arrays are left as they fell)."""
-    tgt = {a: (np.broadcast_to(float(r.lo), (n,)), np.broadcast_to(float(r.hi), (n,))) if isinstance(r, Interval)
-           else r for a, r in tgt.items()}
-    ok = np.ones(n, dtype=bool)
+    Intervals, the same in every case). Returns the targets as (lo, hi) pairs of arrays of n (or of
+    floats, where the same in every case) and a mask of the cases whose targets can all be met (the
+    other cases' values are left as they fell). n = 0: one case, in floats, and a bool."""
+    tgt = {a: (r.lo, r.hi) if isinstance(r, Interval) else r for a, r in tgt.items()}
+    ok = np.ones(n, dtype=bool) if n else True
+    E = _ArrayEnds if n else _FloatEnds
 
-    def cur(a: int):
+    def cur(a: int):  # (ends the same in every case stay floats: numpy broadcasts them)
         if a in tgt:
             return tgt[a]
         r = rng[a]
-        return np.broadcast_to(r.lo, (n,)), np.broadcast_to(r.hi, (n,))
+        return r.lo, r.hi
 
     def put(a: int, lo, hi, where=None) -> None:
         nonlocal ok
         if a not in inside:
             return
         c = cur(a)
-        mlo, mhi = np.maximum(c[0], lo), np.minimum(c[1], hi)
+        mlo, mhi = E.maximum(c[0], lo), E.minimum(c[1], hi)
         if where is not None:
-            mlo, mhi = np.where(where, mlo, c[0]), np.where(where, mhi, c[1])
+            mlo, mhi = E.where(where, mlo, c[0]), E.where(where, mhi, c[1])
         tgt[a] = (mlo, mhi)
         ok &= mlo <= mhi
 
     def add(alo, ahi, blo, bhi):
         lo, hi = alo + blo, ahi + bhi
-        return np.where(lo != lo, -INF, lo), np.where(hi != hi, INF, hi)  # inf - inf: unbounded
+        return E.where(lo != lo, -INF, lo), E.where(hi != hi, INF, hi)  # inf - inf: unbounded
 
     with np.errstate(all="ignore"):
         for y in reversed(order):
             c, r = cur(y), rng[y]
-            tlo, thi = np.maximum(c[0], r.lo), np.minimum(c[1], r.hi)
+            tlo, thi = E.maximum(c[0], r.lo), E.minimum(c[1], r.hi)
             ok &= tlo <= thi
             a = graph.nodes[y].args
             op = graph.nodes[y].op
@@ -1687,7 +1714,7 @@ def _narrow_v(graph: Graph, rng: dict[int, Interval], order, inside: set[int], t
                 put(a[0], -thi, -tlo)
             elif op is Op.MUL and a[0] == a[1]:
                 ok &= thi >= 0.0
-                s = np.sqrt(np.maximum(thi, 0.0))
+                s = E.sqrt(E.maximum(thi, 0.0))
                 put(a[0], -s, s)
             elif op is Op.MUL:
                 for i in (0, 1):
@@ -1695,14 +1722,14 @@ def _narrow_v(graph: Graph, rng: dict[int, Interval], order, inside: set[int], t
                     if a[1 - i] not in inside:
                         k = rng[a[1 - i]]
                         if not k.contains(0.0):
-                            put(o, *_v_mul(tlo, thi, 1.0 / k.hi, 1.0 / k.lo))
+                            put(o, *E.mul(tlo, thi, 1.0 / k.hi, 1.0 / k.lo))
                     else:
                         k = cur(a[1 - i])
                         m = (k[0] > 0.0) & (cur(o)[0] >= 0.0) & (thi < INF)
-                        put(o, 0.0, thi / np.where(m, k[0], 1.0), where=m)
+                        put(o, 0.0, thi / E.where(m, k[0], 1.0), where=m)
             elif op is Op.DIV and a[1] not in inside and not rng[a[1]].contains(0.0):
                 k = rng[a[1]]
-                put(a[0], *_v_mul(tlo, thi, k.lo, k.hi))
+                put(a[0], *E.mul(tlo, thi, k.lo, k.hi))
     return tgt, ok
 
 
@@ -1711,8 +1738,8 @@ def _narrow(graph: Graph, rng: dict[int, Interval], order, inside: set[int],
     """One backward sweep over ``order`` (id order, swept from its end): the ranges the targets imply
     for the nodes of ``inside`` (the varying ones) below them, each within its range; None when a
     target cannot be met (no point satisfies the condition). (:func:`_narrow_v` for one case.)"""
-    t, ok = _narrow_v(graph, rng, order, inside, tgt, 1)
-    return {a: Interval(float(v[0][0]), float(v[1][0])) for a, v in t.items()} if ok[0] else None
+    t, ok = _narrow_v(graph, rng, order, inside, tgt, 0)
+    return {a: Interval(*v) for a, v in t.items()} if ok else None
 
 
 def cond_target(graph: Graph, st: CondStructure, rng: dict[int, Interval]) -> Interval:
