@@ -2700,7 +2700,7 @@ def trig_degrees(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: l
 
 
 def angle_symmetries(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
-                     value: bool = False) -> list[tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]] | None:
+                     value: bool = False, fixed=None) -> list[tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]] | None:
     """The maps T(t)_k = s_k t_{P(k)} + q_k pi / 2 of the angles (P a permutation, s_k = +-1,
     q_k in 0..3) under which |G|^2 is invariant, G being the gradient in p as a function of the
     angles; as (P, s, q) triples, the identity first. None when G is not such a function.
@@ -2726,7 +2726,8 @@ def angle_symmetries(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
     ticks = np.arange(M) * (TWO_PI_ / M)
     grid = [g.ravel() for g in np.meshgrid(*([np.arange(M)] * m), indexing="ij")]
     at = [ticks[g] for g in grid]
-    g = [box_value(graph, root, nodes, angles, at, at)] if value else box_grad(graph, root, nodes, angles, at, at)
+    g = [box_value(graph, root, nodes, angles, at, at, fixed)] if value else box_grad(graph, root, nodes, angles, at, at,
+                                                                                       fixed)
     lo = np.stack([x[0] for x in g])
     hi = np.stack([x[1] for x in g])
     scale = float(np.max(np.maximum(abs(lo), abs(hi)))) if lo.size else 0.0
@@ -2800,7 +2801,8 @@ def refine_symmetric(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
     result is the largest bound over the final boxes, whose orbits cover [0, 2 pi)^m. ``info``
     receives the number of symmetries and of boxes evaluated."""
     m = len(angles)
-    symmetries = angle_symmetries(graph, root, nodes, angles)
+    fixed = box_fixed(graph, root, nodes, angles)
+    symmetries = angle_symmetries(graph, root, nodes, angles, fixed=fixed)
     if symmetries is None or len(symmetries) < 2:
         return None
 
@@ -2812,12 +2814,12 @@ def refine_symmetric(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
         if n <= SEARCH_CENTRES:
             mid = 0.5 * (new_lo + new_hi)
             both = box_norms(graph, root, nodes, angles, list(np.concatenate([new_lo, mid]).T),
-                             list(np.concatenate([new_hi, mid]).T))
+                             list(np.concatenate([new_hi, mid]).T), fixed)
             return both[:n], both[n:]
-        upper = box_norms(graph, root, nodes, angles, list(new_lo.T), list(new_hi.T))
+        upper = box_norms(graph, root, nodes, angles, list(new_lo.T), list(new_hi.T), fixed)
         top = np.argsort(-upper, kind="stable")[:SEARCH_CENTRES]
         mid = list((0.5 * (new_lo[top] + new_hi[top])).T)
-        return upper, box_norms(graph, root, nodes, angles, mid, mid)
+        return upper, box_norms(graph, root, nodes, angles, mid, mid, fixed)
 
     got = _orbit_search(symmetries, m, evaluate, max_boxes, tol, floor)
     if got is None:
@@ -2866,11 +2868,11 @@ def _orbit_search(symmetries, m: int, evaluate, max_boxes: int, tol: float, floo
 
 
 def box_norms(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
-              lows: list, highs: list) -> np.ndarray:
+              lows: list, highs: list, fixed=None) -> np.ndarray:
     """Upper bounds of |grad f| of node ``root`` over boxes of the angles: ``lows[k][b]`` and
     ``highs[k][b]`` are box b's ends for ``angles[k]`` (within [0, 2 pi]; equal ends are a point
-    of the angles). The other nodes keep their ranges from ``nodes``."""
-    return _norms(box_grad(graph, root, nodes, angles, lows, highs))
+    of the angles). The other nodes keep their ranges from ``nodes``; ``fixed``: box_fixed's."""
+    return _norms(box_grad(graph, root, nodes, angles, lows, highs, fixed))
 
 
 def _norms(g: list) -> np.ndarray:
@@ -2934,18 +2936,19 @@ def _fadd(a, b, sign: float = 1.0):
 
 
 def box_grad(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
-             lows: list, highs: list) -> list:
+             lows: list, highs: list, fixed=None) -> list:
     """The interval gradient of node ``root`` over boxes of the angles (as :func:`box_norms`):
     three (lo, hi) pairs of arrays (or floats where constant)."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        return _box_grad(graph, root, nodes, angles, lows, highs)
+        return _box_grad(graph, root, nodes, angles, lows, highs, fixed=fixed)
 
 
-def box_value(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int], lows: list, highs: list):
+def box_value(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int], lows: list, highs: list,
+              fixed=None):
     """The interval value of node ``root`` over boxes of the angles (as :func:`box_norms`): (lo, hi)
     arrays, NaN widened to the whole line."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        rng, _ = _box_grad(graph, root, nodes, angles, lows, highs, every=True)
+        rng, _ = _box_grad(graph, root, nodes, angles, lows, highs, every=True, fixed=fixed)
     count = len(lows[0]) if lows else 1
     lo, hi = (np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in rng[root])
     return np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi)
@@ -2970,9 +2973,19 @@ def refine_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: l
     is a trigonometric polynomial of them: branch and bound over the fundamental boxes of the
     symmetries of its square (:func:`angle_symmetries` with ``value``), as :func:`refine_symmetric`
     does for the gradient: the largest |value| over the final boxes, whose orbits cover the torus.
-    None when it has no symmetry but the identity or a box is unbounded."""
+    None when it has no symmetry but the identity or a box is unbounded. First the quarter points
+    of the angles (multiples of pi / 2, where trigonometric sums peak): where one reaches the
+    node's plain range (the gyroid-like sin a sin b + ... at pi / 2: 3), no search can go below it."""
     m = len(angles)
-    symmetries = angle_symmetries(graph, root, nodes, angles, value=True)
+    whole = nodes[root].range.mag
+    fixed = box_fixed(graph, root, nodes, angles)
+    quarter = [q.ravel() * HALF_PI_ for q in np.meshgrid(*([np.arange(4.0)] * m), indexing="ij")]
+    with np.errstate(all="ignore"):
+        vlo, vhi = box_value(graph, root, nodes, angles, quarter, quarter, fixed)
+    reached = np.where((vlo <= 0) & (vhi >= 0), 0.0, np.minimum(abs(vlo), abs(vhi)))  # |value| at least
+    if math.isfinite(whole) and float(np.max(reached)) >= whole * (1.0 - 1e-9):
+        return whole
+    symmetries = angle_symmetries(graph, root, nodes, angles, value=True, fixed=fixed)
     if symmetries is None or len(symmetries) < 2:
         return None
 
@@ -2980,7 +2993,7 @@ def refine_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: l
         n = len(new_lo)
         mid = 0.5 * (new_lo + new_hi)
         vlo, vhi = box_value(graph, root, nodes, angles, list(np.concatenate([new_lo, mid]).T),
-                             list(np.concatenate([new_hi, mid]).T))
+                             list(np.concatenate([new_hi, mid]).T), fixed)
         mags = np.maximum(abs(vlo), abs(vhi))
         return mags[:n], mags[n:]
 
@@ -3003,13 +3016,31 @@ def natural_nodes(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> tuple
     return ranges, norms
 
 
-def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False):
+def box_fixed(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int]) -> tuple[dict, dict]:
+    """The ranges and gradients of the nodes under root that do not depend on the angles' boxes
+    (the linear forms below the angles, params, constants, sines of unboxed arguments): the same
+    in every call of a search, so :func:`_box_grad` takes them as computed (``fixed``)."""
+    dummy = {a: (0.0, 1.0) for a in angles}
+    varies: set[int] = set()
     ids = graph.reachable([root])
+    for i in ids:
+        n = graph.nodes[i]
+        if (n.op in (Op.SIN, Op.COS) and angle_box(graph, n.args[0], dummy) is not None) or any(a in varies for a in n.args):
+            varies.add(i)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        rng, grad = _box_grad(graph, root, nodes, [], [], [], every=True, only=[i for i in ids if i not in varies])
+    return rng, grad
+
+
+def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixed=None, only=None):
+    ids = graph.reachable([root]) if only is None else only
     box = {a: (lo, hi) for a, lo, hi in zip(angles, lows, highs)}
-    rng: dict[int, tuple] = {}
-    grad: dict[int, list] = {}
+    rng: dict[int, tuple] = {} if fixed is None else dict(fixed[0])
+    grad: dict[int, list] = {} if fixed is None else dict(fixed[1])
     trig: dict[int, tuple] = {}
     for i in ids:
+        if i in rng:
+            continue
         n = graph.nodes[i]
         nb = nodes[i]
         if n.op in (Op.CONST, Op.PARAM, Op.POINT):

@@ -924,6 +924,29 @@ def test_conditioned_bounds_hold_on_random_programs():
     assert used >= 10  # the rule decided the bound in many of them (14 of 30)
 
 
+def test_range_search_stops_where_a_quarter_point_reaches_the_plain_range(monkeypatch):
+    """w's sum sin a sin b + sin b sin c + sin c sin a is 3 at a = b = c = pi / 2, its interval
+    range's end: no search can bound it lower, and refine_range returns 3 without one (porous_28d's
+    w leaf), while the gyroid sum, whose quarter points reach 1 only, is still searched (1.5 < 3)."""
+    real = lipschitz.angle_symmetries
+    for src, want in (("sin(a) * sin(b) + sin(b) * sin(c) + sin(c) * sin(a)", 3.0),
+                      ("sin(a) * cos(b) + sin(b) * cos(c) + sin(c) * cos(a)", None)):
+        prog = sdflang.loads("sdf s(p) { let a = 2.0 * p.x; let b = 3.0 * p.y; let c = 5.0 * p.z;\n  " + src + " }")
+        a = lipschitz._Analysis(prog.graph, lipschitz.param_intervals(prog, None, False))
+        root = prog.entry(None).root
+        a.run(root)
+        angles = lipschitz.select_angles(prog.graph, root, a.nodes)
+        searched = []
+        monkeypatch.setattr(lipschitz, "angle_symmetries",
+                            lambda *args, searched=searched, **kw: searched.append(1) or real(*args, **kw))
+        m = lipschitz.refine_range(prog.graph, root, a.nodes, angles)
+        assert bool(searched) == (want is None)
+        if want is not None:
+            assert m == want == a.nodes[root].range.mag
+        else:
+            assert 1.5 <= m < 0.6 * a.nodes[root].range.mag
+
+
 def test_range_of_a_trigonometric_sum_by_its_value_symmetries():
     """The gyroid sum sin a cos b + sin b cos c + sin c cos a of three angles (a = 2 x, b = 3 y,
     c = 5 z) has range [-1.5, 1.5]; intervals say [-3, 3]. Its square has 96 symmetries among the
