@@ -3016,10 +3016,11 @@ def natural_nodes(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> tuple
     return ranges, norms
 
 
-def box_fixed(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int]) -> tuple[dict, dict]:
+def box_fixed(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int]) -> tuple[dict, dict, list]:
     """The ranges and gradients of the nodes under root that do not depend on the angles' boxes
     (the linear forms below the angles, params, constants, sines of unboxed arguments): the same
-    in every call of a search, so :func:`_box_grad` takes them as computed (``fixed``)."""
+    in every call of a search, so :func:`_box_grad` takes them as computed (``fixed``), and
+    evaluates only the others (the third item, in id order)."""
     dummy = {a: (0.0, 1.0) for a in angles}
     varies: set[int] = set()
     ids = graph.reachable([root])
@@ -3029,18 +3030,16 @@ def box_fixed(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list
             varies.add(i)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         rng, grad = _box_grad(graph, root, nodes, [], [], [], every=True, only=[i for i in ids if i not in varies])
-    return rng, grad
+    return rng, grad, [i for i in ids if i in varies]
 
 
 def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixed=None, only=None):
-    ids = graph.reachable([root]) if only is None else only
+    ids = (graph.reachable([root]) if fixed is None else fixed[2]) if only is None else only
     box = {a: (lo, hi) for a, lo, hi in zip(angles, lows, highs)}
     rng: dict[int, tuple] = {} if fixed is None else dict(fixed[0])
     grad: dict[int, list] = {} if fixed is None else dict(fixed[1])
     trig: dict[int, tuple] = {}
     for i in ids:
-        if i in rng:
-            continue
         n = graph.nodes[i]
         nb = nodes[i]
         if n.op in (Op.CONST, Op.PARAM, Op.POINT):
