@@ -2171,6 +2171,8 @@ COND_HOW = ("where its varying operand is {what} {c:.6g} (elsewhere the constant
             "sums and products with its parts' ranges narrowed to that, over {cases} cases, and their own refined "
             "bounds and ranges")
 SPLIT_ANGLES = 12  # the most angles of a sum that is split (larger sums rarely gain and cost time)
+SAME_HOW = ("as the same function of its angles as the one searched at {at}, whose angles' gradients it "
+            "maps by an isometry (their Gram matrices agree): the same bound")
 
 
 def _v_mul(alo, ahi, blo, bhi):
@@ -2400,6 +2402,7 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
     total = sum(len(graph.reachable([i])) for i in refined)
     share = max(1, min(max_boxes, work // max(1, total)))
     done: dict[int, tuple[float, float]] = {}  # core -> (its bound, the floor it was refined to)
+    searched: dict = {}  # angle_structure key -> (the search's bound, its J, its node)
 
     def go(nid: int, floor: float, depth: int = 0, splits: int = 0, budget: int = share) -> float:
         # floor: a bound already known for a sibling under a max: refining below it gains nothing
@@ -2445,11 +2448,21 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
             if angles and len(angles) <= 6:  # with many more angles than boxed ones it rarely pays
                 boxed = _most_used(graph, core, angles)
                 info: dict = {}
-                out = refine_symmetric(graph, core, nodes, boxed, max_boxes=budget, floor=inner, info=info)
-                if out is not None:
+                shape = angle_structure(graph, core, nodes, boxed) if len(boxed) == len(angles) else None
+                seen = searched.get(shape[0]) if shape is not None else None
+                lam = gram_ratio(seen[1], shape[1]) if seen is not None else None
+                if lam is not None:  # the same function of its angles, searched already
+                    out = seen[0] * lam
+                    sp = graph.spans[seen[2]]
+                    how = SAME_HOW.format(at=f"{sp.source.path}:{sp.source.line_col(sp.start)[0]}" if sp else "above")
+                else:
+                    out = refine_symmetric(graph, core, nodes, boxed, max_boxes=budget, floor=inner, info=info)
+                if out is not None and lam is None:
                     how = (f"by the gradient intervals over {info['boxes']} boxes of {len(boxed)} "
                            f"angle{'s' * (len(boxed) > 1)}, searched "
                            f"from the fundamental boxes of {info['symmetries']} symmetries of |grad|")
+                    if shape is not None:
+                        searched.setdefault(shape[0], (out, shape[1], core))
             if (out is None and angles and len(angles) <= SPLIT_ANGLES and n.op in (Op.ADD, Op.SUB)
                     and n.ty is Ty.F and splits < SPLIT_DEPTH):
                 # |grad (a +- b)| <= |grad a| + |grad b|: each operand refined alone has fewer angles (a
@@ -2598,6 +2611,72 @@ def ridge_bound(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> float |
     signs = 1.0 - 2.0 * ((np.arange(1 << k)[:, None] >> np.arange(k)[None, :]) & 1)
     best = float(np.max(np.linalg.norm(centre + signs @ G, axis=1)))
     return best if math.isfinite(best) else None
+
+
+_STRUCTURE_OPS = {Op.ADD, Op.SUB, Op.MUL, Op.NEG, Op.DIV, Op.SIN, Op.COS, Op.MIN, Op.MAX, Op.ABS}
+
+
+def angle_structure(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int]):
+    """(key, J) for a node that depends on the point only through the angles, with the angles'
+    gradients J (one exact row each): the key spells the node as a function of the angles (each
+    node in the order first reached, with its op and operands, a node constant in p by its range,
+    an angle by its place in ``angles``), so two nodes with one key differ only in J. None otherwise.
+
+    Its gradient is then J^T times the angles' partials, which depend on the key alone: where
+    J2 J2^T <= lam J1 J1^T, sup |grad| of the second is at most sqrt(lam) times the first's."""
+    place = {a: k for k, a in enumerate(angles)}
+    J = [[(x.lo, x.hi) for x in nodes[a].grad] for a in angles]
+    if not all(math.isfinite(e) for row in J for x in row for e in x):
+        return None
+    ids: dict[int, int] = {}
+    key: list = []
+    stack = [(root, False)]
+    while stack:  # post order, iteratively (deep sums)
+        i, ready = stack.pop()
+        if i in ids:
+            continue
+        if i in place:
+            ids[i] = len(key)
+            key.append(("angle", place[i]))
+            continue
+        nb = nodes[i]
+        if _gradient_free(nb):
+            ids[i] = len(key)
+            key.append(("constant", nb.range.lo, nb.range.hi))
+            continue
+        n = graph.nodes[i]
+        if n.op not in _STRUCTURE_OPS or n.ty is not Ty.F:
+            return None
+        if not ready:
+            stack.append((i, True))
+            stack.extend((a, False) for a in reversed(n.args))
+            continue
+        ids[i] = len(key)
+        key.append((n.op.name, tuple(ids[a] for a in n.args)))
+    return tuple(key), np.array(J, dtype=np.float64)  # (angles, 3 components, lo / hi)
+
+
+def gram_ratio(J1: np.ndarray, J2: np.ndarray) -> float | None:
+    """A factor k with |J^T v| <= k |M1^T v| for every v and every J within the interval matrix J2
+    (M1 the midpoint of J1, whose search bounded sup |M1^T v| too), when M2 = mid J2 maps like M1
+    within 1e-6 both ways (an isometric image of it, as rotate_y(phi) x of x); else None. With lam
+    the largest ratio of v^T M2 M2^T v to v^T M1 M1^T v and R2 J2's radii: sqrt(lam) plus |R2|_F
+    over M1's least singular value; rounded up by 1e-9 relative."""
+    if J1.shape != J2.shape:
+        return None
+    M1, M2 = 0.5 * (J1[..., 0] + J1[..., 1]), 0.5 * (J2[..., 0] + J2[..., 1])
+    R2 = 0.5 * (J2[..., 1] - J2[..., 0])
+    G1, G2 = M1 @ M1.T, M2 @ M2.T
+    try:
+        C = np.linalg.cholesky(G1)
+    except np.linalg.LinAlgError:
+        return None
+    Ci = np.linalg.inv(C)
+    lam = np.linalg.eigvalsh(Ci @ G2 @ Ci.T)
+    least = float(np.linalg.eigvalsh(G1)[0])
+    if not (np.all(np.isfinite(lam)) and lam[0] >= 1.0 - 1e-6 and lam[-1] <= 1.0 + 1e-6 and least > 0.0):
+        return None
+    return (math.sqrt(float(lam[-1])) + float(np.linalg.norm(R2)) / math.sqrt(least)) * (1.0 + 1e-9)
 
 
 def _most_used(graph: Graph, root: int, angles: list[int], keep: int = 4) -> list[int]:

@@ -94,7 +94,8 @@ def test_explain_names_rules_and_spans(capsys):
 def test_explain_names_each_angle_refinement(capsys):
     """The derivation says which expression the angle refinement bounded, to what, and how: the
     gyroid's sum by the symmetric search; fibers_2d's branches (sums of two squared gyroids, with
-    6 angles in the rotated one) as the sums of their operands' bounds, each operand searched."""
+    6 angles in the rotated one) as the sums of their operands' bounds, each operand searched but
+    the rotated u(T x), which takes the search of its twin u(x)."""
     assert main(["check", str(ROOT / "examples/figures/tpms_gallery.sdf"), "--explain"]) == 0
     out = capsys.readouterr().out
     assert "stdlib/tpms.sdf:11:5: angle refinement: |grad| <= 21.94" in out
@@ -106,7 +107,8 @@ def test_explain_names_each_angle_refinement(capsys):
     split = [x for x in lines if "as the sum of its two operands' refined bounds, by the triangle inequality" in x]
     # the two branches of the min (the looser first, by the plain bounds)
     assert sorted(x.split(":")[1:3] for x in split) == [["20", "22"], ["20", "9"]]
-    assert sum("searched from the fundamental boxes" in x for x in lines) == 4  # u of each operand
+    assert sum("searched from the fundamental boxes" in x for x in lines) == 3  # u of each operand
+    assert sum("as the same function of its angles as the one searched at" in x for x in lines) == 1
     assert "boxes of 1 angle, searched" in out  # u((x.y, x.y, x.y)) has one
 
 
@@ -964,3 +966,45 @@ def test_range_of_a_trigonometric_sum_by_its_value_symmetries():
     t = np.random.default_rng(3).uniform(0, 2 * np.pi, (400_000, 3))
     s = np.sin(t[:, 0]) * np.cos(t[:, 1]) + np.sin(t[:, 1]) * np.cos(t[:, 2]) + np.sin(t[:, 2]) * np.cos(t[:, 0])
     assert np.abs(s).max() <= 1.5 <= m <= 1.06 * 1.5
+
+
+# --- the same function of its angles, searched once ---------------------------------------------------
+def test_gram_ratio_accepts_isometries_only():
+    """gram_ratio(J1, J2) bounds |J^T v| / |mid(J1)^T v| over J in J2: 1 for J2 = J1, sqrt(lam) plus
+    the radii's share for a rotated copy, and None for a scaled, sheared or rank-deficient one
+    (whose search is not the same)."""
+    def iv(M, r=0.0):
+        M = np.asarray(M, dtype=np.float64)
+        return np.stack([M - r, M + r], axis=-1)
+
+    J = 30.0 * np.array([[1.0, 2.0, 0.5], [0.0, 1.0, -1.0], [2.0, 0.0, 1.0]])
+    assert lipschitz.gram_ratio(iv(J), iv(J)) == pytest.approx(1.0, abs=1e-8)
+    Q, _ = np.linalg.qr(np.random.default_rng(4).normal(size=(3, 3)))
+    k = lipschitz.gram_ratio(iv(J), iv(J @ Q, 1e-9))
+    assert k is not None and 1.0 <= k < 1.0 + 1e-6
+    v = np.random.default_rng(5).normal(size=(1000, 3))  # |(J Q)^T v| = |J^T v| for every v
+    assert np.all(np.linalg.norm(v @ (J @ Q), axis=1) <= k * np.linalg.norm(v @ J, axis=1))
+    assert lipschitz.gram_ratio(iv(J), iv(1.01 * J)) is None
+    assert lipschitz.gram_ratio(iv(J), iv(J @ np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))) is None
+    flat = np.array([[0.0, 1.0, 0.0]] * 3)
+    assert lipschitz.gram_ratio(iv(flat), iv(flat)) is None
+
+
+@pytest.mark.parametrize("phi", [0.3, math.pi / 4])
+def test_a_rotated_copy_of_a_searched_function_takes_its_bound(phi, monkeypatch):
+    """min(u(k p), u(k R p)) with R a rotation: the second is the first's function of its angles,
+    whose gradients R maps isometrically, so its sup |grad| is the first's and the search runs once.
+    The bound holds on every pair, and is the larger of the two searches' bounds when both are
+    searched at most (the first one's: 9.94 and 10.29, where the second's is 9.91 and 10.28)."""
+    src = (f"param phi: float = {phi};\n"
+           "fn u(x: vec3) -> float { let s = sin(x.x) * cos(x.y) + sin(x.y) * cos(x.z) + sin(x.z) * cos(x.x); s * s }\n"
+           "sdf f(p) { let x = 3.0 * p; min(u(x), u(rotate_y(phi) * x)) }")
+    prog = sdflang.loads(src)
+    b = analyze(prog)
+    assert sum(how.startswith("as the same function of its angles") for _, _, how in b.refinements) == 1
+    rng = np.random.default_rng(6)
+    _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 3000))
+    monkeypatch.setattr(lipschitz, "gram_ratio", lambda *args: None)
+    both = analyze(prog)
+    assert not any(how.startswith("as the same function of its angles") for _, _, how in both.refinements)
+    assert 0.9 * both.lipschitz <= b.lipschitz <= both.lipschitz * (1 + 1e-6)
