@@ -20,7 +20,9 @@ reports Mevals/s (the median over rounds) and the ratio to the best hand-tuned C
 
 Every result is compared with the numpy reference before anything is timed. All variants of
 one SDF run in turns, round after round, and a ratio is the median over rounds of the ratio
-within a round, so load from other processes hits every side alike. Each timed run follows a
+within a round, so load from other processes hits every side alike. A variant's turn in a round
+runs it repeatedly for about 0.1 s (MIN_TURN; the count fixed once, from a first run) and takes
+the mean: one run of a C grid is 9 ms. Each turn follows a
 pause (the previous variant's threads go idle) and an untimed run of the same variant: after a
 pause this machine runs slower for a while (numpy read 124 Mevals/s after 0.25 s of sleep, 56
 after 3 s), which would otherwise charge every variant its own restart. The targets of issue #7
@@ -66,6 +68,7 @@ GEN_C_FLAGS = ["-O3", "-march=native", "-std=c99", "-fno-math-errno", "-fno-trap
 NATIVE_C_FLAGS = ["-ffp-contract=fast"]
 SDFS = {"gyroid_3d": ["eta", "a", "t"], "spheres_2d": ["eta", "r"]}
 TOL = {"fast": 2e-5, "precise": 2e-5, "native": 2e-4}  # |difference| / (1 / eta) against the reference
+MIN_TURN = 0.1  # seconds of runs in each timed turn (the mean of its runs is the turn's time)
 
 
 def progress(text: str) -> None:
@@ -210,14 +213,20 @@ def main() -> int:
                 if not worst <= tol:
                     raise SystemExit(f"error: {name}, {k}: differs from the reference by {worst:.3g} / eta")
             times: dict[str, list[float]] = {k: [] for k in runs}
+            reps = {}  # runs per timed turn: enough for about MIN_TURN seconds (one C run of gyroid_3d is 9 ms)
+            for k, run in runs.items():
+                t0 = time.perf_counter()
+                run(out[k])
+                reps[k] = max(1, min(50, round(MIN_TURN / max(time.perf_counter() - t0, 1e-6))))
             for r in range(args.repeats):
                 progress(f"{name}: round {r + 1} of {args.repeats}")
                 for k, run in runs.items():
                     time.sleep(0.25)  # the previous variant's threads (OpenMP, PoCL) go idle first
                     run(out[k])  # then an untimed run: the pause leaves this machine slow to restart
                     t0 = time.perf_counter()
-                    run(out[k])
-                    times[k].append(time.perf_counter() - t0)
+                    for _ in range(reps[k]):
+                        run(out[k])
+                    times[k].append((time.perf_counter() - t0) / reps[k])
             base = "C hand-tuned"
             print(f"\n## {name} (OpenCL device: {device})\n")
             print("| implementation | Mevals/s | / hand-tuned C |")
