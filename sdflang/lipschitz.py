@@ -1615,9 +1615,9 @@ def _fold_point(n: Node, values: list[float], arg_types: list[Ty]) -> float | No
 # non-negative varying factors that only the condition bounds jointly (w nu < eps) is split into cases:
 # geometric pieces of one factor, each of which bounds the other; a sum of two non-negative parts
 # under a min (nu1 + w nu3 < eps), into pieces of one summand, each of which leaves the other the
-# rest of c. The bound is the largest over the cases. The structure (which parts, which leaves, which factor is split) is found at the values
-# analysed and then fixed: the generated code (sdflang.bounds, backends/bound.py) repeats the same
-# sweep and rules at the params it is given.
+# rest of c. The bound is the largest over the cases. The structure (which parts, which leaves, which
+# factor and summand are split) is found at the values analysed and then fixed: the generated code
+# (sdflang.bounds, backends/bound.py) repeats the same sweep and rules at the params it is given.
 _COND_STRUCT = {Op.ADD, Op.SUB, Op.NEG, Op.MUL, Op.DIV}  # the ops the rules above go through
 
 
