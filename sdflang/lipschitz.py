@@ -1986,10 +1986,11 @@ def conditioned_structure(graph: Graph, nodes: dict[int, NodeBound], nid: int) -
                          sum_split if sum_split in struct or sum_split in leaves else None)
 
 
-def conditioned_norm(graph: Graph, nodes: dict[int, NodeBound], nid: int, leaf) -> tuple[float, int] | None:
+def conditioned_norm(graph: Graph, nodes: dict[int, NodeBound], nid: int, leaf) -> tuple[float, int, str] | None:
     """The static rule for a min / max node: its structure, each leaf bounded by ``leaf(node, k)``
     (the refined bound over all points, with 1 / k of the budget for each of the k leaves), and
-    conditioned_eval at the nodes' ranges; (bound, cases), or None where it does not apply."""
+    conditioned_eval at the nodes' ranges; (bound, cases, what the cases are), or None where it
+    does not apply."""
     st = conditioned_structure(graph, nodes, nid)
     if st is None or not all(math.isfinite(nodes[a].bound) for a in st.leaves):
         return None  # (an unbounded part: its refinement over the angles cannot bound it either)
@@ -2005,7 +2006,10 @@ def conditioned_norm(graph: Graph, nodes: dict[int, NodeBound], nid: int, leaf) 
             m = refine_range(graph, a, nodes, angles)
             r = _meet(rng[a], Interval(-m, m)) if m is not None else rng[a]
             rng[a] = r if r.lo <= r.hi else rng[a]
-    return conditioned_eval(graph, st, rng, bounds, {y: nodes[y].bound for y in st.struct})
+    bound, cases = conditioned_eval(graph, st, rng, bounds, {y: nodes[y].bound for y in st.struct})
+    kinds = [k for k, on in (("pieces of one summand", st.sum_split is not None),
+                             ("pieces of one factor", st.split is not None)) if on]
+    return bound, cases, (" (" + ", each cut into ".join(kinds) + ")") if kinds else ""
 
 
 def _sum_bound(a: float, b: float) -> float:
@@ -2168,8 +2172,8 @@ TREE_DEPTH = 200  # min/max nesting refined branch by branch (deeper chains keep
 SPLIT_DEPTH = 3  # sums split into separately refined operands, at most this many levels deep
 SPLIT_HOW = "as the sum of its two operands' refined bounds, by the triangle inequality"  # (--explain)
 COND_HOW = ("where its varying operand is {what} {c:.6g} (elsewhere the constant is taken): by the rules of "
-            "sums and products with its parts' ranges narrowed to that, over {cases} cases, and their own refined "
-            "bounds and ranges")
+            "sums and products with its parts' ranges narrowed to that, and their own refined bounds and ranges, "
+            "over {cases} cases")
 SPLIT_ANGLES = 12  # the most angles of a sum that is split (larger sums rarely gain and cost time)
 SAME_HOW = ("as the same function of its angles as the one searched at {at}, whose angles' gradients it "
             "maps by an isometry (their Gram matrices agree): the same bound")
@@ -2436,7 +2440,7 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
                     c = nodes[graph.nodes[core].args[0]]
                     c = c if _gradient_free(c) else nodes[graph.nodes[core].args[1]]
                     notes.append((core, out, COND_HOW.format(what=what, c=c.range.hi if n.op is Op.MIN else c.range.lo,
-                                                             cases=got[1])))
+                                                             cases=got[1]) + got[2]))
             if out is None and depth < TREE_DEPTH:  # deeper min/max trees keep their plain bounds below here
                 first, second = sorted(n.args, key=lambda x: -nodes[x].grad_bound)  # the looser first
                 a = go(first, inner, depth + 1, splits, budget)
