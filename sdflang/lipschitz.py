@@ -197,15 +197,15 @@ class Bound:
 
 
 def _grad_add(a: Grad, b: Grad) -> Grad:
-    return tuple(x + y for x, y in zip(a, b))  # type: ignore[return-value]
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])  # (spelled out: a generator is 2x slower here)
 
 
 def _grad_scale(k: Interval, a: Grad) -> Grad:
-    return tuple(k * x for x in a)  # type: ignore[return-value]
+    return (k * a[0], k * a[1], k * a[2])
 
 
 def _grad_hull(a: Grad, b: Grad) -> Grad:
-    return tuple(x.hull(y) for x, y in zip(a, b))  # type: ignore[return-value]
+    return (a[0].hull(b[0]), a[1].hull(b[1]), a[2].hull(b[2]))
 
 
 def _is_zero(g: Grad) -> bool:
