@@ -56,7 +56,8 @@ class BoundEmitter:
         return f"sdf_{name}{'f' if c_float else ''}"
 
     def f(self, op: Op, *args: str) -> str:
-        return self.em._apply(op, Ty.F, list(args))
+        # the bound keeps fmin's NaN rule under every math mode (native's min drops it)
+        return self.em._apply(op, Ty.F, list(args), exact=True)
 
     def mn(self, *xs: str) -> str:
         out = xs[0]

@@ -51,6 +51,7 @@ class Dialect:
     nan: str = "NAN"
     keywords: frozenset[str] = field(default_factory=frozenset)
     native: dict = field(default_factory=dict)  # `--math native` spellings; the rest are `precise`
+    native_ops: dict = field(default_factory=dict)  # `--math native`, float precision: (op, type) -> spelling
 
     def math_template(self, op: Op, mode: str, double: bool) -> str | None:
         """The spelling of a float function under a math mode, or None for the library's
@@ -162,6 +163,8 @@ def c_dialect() -> Dialect:
         ops=ops, math_suffix_float="f", keywords=KEYWORDS,
         # C has no hardware approximations of its own: sdflang's own math, with fused multiply-adds
         native=dict(_FAST),
+        # min and max without fmin's NaN rule: one instruction each (spec/abi.md, "Math modes")
+        native_ops={(Op.MIN, Ty.F): "sdf_nminf({0}, {1})", (Op.MAX, Ty.F): "sdf_nmaxf({0}, {1})"},
     )
 
 

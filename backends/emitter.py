@@ -141,6 +141,7 @@ class _Emitter:
         self._squared: set[int] = set()  # LENGTH nodes emitted as their squared sum (see grid_body)
         self._uses: dict[int, int] | None = None  # users per node, where min/max reductions may defer sqrt
         self._vary: set[int] | None = None  # P_gridv: the nodes that hold 16 lanes (they depend on px)
+        self._fixed: set[int] | None = None  # the nodes of params and constants only (_invariant_divisor)
 
     # --- names and types -------------------------------------------------------------------------
     def tname(self, ty: Ty) -> str:
@@ -235,6 +236,8 @@ class _Emitter:
                              out, pad)
             elif self._lanes(nid):
                 self._define(nid, node.ty, self._vector_apply(node), out, pad)
+            elif self._invariant_divisor(node):
+                self._define(nid, node.ty, self._reciprocal([self.expr[a] for a in node.args]), out, pad)
             else:
                 args = [self.expr[a] for a in node.args]
                 arg_ty = self.g.nodes[node.args[0]].ty if node.args else None
@@ -260,6 +263,8 @@ class _Emitter:
         arg_ty = self.g.nodes[node.args[0]].ty if node.args else None
         if node.op is Op.CAST:
             return _VCAST[(node.ty, arg_ty)].format(args[0])
+        if self._invariant_divisor(node):  # the reciprocal of the scalar divisor, once
+            return self._reciprocal([args[0], self.expr[node.args[1]]])
         if node.op is Op.SELECT:
             cond = node.args[0]
             if self._lanes(cond):
@@ -365,9 +370,10 @@ class _Emitter:
         return f"{amount.attr}u"
 
     def _apply(self, op: Op, ty: Ty, args: list[str], arg_ty: Ty | None = None, attr=None,
-               vector: bool = False) -> str:
+               vector: bool = False, exact: bool = False) -> str:
         """An op's spelling over argument expressions; vector=True: the 16-lane helper (sdfv_)
-        where the scalar spelling calls a prelude helper (sdf_), every argument 16 lanes."""
+        where the scalar spelling calls a prelude helper (sdf_), every argument 16 lanes;
+        exact=True: min and max with their NaN rule under every math mode (the bound's code)."""
         def fmt(template: str) -> str:
             return (_HELPER_RE.sub("sdfv_", template) if vector else template).format(*args)
 
@@ -384,7 +390,30 @@ class _Emitter:
         own = self.d.math_template(op, self.opts.math, self.opts.double)
         if own is not None:
             return fmt(own)
+        if self.contracts() and not exact and (op, ty) in self.d.native_ops:
+            return fmt(self.d.native_ops[(op, ty)])
         return fmt(self.d.template(op, ty, None, self.opts.double))
+
+    def _invariant_divisor(self, node: Node) -> bool:
+        """Whether a float division is `--math native`'s multiplication by the reciprocal: its
+        divisor depends on params only (no point, no cell; a constant divisor is left to the
+        compiler) and its dividend does not, so the compiler computes the reciprocal once outside a
+        loop over points (spec/abi.md, "Math modes"). C and OpenCL: GLSL's native is its precise."""
+        if node.op is not Op.DIV or node.ty is not Ty.F or not self.contracts() or self.glsl:
+            return False
+        if self._fixed is None:
+            fixed: set[int] = set()
+            for nid in self.g.reachable([self.entry.root]):
+                n = self.g.nodes[nid]
+                if n.op in (Op.CONST, Op.PARAM) or (n.op not in (Op.POINT, Op.CELL) and n.args
+                                                     and all(a in fixed for a in n.args)):
+                    fixed.add(nid)
+            self._fixed = fixed
+        d = self.g.nodes[node.args[1]]
+        return node.args[1] in self._fixed and node.args[0] not in self._fixed and d.op is not Op.CONST
+
+    def _reciprocal(self, args: list[str]) -> str:
+        return f"({args[0]} * ({float_literal(1.0, self.d, self.opts.double)} / {args[1]}))"
 
     def _define(self, nid: int, ty: Ty, text: str, out: list[str], pad: str) -> None:
         name = f"v{nid}"

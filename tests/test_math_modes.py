@@ -4,6 +4,7 @@ and the CLI's option."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -77,8 +78,9 @@ def _contract_block(code: str) -> list[str]:
 
 def test_native_c_is_fast_with_contraction_allowed():
     """C has no hardware approximations of its own: native is sdflang's own math with fused
-    multiply-adds allowed (Clang: a pragma in the header; GCC: -ffp-contract=fast). Nothing else
-    differs from fast."""
+    multiply-adds allowed (Clang: a pragma in the header; GCC: -ffp-contract=fast), a division
+    by a param as a multiplication by its reciprocal, and min/max without fmin's NaN rule.
+    Nothing else differs from fast."""
     prog = sdflang.load(GYROID)
     native, fast = (emit(prog, None, Options("c", math=m)) for m in ("native", "fast"))
     assert _contract_block(native) == [
@@ -88,11 +90,69 @@ def test_native_c_is_fast_with_contraction_allowed():
     assert _contract_block(fast)[3] == "#pragma STDC FP_CONTRACT OFF"
     block = _contract_block(native)
     strip = [line.replace("--math native", "--math fast") for line in native.splitlines() if line not in block]
+    # gyroid_3d's g(p * eta) / eta, in the entry and in the grid (which reads its local copy)
+    assert sum("* (1.0f / params->eta))" in line or "* (1.0f / local.eta))" in line for line in strip) == 2
+    strip = [re.sub(r"\((v\d+) \* \(1\.0f / ((params->|local\.)eta)\)\)", r"(\1 / \2)", line) for line in strip]
     assert strip == [line for line in fast.splitlines() if line not in _contract_block(fast)]
     # the float_control state is popped at the end, so code after the header is unaffected
     assert native.count("#pragma float_control(pop)") == fast.count("#pragma float_control(pop)") == 1
     # double precision is the library's math in every mode, evaluated as written
     assert "FP_CONTRACT OFF" in emit(prog, None, Options("c", math="native", double=True))
+
+
+NATIVE_OPS = """
+param eta: float = 4.0 in [1.0, 8.0];
+sdf f(p) = min(p.x / eta, p.y / p.z) + max(p.z, 2.0 / eta) - (p.x + 1.0) / 2.0;
+"""
+
+
+@pytest.mark.parametrize("target", ["c", "opencl"])
+def test_native_divides_by_a_params_reciprocal_only(target):
+    """Under native, x / d is x * (1 / d) where d is made of params alone and x varies (the
+    reciprocal leaves the loop); a divisor that varies, a constant divisor and a division of
+    params alone stay divisions. C's min and max lose fmin's NaN rule; fast keeps both."""
+    prog = sdflang.loads(NATIVE_OPS)
+    native = body(emit(prog, None, Options(target, math="native")), "f")
+    fast = body(emit(prog, None, Options(target, math="fast")), "f")
+    assert re.search(r"\(px \* \(1\.0f / params->eta\)\)", native)
+    assert not re.search(r"1\.0f / params->eta", fast)
+    for code in (native, fast):
+        assert "(py / pz)" in code                              # a divisor that varies
+        assert re.search(r"\(2\.0f / params->eta\)", code)    # params only: once per call anyway
+        assert re.search(r"\(v\d+ / 2\.0f\)", code)          # a constant divisor: the compiler's
+    if target == "c":
+        assert "sdf_nminf(" in native and "sdf_nmaxf(" in native and "sdf_fminf(" not in native
+        assert "sdf_fminf(" in fast and "sdf_nminf(" not in fast
+    else:
+        assert "fmin(" in native and "fmin(" in fast
+
+
+def _run_c(src: str) -> str:
+    """Compile and run a C program with the runner's compiler; its standard output."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        c, exe = Path(tmp) / "t.c", Path(tmp) / "t"
+        c.write_text(src)
+        subprocess.run([runners.c_compiler(), "-O2", "-std=c99", str(c), "-o", str(exe), "-lm"], check=True)
+        return subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+
+
+def test_native_c_min_gives_its_first_operand_at_nan():
+    """sdf_nminf / sdf_nmaxf (the C prelude): the smaller / larger of two numbers, the first
+    operand where either is NaN, so a min reduction's min(acc, cell) skips a NaN cell."""
+    require("c")
+    src = "#include <math.h>\n#include <stdio.h>\n" + (ROOT / "backends/c/prelude.h").read_text() + """
+int main(void) {
+    float n = NAN;
+    printf("%g %g %g %g %g %g\\n", sdf_nminf(1.0f, 2.0f), sdf_nminf(2.0f, 1.0f), sdf_nminf(1.0f, n),
+           sdf_nmaxf(1.0f, 2.0f), sdf_nmaxf(2.0f, 1.0f), sdf_nmaxf(1.0f, n));
+    printf("%d %d\\n", isnan(sdf_nminf(n, 1.0f)), isnan(sdf_nmaxf(n, 1.0f)));
+    return 0;
+}
+"""
+    out = _run_c(src)
+    assert out.split() == ["1", "1", "1", "2", "2", "1", "1", "1"]
 
 
 def test_native_opencl_allows_contraction():

@@ -30,6 +30,12 @@ static inline double sdf_fmin(double a, double b) { return b != b ? a : (a < b ?
 static inline float sdf_fmaxf(float a, float b) { return b != b ? a : (a > b ? a : b); }
 static inline double sdf_fmax(double a, double b) { return b != b ? a : (a > b ? a : b); }
 
+/* The native math mode's min / max (float only): one vminps / vmaxps each, where the NaN rule above
+ * takes three vector instructions. They give the first operand when either is NaN (so a min
+ * reduction, min(acc, cell), skips a NaN cell as fmin does) and when the two are equal. */
+static inline float sdf_nminf(float a, float b) { return b < a ? b : a; }
+static inline float sdf_nmaxf(float a, float b) { return b > a ? b : a; }
+
 static inline float sdf_modf(float x, float y) { return x - y * floorf(x / y); }
 static inline double sdf_mod(double x, double y) { return x - y * floor(x / y); }
 
