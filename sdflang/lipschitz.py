@@ -65,7 +65,7 @@ _SUM_PIECES = 24  # pieces of a summand of a sum of two non-negative parts under
 _SUBWIN = 2  # pieces per axis of the centre's position in its cell (_Analysis._sum_by_pieces)
 _SUBWIN_NODES = 400  # the most body nodes re-evaluated per piece
 _SUBWIN_WORK = 8000  # the most node evaluations for one reduction (else the plain rule alone)
-_SUBWIN_SHARE = True  # reuse a body node's bound across the boxes with the same projection onto its axes
+_SUBWIN_SHARE = True  # reuse a body node's bound across the boxes that give it the same inputs (_sum_by_pieces)
 _PEELED = {Op.ABS, Op.NEG, Op.ADD, Op.SUB, Op.MIN, Op.MAX, Op.MUL, Op.DIV}  # the scalar maps _Analysis._peel sees through
 _ORTHOGONAL: dict = {}  # the structure of a matrix of sines and cosines -> _Analysis._orthogonality's answer
 _SUBDIVIDED: dict = {}  # sub-expression key -> (range, derivative): the same fade in every cell is subdivided once
@@ -266,6 +266,10 @@ class _Analysis:
         self.supported: dict[int, tuple] = {}  # sum REDUCE nodes shown compactly supported -> the support box
         self._coef_memo: dict = {}  # node -> its angles as a rotation coefficient (structure only)
         self._orth_memo: dict = {}  # (forms, core, varying angles) -> the orthogonality check's answer
+        self._piece_keys: dict[tuple, int] = {}  # _piece_class: a body node's key -> its class
+        self._piece_values: dict[tuple, int] = {}  # _sum_by_pieces: a bound's _value_key -> its number
+        self._piece_memo: dict[tuple, object] = {}  # _sum_by_pieces: (class, its box's axes) -> bound; and
+        #                                                 (body's class, size, support) -> (grad, struct)
 
     def run(self, root: int) -> None:
         ids = self.g.reachable([root])
@@ -962,14 +966,44 @@ class _Analysis:
             for a in self.g.nodes[i].args:
                 ax.update(dep_axes.get(a, ()))
             dep_axes[i] = tuple(sorted(ax))
-        memo: dict[tuple, NodeBound] = {}
+        # Nodes that are the same function of the same inputs have the same bound in a box: the two
+        # kernels of a cell whose random numbers differ only in their seeds, or the bodies of two
+        # reductions that differ so (noise_pile's three noises). They share one class (_piece_class).
+        cls = {i: self._piece_class(i, rid, cls) for cls in [{}] for i in order}
+        whole = (cls[body], size, support)  # the body's class holds its whole sub-expression's
+        if _SUBWIN_SHARE and whole in self._piece_memo:
+            return self._piece_memo[whole]
+        memo = self._piece_memo
+        # A node whose rules read only its operands' bounds (and, to subdivide, its dominator's) is
+        # computed once per distinct set of those values: the nodes above a kernel's length see a
+        # few lengths' ranges over the 64 boxes, since mirrored boxes give the same one.
+        plan = []
+        for i in order:
+            n = self.g.nodes[i]
+            own = tuple(sorted({f.axis for r, f in self.lin.get(i, {}).items() if r == rid and f.relative}))
+            dom = self.doms.get(i, ())
+            by_value = len(dep_axes[i]) == 3 and self._local_rules(i)  # (fewer axes: few projections)
+            plan.append((i, cls[i], dep_axes[i], n.args if by_value else None, own,
+                         dom[1] if len(dom) > 1 else None))
+        nodes, canon, seen = self.nodes, self._piece_values, {}
+
+        def vid(nb: NodeBound) -> int:  # a bound's value as a small int (every bound here stays alive)
+            v = seen.get(id(nb))
+            if v is None:
+                v = seen[id(nb)] = canon.setdefault(_value_key(nb), len(canon))
+            return v
+
         try:
             for piece in itertools.product(pieces, repeat=3):
                 total, total_struct = NO_GRAD, 0.0
                 for box in boxes(piece):
                     self.sub_windows[rid] = box  # type: ignore[assignment]
-                    for i in order:
-                        key = (i, tuple((box[k].lo, box[k].hi) for k in dep_axes[i]))
+                    for i, c, axes, args, own, t in plan:
+                        if args is None:
+                            key = (c, tuple((box[k].lo, box[k].hi) for k in axes))
+                        else:
+                            key = (c, tuple(vid(nodes[a]) for a in args), -1 if t is None else vid(nodes[t]),
+                                   tuple((box[k].lo, box[k].hi) for k in own))
                         hit = memo.get(key) if _SUBWIN_SHARE else None
                         if hit is None:
                             hit = memo[key] = self._univariate(i, self._refine(i, self.node(i)))
@@ -982,7 +1016,70 @@ class _Analysis:
         finally:
             self.sub_windows.pop(rid, None)
             self.nodes.update(saved)
+        memo[whole] = grad, struct  # type: ignore[assignment]
         return grad, struct
+
+    def _piece_class(self, nid: int, rid: int, cls: dict[int, int]) -> int:
+        """The class of a body node of reduction rid for _sum_by_pieces (cls: the classes of the
+        body nodes before it, which it extends). Two nodes share a class when their bounds in a
+        box of u must agree: the same op, type and attribute; operands of one class each, with the
+        same pattern of repeated operands (x * x is not x * y); the same affine forms (the
+        reduction's own as "0"). An operand outside the body enters by its bound and forms when it
+        is constant in p (a cell's random number, a param, the cell's coordinate: the rules see
+        only those), and as itself otherwise (the point, whose gradient the rules see)."""
+        n = self.g.nodes[nid]
+        open_ = self.g.reductions_of(nid) | {rid}
+        first: dict[int, int] = {}
+        refs = []
+        for a in n.args:
+            pos = first.setdefault(a, len(first))
+            if a in cls:
+                refs.append(("d", cls[a], pos))
+                continue
+            nb = self.nodes[a]
+            if _is_zero(nb.grad) and nb.struct == 0.0:
+                an = self.g.nodes[a]
+                refs.append(("v", an.op, an.ty, self._attr_key(a, rid) if an.op in (Op.CONST, Op.CELL) else None,
+                             nb.range, bool(nb.jumps), self._forms_key(a, rid, open_), pos))
+            else:
+                refs.append(("n", a, self._forms_key(a, rid, open_), pos))
+        key = (n.op, n.ty, self._attr_key(nid, rid), tuple(refs), self._forms_key(nid, rid, open_))
+        table = self._piece_keys
+        c = table.get(key)
+        if c is None:
+            c = table[key] = len(table)
+        cls[nid] = c
+        return c
+
+    def _local_rules(self, nid: int) -> bool:
+        """Whether the node's bound is a function of its operands' bounds, its dominator's (for
+        _univariate) and its own forms alone: the rules of _float_rule that look no deeper. Not
+        length or pow (their vector and norm rules look below the operands), a sum with a min
+        operand (_gated_sum), or a min or max over a trig operand (_best)."""
+        n = self.g.nodes[nid]
+        if n.op in (Op.LENGTH, Op.POW, Op.REDUCE, Op.REACH):
+            return False
+        if n.op is Op.ADD:
+            return all(self.g.nodes[a].op is not Op.MIN for a in n.args)
+        if n.op in (Op.MIN, Op.MAX):
+            return not any(self._has_trig(a) for a in n.args)
+        return True
+
+    def _attr_key(self, nid: int, rid: int):
+        """A node's attribute with reduction rid's id as 0 (a cell of rid: its size and axis)."""
+        n = self.g.nodes[nid]
+        if n.op is Op.CELL:
+            return (0 if n.attr[0] == rid else n.attr[0],) + tuple(n.attr[1:])
+        try:
+            hash(n.attr)
+        except TypeError:
+            return ("node", nid)
+        return n.attr
+
+    def _forms_key(self, nid: int, rid: int, open_: frozenset[int]) -> tuple:
+        """A node's affine forms in the reductions open at a body node (rid as 0). Forms in other
+        reductions cannot reach it: their cells are not in scope."""
+        return tuple(sorted(((0 if r == rid else r), f) for r, f in self.lin.get(nid, {}).items() if r in open_))
 
     def _cell_of(self, nid: int, rid: int) -> bool:
         n = self.g.nodes[nid]
@@ -2017,10 +2114,25 @@ def _sum_bound(a: float, b: float) -> float:
     return INF if math.isnan(s) else s
 
 
+_SPECTRAL: dict[tuple, float] = {}  # _spectral's answers by matrix (the same Jacobians recur across boxes)
+
+
+def clear_caches() -> None:
+    """Forget the subdivisions and spectral norms remembered across analyses (to time one cold)."""
+    _SUBDIVIDED.clear()
+    _SPECTRAL.clear()
+
+
 def _spectral(M: np.ndarray) -> float:
     """The spectral norm (largest singular value) of a small finite matrix: numpy.linalg.norm(M, 2)'s
     value, from the same LAPACK routine without its wrapper (twice as fast for 3x3)."""
-    return float(np.linalg.svd(M, compute_uv=False)[0])
+    key = (M.shape, M.dtype.str, M.tobytes())
+    hit = _SPECTRAL.get(key)
+    if hit is None:
+        if len(_SPECTRAL) >= _SUBDIVIDED_MAX:
+            _SPECTRAL.clear()
+        hit = _SPECTRAL[key] = float(np.linalg.svd(M, compute_uv=False)[0])
+    return hit
 
 
 def _prod(m: float, L: float) -> float:
@@ -2344,6 +2456,11 @@ def _multilinear_range(graph: Graph, nodes: dict[int, NodeBound], terms: list[tu
         total = sum(sign * ev(t, value) for sign, t in terms)
         lo, hi = min(lo, total), max(hi, total)
     return Interval(lo, hi)
+
+
+def _value_key(nb: NodeBound) -> tuple:
+    """What the rules read of a node's bound (not its rule's text, nor which jumps it has)."""
+    return (nb.range, nb.grad, nb.struct, bool(nb.jumps))
 
 
 def _gradient_free(nb: NodeBound) -> bool:

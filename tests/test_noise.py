@@ -310,17 +310,35 @@ def test_cells_evaluated_together_tighten_sums_soundly():
     assert analyze(sdflang.load(WRAPPER), "perlin_field").lipschitz < 45
 
 
-@pytest.mark.parametrize("entry", ["perlin_field", "value_field", "fbm_field", "noisy_sphere"])
-def test_shared_projections_give_the_bound_of_every_box_evaluated(entry, monkeypatch):
+# Two kernels per cell, the same function of random numbers with other seeds, used alike (k1 * k1,
+# k2 * k2: one class each way) and not (k1 * k2 is not k1 * k1, although k1 and k2 share a class);
+# and a second reduction that differs from the first only in its seeds.
+TWINS = """
+fn k(d: vec3) -> float = max(1.0 - length(d) / 0.45, 0.0);
+fn cells(x: vec3, s: int) -> float = sum c in cells2(x) {
+    let k1 = k(x - c.cell - c.rand3(s));
+    let k2 = k(x - c.cell - c.rand3(s + 4));
+    k1 * k1 * (c.rand(s + 8) - 0.5) + k2 * k2 * (c.rand(s + 9) - 0.5) + 0.5 * k1 * k2
+};
+sdf twins(p) = cells(p * 2.0, 0) + 0.5 * cells(p * 2.0, 16);
+"""
+
+
+@pytest.mark.parametrize("path,entry", [(WRAPPER, e) for e in ("perlin_field", "value_field", "fbm_field",
+                                                                 "noisy_sphere", "sparse_wide")]
+                         + [(ROOT / "examples/figures/noise_pile.sdf", "noise_pile"), (None, "twins")])
+def test_shared_projections_give_the_bound_of_every_box_evaluated(path, entry, monkeypatch):
     """The cell-by-cell evaluation reuses a body node's bound between the boxes that agree on the
-    axes it depends on; evaluating every node in every box must give the same bound, to the bit."""
+    axes it depends on, or that give its operands the same bounds, and between nodes of one class
+    (the same function of inputs with the same bounds: two kernels that differ in their seeds, or
+    two reductions); evaluating every node in every box must give the same bound, to the bit."""
     from sdflang import lipschitz
 
-    prog = sdflang.load(WRAPPER)
-    lipschitz._SUBDIVIDED.clear()
+    prog = sdflang.load(path) if path is not None else load_source(Source("<twins>", TWINS))
+    lipschitz.clear_caches()
     shared = analyze(prog, entry)
     monkeypatch.setattr(lipschitz, "_SUBWIN_SHARE", False)
-    lipschitz._SUBDIVIDED.clear()
+    lipschitz.clear_caches()
     every = analyze(prog, entry)
     assert shared.lipschitz == every.lipschitz
     assert shared.gradient_bound == every.gradient_bound
