@@ -67,6 +67,12 @@ class Interval:
     def __mul__(self, o: Interval) -> Interval:
         # 0 * inf is 0 here (as in _mul): an infinite end stands for unboundedly large finite values
         a, b, c, d = self.lo, self.hi, o.lo, o.hi
+        if c == d:  # by a point (most gradient entries): the same two products as below, ordered
+            if not c:
+                return Interval(0.0, 0.0)
+            ac = a * c if a else 0.0
+            bc = b * c if b else 0.0
+            return Interval(ac, bc) if c > 0.0 else Interval(bc, ac)
         ac = a * c if a and c else 0.0
         ad = a * d if a and d else 0.0
         bc = b * c if b and c else 0.0

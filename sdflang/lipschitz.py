@@ -267,6 +267,7 @@ class _Analysis:
         self._coef_memo: dict = {}  # node -> its angles as a rotation coefficient (structure only)
         self._orth_memo: dict = {}  # (forms, core, varying angles) -> the orthogonality check's answer
         self._piece_keys: dict[tuple, int] = {}  # _piece_class: a body node's key -> its class
+        self._joint_memo: dict | None = None  # _joint's answers during run's pass (see run)
         self._piece_values: dict[tuple, int] = {}  # _sum_by_pieces: a bound's _value_key -> its number
         self._piece_memo: dict[tuple, object] = {}  # _sum_by_pieces: (class, its box's axes) -> bound; and
         #                                                 (body's class, size, support) -> (grad, struct)
@@ -274,11 +275,18 @@ class _Analysis:
     def run(self, root: int) -> None:
         ids = self.g.reachable([root])
         self._find_reduction_floors(ids)
-        for nid in ids:
-            n = self.g.nodes[nid]
-            nb = self._refine(nid, self.node(nid))
-            self.doms[nid] = self._dominators(nid, n) if (not _is_zero(nb.grad) or nb.struct > 0) else ()
-            self.nodes[nid] = self._univariate(nid, nb)
+        # In this pass a node's bound, once computed, stays: _joint's answers for its operands
+        # hold for every later node (the subdivisions, which change bounds for a while, turn the
+        # memo off while they run)
+        self._joint_memo = {}
+        try:
+            for nid in ids:
+                n = self.g.nodes[nid]
+                nb = self._refine(nid, self.node(nid))
+                self.doms[nid] = self._dominators(nid, n) if (not _is_zero(nb.grad) or nb.struct > 0) else ()
+                self.nodes[nid] = self._univariate(nid, nb)
+        finally:
+            self._joint_memo = None
 
     def _find_reduction_floors(self, ids: list[int]) -> None:
         self.kinds = {self.g.nodes[i].attr[1]: self.g.nodes[i].attr[0] for i in ids if self.g.nodes[i].op is Op.REDUCE}
@@ -490,6 +498,7 @@ class _Analysis:
                 return out
         saved = {k: self.nodes[k] for k in [t, *sub] if k in self.nodes}
         rng, deriv = None, None
+        memo, self._joint_memo = self._joint_memo, None
         try:
             for k in range(pieces):
                 lo = r.lo + (r.hi - r.lo) * k / pieces
@@ -507,6 +516,7 @@ class _Analysis:
             for k in sub:
                 self.nodes.pop(k, None)
             self.nodes.update(saved)
+            self._joint_memo = memo
         return rng, deriv
 
     def _subdivide_arrays(self, sub: list[int], t: int, r: Interval, pieces: int = _PIECES) -> tuple[Interval, Interval] | None:
@@ -842,7 +852,11 @@ class _Analysis:
             g[n.attr] = Interval.point(1.0)
             return NodeBound(FULL, tuple(g), 1.0, f"p.{'xyz'[n.attr]}")  # type: ignore[arg-type]
         args = [self.nodes[a] for a in n.args]
-        jumps = frozenset().union(*(a.jumps for a in args))
+        if len(args) == 2:  # (most nodes: no new set when one side has no jumps)
+            j0, j1 = args[0].jumps, args[1].jumps
+            jumps = j0 if not j1 else j1 if not j0 else j0 | j1
+        else:
+            jumps = args[0].jumps if len(args) == 1 else frozenset().union(*(a.jumps for a in args))
         if n.op is Op.CELL:
             # The cell's choice is its own jump origin (cleared by a clamped min reduction); the
             # floor that picks the base is not, since the user's code may share that node.
@@ -986,6 +1000,7 @@ class _Analysis:
             plan.append((i, cls[i], dep_axes[i], n.args if by_value else None, own,
                          dom[1] if len(dom) > 1 else None))
         nodes, canon, seen = self.nodes, self._piece_values, {}
+        joint_memo, self._joint_memo = self._joint_memo, None
 
         def vid(nb: NodeBound) -> int:  # a bound's value as a small int (every bound here stays alive)
             v = seen.get(id(nb))
@@ -1016,6 +1031,7 @@ class _Analysis:
         finally:
             self.sub_windows.pop(rid, None)
             self.nodes.update(saved)
+            self._joint_memo = joint_memo
         memo[whole] = grad, struct  # type: ignore[assignment]
         return grad, struct
 
@@ -1400,6 +1416,16 @@ class _Analysis:
         its radius (exact for point intervals: a rotation by a known angle keeps its norm 1) and,
         where the vector is an orthogonal matrix constant in p times another vector (a rotation by
         a param or a cell's random angle), that vector's bound."""
+        memo = self._joint_memo
+        if memo is not None:
+            key = (tuple(ids), depth)
+            hit = memo.get(key)
+            if hit is None:
+                hit = memo[key] = self._joint_of(ids, depth)
+            return hit
+        return self._joint_of(ids, depth)
+
+    def _joint_of(self, ids, depth: int) -> tuple[float, str]:
         peeled = [self._peel(i) for i in ids]
         d = max(x[0] for x in peeled)
         if d == 0.0:
