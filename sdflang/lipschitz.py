@@ -1008,17 +1008,20 @@ class _Analysis:
                 v = seen[id(nb)] = canon.setdefault(_value_key(nb), len(canon))
             return v
 
+        combos = {axes for _, _, axes, _, _, _ in plan} | {own for _, _, _, _, own, _ in plan}
         try:
             for piece in itertools.product(pieces, repeat=3):
                 total, total_struct = NO_GRAD, 0.0
                 for box in boxes(piece):
                     self.sub_windows[rid] = box  # type: ignore[assignment]
+                    ends = [(b.lo, b.hi) for b in box]
+                    proj = {axes: tuple(ends[k] for k in axes) for axes in combos}  # once per box
                     for i, c, axes, args, own, t in plan:
                         if args is None:
-                            key = (c, tuple((box[k].lo, box[k].hi) for k in axes))
+                            key = (c, proj[axes])
                         else:
-                            key = (c, tuple(vid(nodes[a]) for a in args), -1 if t is None else vid(nodes[t]),
-                                   tuple((box[k].lo, box[k].hi) for k in own))
+                            key = (c, tuple([vid(nodes[a]) for a in args]), -1 if t is None else vid(nodes[t]),
+                                   proj[own])
                         hit = memo.get(key) if _SUBWIN_SHARE else None
                         if hit is None:
                             hit = memo[key] = self._univariate(i, self._refine(i, self.node(i)))
