@@ -966,7 +966,8 @@ class _Analysis:
                 if not any(b.hi <= s.lo or b.lo >= s.hi for b, s in zip(box, support)):
                     yield box  # (a cell whose box misses the support adds nothing there)
 
-        if len(order) * sum(1 for piece in itertools.product(pieces, repeat=3) for _ in boxes(piece)) > _SUBWIN_WORK:
+        by_piece = [list(boxes(piece)) for piece in itertools.product(pieces, repeat=3)]
+        if len(order) * sum(len(b) for b in by_piece) > _SUBWIN_WORK:
             return None
         saved = {i: self.nodes[i] for i in order}
         grad, struct = None, 0.0
@@ -1010,9 +1011,9 @@ class _Analysis:
 
         combos = {axes for _, _, axes, _, _, _ in plan} | {own for _, _, _, _, own, _ in plan}
         try:
-            for piece in itertools.product(pieces, repeat=3):
+            for piece_boxes in by_piece:
                 total, total_struct = NO_GRAD, 0.0
-                for box in boxes(piece):
+                for box in piece_boxes:
                     self.sub_windows[rid] = box  # type: ignore[assignment]
                     ends = [(b.lo, b.hi) for b in box]
                     proj = {axes: tuple(ends[k] for k in axes) for axes in combos}  # once per box
@@ -1226,8 +1227,7 @@ class _Analysis:
 
     def _cell_constant(self, nid: int) -> bool:
         nb = self.nodes[nid]
-        return _is_zero(nb.grad) and nb.struct == 0.0 and all(
-            math.isfinite(x) for x in (nb.range.lo, nb.range.hi))
+        return nb.struct == 0.0 and _is_zero(nb.grad) and math.isfinite(nb.range.lo) and math.isfinite(nb.range.hi)
 
     def _float_rule(self, n: Node, a: list[NodeBound]) -> tuple[Grad, float, str]:
         op = n.op
