@@ -93,6 +93,12 @@ class Op(enum.Enum):
     #                      centre to the nearest cell outside its neighbourhood (see spec, Sec. 7)
 
 
+# Enum hashes its members by name in Python code; ops and types are looked up in sets and dicts
+# on every node the analyses visit, so they hash by identity in C (members are singletons, and a
+# name's hash is randomized per process anyway: no set of them has a fixed order either way).
+Op.__hash__ = object.__hash__  # type: ignore[method-assign]
+Ty.__hash__ = object.__hash__  # type: ignore[method-assign]
+
 LEAVES = {Op.CONST, Op.PARAM, Op.POINT, Op.CELL}
 COMPARISONS = {Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE}
 NOT_FOLDABLE = {Op.PARAM, Op.POINT, Op.CELL, Op.REDUCE}
