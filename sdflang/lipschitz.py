@@ -992,14 +992,22 @@ class _Analysis:
         # A node whose rules read only its operands' bounds (and, to subdivide, its dominator's) is
         # computed once per distinct set of those values: the nodes above a kernel's length see a
         # few lengths' ranges over the 64 boxes, since mirrored boxes give the same one.
+        # A length's range is its operands' (the box moves them), but its slope rules (_length,
+        # _joint through _peel) read only the slopes below it and which of those nodes are
+        # constant in p: its gradient and rule are computed once per distinct _shape_key of them.
         plan = []
         for i in order:
             n = self.g.nodes[i]
             own = tuple(sorted({f.axis for r, f in self.lin.get(i, {}).items() if r == rid and f.relative}))
             dom = self.doms.get(i, ())
             by_value = len(dep_axes[i]) == 3 and self._local_rules(i)  # (fewer axes: few projections)
+            deep = None
+            if len(dep_axes[i]) == 3 and n.op is Op.LENGTH and not self._has_trig(i):
+                deep = sorted({x for x in self.g.reachable(list(n.args)) if x in dep}
+                              | {a for x in self.g.reachable(list(n.args)) if x in dep for a in self.g.nodes[x].args}
+                              | set(n.args))
             plan.append((i, cls[i], dep_axes[i], n.args if by_value else None, own,
-                         dom[1] if len(dom) > 1 else None))
+                         dom[1] if len(dom) > 1 else None, deep))
         nodes, canon, seen = self.nodes, self._piece_values, {}
         joint_memo, self._joint_memo = self._joint_memo, None
 
@@ -1009,7 +1017,16 @@ class _Analysis:
                 v = seen[id(nb)] = canon.setdefault(_value_key(nb), len(canon))
             return v
 
-        combos = {axes for _, _, axes, _, _, _ in plan} | {own for _, _, _, _, own, _ in plan}
+        shapes: dict[int, int] = {}
+        alive: list[NodeBound] = []
+
+        def sid(nb: NodeBound) -> int:  # _shape_key as a small int
+            v = shapes.get(id(nb))
+            if v is None:
+                v = shapes[id(nb)] = canon.setdefault(("shape",) + _shape_key(nb), len(canon))
+            return v
+
+        combos = {entry[2] for entry in plan} | {entry[4] for entry in plan}
         try:
             for piece_boxes in by_piece:
                 total, total_struct = NO_GRAD, 0.0
@@ -1017,7 +1034,21 @@ class _Analysis:
                     self.sub_windows[rid] = box  # type: ignore[assignment]
                     ends = [(b.lo, b.hi) for b in box]
                     proj = {axes: tuple(ends[k] for k in axes) for axes in combos}  # once per box
-                    for i, c, axes, args, own, t in plan:
+                    for i, c, axes, args, own, t, deep in plan:
+                        if deep is not None:
+                            key = (c, "slope", tuple([sid(nodes[a]) for a in deep]))
+                            slope = memo.get(key) if _SUBWIN_SHARE else None
+                            if slope is None:
+                                hit = self._refine(i, self.node(i))
+                                memo[key] = hit
+                            else:  # the same slopes below: its gradient and rule, and its own range
+                                self.work += 1
+                                rng = apply_rule(self.g.nodes[i], [nodes[a].range for a in self.g.nodes[i].args],
+                                                 [Ty.F] * len(self.g.nodes[i].args))
+                                hit = self._refine(i, NodeBound(rng, slope.grad, slope.struct, slope.rule, slope.jumps))
+                                alive.append(hit)  # (vid and sid key bounds by id: each must outlive the loop)
+                            self.nodes[i] = hit
+                            continue
                         if args is None:
                             key = (c, proj[axes])
                         else:
@@ -2490,6 +2521,15 @@ def _multilinear_range(graph: Graph, nodes: dict[int, NodeBound], terms: list[tu
 def _value_key(nb: NodeBound) -> tuple:
     """What the rules read of a node's bound (not its rule's text, nor which jumps it has)."""
     return (nb.range, nb.grad, nb.struct, bool(nb.jumps))
+
+
+def _shape_key(nb: NodeBound) -> tuple:
+    """What the slope rules of a length read of a node below it (_length, _joint, _peel): its
+    gradient and structural bound, and its range only where it is constant in p (a scaling's
+    factor; whether a range is finite decides _cell_constant)."""
+    if nb.struct == 0.0 and _is_zero(nb.grad):
+        return (nb.grad, 0.0, nb.range, bool(nb.jumps))
+    return (nb.grad, nb.struct, bool(nb.jumps))
 
 
 def _gradient_free(nb: NodeBound) -> bool:
