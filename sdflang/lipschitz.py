@@ -652,7 +652,8 @@ class _Analysis:
 
     def _forms(self, nid: int) -> dict[int, Lin]:
         n = self.g.nodes[nid]
-        forms = dict(self.rev.get(nid, {}))
+        rev = self.rev.get(nid)
+        forms = dict(rev) if rev else {}
         if n.ty is not Ty.F:
             return forms
         if n.op is Op.CAST:
@@ -662,7 +663,9 @@ class _Analysis:
             return forms
         if n.op not in (Op.NEG, Op.ADD, Op.SUB, Op.MUL, Op.DIV):
             return forms
-        lins = [self.lin.get(a, {}) for a in n.args]
+        lins = [self.lin.get(a, _NO_FORMS) for a in n.args]
+        if not lins[0] and (len(lins) == 1 or not lins[1]):
+            return forms  # (no operand has a form: most nodes outside cells)
         if n.op is Op.NEG:
             for rid, f in lins[0].items():
                 forms.setdefault(rid, f.times(Interval.point(-1.0)))
@@ -2516,6 +2519,9 @@ def _multilinear_range(graph: Graph, nodes: dict[int, NodeBound], terms: list[tu
         total = sum(sign * ev(t, value) for sign, t in terms)
         lo, hi = min(lo, total), max(hi, total)
     return Interval(lo, hi)
+
+
+_NO_FORMS: dict = {}  # (never written)
 
 
 def _value_key(nb: NodeBound) -> tuple:
