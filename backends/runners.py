@@ -434,6 +434,29 @@ def grid_local_size(device, shape):
     return GRID_LOCAL_SIZE
 
 
+def output_buffer(ctx, out: np.ndarray):
+    """The OpenCL buffer a kernel writes `out` through: on a CPU device `out`'s own memory (a
+    buffer over host memory, as the C functions write), elsewhere device memory of its size."""
+    import pyopencl as cl
+
+    if ctx.devices[0].type & cl.device_type.CPU:
+        return cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=out)
+    return cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
+
+
+def read_back(queue, buf, out: np.ndarray) -> None:
+    """Wait for the kernels and make `out` hold what they wrote into `buf` (from output_buffer):
+    a map to read where it is `out`'s memory, a copy otherwise."""
+    import pyopencl as cl
+
+    if buf.flags & cl.mem_flags.USE_HOST_PTR:
+        view, _ = cl.enqueue_map_buffer(queue, buf, cl.map_flags.READ, 0, out.shape, out.dtype)
+        del view  # unmapped when released
+    else:
+        cl.enqueue_copy(queue, out, buf)
+    queue.finish()
+
+
 def use_gridv(device, double: bool) -> bool:
     """Whether the OpenCL grid runs the 16-lane P_gridv kernel: on CPU devices in float (their
     compilers do not always vectorize P_grid across work-items; GPUs run P_grid, one point per
@@ -497,22 +520,12 @@ def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry:
         kernel = cl.Kernel(prog, symbol(prefix, "gridv" if lanes else "grid"))
         if not program.params:
             struct = np.zeros(1, dtype=np.int32)
-        # a CPU device writes into `out` itself (a buffer over host memory, mapped to read back);
-        # other devices into their memory, copied back
-        cpu = bool(ctx.devices[0].type & cl.device_type.CPU)
-        mf = cl.mem_flags
-        buf = (cl.Buffer(ctx, mf.WRITE_ONLY | mf.USE_HOST_PTR, hostbuf=out) if cpu
-               else cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes))
+        buf = output_buffer(ctx, out)
         kernel.set_args(buf, struct.tobytes(), *o, *s, np.uint32(nx), np.uint32(ny), np.uint32(nz))
         if lanes:
             cl.enqueue_nd_range_kernel(queue, kernel, (-(-nx // GRIDV_RUN), ny, nz), None)
         else:
             cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), grid_local_size(ctx.devices[0], (nx, ny, nz)))
-        if cpu:
-            view, _ = cl.enqueue_map_buffer(queue, buf, cl.map_flags.READ, 0, out.shape, out.dtype)
-            del view  # unmapped when released
-        else:
-            cl.enqueue_copy(queue, out, buf)
-        queue.finish()
+        read_back(queue, buf, out)
         return out
     raise error(f"grid evaluation: backend '{backend}' has no grid function; choose numpy, c or opencl")

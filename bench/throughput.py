@@ -134,20 +134,12 @@ def opencl_runs(name: str, program, n: int, local_sizes: bool) -> tuple[dict, st
 
     def launch(kernel, local, lanes=1):
         def run(out):
-            # on a CPU device the kernel writes into `out` itself (a buffer over host memory, mapped
-            # to read), as the C functions do; elsewhere into device memory, copied back
-            if cpu:
-                dest = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=out)
-            else:
-                dest = buf
+            # on a CPU device the kernel writes into `out` itself, as the C functions do (one
+            # device buffer serves every run elsewhere)
+            dest = runners.output_buffer(ctx, out) if cpu else buf
             kernel.set_arg(0, dest)
             cl.enqueue_nd_range_kernel(queue, kernel, (-(-n // lanes), n, n), local)
-            if cpu:
-                view, _ = cl.enqueue_map_buffer(queue, dest, cl.map_flags.READ, 0, out.shape, out.dtype)
-                del view  # unmapped when released
-            else:
-                cl.enqueue_copy(queue, out, dest)
-            queue.finish()
+            runners.read_back(queue, dest, out)
         return run
 
     default = runners.grid_local_size(ctx.devices[0], (n, n, n))
