@@ -3170,7 +3170,15 @@ def _fmul(a, b):
     if isinstance(blo, float) and blo == bhi:
         return (blo * alo, blo * ahi) if blo >= 0 else (blo * ahi, blo * alo)
     p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
-    return np.fmin(np.fmin(p1, p2), np.fmin(p3, p4)), np.fmax(np.fmax(p1, p2), np.fmax(p3, p4))
+    lo = np.fmin(p1, p2)  # (then in place: the same values, with fewer arrays made)
+    hi = np.fmax(p1, p2)
+    if isinstance(lo, np.ndarray):
+        np.fmin(lo, p3, out=lo)
+        np.fmin(lo, p4, out=lo)
+        np.fmax(hi, p3, out=hi)
+        np.fmax(hi, p4, out=hi)
+        return lo, hi
+    return np.fmin(np.fmin(lo, p3), p4), np.fmax(np.fmax(hi, p3), p4)
 
 
 def _amul(a, b):
