@@ -3384,5 +3384,6 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
         return rng, grad
     count = len(lows[0]) if lows else 1
     return [(np.broadcast_to(np.float64(0.0), (count,)),) * 2 if g is None else
-            tuple(np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in g) for g in grad[root]]
+            tuple(x if type(x) is np.ndarray and x.shape == (count,) and x.dtype == np.float64 else
+                  np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in g) for g in grad[root]]
 
