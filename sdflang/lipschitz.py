@@ -2396,12 +2396,17 @@ def _v_sincos(lo, hi):
     span = np.floor(hi * (1.0 / HALF_PI_)) - q0  # quarter points inside, minus one
     wide = ~(span < 3.0)  # all four residues inside (also infinite or NaN ends)
     first = q0.astype(np.int64) & 3  # garbage where wide (never read there)
-    has = [wide | (((r - first) & 3) <= span) for r in range(4)]  # a point j = r mod 4 inside
+    # has[r]: a point j = r mod 4 inside (the four residues in one array)
+    has = ((_RESIDUES[lo.ndim] - first) & 3) <= span
+    has |= wide
     s_lo = np.where(has[3], -1.0, np.maximum(-1.0, np.minimum(sa, sb) - 1e-15))
     s_hi = np.where(has[1], 1.0, np.minimum(1.0, np.maximum(sa, sb) + 1e-15))
     c_lo = np.where(has[2], -1.0, np.maximum(-1.0, np.minimum(ca, cb) - 1e-15))
     c_hi = np.where(has[0], 1.0, np.minimum(1.0, np.maximum(ca, cb) + 1e-15))
     return (s_lo, s_hi), (c_lo, c_hi)
+
+
+_RESIDUES = [np.arange(4).reshape((4,) + (1,) * k) for k in range(4)]  # 0..3 against arrays of k dimensions
 
 
 def select_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> list[int] | None:
@@ -3113,8 +3118,8 @@ def _orbit_search(symmetries, m: int, evaluate, max_boxes: int, tol: float, floo
     evaluated), or None when a bound is not finite."""
     s = SEARCH_START
     edges = np.linspace(0.0, TWO_PI_, s + 1)
-    grid = [g.ravel()[orbit_representatives(symmetries, s, m)]
-            for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
+    reps = orbit_representatives(symmetries, s, m)
+    grid = [g.ravel()[reps] for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
     new_lo = np.stack([edges[g] for g in grid], axis=1)
     new_hi = np.stack([edges[g + 1] for g in grid], axis=1)
     lo, hi, upper = new_lo[:0], new_hi[:0], np.empty(0)
@@ -3231,7 +3236,7 @@ def box_value(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list
     """The interval value of node ``root`` over boxes of the angles (as :func:`box_norms`): (lo, hi)
     arrays, NaN widened to the whole line."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        rng, _ = _box_grad(graph, root, nodes, angles, lows, highs, every=True, fixed=fixed)
+        rng, _ = _box_grad(graph, root, nodes, angles, lows, highs, every=True, fixed=fixed, ranges_only=True)
     count = len(lows[0]) if lows else 1
     lo, hi = (np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in rng[root])
     return np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi)
@@ -3316,74 +3321,122 @@ def box_fixed(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list
     return rng, grad, [i for i in ids if i in varies]
 
 
-def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixed=None, only=None):
+def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixed=None, only=None,
+              ranges_only: bool = False):
+    # ranges_only: the ranges alone (box_value's); no gradient is made
     ids = (graph.reachable([root]) if fixed is None else fixed[2]) if only is None else only
     box = {a: (lo, hi) for a, lo, hi in zip(angles, lows, highs)}
     rng: dict[int, tuple] = {} if fixed is None else dict(fixed[0])
     grad: dict[int, list] = {} if fixed is None else dict(fixed[1])
     trig: dict[int, tuple] = {}
+    scaled: dict[int, tuple] = {}  # node -> (d, c): its gradient is d c, c constant (see MUL)
     for i in ids:
         n = graph.nodes[i]
-        nb = nodes[i]
-        if n.op in (Op.CONST, Op.PARAM, Op.POINT):
+        op = n.op
+        if op in (Op.CONST, Op.PARAM, Op.POINT):
+            nb = nodes[i]
             # numpy scalars, not Python floats: a division by a zero end must give inf, not raise
             rng[i] = (np.float64(nb.range.lo), np.float64(nb.range.hi))
             grad[i] = [None if g.lo == 0.0 and g.hi == 0.0 else (g.lo, g.hi) for g in nb.grad]
             continue
         ar = [rng[a] for a in n.args]
-        ag = [grad[a] for a in n.args]
-        if n.op in (Op.ADD, Op.SUB):
-            sign = 1.0 if n.op is Op.ADD else -1.0
-            lo, hi = _fadd(ar[0], ar[1], sign)
-            rng[i] = (np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi))
-            grad[i] = [_fadd(x, y, sign) for x, y in zip(ag[0], ag[1])]
-        elif n.op is Op.NEG:
-            rng[i] = (-ar[0][1], -ar[0][0])
-            grad[i] = [None if g is None else (-g[1], -g[0]) for g in ag[0]]
-        elif n.op is Op.MUL:
+        if op is Op.MUL:
             rng[i] = _fmul(ar[0], ar[1])
-            grad[i] = [_fadd(_fmul(ar[0], gb), _fmul(ar[1], ga)) for ga, gb in zip(ag[0], ag[1])]
-        elif n.op is Op.DIV:
-            zero = (ar[1][0] <= 0) & (ar[1][1] >= 0)
-            inv = (np.where(zero, -np.inf, 1.0 / ar[1][1]), np.where(zero, np.inf, 1.0 / ar[1][0]))
-            rng[i] = _fmul(ar[0], inv)
-            coef = _fmul(ar[0], _fmul(inv, inv))
-            grad[i] = [_fadd(_fmul(inv, ga), _fmul(coef, gb), -1.0) for ga, gb in zip(ag[0], ag[1])]
-        elif n.op in (Op.SIN, Op.COS):
+            if ranges_only:
+                continue
+            # f g' + g f': a factor's slope d c (a sine of an angle with a constant gradient c) as
+            # (f d) c, one interval product and three scalings (the same up to rounding)
+            terms = []
+            for r, a in ((ar[0], n.args[1]), (ar[1], n.args[0])):
+                f = scaled.get(a)
+                if f is None:
+                    terms.append([_fmul(r, g) for g in (grad[a] if a in grad else _unscale(grad, scaled, a))])
+                else:
+                    rd = _fmul(r, f[0])
+                    terms.append([None if c is None else _fmul(rd, c) for c in f[1]])
+            grad[i] = [_fadd(x, y) for x, y in zip(*terms)]
+            continue
+        if op in (Op.SIN, Op.COS):
             u = n.args[0]
             if u not in trig:  # sin and cos of one argument share its classification
                 boxed = angle_box(graph, u, box)
                 trig[u] = _v_sincos(*(boxed if boxed is not None else ar[0]))
             sn, cs = trig[u]
-            rng[i], d = (sn, cs) if n.op is Op.SIN else (cs, (-sn[1], -sn[0]))
-            grad[i] = [_fmul(d, g) for g in ag[0]]
+            rng[i], d = (sn, cs) if op is Op.SIN else (cs, (-sn[1], -sn[0]))
+            if ranges_only:
+                continue
+            gu = grad[u] if u in grad else _unscale(grad, scaled, u)
+            if all(g is None or (isinstance(g[0], float) and g[0] == g[1]) for g in gu):
+                scaled[i] = (d, gu)  # (its gradient d c is made where a rule other than * reads it)
+            else:
+                grad[i] = [_fmul(d, g) for g in gu]
+            continue
+        if op in (Op.ADD, Op.SUB):
+            sign = 1.0 if op is Op.ADD else -1.0
+            lo, hi = _fadd(ar[0], ar[1], sign)  # (ranges are never None: new arrays, or scalars)
+            rng[i] = (_nan_to(lo, -np.inf), _nan_to(hi, np.inf))
+        elif op is Op.NEG:
+            rng[i] = (-ar[0][1], -ar[0][0])
+        elif op is Op.DIV:
+            zero = (ar[1][0] <= 0) & (ar[1][1] >= 0)
+            inv = (np.where(zero, -np.inf, 1.0 / ar[1][1]), np.where(zero, np.inf, 1.0 / ar[1][0]))
+            rng[i] = _fmul(ar[0], inv)
+        elif op in (Op.MIN, Op.MAX):
+            f = np.minimum if op is Op.MIN else np.maximum
+            rng[i] = (f(ar[0][0], ar[1][0]), f(ar[0][1], ar[1][1]))
+        elif op is Op.ABS:
+            lo, hi = ar[0]
+            rng[i] = (np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(abs(lo), abs(hi))), np.maximum(abs(lo), abs(hi)))
+        else:  # LENGTH
+            mig = [np.where((r[0] <= 0) & (r[1] >= 0), 0.0, np.minimum(abs(r[0]), abs(r[1]))) for r in ar]
+            mag = [np.maximum(abs(r[0]), abs(r[1])) for r in ar]
+            rng[i] = (np.sqrt(sum(x * x for x in mig)), np.sqrt(sum(x * x for x in mag)))
+        if ranges_only:
+            continue
+        ag = [grad[a] if a in grad else _unscale(grad, scaled, a) for a in n.args]
+        if op in (Op.ADD, Op.SUB):
+            grad[i] = [_fadd(x, y, sign) for x, y in zip(ag[0], ag[1])]
+        elif op is Op.NEG:
+            grad[i] = [None if g is None else (-g[1], -g[0]) for g in ag[0]]
+        elif op is Op.DIV:
+            coef = _fmul(ar[0], _fmul(inv, inv))
+            grad[i] = [_fadd(_fmul(inv, ga), _fmul(coef, gb), -1.0) for ga, gb in zip(ag[0], ag[1])]
         else:
             ag = [[(0.0, 0.0) if x is None else x for x in g] for g in ag]
-            if n.op in (Op.MIN, Op.MAX):
-                f = np.minimum if n.op is Op.MIN else np.maximum
-                rng[i] = (f(ar[0][0], ar[1][0]), f(ar[0][1], ar[1][1]))
+            if op in (Op.MIN, Op.MAX):
                 grad[i] = [(np.minimum(x[0], y[0]), np.maximum(x[1], y[1])) for x, y in zip(ag[0], ag[1])]
-            elif n.op is Op.ABS:
-                lo, hi = ar[0]
-                rng[i] = (np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(abs(lo), abs(hi))),
-                          np.maximum(abs(lo), abs(hi)))
+            elif op is Op.ABS:
                 grad[i] = []
                 for g in ag[0]:
                     mag = np.maximum(abs(g[0]), abs(g[1]))
                     grad[i].append((np.where(lo >= 0, g[0], np.where(hi <= 0, -g[1], -mag)),
                                     np.where(lo >= 0, g[1], np.where(hi <= 0, -g[0], mag))))
             else:  # LENGTH
-                mig = [np.where((r[0] <= 0) & (r[1] >= 0), 0.0, np.minimum(abs(r[0]), abs(r[1]))) for r in ar]
-                mag = [np.maximum(abs(r[0]), abs(r[1])) for r in ar]
-                rng[i] = (np.sqrt(sum(x * x for x in mig)), np.sqrt(sum(x * x for x in mag)))
                 grad[i] = []
                 for j in range(3):  # d_j |u| = sum_i w_i d_j u_i with |w| <= 1: Cauchy-Schwarz
                     m = np.sqrt(sum(np.maximum(abs(g[j][0]), abs(g[j][1])) ** 2 for g in ag))
                     grad[i].append((-m, m))
     if every:
+        for a in list(scaled):
+            _unscale(grad, scaled, a)
         return rng, grad
     count = len(lows[0]) if lows else 1
     return [(np.broadcast_to(np.float64(0.0), (count,)),) * 2 if g is None else
             tuple(x if type(x) is np.ndarray and x.shape == (count,) and x.dtype == np.float64 else
-                  np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in g) for g in grad[root]]
+                  np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in g)
+            for g in (grad[root] if root in grad else _unscale(grad, scaled, root))]
+
+
+def _unscale(grad: dict, scaled: dict, a: int) -> list:
+    """The gradient d c of a node _box_grad keeps as (d, c), made and recorded."""
+    d, c = scaled.pop(a)
+    out = grad[a] = [_fmul(d, g) for g in c]
+    return out
+
+
+def _nan_to(x, end: float):
+    """x with NaN replaced by the infinite end (fmax(NaN, -inf) is -inf, fmax(x, -inf) is x)."""
+    if type(x) is np.ndarray:
+        return (np.fmax if end < 0 else np.fmin)(x, end, out=x)
+    return (np.fmax if end < 0 else np.fmin)(x, end)
 
