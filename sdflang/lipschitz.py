@@ -2181,9 +2181,11 @@ _SPECTRAL: dict[tuple, float] = {}  # _spectral's answers by matrix (the same Ja
 
 
 def clear_caches() -> None:
-    """Forget the subdivisions and spectral norms remembered across analyses (to time one cold)."""
+    """Forget the subdivisions, spectral norms and orbit representatives remembered across analyses
+    (to time one cold)."""
     _SUBDIVIDED.clear()
     _SPECTRAL.clear()
+    _REPRESENTATIVES.clear()
 
 
 def _spectral(M: np.ndarray) -> float:
@@ -2407,6 +2409,16 @@ def _v_sincos(lo, hi):
 
 
 _RESIDUES = [np.arange(4).reshape((4,) + (1,) * k) for k in range(4)]  # 0..3 against arrays of k dimensions
+
+
+def _v_sincos_quarter(lo, hi):
+    """:func:`_v_sincos` for boxes that each lie within one quarter [j pi / 2, (j + 1) pi / 2] (the
+    searches' boxes: halvings of a grid of 2 pi / s with s a multiple of 4): sin and cos are monotonic
+    on each, so their ranges are those of the ends, widened alike. The same values: a quarter point
+    can only be an end, where sin and cos are exactly +-1 or within 1e-15 of 0 in floats."""
+    sa, sb, ca, cb = np.sin(lo), np.sin(hi), np.cos(lo), np.cos(hi)
+    return ((np.maximum(-1.0, np.minimum(sa, sb) - 1e-15), np.minimum(1.0, np.maximum(sa, sb) + 1e-15)),
+            (np.maximum(-1.0, np.minimum(ca, cb) - 1e-15), np.minimum(1.0, np.maximum(ca, cb) + 1e-15)))
 
 
 def select_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> list[int] | None:
@@ -2917,7 +2929,7 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], ang
     m = len(angles)
     s = box_side(m, max_boxes)
     edges = np.linspace(0.0, TWO_PI_, s + 1)
-    grid = [g.ravel() for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
+    grid = _grid_indices(s, m)
     norms = box_norms(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid])
     best = float(np.max(norms))
     return best if math.isfinite(best) else None
@@ -3004,7 +3016,7 @@ def angle_symmetries(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
     if M**m > SYMMETRY_MAX_POINTS:
         return None
     ticks = np.arange(M) * (TWO_PI_ / M)
-    grid = [g.ravel() for g in np.meshgrid(*([np.arange(M)] * m), indexing="ij")]
+    grid = _grid_indices(M, m)
     at = [ticks[g] for g in grid]
     g = [box_value(graph, root, nodes, angles, at, at, fixed)] if value else box_grad(graph, root, nodes, angles, at, at,
                                                                                        fixed)
@@ -3052,9 +3064,34 @@ def _symmetry_tables(M: int, m: int):
     return maps, shifts, np.einsum("k,ckn->cn", weights, inv), shifted_at
 
 
+@functools.lru_cache(maxsize=64)
+def _grid_indices(s: int, m: int) -> tuple[np.ndarray, ...]:
+    """The grid of s^m cells as m flat index arrays, in C order (numpy.meshgrid's with ij
+    indexing, raveled); read-only, as they are shared."""
+    out = tuple(np.indices((s,) * m).reshape(m, -1)) if m else ()
+    for g in out:
+        g.flags.writeable = False
+    return out
+
+
 def orbit_representatives(symmetries, s: int, m: int) -> np.ndarray:
     """The boxes (flat indices of a grid of s^m boxes of [0, 2 pi)^m, s a multiple of 4) that are
-    the smallest of their orbit under the maps: every box is the image of one of them."""
+    the smallest of their orbit under the maps: every box is the image of one of them (read-only,
+    remembered by the maps)."""
+    key = (tuple(symmetries), s, m)
+    hit = _REPRESENTATIVES.get(key)
+    if hit is None:
+        if len(_REPRESENTATIVES) >= _SUBDIVIDED_MAX:
+            _REPRESENTATIVES.clear()
+        hit = _REPRESENTATIVES[key] = _orbit_representatives(symmetries, s, m)
+        hit.flags.writeable = False
+    return hit
+
+
+_REPRESENTATIVES: dict[tuple, np.ndarray] = {}  # orbit_representatives' answers (a search's leaves often share them)
+
+
+def _orbit_representatives(symmetries, s: int, m: int) -> np.ndarray:
     idx = np.indices((s,) * m).reshape(m, -1)
     perms = np.array([x[0] for x in symmetries])  # (G, m)
     signs = np.array([x[1] for x in symmetries])[:, :, None]
@@ -3094,12 +3131,12 @@ def refine_symmetric(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
         if n <= SEARCH_CENTRES:
             mid = 0.5 * (new_lo + new_hi)
             both = box_norms(graph, root, nodes, angles, list(np.concatenate([new_lo, mid]).T),
-                             list(np.concatenate([new_hi, mid]).T), fixed)
+                             list(np.concatenate([new_hi, mid]).T), fixed, quarters=True)
             return both[:n], both[n:]
-        upper = box_norms(graph, root, nodes, angles, list(new_lo.T), list(new_hi.T), fixed)
+        upper = box_norms(graph, root, nodes, angles, list(new_lo.T), list(new_hi.T), fixed, quarters=True)
         top = np.argsort(-upper, kind="stable")[:SEARCH_CENTRES]
         mid = list((0.5 * (new_lo[top] + new_hi[top])).T)
-        return upper, box_norms(graph, root, nodes, angles, mid, mid, fixed)
+        return upper, box_norms(graph, root, nodes, angles, mid, mid, fixed, quarters=True)
 
     got = _orbit_search(symmetries, m, evaluate, max_boxes, tol, floor)
     if got is None:
@@ -3119,7 +3156,7 @@ def _orbit_search(symmetries, m: int, evaluate, max_boxes: int, tol: float, floo
     s = SEARCH_START
     edges = np.linspace(0.0, TWO_PI_, s + 1)
     reps = orbit_representatives(symmetries, s, m)
-    grid = [g.ravel()[reps] for g in np.meshgrid(*([np.arange(s)] * m), indexing="ij")]
+    grid = [g[reps] for g in _grid_indices(s, m)]
     new_lo = np.stack([edges[g] for g in grid], axis=1)
     new_hi = np.stack([edges[g + 1] for g in grid], axis=1)
     lo, hi, upper = new_lo[:0], new_hi[:0], np.empty(0)
@@ -3148,11 +3185,12 @@ def _orbit_search(symmetries, m: int, evaluate, max_boxes: int, tol: float, floo
 
 
 def box_norms(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
-              lows: list, highs: list, fixed=None) -> np.ndarray:
+              lows: list, highs: list, fixed=None, quarters: bool = False) -> np.ndarray:
     """Upper bounds of |grad f| of node ``root`` over boxes of the angles: ``lows[k][b]`` and
     ``highs[k][b]`` are box b's ends for ``angles[k]`` (within [0, 2 pi]; equal ends are a point
-    of the angles). The other nodes keep their ranges from ``nodes``; ``fixed``: box_fixed's."""
-    return _norms(box_grad(graph, root, nodes, angles, lows, highs, fixed))
+    of the angles). The other nodes keep their ranges from ``nodes``; ``fixed``: box_fixed's;
+    ``quarters``: each box lies within a quarter of the circle in every angle."""
+    return _norms(box_grad(graph, root, nodes, angles, lows, highs, fixed, quarters))
 
 
 def _norms(g: list) -> np.ndarray:
@@ -3224,19 +3262,20 @@ def _fadd(a, b, sign: float = 1.0):
 
 
 def box_grad(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
-             lows: list, highs: list, fixed=None) -> list:
+             lows: list, highs: list, fixed=None, quarters: bool = False) -> list:
     """The interval gradient of node ``root`` over boxes of the angles (as :func:`box_norms`):
     three (lo, hi) pairs of arrays (or floats where constant)."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        return _box_grad(graph, root, nodes, angles, lows, highs, fixed=fixed)
+        return _box_grad(graph, root, nodes, angles, lows, highs, fixed=fixed, quarters=quarters)
 
 
 def box_value(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int], lows: list, highs: list,
-              fixed=None):
+              fixed=None, quarters: bool = False):
     """The interval value of node ``root`` over boxes of the angles (as :func:`box_norms`): (lo, hi)
     arrays, NaN widened to the whole line."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        rng, _ = _box_grad(graph, root, nodes, angles, lows, highs, every=True, fixed=fixed, ranges_only=True)
+        rng, _ = _box_grad(graph, root, nodes, angles, lows, highs, every=True, fixed=fixed, ranges_only=True,
+                           quarters=quarters)
     count = len(lows[0]) if lows else 1
     lo, hi = (np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in rng[root])
     return np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi)
@@ -3247,7 +3286,7 @@ def grid_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: lis
     generated interval code's range of a leaf, as refine_over_angles is its gradient bound)."""
     m = len(angles)
     edges = np.linspace(0.0, TWO_PI_, side + 1)
-    grid = [g.ravel() for g in np.meshgrid(*([np.arange(side)] * m), indexing="ij")]
+    grid = _grid_indices(side, m)
     lo, hi = box_value(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid])
     return float(np.max(np.maximum(abs(lo), abs(hi))))
 
@@ -3267,7 +3306,7 @@ def refine_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: l
     m = len(angles)
     whole = nodes[root].range.mag
     fixed = box_fixed(graph, root, nodes, angles)
-    quarter = [q.ravel() * HALF_PI_ for q in np.meshgrid(*([np.arange(4.0)] * m), indexing="ij")]
+    quarter = [q * HALF_PI_ for q in _grid_indices(4, m)]
     with np.errstate(all="ignore"):
         vlo, vhi = box_value(graph, root, nodes, angles, quarter, quarter, fixed)
     reached = np.where((vlo <= 0) & (vhi >= 0), 0.0, np.minimum(abs(vlo), abs(vhi)))  # |value| at least
@@ -3281,7 +3320,7 @@ def refine_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: l
         n = len(new_lo)
         mid = 0.5 * (new_lo + new_hi)
         vlo, vhi = box_value(graph, root, nodes, angles, list(np.concatenate([new_lo, mid]).T),
-                             list(np.concatenate([new_hi, mid]).T), fixed)
+                             list(np.concatenate([new_hi, mid]).T), fixed, quarters=True)
         mags = np.maximum(abs(vlo), abs(vhi))
         return mags[:n], mags[n:]
 
@@ -3304,11 +3343,12 @@ def natural_nodes(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> tuple
     return ranges, norms
 
 
-def box_fixed(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int]) -> tuple[dict, dict, list]:
+def box_fixed(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int]) -> tuple[dict, dict, list, set]:
     """The ranges and gradients of the nodes under root that do not depend on the angles' boxes
     (the linear forms below the angles, params, constants, sines of unboxed arguments): the same
     in every call of a search, so :func:`_box_grad` takes them as computed (``fixed``), and
-    evaluates only the others (the third item, in id order)."""
+    evaluates only the others (the third item, in id order); of those, the ranges of the fourth
+    item alone where it needs just the gradient of root."""
     dummy = {a: (0.0, 1.0) for a in angles}
     varies: set[int] = set()
     ids = graph.reachable([root])
@@ -3318,12 +3358,25 @@ def box_fixed(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list
             varies.add(i)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         rng, grad = _box_grad(graph, root, nodes, [], [], [], every=True, only=[i for i in ids if i not in varies])
-    return rng, grad, [i for i in ids if i in varies]
+    order = [i for i in ids if i in varies]
+    # the varying nodes whose range the gradient of root reads: the factors of products and
+    # quotients, the operands of abs, unboxed sine arguments, and what their ranges read
+    need: set[int] = set()
+    for i in reversed(order):
+        n = graph.nodes[i]
+        if i in need or n.op in (Op.MUL, Op.DIV, Op.ABS):
+            need.update(a for a in n.args if a in varies)
+        elif n.op in (Op.SIN, Op.COS) and angle_box(graph, n.args[0], dummy) is None:
+            need.add(n.args[0])
+    return rng, grad, order, need
 
 
 def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixed=None, only=None,
-              ranges_only: bool = False):
-    # ranges_only: the ranges alone (box_value's); no gradient is made
+              ranges_only: bool = False, quarters: bool = False):
+    # ranges_only: the ranges alone (box_value's); no gradient is made. quarters: every box of an
+    # angle lies within one quarter [j pi / 2, (j + 1) pi / 2] (the searches' boxes), so a sine's
+    # range is that of its ends (see _v_sincos_quarter)
+    need = fixed[3] if fixed is not None and not every and not ranges_only else None
     ids = (graph.reachable([root]) if fixed is None else fixed[2]) if only is None else only
     box = {a: (lo, hi) for a, lo, hi in zip(angles, lows, highs)}
     rng: dict[int, tuple] = {} if fixed is None else dict(fixed[0])
@@ -3339,9 +3392,10 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
             rng[i] = (np.float64(nb.range.lo), np.float64(nb.range.hi))
             grad[i] = [None if g.lo == 0.0 and g.hi == 0.0 else (g.lo, g.hi) for g in nb.grad]
             continue
-        ar = [rng[a] for a in n.args]
+        ar = [rng[a] for a in n.args] if need is None or i in need or op in _READS_RANGES else None
         if op is Op.MUL:
-            rng[i] = _fmul(ar[0], ar[1])
+            if need is None or i in need:
+                rng[i] = _fmul(ar[0], ar[1])
             if ranges_only:
                 continue
             # f g' + g f': a factor's slope d c (a sine of an angle with a constant gradient c) as
@@ -3359,8 +3413,11 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
         if op in (Op.SIN, Op.COS):
             u = n.args[0]
             if u not in trig:  # sin and cos of one argument share its classification
-                boxed = angle_box(graph, u, box)
-                trig[u] = _v_sincos(*(boxed if boxed is not None else ar[0]))
+                if quarters and u in box:
+                    trig[u] = _v_sincos_quarter(*box[u])
+                else:
+                    boxed = angle_box(graph, u, box)
+                    trig[u] = _v_sincos(*(boxed if boxed is not None else ar[0]))
             sn, cs = trig[u]
             rng[i], d = (sn, cs) if op is Op.SIN else (cs, (-sn[1], -sn[0]))
             if ranges_only:
@@ -3371,7 +3428,9 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
             else:
                 grad[i] = [_fmul(d, g) for g in gu]
             continue
-        if op in (Op.ADD, Op.SUB):
+        if ar is None:  # (a range no rule reads)
+            sign = -1.0 if op is Op.SUB else 1.0
+        elif op in (Op.ADD, Op.SUB):
             sign = 1.0 if op is Op.ADD else -1.0
             lo, hi = _fadd(ar[0], ar[1], sign)  # (ranges are never None: new arrays, or scalars)
             rng[i] = (_nan_to(lo, -np.inf), _nan_to(hi, np.inf))
@@ -3425,6 +3484,9 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
             tuple(x if type(x) is np.ndarray and x.shape == (count,) and x.dtype == np.float64 else
                   np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in g)
             for g in (grad[root] if root in grad else _unscale(grad, scaled, root))]
+
+
+_READS_RANGES = frozenset((Op.MUL, Op.DIV, Op.ABS, Op.SIN, Op.COS))  # rules whose gradient reads their operands' ranges
 
 
 def _unscale(grad: dict, scaled: dict, a: int) -> list:

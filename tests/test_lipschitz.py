@@ -537,6 +537,71 @@ def test_orbit_representatives_cover_every_box(s):
     assert len(covered) == s**3
 
 
+def _search_boxes(s: int, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes of one angle as the searches make them: a cell of linspace(0, 2 pi, s + 1), halved
+    1 to 40 times, keeping a random half each time (and each cell's own ends)."""
+    rng = np.random.default_rng(seed)
+    edges = np.linspace(0.0, 2.0 * math.pi, s + 1)
+    k = rng.integers(0, s, count)
+    lo, hi = edges[k], edges[k + 1]
+    depth = rng.integers(0, 41, count)
+    for d in range(40):
+        mid = 0.5 * (lo + hi)
+        go = depth > d
+        right = rng.random(count) < 0.5
+        lo, hi = np.where(go & right, mid, lo), np.where(go & ~right, mid, hi)
+    return lo, hi
+
+
+@pytest.mark.parametrize("s", [4, 8, 12])
+def test_a_sine_over_a_search_box_is_bounded_by_its_ends(s):
+    """The searches' boxes lie within quarters of the circle, where sin and cos are monotonic: the
+    shortcut gives the ranges of the full classification to the bit, and they hold sin and cos at
+    dense points of each box (numpy's, nothing of the analysis) and reach +-1 where an end is a
+    quarter point."""
+    lo, hi = _search_boxes(s, 3000, s)
+    lo, hi = np.concatenate([lo, lo[:50]]), np.concatenate([hi, lo[:50]])  # and some points
+    quick = lipschitz._v_sincos_quarter(lo, hi)
+    full = lipschitz._v_sincos(lo, hi)
+    for q, f in zip(quick, full):
+        assert np.array_equal(q[0], f[0]) and np.array_equal(q[1], f[1])
+    t = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, 65)[None, :]
+    (s_lo, s_hi), (c_lo, c_hi) = quick
+    assert np.all(s_lo[:, None] <= np.sin(t)) and np.all(np.sin(t) <= s_hi[:, None])
+    assert np.all(c_lo[:, None] <= np.cos(t)) and np.all(np.cos(t) <= c_hi[:, None])
+    edges = np.linspace(0.0, 2.0 * math.pi, s + 1)
+    q = s // 4
+    (s_lo, s_hi), (c_lo, c_hi) = lipschitz._v_sincos_quarter(edges[:-1], edges[1:])
+    assert s_hi[q - 1] == 1.0 and s_hi[q] == 1.0 and s_lo[3 * q - 1] == -1.0 and s_lo[3 * q] == -1.0
+    assert c_hi[0] == 1.0 and c_hi[-1] == 1.0 and c_lo[2 * q - 1] == -1.0 and c_lo[2 * q] == -1.0
+
+
+@pytest.mark.parametrize("source", [
+    "sdf f(p) { let x = mat3(1.0, 2.0, -1.0, 0.5, 3.0, 1.5, -2.0, 1.0, 4.0) * p;"
+    " let s = sin(x.x) * cos(x.y) + sin(x.y) * cos(x.z) + sin(x.z) * cos(x.x); s * s }",
+    "sdf f(p) = abs(sin(p.x) * cos(p.y)) / (2.0 + cos(p.z)) - min(sin(p.y), cos(p.x)) * sin(p.z);",
+    "sdf f(p) = length(vec3(sin(p.x) * cos(p.y), max(sin(p.z), 0.5), -cos(p.x))) + sin(p.x - p.y) * 0.5;",
+])
+def test_box_gradients_skip_only_the_ranges_no_rule_reads(source):
+    """With box_fixed's nodes (the searches' way) the gradient bounds over boxes are those of
+    evaluating every node's range, to the bit; with quarters, those of the full classification."""
+    prog = sdflang.loads(source)
+    e = prog.entries[0]
+    a = lipschitz._Analysis(prog.graph, lipschitz.param_intervals(prog, None, False))
+    a.run(e.root)
+    g, root, nodes = prog.graph, e.root, a.nodes
+    angles = lipschitz.select_angles(g, root, nodes)
+    fixed = lipschitz.box_fixed(g, root, nodes, angles)
+    assert len(angles) >= 3 and fixed[3] < set(fixed[2])  # some range is left out
+    boxes = [_search_boxes(4, 500, 7 + k) for k in range(len(angles))]
+    lows, highs = [b[0] for b in boxes], [b[1] for b in boxes]
+    full = lipschitz.box_grad(g, root, nodes, angles, lows, highs)
+    for quarters in (False, True):
+        got = lipschitz.box_grad(g, root, nodes, angles, lows, highs, fixed, quarters=quarters)
+        for a, b in zip(full, got):
+            assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
 @pytest.mark.parametrize("source,true_max,within", [
     (GYROID, math.sqrt(3.0), 1.02),
     (LIDINOID, 1.5 * math.sqrt(3.0), 1.15),
