@@ -963,13 +963,13 @@ class _Analysis:
         v = Interval(-0.5, 0.5) if size == 2 else Interval(0.0, 1.0)  # centre - round(centre), - floor(centre)
         pieces = [Interval(v.lo + (v.hi - v.lo) * k / _SUBWIN, v.lo + (v.hi - v.lo) * (k + 1) / _SUBWIN)
                   for k in range(_SUBWIN)]
-        def boxes(piece):
-            for offset in itertools.product(range(size), repeat=3):
-                box = tuple(Interval(p.lo + 1 - o, p.hi + 1 - o) for p, o in zip(piece, offset))
-                if not any(b.hi <= s.lo or b.lo >= s.hi for b, s in zip(box, support)):
-                    yield box  # (a cell whose box misses the support adds nothing there)
-
-        by_piece = [list(boxes(piece)) for piece in itertools.product(pieces, repeat=3)]
+        # per axis and piece, the cells' extents on that axis that meet the support's (a cell whose box
+        # misses the support on some axis adds nothing there); a piece's boxes are their products, in
+        # the order of the offsets
+        extents = [[[e for e in (Interval(p.lo + 1 - o, p.hi + 1 - o) for o in range(size))
+                     if not (e.hi <= sup.lo or e.lo >= sup.hi)] for p in pieces] for sup in support]
+        by_piece = [list(itertools.product(extents[0][k0], extents[1][k1], extents[2][k2]))
+                    for k0, k1, k2 in itertools.product(range(_SUBWIN), repeat=3)]
         if len(order) * sum(len(b) for b in by_piece) > _SUBWIN_WORK:
             return None
         saved = {i: self.nodes[i] for i in order}
@@ -1009,8 +1009,11 @@ class _Analysis:
                 deep = sorted({x for x in self.g.reachable(list(n.args)) if x in dep}
                               | {a for x in self.g.reachable(list(n.args)) if x in dep for a in self.g.nodes[x].args}
                               | set(n.args))
-            plan.append((i, cls[i], dep_axes[i], n.args if by_value else None, own,
-                         dom[1] if len(dom) > 1 else None, deep))
+            plan.append([i, cls[i], dep_axes[i], n.args if by_value else None, own,
+                         dom[1] if len(dom) > 1 else None, deep, False])
+        read = {a for entry in plan if entry[3] is not None for a in (*entry[3], entry[5]) if a is not None}
+        for entry in plan:
+            entry[7] = entry[0] in read  # its value's number is read by a node computed by value
         nodes, canon, seen = self.nodes, self._piece_values, {}
         joint_memo, self._joint_memo = self._joint_memo, None
 
@@ -1030,6 +1033,8 @@ class _Analysis:
             return v
 
         combos = {entry[2] for entry in plan} | {entry[4] for entry in plan}
+        inside = set(order)
+        vals = {a: vid(nodes[a]) for a in read if a not in inside}  # node -> its bound's number, now
         try:
             for piece_boxes in by_piece:
                 total, total_struct = NO_GRAD, 0.0
@@ -1037,7 +1042,7 @@ class _Analysis:
                     self.sub_windows[rid] = box  # type: ignore[assignment]
                     ends = [(b.lo, b.hi) for b in box]
                     proj = {axes: tuple(ends[k] for k in axes) for axes in combos}  # once per box
-                    for i, c, axes, args, own, t, deep in plan:
+                    for i, c, axes, args, own, t, deep, is_read in plan:
                         if deep is not None:
                             key = (c, "slope", tuple([sid(nodes[a]) for a in deep]))
                             slope = memo.get(key) if _SUBWIN_SHARE else None
@@ -1051,16 +1056,22 @@ class _Analysis:
                                 hit = self._refine(i, NodeBound(rng, slope.grad, slope.struct, slope.rule, slope.jumps))
                                 alive.append(hit)  # (vid and sid key bounds by id: each must outlive the loop)
                             self.nodes[i] = hit
+                            if is_read:
+                                vals[i] = vid(hit)
                             continue
                         if args is None:
                             key = (c, proj[axes])
                         else:
-                            key = (c, tuple([vid(nodes[a]) for a in args]), -1 if t is None else vid(nodes[t]),
-                                   proj[own])
-                        hit = memo.get(key) if _SUBWIN_SHARE else None
-                        if hit is None:
-                            hit = memo[key] = self._univariate(i, self._refine(i, self.node(i)))
-                        self.nodes[i] = hit
+                            key = (c, tuple([vals[a] for a in args]), -1 if t is None else vals[t], proj[own])
+                        got = memo.get(key) if _SUBWIN_SHARE else None  # (its bound, and that bound's number)
+                        if got is None:
+                            hit = self._univariate(i, self._refine(i, self.node(i)))
+                            got = memo[key] = (hit, vid(hit) if is_read else None)
+                        elif is_read and got[1] is None:
+                            got = memo[key] = (got[0], vid(got[0]))
+                        self.nodes[i] = got[0]
+                        if is_read:
+                            vals[i] = got[1]
                     out = self.nodes[body]
                     total = _grad_add(total, out.grad)
                     total_struct += out.struct
