@@ -586,9 +586,9 @@ class _Analysis:
                     sn, cs = _v_sincos(*va[0])
                     v, dv = (sn, cs) if op is Op.SIN else (cs, (-sn[1], -sn[0]))
                     d = _amul_opt(dv, da[0])
-                v = (np.where(np.isnan(v[0]), -np.inf, v[0]), np.where(np.isnan(v[1]), np.inf, v[1]))
+                v = (np.fmax(v[0], -np.inf), np.fmin(v[1], np.inf))  # NaN: the infinite end
                 if d is not None:
-                    d = (np.where(np.isnan(d[0]), -np.inf, d[0]), np.where(np.isnan(d[1]), np.inf, d[1]))
+                    d = (np.fmax(d[0], -np.inf), np.fmin(d[1], np.inf))
                 val[x], der[x] = v, d
         top = sub[-1]
         vlo, vhi = (np.broadcast_to(np.asarray(e, dtype=np.float64), (2 * pieces,)) for e in val[top])
@@ -3239,10 +3239,12 @@ def _amul(a, b):
     """Interval products of (lo, hi) pairs of arrays or numbers, with 0 * inf = 0 (as
     :class:`Interval`: an infinite end stands for unboundedly large finite values)."""
     prods = []
-    for x in a:
-        for y in b:
-            p = np.asarray(x, dtype=np.float64) * y
-            prods.append(np.where((np.asarray(x) == 0) | (np.asarray(y) == 0), 0.0, p))
+    xs = [np.asarray(x, dtype=np.float64) for x in a]
+    zy = [np.asarray(y) == 0 for y in b]
+    for x in xs:
+        zx = x == 0
+        for y, z in zip(b, zy):
+            prods.append(np.where(zx | z, 0.0, x * y))
     return (np.minimum(np.minimum(prods[0], prods[1]), np.minimum(prods[2], prods[3])),
             np.maximum(np.maximum(prods[0], prods[1]), np.maximum(prods[2], prods[3])))
 
