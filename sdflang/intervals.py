@@ -270,16 +270,27 @@ def _sign(a: list[Interval]) -> Interval:
 
 def _int_arith(op: Op) -> Callable:
     def rule(node: Node, a: list[Interval]) -> Interval:
-        x = {Op.ADD: lambda: a[0] + a[1], Op.SUB: lambda: a[0] - a[1], Op.MUL: lambda: a[0] * a[1],
-             Op.NEG: lambda: -a[0]}[op]()
+        if op is Op.ADD:
+            x = a[0] + a[1]
+        elif op is Op.SUB:
+            x = a[0] - a[1]
+        elif op is Op.MUL:
+            x = a[0] * a[1]
+        else:
+            x = -a[0]
         return _wrapped(node.ty, x)
     return rule
 
 
+_INT_ARITH = {op: _int_arith(op) for op in (Op.ADD, Op.SUB, Op.MUL, Op.NEG)}
+
+
 def _float_or_int(op: Op, float_rule: Callable) -> Callable:
+    int_rule = _INT_ARITH[op]
+
     def rule(node: Node, a: list[Interval], arg_types=None) -> Interval:
         if node.ty in (Ty.I, Ty.U):
-            return _int_arith(op)(node, a)
+            return int_rule(node, a)
         return float_rule(a)
     return rule
 
@@ -289,7 +300,7 @@ RULES: dict[Op, Callable] = {
     Op.ADD: _float_or_int(Op.ADD, lambda a: a[0] + a[1]),
     Op.SUB: _float_or_int(Op.SUB, lambda a: a[0] - a[1]),
     Op.MUL: lambda n, a, t: (square(a[0]) if len(n.args) == 2 and n.args[0] == n.args[1] else a[0] * a[1])
-    if n.ty is Ty.F else _int_arith(Op.MUL)(n, a),
+    if n.ty is Ty.F else _INT_ARITH[Op.MUL](n, a),
     Op.NEG: _float_or_int(Op.NEG, lambda a: -a[0]),
     Op.DIV: lambda n, a, t: (a[0] / a[1]) if n.ty is Ty.F else _int_range(n.ty),
     Op.REM: lambda n, a, t: _int_range(n.ty),

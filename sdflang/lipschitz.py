@@ -37,6 +37,11 @@ from .ir import Graph, Node, Op, Ty
 
 Grad = tuple[Interval, Interval, Interval]
 NO_GRAD: Grad = (ZERO, ZERO, ZERO)
+# The rules of _float_rule for these ops, where every operand has the gradient NO_GRAD and structural
+# bound 0: their text (the gradient is NO_GRAD and the bound 0, as the rules compute)
+_SLOPE_FREE = {Op.ADD: "sum: the bounds add", Op.SUB: "sum: the bounds add", Op.NEG: "negation keeps the bound",
+               Op.MUL: "scaling by a constant: sup|f| L(g) + sup|g| L(f)",
+               Op.DIV: "quotient: (L(f) sup|g| + sup|f| L(g)) / inf|g|^2"}
 INFLATE = 1e-9
 # Ops whose value jumps wherever their argument varies with the point.
 JUMPING = {Op.FLOOR, Op.CEIL, Op.SIGN, Op.MOD, Op.FMOD, Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE}
@@ -873,16 +878,16 @@ class _Analysis:
             pick = args[1] if args[0].range.lo != 0.0 else args[2]
             return NodeBound(pick.range, pick.grad, pick.struct,
                              "select with a condition constant in p: its branch's bound", pick.jumps)
-        arg_types = [self.g.nodes[a].ty for a in n.args]
+        # (the argument types: the integer rules and casts read them; float rules do not)
+        arg_types = [self.g.nodes[a].ty for a in n.args] if n.ty is not Ty.F or n.op is Op.CAST else None
         if n.ty is not Ty.F and args and all(a.range.lo == a.range.hi and math.isfinite(a.range.lo) for a in args):
             folded = _fold_point(n, [a.range.lo for a in args], arg_types)
             if folded is not None:  # integer and bool ops of single values: the value itself
                 return NodeBound(Interval.point(folded), rule="integer or bool of constants (its value)", jumps=jumps)
         rng = apply_rule(n, [a.range for a in args], arg_types)
         if n.ty is not Ty.F or n.op in JUMPING or n.op is Op.CAST and n.ty is not Ty.F:
-            varies = any(not _is_zero(a.grad) or a.struct > 0 for a in args)
             if n.op in JUMPING or (n.op is Op.CAST and self.g.nodes[n.args[0]].ty is Ty.F):  # noqa: SIM102
-                if varies:
+                if any(not _is_zero(a.grad) or a.struct > 0 for a in args):  # it varies: it jumps
                     jumps = jumps | {nid}
             if n.ty is not Ty.F:
                 return NodeBound(rng, rule="integer or bool (piecewise constant)", jumps=jumps)
@@ -1281,6 +1286,11 @@ class _Analysis:
             if gated:
                 return _grad_hull(a[0].grad, a[1].grad), max(a[0].bound, a[1].bound), \
                     "sum of terms that never vary together (the outside and inside parts of a box): the larger bound"
+        if op in _SLOPE_FREE and a[0].grad is NO_GRAD and a[0].struct == 0.0 and (
+                len(a) == 1 or a[1].grad is NO_GRAD and a[1].struct == 0.0):
+            # operands constant in p (within a cell: the random numbers): the rules below give 0 and
+            # 0 (NO_GRAD is the zero gradient the constants and their results share)
+            return NO_GRAD, 0.0, _SLOPE_FREE[op]
         if op in (Op.ADD, Op.SUB):
             sign = Interval.point(1.0 if op is Op.ADD else -1.0)
             return _grad_add(a[0].grad, _grad_scale(sign, a[1].grad)), a[0].struct + a[1].struct, \
@@ -2192,11 +2202,12 @@ _SPECTRAL: dict[tuple, float] = {}  # _spectral's answers by matrix (the same Ja
 
 
 def clear_caches() -> None:
-    """Forget the subdivisions, spectral norms and orbit representatives remembered across analyses
-    (to time one cold)."""
+    """Forget what analyses remember across programs (subdivisions, spectral norms, orbit
+    representatives, orthogonality checks), to time one cold."""
     _SUBDIVIDED.clear()
     _SPECTRAL.clear()
     _REPRESENTATIVES.clear()
+    _ORTHOGONAL.clear()
 
 
 def _spectral(M: np.ndarray) -> float:
