@@ -1722,8 +1722,8 @@ class _Analysis:
             return np.broadcast_to(sign * np.asarray(v, dtype=float), (size,))
 
         C = np.stack([np.stack([entry(f, w, 0) for w in cols], axis=-1) for f in forms], axis=1)
-        rows_ok = np.allclose(C @ C.transpose(0, 2, 1), np.eye(len(core)), rtol=0.0, atol=1e-12)
-        cols_ok = np.allclose(C.transpose(0, 2, 1) @ C, np.eye(len(cols)), rtol=0.0, atol=1e-12)
+        rows_ok = _near(C @ C.transpose(0, 2, 1), np.eye(len(core)))
+        cols_ok = _near(C.transpose(0, 2, 1) @ C, np.eye(len(cols)))
         if not (rows_ok or cols_ok):
             return None
         if not varying:
@@ -1736,7 +1736,7 @@ class _Analysis:
         D = np.stack([np.stack([entry(f, w, 1) for w in cols], axis=-1) for f in forms], axis=1)
         KK = C.transpose(0, 2, 1) @ D
         K = KK[0]
-        return K if np.allclose(KK, K, rtol=0.0, atol=1e-12) else None
+        return K if _near(KK, K) else None
 
     def _length(self, a: list[NodeBound], ids=None) -> tuple[Grad, float, str]:
         # d_j |u| = sum_i w_i d_j u_i with |w| <= 1, so |d_j |u|| <= |(d_j u_i)_i| (Cauchy-Schwarz)
@@ -1769,6 +1769,12 @@ class _Analysis:
 
 
 _FOLD_DTYPE = {Ty.F: np.float64, Ty.I: np.int32, Ty.U: np.uint32, Ty.B: np.bool_}
+
+
+def _near(a: np.ndarray, b: np.ndarray, tol: float = 1e-12) -> bool:
+    """Every |a - b| <= tol, for finite arrays (numpy.allclose with rtol 0, without its overhead);
+    False where a NaN arises."""
+    return bool(np.max(np.abs(a - b)) <= tol)
 
 
 def _fold_point(n: Node, values: list[float], arg_types: list[Ty]) -> float | None:
