@@ -271,6 +271,7 @@ class _Analysis:
         self.supported: dict[int, tuple] = {}  # sum REDUCE nodes shown compactly supported -> the support box
         self._coef_memo: dict = {}  # node -> its angles as a rotation coefficient (structure only)
         self._orth_memo: dict = {}  # (forms, core, varying angles) -> the orthogonality check's answer
+        self._shape_memo: dict = {}  # _orthogonal: the angles, in order -> {coefficient node: its shape}
         self._piece_keys: dict[tuple, int] = {}  # _piece_class: a body node's key -> its class
         self._joint_memo: dict | None = None  # _joint's answers during run's pass (see run)
         self._piece_values: dict[tuple, int] = {}  # _sum_by_pieces: a bound's _value_key -> its number
@@ -1668,15 +1669,16 @@ class _Analysis:
         # The check depends only on the matrix's expressions, the same in every cell and every
         # analysis of a program: keyed by their structure, with the angles numbered
         index = {t: k for k, t in enumerate(order)}
-        shapes: dict = {}
+        shapes = self._shape_memo.setdefault(tuple(order), {})  # (a node's shape: its graph's and the numbering's)
 
         def shape(k: int):
-            if k not in shapes:
+            got = shapes.get(k)
+            if got is None:
                 n = self.g.nodes[k]
-                shapes[k] = (("const", float(n.attr)) if n.op is Op.CONST else
-                             (n.op.value, index[n.args[0]]) if n.op in (Op.COS, Op.SIN) else
-                             (n.op.value,) + tuple(shape(a) for a in n.args))
-            return shapes[k]
+                got = shapes[k] = (("const", float(n.attr)) if n.op is Op.CONST else
+                                   (n.op.value, index[n.args[0]]) if n.op in (Op.COS, Op.SIN) else
+                                   (n.op.value,) + tuple(shape(a) for a in n.args))
+            return got
 
         local = (tuple(tuple(sorted(f.items())) for f in forms), tuple(core), tuple(varying))
         if local in self._orth_memo:  # the same matrix and vector in another node of this analysis
