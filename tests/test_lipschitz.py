@@ -1073,3 +1073,24 @@ def test_a_rotated_copy_of_a_searched_function_takes_its_bound(phi, monkeypatch)
     both = analyze(prog)
     assert not any(how.startswith("as the same function of its angles") for _, _, how in both.refinements)
     assert 0.9 * both.lipschitz <= b.lipschitz <= both.lipschitz * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("spec", ["examples/figures/rock_pile.sdf:rock_pile_twisted",
+                                  "spec/conformance/programs/stdlib_clouds.sdf:cloud3_round_boxes",
+                                  "examples/dataset/porous_28d.sdf:porous_28d"])
+def test_arithmetic_of_cell_constants_takes_the_rules_result(spec, monkeypatch):
+    """The shortcut for arithmetic whose operands are all constant in p (a cell's random numbers)
+    gives every node the range, gradient, structural bound and rule text the rules compute."""
+    path, entry = spec.split(":")
+    prog = sdflang.load(Path(__file__).resolve().parents[1] / path)
+    quick = analyze(prog, entry)
+    lipschitz.clear_caches()
+    monkeypatch.setattr(lipschitz, "_SLOPE_FREE", {})
+    slow = analyze(prog, entry)
+    assert quick.lipschitz == slow.lipschitz and quick.nodes.keys() == slow.nodes.keys()
+    hits = 0
+    for i, nb in quick.nodes.items():
+        ref = slow.nodes[i]
+        assert (nb.range, nb.grad, nb.struct, nb.rule, nb.jumps) == (ref.range, ref.grad, ref.struct, ref.rule, ref.jumps), i
+        hits += nb.grad is lipschitz.NO_GRAD and prog.graph.nodes[i].op in (lipschitz.Op.ADD, lipschitz.Op.MUL)
+    assert hits > 0
