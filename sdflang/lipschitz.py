@@ -3081,17 +3081,22 @@ def angle_symmetries(graph: Graph, root: int, nodes: dict[int, NodeBound], angle
 def _symmetry_tables(M: int, m: int):
     """For a grid of M^m points: the signed permutations, the quarter shifts, and as flat indices
     the points T0^-1 i of each signed permutation and i + q of each shift (constants of M and m)."""
-    idx = np.indices((M,) * m).reshape(m, -1)
     weights = M ** np.arange(m - 1, -1, -1)
     maps = [(perm, signs) for perm in itertools.permutations(range(m)) for signs in itertools.product((1, -1), repeat=m)]
-    inv = np.empty((len(maps), m, idx.shape[1]), dtype=np.int64)
-    for c, (perm, signs) in enumerate(maps):
-        for k in range(m):
-            inv[c, perm[k]] = (signs[k] * idx[k]) % M
     shifts = list(itertools.product(range(4), repeat=m))
-    q = np.array(shifts).T[:, :, None] * (M // 4)  # (m, shifts, 1)
-    shifted_at = np.einsum("k,ksn->sn", weights, (idx[:, None, :] + q) % M)
-    return maps, shifts, np.einsum("k,ckn->cn", weights, inv), shifted_at
+    ticks = np.arange(M)
+    # A flat index is sum_k w_k i_k, so both tables are sums of one small table per axis, broadcast
+    # over the grid (a point's coordinates in C order): T0^-1 i has coordinate perm[k] equal to
+    # s_k i_k mod M, and i + q has coordinate k equal to i_k + q_k mod M
+    inv = np.zeros((len(maps),) + (M,) * m, dtype=np.int64)
+    for k in range(m):
+        per_map = np.array([weights[perm[k]] * ((signs[k] * ticks) % M) for perm, signs in maps])  # (maps, M)
+        inv += per_map.reshape((len(maps),) + tuple(M if j == k else 1 for j in range(m)))
+    shifted = np.zeros((4,) * m + (M,) * m, dtype=np.int64)
+    for k in range(m):
+        per_shift = weights[k] * ((ticks[None, :] + (M // 4) * np.arange(4)[:, None]) % M)  # (4, M)
+        shifted += per_shift.reshape(tuple(4 if j == k else 1 for j in range(m)) + tuple(M if j == k else 1 for j in range(m)))
+    return maps, shifts, inv.reshape(len(maps), -1), shifted.reshape(4**m, -1)
 
 
 @functools.lru_cache(maxsize=64)

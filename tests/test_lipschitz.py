@@ -1094,3 +1094,23 @@ def test_arithmetic_of_cell_constants_takes_the_rules_result(spec, monkeypatch):
         assert (nb.range, nb.grad, nb.struct, nb.rule, nb.jumps) == (ref.range, ref.grad, ref.struct, ref.rule, ref.jumps), i
         hits += nb.grad is lipschitz.NO_GRAD and prog.graph.nodes[i].op in (lipschitz.Op.ADD, lipschitz.Op.MUL)
     assert hits > 0
+
+
+@pytest.mark.parametrize("M,m", [(4, 1), (8, 2), (12, 3), (16, 3)])
+def test_symmetry_tables_map_each_grid_point_as_defined(M, m):
+    """The check grid's tables, point by point from their definitions: T0^-1 i has coordinate P(k)
+    equal to s_k i_k mod M, and i + q has coordinate k equal to i_k + q_k M / 4 mod M (flat
+    indices in C order)."""
+    maps, shifts, inv, shifted_at = lipschitz._symmetry_tables(M, m)
+    assert len(maps) == math.factorial(m) * 2**m and len(shifts) == 4**m
+    rng = np.random.default_rng(M + m)
+    for flat in rng.integers(0, M**m, 40):
+        i = np.unravel_index(flat, (M,) * m)
+        for c, (perm, signs) in enumerate(maps):
+            img = [0] * m
+            for k in range(m):
+                img[perm[k]] = (signs[k] * i[k]) % M
+            assert inv[c, flat] == np.ravel_multi_index(img, (M,) * m)
+        for s, q in enumerate(shifts):
+            img = [(i[k] + q[k] * (M // 4)) % M for k in range(m)]
+            assert shifted_at[s, flat] == np.ravel_multi_index(img, (M,) * m)
