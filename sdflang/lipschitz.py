@@ -2444,8 +2444,9 @@ _RESIDUES = [np.arange(4).reshape((4,) + (1,) * k) for k in range(4)]  # 0..3 ag
 def _v_sincos_quarter(lo, hi):
     """:func:`_v_sincos` for boxes that each lie within one quarter [j pi / 2, (j + 1) pi / 2] (the
     searches' boxes: halvings of a grid of 2 pi / s with s a multiple of 4): sin and cos are monotonic
-    on each, so their ranges are those of the ends, widened alike. The same values: a quarter point
-    can only be an end, where sin and cos are exactly +-1 or within 1e-15 of 0 in floats."""
+    on each, so their ranges are those of the ends, widened alike. These are the full classification's
+    values: a quarter point can only be an end, where the sine or cosine that peaks there evaluates to
+    exactly +-1 in floats (tests/test_lipschitz.py checks both)."""
     sa, sb, ca, cb = np.sin(lo), np.sin(hi), np.cos(lo), np.cos(hi)
     return ((np.maximum(-1.0, np.minimum(sa, sb) - 1e-15), np.minimum(1.0, np.maximum(sa, sb) + 1e-15)),
             (np.maximum(-1.0, np.minimum(ca, cb) - 1e-15), np.minimum(1.0, np.maximum(ca, cb) + 1e-15)))
@@ -2966,7 +2967,8 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], ang
 
 
 SEARCH_TOL = 0.01  # the search splits boxes whose bound exceeds the best centre's value by 1%
-SEARCH_START = 4  # boxes per angle of the search's first grid (a multiple of 4)
+SEARCH_START = 4  # boxes per angle of the search's first grid (a multiple of 4: every box then lies
+#                   within a quarter of the circle in each angle, which _v_sincos_quarter relies on)
 SEARCH_BATCH = 32  # the fewest boxes split at once
 SEARCH_CENTRES = 512  # centres evaluated per round (of the new boxes with the largest bounds)
 
