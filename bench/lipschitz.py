@@ -120,7 +120,7 @@ def main() -> int:
         for e in prog.entries:
             times = []
             for _ in range(20):
-                lipschitz.clear_caches()  # time the analysis cold: no subdivisions remembered
+                lipschitz.clear_caches()  # time the analysis cold: nothing remembered from other analyses
                 t0 = time.perf_counter()
                 b = analyze(prog, e.name)
                 times.append((time.perf_counter() - t0) * 1000)
