@@ -3264,6 +3264,12 @@ def _fmul(a, b):
 def _amul(a, b):
     """Interval products of (lo, hi) pairs of arrays or numbers, with 0 * inf = 0 (as
     :class:`Interval`: an infinite end stands for unboundedly large finite values)."""
+    for x, k in ((a, b), (b, a)):
+        if type(k[0]) in _SCALARS and k[0] == k[1]:  # by a single number: its products with the two ends
+            z = k[0] == 0
+            lo, hi = (np.asarray(e, dtype=np.float64) for e in x)
+            lo, hi = np.where((lo == 0) | z, 0.0, lo * k[0]), np.where((hi == 0) | z, 0.0, hi * k[0])
+            return np.minimum(lo, hi), np.maximum(lo, hi)
     prods = []
     xs = [np.asarray(x, dtype=np.float64) for x in a]
     zy = [np.asarray(y) == 0 for y in b]
@@ -3273,6 +3279,9 @@ def _amul(a, b):
             prods.append(np.where(zx | z, 0.0, x * y))
     return (np.minimum(np.minimum(prods[0], prods[1]), np.minimum(prods[2], prods[3])),
             np.maximum(np.maximum(prods[0], prods[1]), np.maximum(prods[2], prods[3])))
+
+
+_SCALARS = (float, np.float64)
 
 
 def _amul_opt(a, b):
