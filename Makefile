@@ -7,11 +7,16 @@ STAMP := $(VENV)/.installed
 
 .PHONY: setup demo test lint bench clean
 
+# Each step must succeed (system-deps.sh exits non-zero when a package could not be installed);
+# the stamp is written last, only then, so a failed setup is tried again by the next make. The
+# filter hides setuptools' notice that an editable install of a package-dir layout uses an import
+# hook ("Editable installation.", an InformationOnly warning that every such install prints).
 $(STAMP): pyproject.toml scripts/system-deps.sh
+	@rm -f $(STAMP)
 	bash scripts/system-deps.sh
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test,opencl,glsl,render,fit]'
+	PYTHONWARNINGS='ignore:Editable installation' $(BIN)/pip install --quiet -e '.[test,opencl,glsl,render,fit]'
 	touch $(STAMP)
 
 setup: $(STAMP)
