@@ -1,18 +1,22 @@
 """The `sdfc` command line: check and evaluate .sdf programs.
 
-Every user error ends in located diagnostics on stderr and exit status 1, never a
-traceback; output files are written whole or not at all.
+Usage errors (the argument parser's: an unknown command or option, a missing argument) exit 2
+with `sdfc COMMAND: error:`; every other user error ends in located diagnostics on stderr and
+exit status 1, never a traceback; output files are written whole or not at all. A reader that
+closes the pipe early (`sdfc check --json | head -1`) ends sdfc quietly with status 141.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import io
 import json
 import math
 import os
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -35,14 +39,57 @@ def _print_diagnostics(diags: list[Diagnostic]) -> None:
         print(d.render(), file=sys.stderr)
 
 
+# The optional modules: the distribution that provides each, and the pip extra of pyproject.toml
+# ([project.optional-dependencies]) that installs it.
+OPTIONAL_MODULES = {
+    "pyopencl": ("pyopencl", "opencl"),
+    "moderngl": ("moderngl", "glsl"),
+    "PIL": ("Pillow", "render"),
+    "tqdm": ("tqdm", "render"),
+    "scipy": ("SciPy", "fit"),
+    "cma": ("cma", "fit"),
+    "flip_evaluator": ("flip-evaluator", "fit"),
+    "skimage": ("scikit-image", "fit"),
+}
+
+
+def _install_hint(extra: str) -> str:
+    return f"pip install 'sdflang[{extra}]'"
+
+
+def _import_problem(module: str) -> str | None:
+    """Why an optional module does not import ("which is not installed", ...), or None when it does."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # cma warns that matplotlib (for its plots) is missing
+            importlib.import_module(module)
+    except ImportError as exc:
+        if isinstance(exc, ModuleNotFoundError) and (exc.name or "").partition(".")[0] == module:
+            return f"{OPTIONAL_MODULES[module][0]}, which is not installed"
+        return f"{OPTIONAL_MODULES[module][0]}, which does not import ({exc})"
+    return None
+
+
+def require(what: str, extra: str, *modules: str) -> None:
+    """Stop with a diagnostic naming the pip extra when an optional module that `what` needs does not import."""
+    problems = [p for p in map(_import_problem, modules) if p is not None]
+    if problems:
+        raise error(f"{what} needs {'; and '.join(problems)}: {_install_hint(extra)}")
+
+
 def parse_set(items: list[str], option: str = "--set") -> dict[str, list[float]]:
-    """`--set NAME=VALUE` options (or --init): VALUE is one number or comma-separated numbers."""
+    """`--set NAME=VALUE` options (or --init): VALUE is one number or comma-separated numbers.
+    A name given twice is an error."""
     out: dict[str, list[float]] = {}
+    given: dict[str, str] = {}
     for item in items:
         name, sep, value = item.partition("=")
         name = name.strip()
         if not sep or not name:
             raise error(f"{option} '{item}': expected NAME=VALUE, e.g. {option} eta=100 or {option} a=7,10,15")
+        if name in given:
+            raise error(f"{option} {name} is given twice: '{given[name]}' and '{item}'")
+        given[name] = item
         try:
             numbers = [float(x) for x in value.split(",")]
         except ValueError:
@@ -205,10 +252,41 @@ def cmd_eval(args) -> int:
     pts = _load_points(args.points)
     if not args.double:
         _check_float32(program, params, "eval")
-    out = runners.evaluate(args.backend, program, pts, entry=entry.name, params=params, double=args.double,
+    with np.errstate(over="ignore"):  # float64 coordinates beyond float32 become infinite, as the backends take them
+        cast = pts.astype(np.float64 if args.double else np.float32, copy=False)
+    if args.backend == "opencl":
+        require("sdfc eval --backend opencl", "opencl", "pyopencl")
+    elif args.backend == "glsl":
+        require("sdfc eval --backend glsl", "glsl", "moderngl")
+    out = runners.evaluate(args.backend, program, cast, entry=entry.name, params=params, double=args.double,
                            function=args.function, math=args.math)
+    note = _nonfinite_points_note(pts, cast, out)
+    if note:
+        print(f"sdfc: warning: {note}", file=sys.stderr)
     write_atomically(args.output, npy_bytes(out.astype(np.float64 if args.double else np.float32)))
     return 0
+
+
+def _nonfinite_points_note(pts: np.ndarray, cast: np.ndarray, values: np.ndarray) -> str | None:
+    """What became of the points that are not finite in the precision evaluated (`cast`: NaN or
+    infinite coordinates, or float64 coordinates beyond float32), or None when every point is finite."""
+    bad = ~np.isfinite(cast).all(axis=1)
+    n = int(bad.sum())
+    if n == 0:
+        return None
+    first = int(np.argmax(bad))
+    overflow = int((bad & np.isfinite(pts).all(axis=1)).sum())
+    where = f"the first at index {first}"
+    if overflow:
+        where += f"; {overflow} of them only beyond float32: use --double"
+    v = values[bad]
+    kinds = [(int(np.isnan(v).sum()), "NaN"), (int((v == np.inf).sum()), "+inf"), (int((v == -np.inf).sum()), "-inf"),
+             (int(np.isfinite(v).sum()), "finite")]
+    kinds = [(k, word) for k, word in kinds if k]
+    said = (f"their values are {kinds[0][1]}" if len(kinds) == 1
+            else "their values are " + ", ".join(f"{k} {word}" for k, word in kinds))
+    in_float32 = " in float32" if overflow else ""
+    return f"{n} of {len(pts)} points are not finite{in_float32} ({where}); {said}"
 
 
 def _math_option(parser, text: str) -> None:
@@ -242,10 +320,12 @@ def _floats(text: str, n: tuple[int, ...], what: str) -> tuple[float, ...]:
     return vals
 
 
-def _size(text: str) -> tuple[int, int]:
+def _size(text: str, option: str = "--size") -> tuple[int, int]:
     w, sep, h = text.lower().partition("x")
-    if not sep or not w.isdigit() or not h.isdigit() or int(w) < 1 or int(h) < 1:
-        raise error(f"--size '{text}': expected WIDTHxHEIGHT, e.g. 512x512")
+    if not sep or not w.isascii() or not h.isascii() or not w.isdigit() or not h.isdigit():
+        raise error(f"{option} '{text}': expected WIDTHxHEIGHT, e.g. 512x512")
+    if int(w) < 1 or int(h) < 1:
+        raise error(f"{option} '{text}': sizes must be at least 1")
     return int(w), int(h)
 
 
@@ -299,7 +379,9 @@ def cmd_render(args) -> int:
     for path in outputs:
         if Path(path).is_dir():
             raise error(f"'{path}': is a directory")
+    require("sdfc render", "render", "pyopencl", "PIL")
     progress = None if args.progress is None else args.progress == "on"
+    _warn_without_progress_bar(args.progress)
     result = R.render(program, entry.name, params, opts, progress=progress)
     stats = dict(result.stats)
     if args.compare:
@@ -320,10 +402,12 @@ def cmd_render(args) -> int:
 
 def _grid_size(text: str) -> tuple[int, int, int]:
     parts = text.split(",")
-    if len(parts) not in (1, 3) or not all(x.strip().isdigit() for x in parts):
+    if len(parts) not in (1, 3) or not all(x.strip().isascii() and x.strip().isdigit() for x in parts):
         raise error(f"--size '{text}': expected N or NX,NY,NZ (positive integers)")
     n = tuple(int(x) for x in parts) * (3 if len(parts) == 1 else 1)
-    if min(n) < 2 or max(n) > 1024 or n[0] * n[1] * n[2] > 64 * 1024 * 1024:
+    if min(n) < 2:  # a volume of one voxel along an axis has no held-out voxels to validate a fit on
+        raise error(f"--size '{text}': sizes must be at least 2")
+    if max(n) > 1024 or n[0] * n[1] * n[2] > 64 * 1024 * 1024:
         raise error(f"--size '{text}': each size must be from 2 to 1024, at most 64M voxels in all")
     return n
 
@@ -402,6 +486,12 @@ def cmd_fit(args) -> int:
         if not 0 < camera.fov < 180:
             raise error(f"--camera: the field of view must lie in (0, 180) degrees, got {camera.fov:g}")
     _check_float32(program, {n: list(v) for n, v in space.base.items()}, "render")
+    if suffix == ".png":
+        require("sdfc fit with an image target", "render", "pyopencl", "PIL")
+    needs = (["cma"] if args.method == "cmaes" else []) + (["scipy"] if args.method != "cmaes" or args.loss == "fourier"
+                                                          else [])
+    require(f"sdfc fit --method {args.method}" + (" --loss fourier" if args.loss == "fourier" else ""), "fit", *needs)
+    _warn_without_progress_bar(args.progress)
     target_rgb = None
     validation = None
     if suffix == ".npy":
@@ -410,7 +500,7 @@ def cmd_fit(args) -> int:
         vol = F.load_volume(args.target)
         box = box or vol.bounds
         problem = F.volume_problem(program, entry.name, space, vol, args.loss)
-        w, h = _size(args.render_size)
+        w, h = _size(args.render_size, "--render-size")
     else:
         if args.loss != "fourier":
             raise error("--loss l2: image targets are compared by their 2-D DFT amplitudes (--loss fourier)")
@@ -489,6 +579,12 @@ def cmd_fit(args) -> int:
         print("sdfc: interrupted: the best parameters so far are reported", file=sys.stderr)
         return 130
     return 0
+
+
+def _warn_without_progress_bar(progress: str | None) -> None:
+    if progress == "on" and (problem := _import_problem("tqdm")):
+        print(f"sdfc: warning: --progress on needs {problem} ({_install_hint('render')}); going on without "
+              "a progress bar", file=sys.stderr)
 
 
 def _shape_text(v) -> str:
@@ -633,16 +729,57 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except SdfError as exc:
         _print_diagnostics(exc.diagnostics)
         return 1
+    except ImportError as exc:  # an optional module that no `require` checked for
+        module = (exc.name or "").partition(".")[0]
+        if module not in OPTIONAL_MODULES:
+            raise
+        dist, extra = OPTIONAL_MODULES[module]
+        print(f"sdfc: error: sdfc {args.command} needs {dist}, which "
+              f"{'is not installed' if isinstance(exc, ModuleNotFoundError) else f'does not import ({exc})'}: "
+              f"{_install_hint(extra)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("sdfc: interrupted", file=sys.stderr)
         return 130
+
+
+def _quiet_broken_pipe() -> None:
+    """After a reader closed stdout's (or stderr's) pipe: point the broken stream at /dev/null, so
+    that flushing it at exit raises no second BrokenPipeError."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is None:
+                continue
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                try:
+                    os.dup2(devnull, stream.fileno())
+                except (OSError, ValueError):
+                    pass
+    finally:
+        os.close(devnull)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`sdfc ARGV...`: the exit status; usage errors raise argparse's SystemExit(2)."""
+    try:
+        try:
+            return _run(argv)
+        finally:
+            if sys.stdout is not None:
+                sys.stdout.flush()
+    except BrokenPipeError:  # `sdfc check --json | head -1`: the reader has what it wanted
+        _quiet_broken_pipe()
+        return 141
 
 
 if __name__ == "__main__":
