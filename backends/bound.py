@@ -52,8 +52,7 @@ class BoundEmitter:
         return self.lit(float(y))
 
     def helper(self, name: str) -> str:
-        c_float = self.em.opts.target == "c" and not self.em.opts.double
-        return f"sdf_{name}{'f' if c_float else ''}"
+        return f"sdf_{name}{self.em.helper_suffix()}"
 
     def f(self, op: Op, *args: str) -> str:
         # the bound keeps fmin's NaN rule under every math mode (native's min drops it)

@@ -8,6 +8,7 @@ Everything a target lacks natively lives in its prelude file, written in that la
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,6 +53,7 @@ class Dialect:
     keywords: frozenset[str] = field(default_factory=frozenset)
     native: dict = field(default_factory=dict)  # `--math native` spellings; the rest are `precise`
     native_ops: dict = field(default_factory=dict)  # `--math native`, float precision: (op, type) -> spelling
+    helper_suffix_double: str = ""  # appended to float helpers' names ($d) in double precision (OpenCL: "_d")
 
     def math_template(self, op: Op, mode: str, double: bool) -> str | None:
         """The spelling of a float function under a math mode, or None for the library's
@@ -75,6 +77,7 @@ class Dialect:
         else:
             raise AssertionError(f"{self.name}: no spelling for {op} at {ty}")
         sfx = "" if double else self.math_suffix_float
+        t = t.replace("$d", self.helper_suffix_double if double else "")
         return t.replace("$f", sfx).replace("$real", self.type_name(Ty.F, double))
 
 
@@ -142,6 +145,27 @@ def read_prelude(rel: str) -> str:
     return _read(rel)
 
 
+_CL_SIN_ROUNDING = {  # sdf_ivsinhi's limit and widening at each precision (spec/lipschitz.md)
+    False: ("1048576.0f", "1e-5f + 8.0f * FLT_EPSILON * m"),
+    True: ("1099511627776.0", "1e-12 + 8.0 * DBL_EPSILON * m"),
+}
+_CL_REAL_DEF = re.compile(r"SDF_INLINE sdf_real (sdf_\w+)\(")
+
+
+def opencl_real_prelude(double: bool) -> str:
+    """opencl/prelude_real.cl at one precision: `sdf_real` spelled out, and in double every helper
+    it defines renamed with `_d` appended, under a guard of its own, so that float and double
+    files can be concatenated into one program in either order."""
+    text = _read("opencl/prelude_real.cl")
+    limit, widen = _CL_SIN_ROUNDING[double]
+    text = text.replace("$PREC", "DOUBLE" if double else "FLOAT").replace("$SIN_LIMIT", limit)
+    text = text.replace("$SIN_WIDEN", widen)
+    if double:
+        for name in sorted(set(_CL_REAL_DEF.findall(text)), key=len, reverse=True):
+            text = re.sub(rf"\b{name}\b", name + "_d", text)
+    return text.replace("sdf_real", "double" if double else "float")
+
+
 def c_dialect() -> Dialect:
     ops = _common_ops("{name}$f({{0}})")
     ops.update(_c_like_int_ops("sdf_"))
@@ -173,9 +197,9 @@ def opencl_dialect() -> Dialect:
     ops.update(_c_like_int_ops("sdf_"))
     ops.update({
         (Op.MIN, Ty.F): "fmin({0}, {1})", (Op.MAX, Ty.F): "fmax({0}, {1})",
-        (Op.ABS, Ty.F): "fabs({0})", (Op.SIGN, Ty.F): "sdf_sign({0})",
-        Op.ATAN2: "atan2({0}, {1})", Op.POW: "pow({0}, {1})", Op.MOD: "sdf_mod({0}, {1})",
-        Op.FMOD: "fmod({0}, {1})", Op.SMIN: "sdf_smin({0}, {1}, {2})",
+        (Op.ABS, Ty.F): "fabs({0})", (Op.SIGN, Ty.F): "sdf_sign$d({0})",
+        Op.ATAN2: "atan2({0}, {1})", Op.POW: "pow({0}, {1})", Op.MOD: "sdf_mod$d({0}, {1})",
+        Op.FMOD: "fmod({0}, {1})", Op.SMIN: "sdf_smin$d({0}, {1}, {2})",
         (Op.CAST, Ty.F, Ty.B): "({0} ? ($real)1 : ($real)0)",
         (Op.CAST, Ty.F): "(($real){0})",
         (Op.CAST, Ty.I, Ty.F): "convert_int_sat_rtz({0})", (Op.CAST, Ty.U, Ty.F): "convert_uint_sat_rtz({0})",
@@ -186,7 +210,7 @@ def opencl_dialect() -> Dialect:
         name="opencl", prelude=_read("opencl/prelude.cl"),
         types={Ty.F: "float", Ty.I: "int", Ty.U: "uint", Ty.B: "bool"},
         double_types={Ty.F: "double", Ty.I: "int", Ty.U: "uint", Ty.B: "bool"},
-        ops=ops, keywords=KEYWORDS,
+        ops=ops, keywords=KEYWORDS, helper_suffix_double="_d",
         # hardware approximations where OpenCL has them, sdflang's own math elsewhere
         native={**_FAST, Op.SIN: "native_sin({0})", Op.COS: "native_cos({0})", Op.TAN: "native_tan({0})",
                 Op.EXP: "native_exp({0})", Op.LOG: "native_log({0})"},

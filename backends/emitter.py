@@ -151,6 +151,13 @@ class _Emitter:
     def real(self) -> str:
         return self.tname(Ty.F)
 
+    def helper_suffix(self) -> str:
+        """What a float prelude helper's name takes at this precision: C's `f` in float (as libm's
+        sinf), OpenCL's `_d` in double (its float and double helpers coexist in one program)."""
+        if self.opts.double:
+            return self.d.helper_suffix_double
+        return self.d.math_suffix_float
+
     def param_access(self, name: str, k: int) -> str:
         info = self.p.param(name)
         f = self.fields[name]
@@ -378,7 +385,7 @@ class _Emitter:
             return (_HELPER_RE.sub("sdfv_", template) if vector else template).format(*args)
 
         if op is Op.REACH:
-            sfx = "" if self.opts.double or self.opts.target != "c" else "f"
+            sfx = self.helper_suffix()
             slots = ", ".join("{" + str(i) + "}" for i in range(len(args)))
             return fmt(f"sdf_reach{attr}{sfx}({slots})")
         if op is Op.LENGTH:
@@ -561,8 +568,7 @@ class _Emitter:
 
     def _render_c(self, body: list[str]) -> str:
         R, N = self.real, self.names()
-        guard = f"SDFLANG_{self.prefix.upper()}_{'D' if self.opts.double else 'F'}_H"
-        out = self.header() + [f"#ifndef {guard}", f"#define {guard}", ""] + self._c_contract_push()
+        out = self._c_contract_push()
         out += [self.d.prelude.rstrip(), ""]
         out += [f"typedef struct {N['params']} {{"] + self.struct_fields() + [f"}} {N['params']};", ""]
         out += [f"static inline {N['params']} {N['defaults']}(void) {{",
@@ -605,9 +611,24 @@ class _Emitter:
                         "            for (long i = n32; i < nx; ++i) {",
                         f"                row[i] = {N['eval']}(ox + sx * ({R})i, py, pz, &local);",
                         "            }", "        }", "    }", "}", ""]
-        out += ["#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(pop)", "#endif", "",
-                f"#endif /* {guard} */", ""]
-        return "\n".join(out)
+        out += ["#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(pop)", "#endif"]
+        return self._guarded(out, "H")
+
+    def _guarded(self, code: list[str], kind: str) -> str:
+        """The file: its header comment, then the code under an include guard unique to the code's
+        text (a hash of it), so the same file included or concatenated twice is read once. A second,
+        different file of the same prefix in one translation unit (or OpenCL program) is an #error,
+        not a silently skipped definition (spec/abi.md, "Several files in one program")."""
+        import hashlib
+
+        digest = hashlib.sha256("\n".join(code).encode("utf-8")).hexdigest()[:16].upper()
+        guard, mark = f"SDFLANG_{self.prefix}_{kind}_{digest}", f"SDFLANG_{self.prefix}_DEFINED"
+        target = "C translation unit" if self.opts.target == "c" else "OpenCL program"
+        out = self.header() + [f"#ifndef {guard}", f"#define {guard}", f"#ifdef {mark}",
+                               f'#error "sdflang: a different generated file already defines the prefix \'{self.prefix}\' '
+                               f'in this {target}: regenerate one of them with sdfc compile --prefix NAME"',
+                               "#endif", f"#define {mark}", ""]
+        return "\n".join(out + code + ["", f"#endif /* {guard} */", ""])
 
     def contracts(self) -> bool:
         """Whether the float code may contract into fused multiply-adds: `--math native` in float
@@ -629,11 +650,12 @@ class _Emitter:
                 "#pragma STDC FP_CONTRACT OFF", "#endif", ""]
 
     def _render_opencl(self, body: list[str]) -> str:
+        from .dialects import opencl_real_prelude
+
         R, N = self.real, self.names()
-        out = self.header()
-        if self.opts.double:
-            out += ["#pragma OPENCL EXTENSION cl_khr_fp64 : enable", "#define SDFLANG_DOUBLE"]
-        out += [f"#pragma OPENCL FP_CONTRACT {'ON' if self.contracts() else 'OFF'}", "", self.d.prelude.rstrip(), ""]
+        out = ["#pragma OPENCL EXTENSION cl_khr_fp64 : enable"] if self.opts.double else []
+        out += [f"#pragma OPENCL FP_CONTRACT {'ON' if self.contracts() else 'OFF'}", "", self.d.prelude.rstrip(), "",
+                opencl_real_prelude(self.opts.double).rstrip(), ""]
         out += ["typedef struct {"] + self.struct_fields() + [f"}} {N['params']};", ""]
         out += [f"{N['params']} {N['defaults']}(void) {{", f"    {N['params']} params = {{ {self.defaults_initializer()} }};",
                 "    return params;", "}", ""]
@@ -656,7 +678,7 @@ class _Emitter:
                 "}", ""]
         if not self.opts.double:
             out += self._render_gridv()
-        return "\n".join(out)
+        return self._guarded(out[:-1] if out[-1] == "" else out, "CL")
 
     def _render_gridv(self) -> list[str]:
         """The OpenCL P_gridv kernel: P_grid's grid with GRIDV_RUN consecutive points along x per
@@ -669,7 +691,10 @@ class _Emitter:
         used = {self.g.nodes[n].attr for n in self.g.reachable([self.entry.root]) if self.g.nodes[n].op is Op.POINT}
         unused = " ".join(f"(void)p{'xyz'[a]};" for a in (1, 2) if a not in used)
         lane_ids = ", ".join(f"{i}u" for i in range(W))
-        out = [read_prelude("opencl/prelude_vec.cl").rstrip(), "",
+        # Clang warns that 16-lane arguments "change the ABI" on CPUs without AVX-512 (-Wpsabi): a
+        # concern for calls between separately compiled files, which one OpenCL program never makes.
+        out = ["#if defined(__clang__)", "#pragma clang diagnostic push", '#pragma clang diagnostic ignored "-Wpsabi"',
+               "#endif", read_prelude("opencl/prelude_vec.cl").rstrip(), "",
                f"/* The grid of {N['grid']}, {run} consecutive points along x per work-item (global size",
                f" * (ceil(nx / {run}), ny, nz)): what does not depend on x once, the rest {W} points at a time in",
                f" * {W}-lane values, vectorized by construction (CPU compilers do not always vectorize",
@@ -693,7 +718,7 @@ class _Emitter:
                 f"        if (end - i0 >= {W}u) {{", "            vstore16(v, 0, row + i0);", "        } else {",
                 f"            float tail[{W}];", "            vstore16(v, 0, tail);",
                 "            for (uint l = 0; l < end - i0; ++l) {", "                row[i0 + l] = tail[l];", "            }",
-                "        }", "    }", "}", ""]
+                "        }", "    }", "}", "#if defined(__clang__)", "#pragma clang diagnostic pop", "#endif", ""]
         return out
 
     def _render_glsl(self, body: list[str]) -> str:

@@ -244,13 +244,63 @@ def opencl_device_name() -> str:
     return f"{d.platform.name} / {d.name}"
 
 
-def build_opencl(source: str):
+VERBOSE = os.environ.get("SDFLANG_VERBOSE", "") not in ("", "0")  # sdfc --verbose sets it too
+
+
+def build_cl_program(ctx, source: str, options: list[str]):
+    """Build an OpenCL program quietly: a build that succeeds prints nothing (PoCL's warnings and
+    pyopencl's CompilerWarning stay hidden) unless VERBOSE, when the build log goes to stderr; a
+    failed build raises with its log, as pyopencl does."""
+    import warnings
+
     import pyopencl as cl
 
+    failed = None
+    with warnings.catch_warnings(), _StderrCapture() as printed:
+        warnings.simplefilter("ignore", cl.CompilerWarning)
+        try:
+            built = cl.Program(ctx, source).build(options=options)
+        except cl.RuntimeError as exc:
+            failed = exc
+    if failed is not None or VERBOSE:
+        sys.stderr.write(printed.text)  # what the driver printed itself
+    if failed is not None:
+        raise failed
+    if VERBOSE:
+        for device in ctx.devices:
+            log = built.get_build_info(device, cl.program_build_info.LOG).strip()
+            if log:
+                print(f"OpenCL build log ({device.name}):\n{log}", file=sys.stderr)
+    return built
+
+
+class _StderrCapture:
+    """Holds what native code writes to file descriptor 2 meanwhile (PoCL's Clang prints
+    "N warnings generated." there itself) in .text."""
+
+    text = ""
+
+    def __enter__(self):
+        sys.stderr.flush()
+        self._file = tempfile.TemporaryFile()
+        self._saved = os.dup(2)
+        os.dup2(self._file.fileno(), 2)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        sys.stderr.flush()
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+        self._file.seek(0)
+        self.text = self._file.read().decode("utf-8", "replace")
+        self._file.close()
+
+
+def build_opencl(source: str):
     ctx, _ = opencl_context()
     programs = _CL["programs"]
     if source not in programs:
-        programs[source] = cl.Program(ctx, source).build(options=["-cl-std=CL1.2"])
+        programs[source] = build_cl_program(ctx, source, ["-cl-std=CL1.2"])
     return programs[source]
 
 

@@ -173,7 +173,7 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     key = (id(ctx), source, tuple(defines))
     if key not in _BUILT:
         try:
-            _BUILT[key] = cl.Program(ctx, source).build(options=["-cl-std=CL1.2", *defines])
+            _BUILT[key] = runners.build_cl_program(ctx, source, ["-cl-std=CL1.2", *defines])
         except cl.RuntimeError as exc:  # a generated-code bug, not a user error
             raise AssertionError(f"the tracer does not build: {exc}") from None
     prog = _BUILT[key]

@@ -13,7 +13,7 @@ from test_grid import _grid_programs, same_bits
 
 import sdflang
 from sdflang.backends import Options, emit, runners
-from sdflang.backends.dialects import read_prelude
+from sdflang.backends.dialects import opencl_real_prelude, read_prelude
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -186,7 +186,7 @@ def test_vector_helpers_are_their_scalar_namesakes_lane_by_lane():
         kernels.append(f"__kernel void t_{name}({args}, __global {t} *s, __global {t} *v) {{\n"
                        f"    const uint g = (uint)get_global_id(0);\n    s[g] = {s_call};\n"
                        f"    if (g % 16u == 0u) {{ vstore{w}({v_call}, 0, v + g); }}\n}}\n")
-    src = ("#pragma OPENCL FP_CONTRACT OFF\n" + read_prelude("opencl/prelude.cl") + "\n"
+    src = ("#pragma OPENCL FP_CONTRACT OFF\n" + read_prelude("opencl/prelude.cl") + "\n" + opencl_real_prelude(False) + "\n"
            + read_prelude("opencl/prelude_vec.cl") + "\n" + "\n".join(kernels))
     ctx, queue = runners.opencl_context()
     prog = runners.build_opencl(src)

@@ -2,12 +2,18 @@
  * Interface (spec/abi.md): gyroid_1d_params, gyroid_1d_defaults(), gyroid_1d_eval().
  * Do not edit: regenerate with sdfc compile.
  */
+#ifndef SDFLANG_gyroid_1d_CL_CA9BE5388E9A48BB
+#define SDFLANG_gyroid_1d_CL_CA9BE5388E9A48BB
+#ifdef SDFLANG_gyroid_1d_DEFINED
+#error "sdflang: a different generated file already defines the prefix 'gyroid_1d' in this OpenCL program: regenerate one of them with sdfc compile --prefix NAME"
+#endif
+#define SDFLANG_gyroid_1d_DEFINED
+
 #pragma OPENCL FP_CONTRACT OFF
 
 /* sdflang OpenCL C prelude: what OpenCL C 1.2 lacks for sdflang's semantics
  * (sdflang/evaluate.py is the reference). Integer helpers give 32-bit wrap-around and a zero
- * result for a zero divisor. `sdf_real` is float, or double when cl_khr_fp64 is enabled by
- * the generated file (SDFLANG_DOUBLE). */
+ * result for a zero divisor; the float helpers are in prelude_real.cl. */
 #ifndef SDFLANG_PRELUDE_CL
 #define SDFLANG_PRELUDE_CL
 
@@ -17,30 +23,6 @@
 #ifndef SDF_INLINE
 #define SDF_INLINE __attribute__((always_inline))
 #endif
-
-#ifdef SDFLANG_DOUBLE
-typedef double sdf_real;
-#else
-typedef float sdf_real;
-#endif
-
-SDF_INLINE sdf_real sdf_mod(sdf_real x, sdf_real y) { return x - y * floor(x / y); }
-
-/* 1 or -1, and x itself for zeros and NaN (OpenCL's sign gives 0 for NaN). */
-SDF_INLINE sdf_real sdf_sign(sdf_real x) { return x > (sdf_real)0 ? (sdf_real)1 : (x < (sdf_real)0 ? (sdf_real)-1 : x); }
-
-/* min(a, b) - max(k - |a - b|, 0)^2 / (4 k); plain min for k <= 0. */
-SDF_INLINE sdf_real sdf_smin(sdf_real a, sdf_real b, sdf_real k) {
-    sdf_real h = fmax(k - fabs(a - b), (sdf_real)0);
-    return k > (sdf_real)0 ? fmin(a, b) - h * h * (sdf_real)0.25 / k : fmin(a, b);
-}
-
-/* The distance from a point (cell units) to the nearest cell outside its 2x2x2 (around the
- * nearest corner) or 3x3x3 neighbourhood: the clamp of min reductions. */
-SDF_INLINE sdf_real sdf_reach_axis2(sdf_real c) { return (sdf_real)1 - fabs(c - floor(c + (sdf_real)0.5)); }
-SDF_INLINE sdf_real sdf_reach_axis3(sdf_real c) { sdf_real f = floor(c); return fmin(c - f + (sdf_real)1, f + (sdf_real)2 - c); }
-SDF_INLINE sdf_real sdf_reach2(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
-SDF_INLINE sdf_real sdf_reach3(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
 
 SDF_INLINE int sdf_iadd(int a, int b) { return as_int(as_uint(a) + as_uint(b)); }
 SDF_INLINE int sdf_isub(int a, int b) { return as_int(as_uint(a) - as_uint(b)); }
@@ -60,33 +42,6 @@ SDF_INLINE uint sdf_umin(uint a, uint b) { return min(a, b); }
 SDF_INLINE uint sdf_umax(uint a, uint b) { return max(a, b); }
 SDF_INLINE uint sdf_ushl(uint a, uint b) { return a << (b & 31u); }
 SDF_INLINE uint sdf_ushr(uint a, uint b) { return a >> (b & 31u); }
-
-/* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
- * generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
- * line, and the ends of the range of sin over [lo, hi], widened for rounding. */
-SDF_INLINE sdf_real sdf_ivp(sdf_real x, sdf_real y) { return (x == (sdf_real)0 || y == (sdf_real)0) ? (sdf_real)0 : x * y; }
-SDF_INLINE sdf_real sdf_ivlo(sdf_real x) { return isnan(x) ? -INFINITY : x; }
-SDF_INLINE sdf_real sdf_ivhi(sdf_real x) { return isnan(x) ? INFINITY : x; }
-SDF_INLINE sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
-    const sdf_real two_pi = (sdf_real)6.283185307179586, half_pi = (sdf_real)1.5707963267948966;
-    const sdf_real m = fmax(fabs(lo), fabs(hi));
-#ifdef SDFLANG_DOUBLE
-    const sdf_real limit = 1099511627776.0, widen = 1e-12 + 8.0 * DBL_EPSILON * m;
-#else
-    const sdf_real limit = 1048576.0f, widen = 1e-5f + 8.0f * FLT_EPSILON * m;
-#endif
-    /* beyond the limit the reduction loses more than the widening covers: no information */
-    if (!(hi - lo < two_pi) || !(m < limit)) return (sdf_real)1;
-    sdf_real k = floor(lo / two_pi) * two_pi;
-    lo -= k; hi -= k;
-    if (floor((hi - half_pi) / two_pi) >= ceil((lo - half_pi) / two_pi)) return (sdf_real)1;
-    return fmin((sdf_real)1, fmax(sin(lo), sin(hi)) + widen);
-}
-SDF_INLINE sdf_real sdf_ivsinlo(sdf_real lo, sdf_real hi) {
-    const sdf_real pi = (sdf_real)3.141592653589793;
-    return -sdf_ivsinhi(lo + pi, hi + pi);
-}
-
 
 /* sdflang's own float32 math, `--math fast` (spec/abi.md, "Math modes"): branch-free,
  * range-reduced polynomials, the same operations in the C, OpenCL and GLSL preludes and in
@@ -227,6 +182,55 @@ SDF_INLINE float sdf_fast_pow(float x, float y) {
 
 #endif
 
+/* sdflang OpenCL C prelude, the float helpers: written once for both precisions. The generated
+ * file instantiates it with `float` = float and the names as written, and with `float` =
+ * double and every name with `_d` appended (sdf_mod_d, ...), each under its own guard: float and
+ * double files concatenated into one program each get their own helpers (spec/abi.md). */
+#ifndef SDFLANG_PRELUDE_CL_FLOAT
+#define SDFLANG_PRELUDE_CL_FLOAT
+
+SDF_INLINE float sdf_mod(float x, float y) { return x - y * floor(x / y); }
+
+/* 1 or -1, and x itself for zeros and NaN (OpenCL's sign gives 0 for NaN). */
+SDF_INLINE float sdf_sign(float x) { return x > (float)0 ? (float)1 : (x < (float)0 ? (float)-1 : x); }
+
+/* min(a, b) - max(k - |a - b|, 0)^2 / (4 k); plain min for k <= 0. */
+SDF_INLINE float sdf_smin(float a, float b, float k) {
+    float h = fmax(k - fabs(a - b), (float)0);
+    return k > (float)0 ? fmin(a, b) - h * h * (float)0.25 / k : fmin(a, b);
+}
+
+/* The distance from a point (cell units) to the nearest cell outside its 2x2x2 (around the
+ * nearest corner) or 3x3x3 neighbourhood: the clamp of min reductions. */
+SDF_INLINE float sdf_reach_axis2(float c) { return (float)1 - fabs(c - floor(c + (float)0.5)); }
+SDF_INLINE float sdf_reach_axis3(float c) { float f = floor(c); return fmin(c - f + (float)1, f + (float)2 - c); }
+SDF_INLINE float sdf_reach2(float x, float y, float z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
+SDF_INLINE float sdf_reach3(float x, float y, float z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
+
+/* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
+ * generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
+ * line, and the ends of the range of sin over [lo, hi], widened for rounding. */
+SDF_INLINE float sdf_ivp(float x, float y) { return (x == (float)0 || y == (float)0) ? (float)0 : x * y; }
+SDF_INLINE float sdf_ivlo(float x) { return isnan(x) ? -INFINITY : x; }
+SDF_INLINE float sdf_ivhi(float x) { return isnan(x) ? INFINITY : x; }
+SDF_INLINE float sdf_ivsinhi(float lo, float hi) {
+    const float two_pi = (float)6.283185307179586, half_pi = (float)1.5707963267948966;
+    const float m = fmax(fabs(lo), fabs(hi));
+    const float limit = 1048576.0f, widen = 1e-5f + 8.0f * FLT_EPSILON * m;
+    /* beyond the limit the reduction loses more than the widening covers: no information */
+    if (!(hi - lo < two_pi) || !(m < limit)) return (float)1;
+    float k = floor(lo / two_pi) * two_pi;
+    lo -= k; hi -= k;
+    if (floor((hi - half_pi) / two_pi) >= ceil((lo - half_pi) / two_pi)) return (float)1;
+    return fmin((float)1, fmax(sin(lo), sin(hi)) + widen);
+}
+SDF_INLINE float sdf_ivsinlo(float lo, float hi) {
+    const float pi = (float)3.141592653589793;
+    return -sdf_ivsinhi(lo + pi, hi + pi);
+}
+
+#endif
+
 typedef struct {
     float eta;               /* float param 'eta', default 100, range [1, 500] */
 } gyroid_1d_params;
@@ -351,6 +355,10 @@ __kernel void gyroid_1d_grid(__global float *values, const gyroid_1d_params para
     values[((size_t)k * ny + j) * nx + i] = gyroid_1d_eval(ox + sx * (float)i, oy + sy * (float)j, oz + sz * (float)k, &params);
 }
 
+#if defined(__clang__)
+#pragma clang diagnostic push
+#pragma clang diagnostic ignored "-Wpsabi"
+#endif
 /* sdflang OpenCL C prelude, 16-lane part: the helpers of prelude.cl for the explicit-vector grid
  * kernel P_gridv (spec/abi.md, "Grids"), which evaluates 16 consecutive points along x per
  * work-item in float16 values. Each function is its scalar namesake (sdf_ -> sdfv_) lane by lane:
@@ -591,3 +599,8 @@ __kernel void gyroid_1d_gridv(__global float *values, const gyroid_1d_params par
         }
     }
 }
+#if defined(__clang__)
+#pragma clang diagnostic pop
+#endif
+
+#endif /* SDFLANG_gyroid_1d_CL_CA9BE5388E9A48BB */

@@ -2,8 +2,12 @@
  * Interface (spec/abi.md): gyroid_1d_params, gyroid_1d_defaults(), gyroid_1d_eval().
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_GYROID_1D_F_H
-#define SDFLANG_GYROID_1D_F_H
+#ifndef SDFLANG_gyroid_1d_H_8D7331ACD7B44E4D
+#define SDFLANG_gyroid_1d_H_8D7331ACD7B44E4D
+#ifdef SDFLANG_gyroid_1d_DEFINED
+#error "sdflang: a different generated file already defines the prefix 'gyroid_1d' in this C translation unit: regenerate one of them with sdfc compile --prefix NAME"
+#endif
+#define SDFLANG_gyroid_1d_DEFINED
 
 /* evaluated as written: no fused multiplies and adds (Clang here; GCC in ISO modes, -std=c99) */
 #if defined(__clang__) && __clang_major__ >= 13
@@ -435,4 +439,4 @@ static inline void gyroid_1d_grid(float *values, const gyroid_1d_params *params,
 #pragma float_control(pop)
 #endif
 
-#endif /* SDFLANG_GYROID_1D_F_H */
+#endif /* SDFLANG_gyroid_1d_H_8D7331ACD7B44E4D */

@@ -2,8 +2,12 @@
  * Interface (spec/abi.md): mesoscale_params, mesoscale_defaults(), mesoscale_eval().
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_MESOSCALE_F_H
-#define SDFLANG_MESOSCALE_F_H
+#ifndef SDFLANG_mesoscale_H_5EFCA72935B2EFCD
+#define SDFLANG_mesoscale_H_5EFCA72935B2EFCD
+#ifdef SDFLANG_mesoscale_DEFINED
+#error "sdflang: a different generated file already defines the prefix 'mesoscale' in this C translation unit: regenerate one of them with sdfc compile --prefix NAME"
+#endif
+#define SDFLANG_mesoscale_DEFINED
 
 /* evaluated as written: no fused multiplies and adds (Clang here; GCC in ISO modes, -std=c99) */
 #if defined(__clang__) && __clang_major__ >= 13
@@ -743,4 +747,4 @@ static inline void mesoscale_grid(float *values, const mesoscale_params *params,
 #pragma float_control(pop)
 #endif
 
-#endif /* SDFLANG_MESOSCALE_F_H */
+#endif /* SDFLANG_mesoscale_H_5EFCA72935B2EFCD */

@@ -2,8 +2,12 @@
  * Interface (spec/abi.md): spheres_2d_params, spheres_2d_defaults(), spheres_2d_eval().
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_SPHERES_2D_F_H
-#define SDFLANG_SPHERES_2D_F_H
+#ifndef SDFLANG_spheres_2d_H_9CE5630170F7D133
+#define SDFLANG_spheres_2d_H_9CE5630170F7D133
+#ifdef SDFLANG_spheres_2d_DEFINED
+#error "sdflang: a different generated file already defines the prefix 'spheres_2d' in this C translation unit: regenerate one of them with sdfc compile --prefix NAME"
+#endif
+#define SDFLANG_spheres_2d_DEFINED
 
 /* evaluated as written: no fused multiplies and adds (Clang here; GCC in ISO modes, -std=c99) */
 #if defined(__clang__) && __clang_major__ >= 13
@@ -637,4 +641,4 @@ static inline void spheres_2d_grid(float *values, const spheres_2d_params *param
 #pragma float_control(pop)
 #endif
 
-#endif /* SDFLANG_SPHERES_2D_F_H */
+#endif /* SDFLANG_spheres_2d_H_9CE5630170F7D133 */

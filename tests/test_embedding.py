@@ -1,0 +1,215 @@
+"""Generated files embedded in real hosts: several in one C translation unit or one OpenCL
+program (include guards per content, a second definition of a prefix an #error, float and
+double files side by side), and builds that print nothing."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdflang.backends import runners
+from sdflang.backends.emitter import Options, emit
+from sdflang.program import loads
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# Two files whose entries share a name (and so the default prefix) but not their function.
+SMOOTH = """param r: float = 0.3 in [0.1, 0.5];
+param k: float = 0.2 in [0.0, 0.5];
+sdf spheres_2d(p) = smin(length(mod(p, 1.0) - 0.5) - r, p.y * sign(p.z + 0.3), k);
+"""
+PLAIN = """param s: float = 0.7 in [0.1, 2.0];
+sdf spheres_2d(p) = length(p - vec3(0.25, 0.0, 0.0)) - s;
+"""
+POINTS = np.random.default_rng(7).uniform(-2.0, 2.0, (257, 3))
+
+
+def _reference(text: str, double: bool) -> np.ndarray:
+    prog = loads(text, "a.sdf")
+    return np.asarray(prog.evaluate(POINTS, double=double), dtype=np.float64 if double else np.float32)
+
+
+# --- C: one translation unit --------------------------------------------------------------------------
+def _c_batch(fn: str, prefix: str, real: str) -> str:
+    return (f"void {fn}(const {real} *pts, {real} *out, long n);\n"
+            f"void {fn}(const {real} *pts, {real} *out, long n) {{\n"
+            f"    const {prefix}_params params = {prefix}_defaults();\n"
+            f"    for (long i = 0; i < n; ++i) out[i] = {prefix}_eval(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2], &params);\n"
+            "}\n")
+
+
+def _compile(tmp_path: Path, source: str) -> subprocess.CompletedProcess:
+    (tmp_path / "tu.c").write_text(source)
+    return subprocess.run([runners.c_compiler(), *runners.C_FLAGS, "-o", str(tmp_path / "tu.so"),
+                           str(tmp_path / "tu.c"), "-lm"], capture_output=True, text=True)
+
+
+def _run_c(lib_path: Path, fn: str, double: bool) -> np.ndarray:
+    import ctypes
+
+    dtype = np.float64 if double else np.float32
+    lib = ctypes.CDLL(str(lib_path))
+    f = getattr(lib, fn)
+    f.argtypes, f.restype = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long], None
+    pts = np.ascontiguousarray(POINTS, dtype=dtype)
+    out = np.empty(len(pts), dtype=dtype)
+    f(pts.ctypes.data, out.ctypes.data, len(pts))
+    return out
+
+
+def test_c_two_files_of_one_prefix_are_an_error_naming_prefix(tmp_path):
+    a = emit(loads(SMOOTH, "smooth.sdf"), None, Options("c"))
+    b = emit(loads(PLAIN, "plain.sdf"), None, Options("c"))
+    proc = _compile(tmp_path, a + b + _c_batch("run", "spheres_2d", "float"))
+    assert proc.returncode != 0
+    assert "#error" in proc.stderr and "--prefix" in proc.stderr and "'spheres_2d'" in proc.stderr
+
+
+def test_c_float_and_double_of_one_prefix_are_an_error(tmp_path):
+    a = emit(loads(SMOOTH, "smooth.sdf"), None, Options("c"))
+    b = emit(loads(SMOOTH, "smooth.sdf"), None, Options("c", double=True))
+    proc = _compile(tmp_path, a + b)
+    assert proc.returncode != 0 and "--prefix" in proc.stderr
+
+
+def test_c_same_file_twice_is_read_once(tmp_path):
+    a = emit(loads(SMOOTH, "smooth.sdf"), None, Options("c"))
+    proc = _compile(tmp_path, a + a + _c_batch("run", "spheres_2d", "float"))
+    assert proc.returncode == 0, proc.stderr
+    np.testing.assert_array_equal(_run_c(tmp_path / "tu.so", "run", False), _reference(SMOOTH, False))
+
+
+def test_c_two_prefixes_each_compute_their_own(tmp_path):
+    a = emit(loads(SMOOTH, "smooth.sdf"), None, Options("c", prefix="smooth"))
+    b = emit(loads(PLAIN, "plain.sdf"), None, Options("c", prefix="plain", double=True))
+    src = a + b + _c_batch("run_a", "smooth", "float") + _c_batch("run_b", "plain", "double")
+    proc = _compile(tmp_path, src)
+    assert proc.returncode == 0, proc.stderr
+    np.testing.assert_array_equal(_run_c(tmp_path / "tu.so", "run_a", False), _reference(SMOOTH, False))
+    np.testing.assert_array_equal(_run_c(tmp_path / "tu.so", "run_b", True), _reference(PLAIN, True))
+
+
+def test_guard_is_deterministic_and_differs_by_content():
+    a1 = emit(loads(SMOOTH, "smooth.sdf"), None, Options("c"))
+    a2 = emit(loads(SMOOTH, "elsewhere/smooth_copy.sdf"), None, Options("c"))
+    b = emit(loads(PLAIN, "plain.sdf"), None, Options("c"))
+
+    def guard(text):
+        return next(line for line in text.splitlines() if line.startswith("#ifndef SDFLANG_spheres_2d_"))
+
+    assert guard(a1) == guard(a2)  # the same code from another file: the same guard (read once)
+    assert guard(a1) != guard(b)
+
+
+# --- OpenCL: one program ------------------------------------------------------------------------------
+def _cl_or_skip():
+    try:
+        return runners.opencl_context()
+    except runners.BackendUnavailable as exc:
+        pytest.skip(f"no OpenCL device: {exc}")
+
+
+def _cl_build(source: str):
+    import pyopencl as cl
+
+    ctx, _ = _cl_or_skip()
+    return cl.Program(ctx, source).build(options=["-cl-std=CL1.2"])
+
+
+def _cl_eval(prog, text: str, prefix: str, double: bool) -> np.ndarray:
+    import pyopencl as cl
+
+    ctx, queue = _cl_or_skip()
+    dtype = np.float64 if double else np.float32
+    program = loads(text, "a.sdf")
+    pts = np.ascontiguousarray(POINTS, dtype=dtype)
+    out = np.empty(len(pts), dtype=dtype)
+    mf = cl.mem_flags
+    pbuf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pts)
+    obuf = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
+    kernel = cl.Kernel(prog, f"{prefix}_kernel")
+    kernel.set_args(pbuf, obuf, runners.flat_params(program, program.param_values(None), dtype).tobytes(), np.uint32(len(pts)))
+    cl.enqueue_nd_range_kernel(queue, kernel, (len(pts),), None)
+    cl.enqueue_copy(queue, out, obuf)
+    queue.finish()
+    return out
+
+
+def test_opencl_two_files_of_one_prefix_are_an_error_naming_prefix():
+    import pyopencl as cl
+
+    _cl_or_skip()
+    a = emit(loads(SMOOTH, "smooth.sdf"), None, Options("opencl"))
+    b = emit(loads(PLAIN, "plain.sdf"), None, Options("opencl"))
+    with pytest.raises(cl.RuntimeError, match="--prefix"):
+        _cl_build(a + b)
+
+
+def test_opencl_same_file_twice_is_read_once():
+    a = emit(loads(SMOOTH, "smooth.sdf"), None, Options("opencl"))
+    prog = _cl_build(a + "\n" + a)
+    np.testing.assert_array_equal(_cl_eval(prog, SMOOTH, "spheres_2d", False), _reference(SMOOTH, False))
+
+
+@pytest.mark.parametrize("double_first", [False, True], ids=["float-then-double", "double-then-float"])
+def test_opencl_float_and_double_files_in_one_program(double_first):
+    ctx, _ = _cl_or_skip()
+    if "cl_khr_fp64" not in ctx.devices[0].extensions:
+        pytest.skip("the OpenCL device has no double precision (cl_khr_fp64)")
+    f = emit(loads(SMOOTH, "smooth.sdf"), None, Options("opencl", prefix="f32"))
+    d = emit(loads(SMOOTH, "smooth.sdf"), None, Options("opencl", prefix="f64", double=True))
+    alone_f = _cl_eval(_cl_build(f), SMOOTH, "f32", False)
+    alone_d = _cl_eval(_cl_build(d), SMOOTH, "f64", True)
+    both = _cl_build(d + "\n" + f if double_first else f + "\n" + d)
+    got_f, got_d = _cl_eval(both, SMOOTH, "f32", False), _cl_eval(both, SMOOTH, "f64", True)
+    # bit for bit what each computes alone, and what the reference computes at its precision
+    np.testing.assert_array_equal(got_f.view(np.uint32), alone_f.view(np.uint32))
+    np.testing.assert_array_equal(got_d.view(np.uint64), alone_d.view(np.uint64))
+    np.testing.assert_array_equal(got_d, _reference(SMOOTH, True))
+    np.testing.assert_array_equal(got_f, _reference(SMOOTH, False))
+
+
+# --- builds print nothing -----------------------------------------------------------------------------
+EXAMPLES = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "examples").rglob("*.sdf"))
+
+
+def test_opencl_builds_of_every_example_log_nothing():
+    """A normal build has an empty compiler log (PoCL on CPUs without AVX-512 used to warn about the
+    16-lane kernel's ABI once per call: '121 warnings generated')."""
+    import pyopencl as cl
+
+    from sdflang.program import load
+
+    ctx, _ = _cl_or_skip()
+    noisy = {}
+    for rel in EXAMPLES:
+        prog = load(ROOT / rel)
+        for e in prog.entries:
+            built = cl.Program(ctx, emit(prog, e.name, Options("opencl"))).build(options=["-cl-std=CL1.2"])
+            log = built.get_build_info(ctx.devices[0], cl.program_build_info.LOG).strip()
+            if log:
+                noisy[f"{rel}:{e.name}"] = log[:300]
+    assert not noisy, noisy
+
+
+def test_sdfc_eval_opencl_prints_nothing_but_verbose_shows_the_log(tmp_path):
+    _cl_or_skip()
+    np.save(tmp_path / "pts.npy", POINTS)
+    (tmp_path / "a.sdf").write_text(SMOOTH)
+    cmd = [sys.executable, "-m", "sdflang.cli", "eval", str(tmp_path / "a.sdf"), "--points", str(tmp_path / "pts.npy"),
+           "-o", str(tmp_path / "out.npy"), "--backend", "opencl"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0 and proc.stderr == "" and proc.stdout == ""
+    np.testing.assert_array_equal(np.load(tmp_path / "out.npy"), _reference(SMOOTH, False))
+    # a source whose build does warn: its log appears only when asked for
+    warn = '#warning "sdflang-test-warning"\n__kernel void sdf_noisy(__global float *o) { o[0] = 1.0f; }\n'
+    code = ("import sys; from sdflang.backends import runners; runners.VERBOSE = sys.argv[1] == '1'; "
+            "ctx, _ = runners.opencl_context(); runners.build_cl_program(ctx, sys.stdin.read(), [])")
+    quiet = subprocess.run([sys.executable, "-c", code, "0"], input=warn, capture_output=True, text=True, cwd=ROOT)
+    loud = subprocess.run([sys.executable, "-c", code, "1"], input=warn, capture_output=True, text=True, cwd=ROOT)
+    assert quiet.returncode == 0 and quiet.stderr == ""
+    assert loud.returncode == 0 and "OpenCL build log" in loud.stderr and "sdflang-test-warning" in loud.stderr
