@@ -149,7 +149,7 @@ _CL_SIN_ROUNDING = {  # sdf_ivsinhi's limit and widening at each precision (spec
     False: ("1048576.0f", "1e-5f + 8.0f * FLT_EPSILON * m"),
     True: ("1099511627776.0", "1e-12 + 8.0 * DBL_EPSILON * m"),
 }
-_CL_REAL_DEF = re.compile(r"SDF_INLINE sdf_real (sdf_\w+)\(")
+_CL_REAL_DEF = re.compile(r"SDF_INLINE \w+ (sdf_\w+)\(")
 
 
 def opencl_real_prelude(double: bool) -> str:
@@ -202,7 +202,7 @@ def opencl_dialect() -> Dialect:
         Op.FMOD: "fmod({0}, {1})", Op.SMIN: "sdf_smin$d({0}, {1}, {2})",
         (Op.CAST, Ty.F, Ty.B): "({0} ? ($real)1 : ($real)0)",
         (Op.CAST, Ty.F): "(($real){0})",
-        (Op.CAST, Ty.I, Ty.F): "convert_int_sat_rtz({0})", (Op.CAST, Ty.U, Ty.F): "convert_uint_sat_rtz({0})",
+        (Op.CAST, Ty.I, Ty.F): "sdf_f2i$d({0})", (Op.CAST, Ty.U, Ty.F): "sdf_f2u$d({0})",
         (Op.CAST, Ty.I): "((int){0})", (Op.CAST, Ty.U): "((uint){0})",
         (Op.CAST, Ty.B): "({0} != 0)",
     })

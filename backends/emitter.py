@@ -37,7 +37,7 @@ _VEC = {Ty.F: "sdfv_float", Ty.I: "sdfv_int", Ty.U: "sdfv_uint", Ty.B: "sdfv_int
 _VCAST = {  # (to, from) -> the 16-lane spelling of a cast (OpenCL: the same values as the scalar casts)
     (Ty.F, Ty.B): "select((sdfv_float)0.0f, (sdfv_float)1.0f, {0})",
     (Ty.F, Ty.I): "convert_float16({0})", (Ty.F, Ty.U): "convert_float16({0})",
-    (Ty.I, Ty.F): "convert_int16_sat_rtz({0})", (Ty.U, Ty.F): "convert_uint16_sat_rtz({0})",
+    (Ty.I, Ty.F): "sdfv_f2i({0})", (Ty.U, Ty.F): "sdfv_f2u({0})",
     (Ty.I, Ty.U): "as_int16({0})", (Ty.I, Ty.B): "(-{0})",
     (Ty.U, Ty.I): "as_uint16({0})", (Ty.U, Ty.B): "as_uint16(-{0})",
     (Ty.B, Ty.F): "({0} != 0.0f)", (Ty.B, Ty.I): "({0} != 0)", (Ty.B, Ty.U): "({0} != 0u)",

@@ -183,9 +183,12 @@ def test_vector_helpers_are_their_scalar_namesakes_lane_by_lane():
         scalar = "rint" if name == "rint" else f"sdf_{name}"
         s_call = f"{scalar}({', '.join(f'a{k}[g]' for k in range(arity))})"
         v_call = f"sdfv_{name}({', '.join(f'vload{w}(0, a{k} + g)' for k in range(arity))})"
-        kernels.append(f"__kernel void t_{name}({args}, __global {t} *s, __global {t} *v) {{\n"
-                       f"    const uint g = (uint)get_global_id(0);\n    s[g] = {s_call};\n"
-                       f"    if (g % 16u == 0u) {{ vstore{w}({v_call}, 0, v + g); }}\n}}\n")
+        # the 16-lane call in a kernel of its own, one work-item per 16 values (PoCL on CPUs without
+        # AVX-512 crashes on some 16-lane helpers called under a work-item-dependent branch)
+        kernels.append(f"__kernel void t_{name}({args}, __global {t} *s) {{\n"
+                       f"    const uint g = (uint)get_global_id(0);\n    s[g] = {s_call};\n}}\n"
+                       f"__kernel void tv_{name}({args}, __global {t} *v) {{\n"
+                       f"    const uint g = 16u * (uint)get_global_id(0);\n    vstore{w}({v_call}, 0, v + g);\n}}\n")
     src = ("#pragma OPENCL FP_CONTRACT OFF\n" + read_prelude("opencl/prelude.cl") + "\n" + opencl_real_prelude(False) + "\n"
            + read_prelude("opencl/prelude_vec.cl") + "\n" + "\n".join(kernels))
     ctx, queue = runners.opencl_context()
@@ -197,7 +200,8 @@ def test_vector_helpers_are_their_scalar_namesakes_lane_by_lane():
         mf = cl.mem_flags
         bufs = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a) for a in ins]
         s_buf, v_buf = (cl.Buffer(ctx, mf.WRITE_ONLY, ins[0].nbytes) for _ in range(2))
-        cl.Kernel(prog, f"t_{name}")(queue, (n,), None, *bufs, s_buf, v_buf)
+        cl.Kernel(prog, f"t_{name}")(queue, (n,), None, *bufs, s_buf)
+        cl.Kernel(prog, f"tv_{name}")(queue, (n // 16,), None, *bufs, v_buf)
         s_out, v_out = np.empty_like(ins[0]), np.empty_like(ins[0])
         cl.enqueue_copy(queue, s_out, s_buf)
         cl.enqueue_copy(queue, v_out, v_buf)
@@ -233,3 +237,35 @@ def test_the_grid_kernel_choice(monkeypatch):
     assert "spheres_2d_gridv(" in emit(prog, None, Options("opencl"))
     assert "gridv" not in emit(prog, None, Options("opencl", double=True))
 
+
+
+def test_float_to_int_conversions_saturate_and_take_nan_to_zero():
+    """sdf_f2i/sdf_f2u and their 16-lane namesakes: truncation, saturation and NaN -> 0 (OpenCL's
+    rule, which PoCL's own conversions break on CPUs without AVX-512: INT_MIN for NaN)."""
+    require("opencl")
+    import pyopencl as cl
+
+    src = ("#pragma OPENCL FP_CONTRACT OFF\n" + read_prelude("opencl/prelude.cl") + "\n" + opencl_real_prelude(False)
+           + "\n" + read_prelude("opencl/prelude_vec.cl") + "\n"
+           "__kernel void conv(__global const float *x, __global int *si, __global uint *su, __global int *vi,\n"
+           "                   __global uint *vu) {\n    const uint g = (uint)get_global_id(0);\n"
+           "    si[g] = sdf_f2i(x[g]);\n    su[g] = sdf_f2u(x[g]);\n"
+           "    if (g % 16u == 0u) { vstore16(sdfv_f2i(vload16(0, x + g)), 0, vi + g); "
+           "vstore16(sdfv_f2u(vload16(0, x + g)), 0, vu + g); }\n}\n")
+    x = np.array([np.nan, -np.nan, np.inf, -np.inf, 3e9, -3e9, 5e9, 2.9e9, 1.5, -1.5, 0.0, -0.0, 2.7, -2.7,
+                  2147483520.0, -2147483648.0], dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        want_i = np.where(np.isnan(x), 0, np.clip(np.trunc(x.astype(np.float64)), -2**31, 2**31 - 1)).astype(np.int64)
+        want_u = np.where(np.isnan(x), 0, np.clip(np.trunc(x.astype(np.float64)), 0, 2**32 - 1)).astype(np.int64)
+    ctx, queue = runners.opencl_context()
+    prog = runners.build_opencl(src)
+    mf = cl.mem_flags
+    xb = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x)
+    outs = [np.empty(16, dtype=t) for t in (np.int32, np.uint32, np.int32, np.uint32)]
+    bufs = [cl.Buffer(ctx, mf.WRITE_ONLY, o.nbytes) for o in outs]
+    cl.Kernel(prog, "conv")(queue, (16,), None, xb, *bufs)
+    for o, b in zip(outs, bufs):
+        cl.enqueue_copy(queue, o, b)
+    queue.finish()
+    for got, want in zip(outs, (want_i, want_u, want_i, want_u)):
+        np.testing.assert_array_equal(got.astype(np.int64), want)

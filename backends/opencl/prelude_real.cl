@@ -23,6 +23,11 @@ SDF_INLINE sdf_real sdf_reach_axis3(sdf_real c) { sdf_real f = floor(c); return 
 SDF_INLINE sdf_real sdf_reach2(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
 SDF_INLINE sdf_real sdf_reach3(sdf_real x, sdf_real y, sdf_real z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
 
+/* Saturating, truncating conversions to int and uint with NaN -> 0, as OpenCL specifies for
+ * convert_int_sat_rtz (PoCL on CPUs without AVX-512 gives INT_MIN for NaN: the check is explicit). */
+SDF_INLINE int sdf_f2i(sdf_real x) { return isnan(x) ? 0 : convert_int_sat_rtz(x); }
+SDF_INLINE uint sdf_f2u(sdf_real x) { return isnan(x) ? 0u : convert_uint_sat_rtz(x); }
+
 /* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
  * generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
  * line, and the ends of the range of sin over [lo, hi], widened for rounding. */

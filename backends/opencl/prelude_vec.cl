@@ -11,6 +11,10 @@ typedef float16 sdfv_float;
 typedef int16 sdfv_int;   /* also the type of masks: -1 true, 0 false */
 typedef uint16 sdfv_uint;
 
+/* sdf_f2i and sdf_f2u lane by lane: saturating, truncating, NaN -> 0 */
+SDF_INLINE sdfv_int sdfv_f2i(sdfv_float x) { return select(convert_int16_sat_rtz(x), (sdfv_int)0, isnan(x)); }
+SDF_INLINE sdfv_uint sdfv_f2u(sdfv_float x) { return select(convert_uint16_sat_rtz(x), (sdfv_uint)0u, isnan(x)); }
+
 /* rint by the 2^23 trick (PoCL's 16-lane rint is slower): |t| + 2^23 rounds to an integer (ties to
  * even) while |t| < 2^23, larger floats are integers already; the sign comes back by copysign
  * (-0 for t in (-0.5, -0]), NaN and infinities pass through. */
