@@ -2,8 +2,8 @@
  * Interface (spec/abi.md): gyroid_1d_params, gyroid_1d_defaults(), gyroid_1d_eval().
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_gyroid_1d_CL_CA9BE5388E9A48BB
-#define SDFLANG_gyroid_1d_CL_CA9BE5388E9A48BB
+#ifndef SDFLANG_gyroid_1d_CL_4347471C4B06FD82
+#define SDFLANG_gyroid_1d_CL_4347471C4B06FD82
 #ifdef SDFLANG_gyroid_1d_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'gyroid_1d' in this OpenCL program: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -207,6 +207,11 @@ SDF_INLINE float sdf_reach_axis3(float c) { float f = floor(c); return fmin(c - 
 SDF_INLINE float sdf_reach2(float x, float y, float z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
 SDF_INLINE float sdf_reach3(float x, float y, float z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
 
+/* Saturating, truncating conversions to int and uint with NaN -> 0, as OpenCL specifies for
+ * convert_int_sat_rtz (PoCL on CPUs without AVX-512 gives INT_MIN for NaN: the check is explicit). */
+SDF_INLINE int sdf_f2i(float x) { return isnan(x) ? 0 : convert_int_sat_rtz(x); }
+SDF_INLINE uint sdf_f2u(float x) { return isnan(x) ? 0u : convert_uint_sat_rtz(x); }
+
 /* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
  * generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
  * line, and the ends of the range of sin over [lo, hi], widened for rounding. */
@@ -371,6 +376,10 @@ __kernel void gyroid_1d_grid(__global float *values, const gyroid_1d_params para
 typedef float16 sdfv_float;
 typedef int16 sdfv_int;   /* also the type of masks: -1 true, 0 false */
 typedef uint16 sdfv_uint;
+
+/* sdf_f2i and sdf_f2u lane by lane: saturating, truncating, NaN -> 0 */
+SDF_INLINE sdfv_int sdfv_f2i(sdfv_float x) { return select(convert_int16_sat_rtz(x), (sdfv_int)0, isnan(x)); }
+SDF_INLINE sdfv_uint sdfv_f2u(sdfv_float x) { return select(convert_uint16_sat_rtz(x), (sdfv_uint)0u, isnan(x)); }
 
 /* rint by the 2^23 trick (PoCL's 16-lane rint is slower): |t| + 2^23 rounds to an integer (ties to
  * even) while |t| < 2^23, larger floats are integers already; the sign comes back by copysign
@@ -603,4 +612,4 @@ __kernel void gyroid_1d_gridv(__global float *values, const gyroid_1d_params par
 #pragma clang diagnostic pop
 #endif
 
-#endif /* SDFLANG_gyroid_1d_CL_CA9BE5388E9A48BB */
+#endif /* SDFLANG_gyroid_1d_CL_4347471C4B06FD82 */

@@ -2,8 +2,8 @@
  * Interface (spec/abi.md): spheres_2d_params, spheres_2d_defaults(), spheres_2d_eval().
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_spheres_2d_CL_104641488D25E766
-#define SDFLANG_spheres_2d_CL_104641488D25E766
+#ifndef SDFLANG_spheres_2d_CL_F6F3D08BF2C421DE
+#define SDFLANG_spheres_2d_CL_F6F3D08BF2C421DE
 #ifdef SDFLANG_spheres_2d_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'spheres_2d' in this OpenCL program: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -207,6 +207,11 @@ SDF_INLINE float sdf_reach_axis3(float c) { float f = floor(c); return fmin(c - 
 SDF_INLINE float sdf_reach2(float x, float y, float z) { return fmin(fmin(sdf_reach_axis2(x), sdf_reach_axis2(y)), sdf_reach_axis2(z)); }
 SDF_INLINE float sdf_reach3(float x, float y, float z) { return fmin(fmin(sdf_reach_axis3(x), sdf_reach_axis3(y)), sdf_reach_axis3(z)); }
 
+/* Saturating, truncating conversions to int and uint with NaN -> 0, as OpenCL specifies for
+ * convert_int_sat_rtz (PoCL on CPUs without AVX-512 gives INT_MIN for NaN: the check is explicit). */
+SDF_INLINE int sdf_f2i(float x) { return isnan(x) ? 0 : convert_int_sat_rtz(x); }
+SDF_INLINE uint sdf_f2u(float x) { return isnan(x) ? 0u : convert_uint_sat_rtz(x); }
+
 /* Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
  * generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
  * line, and the ends of the range of sin over [lo, hi], widened for rounding. */
@@ -247,15 +252,15 @@ SDF_INLINE float spheres_2d_eval(float px, float py, float pz, const spheres_2d_
     const float v12 = (params->eta * pz);
     const float v13 = (v10 + 0.5f);
     const float v14 = floor(v13);
-    const int v15 = convert_int_sat_rtz(v14);
+    const int v15 = sdf_f2i(v14);
     const int v17 = sdf_isub(v15, 1);
     const float v18 = (v11 + 0.5f);
     const float v19 = floor(v18);
-    const int v20 = convert_int_sat_rtz(v19);
+    const int v20 = sdf_f2i(v19);
     const int v21 = sdf_isub(v20, 1);
     const float v22 = (v12 + 0.5f);
     const float v23 = floor(v22);
-    const int v24 = convert_int_sat_rtz(v23);
+    const int v24 = sdf_f2i(v23);
     const int v25 = sdf_isub(v24, 1);
     float a123 = 0.0f;
     bool h123 = false;
@@ -465,6 +470,10 @@ typedef float16 sdfv_float;
 typedef int16 sdfv_int;   /* also the type of masks: -1 true, 0 false */
 typedef uint16 sdfv_uint;
 
+/* sdf_f2i and sdf_f2u lane by lane: saturating, truncating, NaN -> 0 */
+SDF_INLINE sdfv_int sdfv_f2i(sdfv_float x) { return select(convert_int16_sat_rtz(x), (sdfv_int)0, isnan(x)); }
+SDF_INLINE sdfv_uint sdfv_f2u(sdfv_float x) { return select(convert_uint16_sat_rtz(x), (sdfv_uint)0u, isnan(x)); }
+
 /* rint by the 2^23 trick (PoCL's 16-lane rint is slower): |t| + 2^23 rounds to an integer (ties to
  * even) while |t| < 2^23, larger floats are integers already; the sign comes back by copysign
  * (-0 for t in (-0.5, -0]), NaN and infinities pass through. */
@@ -669,11 +678,11 @@ __kernel void spheres_2d_gridv(__global float *values, const spheres_2d_params p
     const float v12 = (params.eta * pz);
     const float v18 = (v11 + 0.5f);
     const float v19 = floor(v18);
-    const int v20 = convert_int_sat_rtz(v19);
+    const int v20 = sdf_f2i(v19);
     const int v21 = sdf_isub(v20, 1);
     const float v22 = (v12 + 0.5f);
     const float v23 = floor(v22);
-    const int v24 = convert_int_sat_rtz(v23);
+    const int v24 = sdf_f2i(v23);
     const int v25 = sdf_isub(v24, 1);
     float c31[8];
     float c32[8];
@@ -708,7 +717,7 @@ __kernel void spheres_2d_gridv(__global float *values, const spheres_2d_params p
         const sdfv_float v10 = (((sdfv_float)(params.eta)) * px);
         const sdfv_float v13 = (v10 + ((sdfv_float)(0.5f)));
         const sdfv_float v14 = floor(v13);
-        const sdfv_int v15 = convert_int16_sat_rtz(v14);
+        const sdfv_int v15 = sdfv_f2i(v14);
         const sdfv_int v17 = sdfv_isub(v15, ((sdfv_int)(1)));
         sdfv_float a123 = ((sdfv_float)(0.0f));
         bool h123 = false;
@@ -801,4 +810,4 @@ __kernel void spheres_2d_gridv(__global float *values, const spheres_2d_params p
 #pragma clang diagnostic pop
 #endif
 
-#endif /* SDFLANG_spheres_2d_CL_104641488D25E766 */
+#endif /* SDFLANG_spheres_2d_CL_F6F3D08BF2C421DE */
