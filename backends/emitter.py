@@ -366,7 +366,8 @@ class _Emitter:
         arg = self.expr[self.g.nodes[s].args[0]]
         ref = "" if self.glsl else "&"
         lanes = self._lanes(s)
-        out.append(f"{pad}{_VEC[Ty.F] if lanes else self.real} v{s}, v{c};")
+        precise = self._glsl_precise(Ty.F) if self.glsl else ""
+        out.append(f"{pad}{precise}{_VEC[Ty.F] if lanes else self.real} v{s}, v{c};")
         out.append(f"{pad}{'sdfv' if lanes else 'sdf'}_fast_sincos({arg}, {ref}v{s}, {ref}v{c});")
         self.expr[s], self.expr[c] = f"v{s}", f"v{c}"
 
@@ -424,9 +425,15 @@ class _Emitter:
 
     def _define(self, nid: int, ty: Ty, text: str, out: list[str], pad: str) -> None:
         name = f"v{nid}"
-        const = "" if self.glsl else "const "
+        const = self._glsl_precise(ty) if self.glsl else "const "
         out.append(f"{pad}{const}{_VEC[ty] if self._lanes(nid) else self.tname(ty)} {name} = {text};")
         self.expr[nid] = name
+
+    def _glsl_precise(self, ty: Ty) -> str:
+        """GLSL: float variables are `precise` where the version has it (SDF_PRECISE, from the
+        prelude: 4.00 and later), so drivers compute them as written, without fusing multiplies and
+        adds (spec/abi.md, "Math modes")."""
+        return "SDF_PRECISE " if ty is Ty.F else ""
 
     def _reduce(self, nid: int, node: Node, ids: list[int], active, out: list[str], depth: int) -> None:
         kind, rid, size = node.attr
@@ -436,7 +443,8 @@ class _Emitter:
         int_t = self.tname(Ty.I)
         lanes, cond_lanes = self._lanes(nid), self._lanes(cond)  # P_gridv: 16-lane accumulator, mask
         zero = float_literal(0.0, self.d, self.opts.double)
-        out.append(f"{pad}{_VEC[Ty.F] if lanes else self.real} {acc} = {self._broadcast(zero, Ty.F) if lanes else zero};")
+        precise = self._glsl_precise(Ty.F) if self.glsl else ""
+        out.append(f"{pad}{precise}{_VEC[Ty.F] if lanes else self.real} {acc} = {self._broadcast(zero, Ty.F) if lanes else zero};")
         out.append(f"{pad}{'sdfv_int' if cond_lanes else 'bool'} {hit} = {self._broadcast('false', Ty.B) if cond_lanes else 'false'};")
         body_ids = [m for m in ids if rid in self._nest(m)]
         if size ** 3 * len(body_ids) <= UNROLL_NODES:
