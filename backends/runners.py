@@ -244,7 +244,7 @@ def opencl_device_name() -> str:
     return f"{d.platform.name} / {d.name}"
 
 
-VERBOSE = os.environ.get("SDFLANG_VERBOSE", "") not in ("", "0")  # sdfc --verbose sets it too
+VERBOSE = os.environ.get("SDFLANG_VERBOSE", "") not in ("", "0")  # also set by sdfc ... --verbose
 
 
 def build_cl_program(ctx, source: str, options: list[str]):

@@ -726,11 +726,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="size of the renders compared by FLIP and SSIM for volume targets (default 256x256)")
     ft.add_argument("--progress", choices=["on", "off"], help="progress line (default: on when stderr is a terminal)")
     ft.set_defaults(func=cmd_fit)
+    for command in sub.choices.values():
+        command.add_argument("--verbose", action="store_true", help="also show what compilers print (OpenCL build logs)")
     return parser
 
 
 def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    if args.verbose:
+        from .backends import runners
+
+        runners.VERBOSE = True
     try:
         return args.func(args)
     except SdfError as exc:

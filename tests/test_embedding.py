@@ -213,3 +213,15 @@ def test_sdfc_eval_opencl_prints_nothing_but_verbose_shows_the_log(tmp_path):
     loud = subprocess.run([sys.executable, "-c", code, "1"], input=warn, capture_output=True, text=True, cwd=ROOT)
     assert quiet.returncode == 0 and quiet.stderr == ""
     assert loud.returncode == 0 and "OpenCL build log" in loud.stderr and "sdflang-test-warning" in loud.stderr
+
+
+def test_sdfc_verbose_shows_the_opencl_build_log(tmp_path, monkeypatch):
+    from sdflang import cli
+
+    _cl_or_skip()
+    monkeypatch.setattr(runners, "VERBOSE", False)
+    np.save(tmp_path / "pts.npy", POINTS)
+    (tmp_path / "v.sdf").write_text(SMOOTH.replace("spheres_2d", "verbose_probe"))
+    assert cli.main(["eval", str(tmp_path / "v.sdf"), "--points", str(tmp_path / "pts.npy"), "-o",
+                     str(tmp_path / "out.npy"), "--backend", "opencl", "--verbose"]) == 0
+    assert runners.VERBOSE is True
