@@ -26,6 +26,82 @@ RUNTIME_INFLATE = {False: 1e-4, True: 1e-9}
 _NAME = re.compile(r"(?<![\w.>])(?:b|best)\d+\b")  # not params->b0 or params.b0
 
 
+def _hide(text: str) -> tuple[str, list[str]]:
+    """``text`` with each top-level parenthesized group replaced by a placeholder ``\0N\0``, and the
+    groups' contents, converted (_glsl_expr)."""
+    flat, groups, depth, start = [], [], 0, 0
+    for i, c in enumerate(text):
+        if c == "(":
+            if depth == 0:
+                start = i + 1
+            depth += 1
+        elif c == ")":
+            depth -= 1
+            if depth == 0:
+                flat.append(f"\0{len(groups)}\0")
+                groups.append(_glsl_expr(text[start:i]))
+            continue
+        if depth == 0 and c != "(":
+            flat.append(c)
+    assert depth == 0, f"unbalanced parentheses in {text!r}"
+    return "".join(flat), groups
+
+
+def _bools(fn: str, parts: list[str]) -> str:
+    """``fn`` (all, any) of the bools: GLSL's bvecN go up to 4."""
+    if len(parts) > 4:
+        parts = parts[:3] + [_bools(fn, parts[3:])]
+    return f"{fn}(bvec{len(parts)}({', '.join(parts)}))"
+
+
+def _top(flat: str) -> str:
+    """One operand (no top-level comma) of placeholders: ``?:`` as mix, ``&&`` / ``||`` as all / any."""
+    q = flat.find("?")
+    if q >= 0:
+        nest = 0
+        for k in range(q + 1, len(flat)):  # the ':' of this '?' (a ternary may nest in its middle)
+            if flat[k] == "?":
+                nest += 1
+            elif flat[k] == ":":
+                if nest == 0:
+                    break
+                nest -= 1
+        else:
+            raise AssertionError(f"'?' without ':' in {flat!r}")
+        return f"mix({_top(flat[k + 1:])}, {_top(flat[q + 1:k])}, {_top(flat[:q])})"
+    if "||" in flat:
+        return _bools("any", [_top(x) for x in flat.split("||")])
+    if "&&" in flat:
+        return _bools("all", [_top(x) for x in flat.split("&&")])
+    return flat.strip()
+
+
+def _glsl_expr(text: str) -> str:
+    flat, groups = _hide(text)
+    out = ", ".join(_top(x) for x in flat.split(","))
+    return re.sub("\0(\\d+)\0", lambda m: f"({groups[int(m.group(1))]})", out)
+
+
+_STATEMENT = re.compile(r"^(\s*)(return |(?:\w+ )?\w+ = )(.*);(\s*//.*)?$")
+
+
+def glsl_selects(line: str) -> str:
+    """A bound's statement without short-circuit operators: ``c ? a : b`` as ``mix(b, a, c)`` (GLSL's
+    select: mix with a bool picks one operand, without arithmetic), ``a && b`` as
+    ``all(bvec2(a, b))`` and ``a || b`` as ``any(bvec2(a, b))``.
+
+    SwiftShader (Chromium's WebGL without a GPU) compiles ``?:``, ``&&`` and ``||`` as branches
+    (ANGLE keeps GLSL's rule that only the chosen operand is evaluated), and the branches in the
+    bound's loops took it minutes to compile (spec/abi.md, "The bound in GLSL"). The same values,
+    with no control flow: the bound's operands have no side effects, so evaluating all of them
+    changes nothing. Other lines (``if``, ``for``, braces) are left as they are."""
+    m = _STATEMENT.match(line)
+    if m is None or not any(op in m.group(3) for op in ("?", "&&", "||")):
+        assert m is not None or "?" not in line, f"a conditional outside a statement: {line!r}"
+        return line
+    return f"{m.group(1)}{m.group(2)}{_glsl_expr(m.group(3))};{m.group(4) or ''}"
+
+
 class BoundEmitter:
     def __init__(self, em, fn: BoundFunction):
         self.em = em
@@ -86,8 +162,9 @@ class BoundEmitter:
         for line in reversed(self.lines):
             if not isinstance(line, str) and line[1] in live:
                 live.update(_NAME.findall(line[3]))
-        return [line if isinstance(line, str) else line[0] + line[2] for line in self.lines
-                if isinstance(line, str) or line[1] in live]
+        out = [line if isinstance(line, str) else line[0] + line[2] for line in self.lines
+               if isinstance(line, str) or line[1] in live]
+        return [glsl_selects(line) for line in out] if self.em.glsl else out
 
     # --- the function body -----------------------------------------------------------------------
     def body(self) -> list[str]:

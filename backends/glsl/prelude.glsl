@@ -147,18 +147,21 @@ uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
 // Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
 // generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
 // line, and the ends of the range of sin over [lo, hi], widened for rounding (the argument is
-// reduced first: GPU sin is inaccurate at large arguments).
-float sdf_ivp(float x, float y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
-float sdf_ivlo(float x) { return isnan(x) ? -uintBitsToFloat(0x7F800000u) : x; }
-float sdf_ivhi(float x) { return isnan(x) ? uintBitsToFloat(0x7F800000u) : x; }
+// reduced first: GPU sin is inaccurate at large arguments). Branch-free (spec/abi.md, "The bound
+// in GLSL"): SwiftShader compiles ?:, && and || and early returns as branches, and branches in
+// the bound's loops took it minutes to compile; mix(x, y, bool) is GLSL's select, and any / all
+// of bvecs its non-short-circuit || and &&.
+float sdf_ivp(float x, float y) { return mix(x * y, 0.0, any(equal(vec2(x, y), vec2(0.0)))); }
+float sdf_ivlo(float x) { return mix(x, -uintBitsToFloat(0x7F800000u), isnan(x)); }
+float sdf_ivhi(float x) { return mix(x, uintBitsToFloat(0x7F800000u), isnan(x)); }
 float sdf_ivsinhi(float lo, float hi) {
     // beyond 2^20 the reduction loses more than the widening covers: no information
     float m = max(abs(lo), abs(hi));
-    if (!(hi - lo < 6.2831853) || !(m < 1048576.0)) return 1.0;
+    bool wide = !all(lessThan(vec2(hi - lo, m), vec2(6.2831853, 1048576.0)));
     float k = floor(lo / 6.28318530718) * 6.28318530718;
-    lo -= k; hi -= k;
-    if (floor((hi - 1.5707963268) / 6.28318530718) >= ceil((lo - 1.5707963268) / 6.28318530718)) return 1.0;
-    return min(1.0, max(sin(lo), sin(hi)) + 1e-4 + 1e-6 * m);
+    float l = lo - k, h = hi - k;
+    bool peak = floor((h - 1.5707963268) / 6.28318530718) >= ceil((l - 1.5707963268) / 6.28318530718);
+    return mix(min(1.0, max(sin(l), sin(h)) + 1e-4 + 1e-6 * m), 1.0, any(bvec2(wide, peak)));
 }
 float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, hi + 3.14159265359); }
 
