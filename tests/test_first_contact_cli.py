@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_cli import sdfc  # in-process sdfc, argparse exits as statuses
 
 import sdflang
-from sdflang.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 GYROID_1D = ROOT / "examples" / "dataset" / "gyroid_1d.sdf"
@@ -40,18 +40,6 @@ def console_script() -> str:
     found = str(exe) if exe.exists() else shutil.which("sdfc")
     assert found, "the sdfc console script is not installed"
     return found
-
-
-def sdfc(capsys, *argv) -> tuple[int, str, str]:
-    """`sdfc ARGV...` in-process; argparse's exits become their status."""
-    capsys.readouterr()
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    out, err = capsys.readouterr()
-    assert "Traceback" not in out + err
-    return rc, out, err
 
 
 def error_lines(err: str, prefix: str = "sdfc: error: ") -> list[str]:
@@ -325,7 +313,8 @@ def test_system_deps_waits_for_the_apt_lock_then_installs(tmp_path):
     proc = system_deps(env)
     assert proc.returncode == 0, proc.stderr
     calls = apt_calls(state)
-    assert [c for c in calls if "update" in c.split()] == [calls[0]] * 3     # twice locked, then through
+    updates = [re.sub(r"Timeout=\d+", "Timeout=N", c) for c in calls if "update" in c.split()]
+    assert len(updates) == 3 and len(set(updates)) == 1     # twice locked, then through (the wait left shrinks)
     (install,) = [c.split() for c in calls if "install" in c.split()]
     assert install[-len(PACKAGES):] == PACKAGES
     assert any(a.startswith("DPkg::Lock::Timeout=") for a in install)    # and apt waits for dpkg's lock
