@@ -93,7 +93,11 @@ def test_native_c_is_fast_with_contraction_allowed():
     # gyroid_3d's g(p * eta) / eta, in the entry and in the grid (which reads its local copy)
     assert sum("* (1.0f / params->eta))" in line or "* (1.0f / local.eta))" in line for line in strip) == 2
     strip = [re.sub(r"\((v\d+) \* \(1\.0f / ((params->|local\.)eta)\)\)", r"(\1 / \2)", line) for line in strip]
-    assert strip == [line for line in fast.splitlines() if line not in _contract_block(fast)]
+
+    def unguarded(lines):  # the include guard names a hash of the code, which differs
+        return [re.sub(r"SDFLANG_(\w+)_H_[0-9A-F]{16}", r"SDFLANG_\1_H_hash", line) for line in lines]
+
+    assert unguarded(strip) == unguarded(line for line in fast.splitlines() if line not in _contract_block(fast))
     # the float_control state is popped at the end, so code after the header is unaffected
     assert native.count("#pragma float_control(pop)") == fast.count("#pragma float_control(pop)") == 1
     # double precision is the library's math in every mode, evaluated as written
