@@ -56,6 +56,10 @@ ONE = Interval.point(1.0)
 # How far (in cells) a compact support may be shown to reach past a sum reduction's window, for the
 # rounding of the support's arithmetic: the field may then jump by at most this times its slope.
 _EDGE = 1e-9
+# How far (in cells) a min reduction's particle may be shown to reach past its cell, for the rounding
+# of the extent's arithmetic (0.5 + (0.5 - r) (2 u - 1) - r is -2.8e-17 at u = 0 for some r): the
+# clamped field is then within sqrt(3) times this of a continuous one (spec/lipschitz.md).
+_CELL_TOL = 1e-12
 # Univariate subdivision (_Analysis._univariate): how many pieces, the most nodes re-evaluated, how
 # many dominators each node keeps, and the operations it re-evaluates.
 _PIECES = 32
@@ -906,7 +910,7 @@ class _Analysis:
         value, _cond, fallback = args
         if kind == "min":
             box = self.particle_box(n.args[0], rid)
-            inside = box is not None and all(b.lo >= 0.0 and b.hi <= 1.0 for b in box)
+            inside = box is not None and all(b.lo >= -_CELL_TOL and b.hi <= 1.0 + _CELL_TOL for b in box)
             if inside:
                 jumps = frozenset(j for j in jumps if not self._cell_of(j, rid))
             else:
@@ -2946,12 +2950,13 @@ def box_side(m: int, max_boxes: int) -> int:
 
 
 def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int] | None = None,
-                       max_boxes: int = MAX_BOXES) -> float | None:
+                       max_boxes: int = MAX_BOXES, exact: bool = False) -> float | None:
     """A tighter gradient bound for a sum of trigonometric products, or None when not applicable:
     the largest bound over a uniform grid of boxes of the angles.
 
     With ``angles`` given (at most 4), those nodes are boxed whatever their count: the runtime
-    bound of the generated code (:mod:`backends.bound`) is this computation at the params' values.
+    bound of the generated code (:mod:`backends.bound`) is this computation at the params' values,
+    with ``exact`` its products (see :func:`_box_grad`).
     """
     if angles is None:
         angles = select_angles(graph, root, nodes)
@@ -2961,7 +2966,7 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], ang
     s = box_side(m, max_boxes)
     edges = np.linspace(0.0, TWO_PI_, s + 1)
     grid = _grid_indices(s, m)
-    norms = box_norms(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid])
+    norms = box_norms(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid], exact=exact)
     best = float(np.max(norms))
     return best if math.isfinite(best) else None
 
@@ -3222,12 +3227,12 @@ def _orbit_search(symmetries, m: int, evaluate, max_boxes: int, tol: float, floo
 
 
 def box_norms(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
-              lows: list, highs: list, fixed=None, quarters: bool = False) -> np.ndarray:
+              lows: list, highs: list, fixed=None, quarters: bool = False, exact: bool = False) -> np.ndarray:
     """Upper bounds of |grad f| of node ``root`` over boxes of the angles: ``lows[k][b]`` and
     ``highs[k][b]`` are box b's ends for ``angles[k]`` (within [0, 2 pi]; equal ends are a point
     of the angles). The other nodes keep their ranges from ``nodes``; ``fixed``: box_fixed's;
     ``quarters``: each box lies within a quarter of the circle in every angle."""
-    return _norms(box_grad(graph, root, nodes, angles, lows, highs, fixed, quarters))
+    return _norms(box_grad(graph, root, nodes, angles, lows, highs, fixed, quarters, exact))
 
 
 def _norms(g: list) -> np.ndarray:
@@ -3309,33 +3314,50 @@ def _fadd(a, b, sign: float = 1.0):
     return a[0] + b[0], a[1] + b[1]
 
 
+def _ivmul(a, b):
+    """Interval products as the generated code's (sdf_ivp: a product with a zero operand is 0, then
+    fmin and fmax of the four); None is an exact zero."""
+    if a is None or b is None:
+        return None
+    ps = [np.where((x == 0) | (y == 0), 0.0, np.multiply(x, y)) for x in a for y in b]
+    lo, hi = np.fmin(np.fmin(ps[0], ps[1]), np.fmin(ps[2], ps[3])), np.fmax(np.fmax(ps[0], ps[1]), np.fmax(ps[2], ps[3]))
+    return (lo[()], hi[()]) if lo.ndim == 0 else (lo, hi)
+
+
+def _ivadd(a, b, sign: float = 1.0):
+    """_fadd with NaN ends (inf - inf) widened to the whole line, as the generated sdf_ivlo/sdf_ivhi."""
+    out = _fadd(a, b, sign)
+    return out if out is None or out is a or (b is not None and out is b) else (_nan_to(out[0], -np.inf), _nan_to(out[1], np.inf))
+
+
 def box_grad(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int],
-             lows: list, highs: list, fixed=None, quarters: bool = False) -> list:
+             lows: list, highs: list, fixed=None, quarters: bool = False, exact: bool = False) -> list:
     """The interval gradient of node ``root`` over boxes of the angles (as :func:`box_norms`):
     three (lo, hi) pairs of arrays (or floats where constant)."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        return _box_grad(graph, root, nodes, angles, lows, highs, fixed=fixed, quarters=quarters)
+        return _box_grad(graph, root, nodes, angles, lows, highs, fixed=fixed, quarters=quarters, exact=exact)
 
 
 def box_value(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int], lows: list, highs: list,
-              fixed=None, quarters: bool = False):
+              fixed=None, quarters: bool = False, exact: bool = False):
     """The interval value of node ``root`` over boxes of the angles (as :func:`box_norms`): (lo, hi)
     arrays, NaN widened to the whole line."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         rng, _ = _box_grad(graph, root, nodes, angles, lows, highs, every=True, fixed=fixed, ranges_only=True,
-                           quarters=quarters)
+                           quarters=quarters, exact=exact)
     count = len(lows[0]) if lows else 1
     lo, hi = (np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in rng[root])
     return np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi)
 
 
-def grid_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int], side: int) -> float:
+def grid_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int], side: int,
+               exact: bool = False) -> float:
     """The largest |value| of node root over a uniform grid of side^m boxes of its angles (the
     generated interval code's range of a leaf, as refine_over_angles is its gradient bound)."""
     m = len(angles)
     edges = np.linspace(0.0, TWO_PI_, side + 1)
     grid = _grid_indices(side, m)
-    lo, hi = box_value(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid])
+    lo, hi = box_value(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid], exact=exact)
     return float(np.max(np.maximum(abs(lo), abs(hi))))
 
 
@@ -3376,12 +3398,13 @@ def refine_range(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: l
     return None if got is None else got[0]
 
 
-def natural_nodes(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> tuple[dict[int, Interval], dict[int, float]]:
+def natural_nodes(graph: Graph, root: int, nodes: dict[int, NodeBound],
+                  exact: bool = False) -> tuple[dict[int, Interval], dict[int, float]]:
     """The range and the gradient bound of every node under root by the plain interval rules of the
     generated interval code (no angle boxed, no subdivision): what backends/bound.py computes at run
     time, in float64."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        rng, grad = _box_grad(graph, root, nodes, [], [], [], every=True)
+        rng, grad = _box_grad(graph, root, nodes, [], [], [], every=True, exact=exact)
     ranges = {i: Interval(float(lo), float(hi)) for i, (lo, hi) in rng.items()}
     norms = {}
     for i, g in grad.items():
@@ -3420,10 +3443,14 @@ def box_fixed(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list
 
 
 def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixed=None, only=None,
-              ranges_only: bool = False, quarters: bool = False):
+              ranges_only: bool = False, quarters: bool = False, exact: bool = False):
     # ranges_only: the ranges alone (box_value's); no gradient is made. quarters: every box of an
     # angle lies within one quarter [j pi / 2, (j + 1) pi / 2] (the searches' boxes), so a sine's
-    # range is that of its ends (see _v_sincos_quarter)
+    # range is that of its ends (see _v_sincos_quarter). exact: the generated interval code's
+    # arithmetic (backends/bound.py), which the runtime model must reproduce: a product with a 0
+    # end is 0 (sdf_ivp: 0 * inf = 0, where _fmul gives NaN, no bound) and sums widen NaN (inf - inf)
+    # to the whole line
+    fmul, fadd = (_ivmul, _ivadd) if exact else (_fmul, _fadd)
     need = fixed[3] if fixed is not None and not every and not ranges_only else None
     ids = (graph.reachable([root]) if fixed is None else fixed[2]) if only is None else only
     box = {a: (lo, hi) for a, lo, hi in zip(angles, lows, highs)}
@@ -3443,7 +3470,7 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
         ar = [rng[a] for a in n.args] if need is None or i in need or op in _READS_RANGES else None
         if op is Op.MUL:
             if need is None or i in need:
-                rng[i] = _fmul(ar[0], ar[1])
+                rng[i] = fmul(ar[0], ar[1])
             if ranges_only:
                 continue
             # f g' + g f': a factor's slope d c (a sine of an angle with a constant gradient c) as
@@ -3452,11 +3479,11 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
             for r, a in ((ar[0], n.args[1]), (ar[1], n.args[0])):
                 f = scaled.get(a)
                 if f is None:
-                    terms.append([_fmul(r, g) for g in (grad[a] if a in grad else _unscale(grad, scaled, a))])
+                    terms.append([fmul(r, g) for g in (grad[a] if a in grad else _unscale(grad, scaled, a, fmul))])
                 else:
-                    rd = _fmul(r, f[0])
-                    terms.append([None if c is None else _fmul(rd, c) for c in f[1]])
-            grad[i] = [_fadd(x, y) for x, y in zip(*terms)]
+                    rd = fmul(r, f[0])
+                    terms.append([None if c is None else fmul(rd, c) for c in f[1]])
+            grad[i] = [fadd(x, y) for x, y in zip(*terms)]
             continue
         if op in (Op.SIN, Op.COS):
             u = n.args[0]
@@ -3470,24 +3497,24 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
             rng[i], d = (sn, cs) if op is Op.SIN else (cs, (-sn[1], -sn[0]))
             if ranges_only:
                 continue
-            gu = grad[u] if u in grad else _unscale(grad, scaled, u)
+            gu = grad[u] if u in grad else _unscale(grad, scaled, u, fmul)
             if all(g is None or (isinstance(g[0], float) and g[0] == g[1]) for g in gu):
                 scaled[i] = (d, gu)  # (its gradient d c is made where a rule other than * reads it)
             else:
-                grad[i] = [_fmul(d, g) for g in gu]
+                grad[i] = [fmul(d, g) for g in gu]
             continue
         if ar is None:  # (a range no rule reads)
             sign = -1.0 if op is Op.SUB else 1.0
         elif op in (Op.ADD, Op.SUB):
             sign = 1.0 if op is Op.ADD else -1.0
-            lo, hi = _fadd(ar[0], ar[1], sign)  # (ranges are never None: new arrays, or scalars)
+            lo, hi = fadd(ar[0], ar[1], sign)  # (ranges are never None: new arrays, or scalars)
             rng[i] = (_nan_to(lo, -np.inf), _nan_to(hi, np.inf))
         elif op is Op.NEG:
             rng[i] = (-ar[0][1], -ar[0][0])
         elif op is Op.DIV:
             zero = (ar[1][0] <= 0) & (ar[1][1] >= 0)
             inv = (np.where(zero, -np.inf, 1.0 / ar[1][1]), np.where(zero, np.inf, 1.0 / ar[1][0]))
-            rng[i] = _fmul(ar[0], inv)
+            rng[i] = fmul(ar[0], inv)
         elif op in (Op.MIN, Op.MAX):
             f = np.minimum if op is Op.MIN else np.maximum
             rng[i] = (f(ar[0][0], ar[1][0]), f(ar[0][1], ar[1][1]))
@@ -3500,14 +3527,14 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
             rng[i] = (np.sqrt(sum(x * x for x in mig)), np.sqrt(sum(x * x for x in mag)))
         if ranges_only:
             continue
-        ag = [grad[a] if a in grad else _unscale(grad, scaled, a) for a in n.args]
+        ag = [grad[a] if a in grad else _unscale(grad, scaled, a, fmul) for a in n.args]
         if op in (Op.ADD, Op.SUB):
-            grad[i] = [_fadd(x, y, sign) for x, y in zip(ag[0], ag[1])]
+            grad[i] = [fadd(x, y, sign) for x, y in zip(ag[0], ag[1])]
         elif op is Op.NEG:
             grad[i] = [None if g is None else (-g[1], -g[0]) for g in ag[0]]
         elif op is Op.DIV:
-            coef = _fmul(ar[0], _fmul(inv, inv))
-            grad[i] = [_fadd(_fmul(inv, ga), _fmul(coef, gb), -1.0) for ga, gb in zip(ag[0], ag[1])]
+            coef = fmul(ar[0], fmul(inv, inv))
+            grad[i] = [fadd(fmul(inv, ga), fmul(coef, gb), -1.0) for ga, gb in zip(ag[0], ag[1])]
         else:
             ag = [[(0.0, 0.0) if x is None else x for x in g] for g in ag]
             if op in (Op.MIN, Op.MAX):
@@ -3525,22 +3552,22 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
                     grad[i].append((-m, m))
     if every:
         for a in list(scaled):
-            _unscale(grad, scaled, a)
+            _unscale(grad, scaled, a, fmul)
         return rng, grad
     count = len(lows[0]) if lows else 1
     return [(np.broadcast_to(np.float64(0.0), (count,)),) * 2 if g is None else
             tuple(x if type(x) is np.ndarray and x.shape == (count,) and x.dtype == np.float64 else
                   np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in g)
-            for g in (grad[root] if root in grad else _unscale(grad, scaled, root))]
+            for g in (grad[root] if root in grad else _unscale(grad, scaled, root, fmul))]
 
 
 _READS_RANGES = frozenset((Op.MUL, Op.DIV, Op.ABS, Op.SIN, Op.COS))  # rules whose gradient reads their operands' ranges
 
 
-def _unscale(grad: dict, scaled: dict, a: int) -> list:
+def _unscale(grad: dict, scaled: dict, a: int, mul=None) -> list:
     """The gradient d c of a node _box_grad keeps as (d, c), made and recorded."""
     d, c = scaled.pop(a)
-    out = grad[a] = [_fmul(d, g) for g in c]
+    out = grad[a] = [(mul or _fmul)(d, g) for g in c]
     return out
 
 
