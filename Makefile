@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test test-full lint bench clean
 
 # Each step must succeed (system-deps.sh exits non-zero when a package could not be installed);
 # the stamp is written last, only then, so a failed setup is tried again by the next make. The
@@ -34,9 +34,14 @@ demo: $(STAMP)
 	$(BIN)/python -c "import json; s = json.load(open('demo_stats.json')); print('rendered demo_render.png:', {k: s[k] for k in ('strategy', 'hits', 'misses', 'steps_mean', 'kernel_ms', 'device')})"
 	@rm -f demo_points.npy demo_values.npy demo_stats.json
 
+# make test runs the slow, exhaustive tests at a quick size (tests/sizes.py), make test-full at full size
 test: $(STAMP)
 	$(BIN)/ruff check sdflang backends tests bench
-	$(BIN)/python -m pytest -n auto --dist loadfile
+	$(BIN)/python -m pytest -n auto --dist loadfile --durations=15
+
+test-full: $(STAMP)
+	$(BIN)/ruff check sdflang backends tests bench
+	SDFLANG_TEST_FULL=1 $(BIN)/python -m pytest -n auto --dist loadfile --durations=15
 
 bench: $(STAMP)
 	$(BIN)/python bench/frontend.py

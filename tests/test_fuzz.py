@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, Phase, example, given, note, settings
 from hypothesis import strategies as st
+from sizes import examples
 
 import sdflang
 from sdflang.cli import main as sdfc_main
@@ -42,7 +43,7 @@ def fuzz_settings(n: int, shrink: bool = True, **kw) -> settings:
     if not shrink:
         kw["phases"] = [Phase.explicit, Phase.reuse, Phase.generate]
     return settings(
-        max_examples=n,
+        max_examples=examples(n),  # a quarter in make test, all of n in make test-full (tests/sizes.py)
         deadline=None,
         derandomize=True,
         database=None,
@@ -812,7 +813,7 @@ def test_the_generator_makes_valid_programs_of_every_kind():
         drawn.append(gp.text)
 
     collect()
-    assert len(drawn) >= 150
+    assert len(drawn) >= 0.75 * examples(200)
     texts = [gp.text for gp in seeded_programs(200, seed=1)]
     failures = []
     for text in drawn + texts:
