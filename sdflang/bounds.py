@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import rescale
 from .intervals import Interval
 from .ir import Op
 from .lipschitz import (
@@ -57,6 +58,7 @@ TRY_DIMS = 4  # components tried per split (the widest relative to their declare
 # The table stops splitting once its analyses have evaluated this many nodes (a count, so the
 # table is the same on every machine): large entries (noise sums, fBm) get fewer leaves.
 TABLE_WORK = 150_000
+CUT_STEPS = 24  # bisections of the split point of an unbounded box (cut_unbounded): to about float32 resolution
 
 
 @dataclass(frozen=True)
@@ -180,29 +182,91 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
         variants.append(rounded)
 
     spent = [0]
+    scaled = rescale.rescaled(program, entry) if dims else None
 
-    def analyse(box: list[tuple[float, float]]) -> float:
+    def analyse(box: list[tuple[float, float]], parts: bool | None = None) -> float:
+        """The bound over the box: of the entry, or (parts) the larger of its rescaled parts' (each
+        times its factor over the box); parts=None: the choice made over the whole domain."""
+        use = use_parts[0] if parts is None else parts
         out = 0.0
         for values in variants:
             ivs = {n: [Interval.point(x) for x in v] for n, v in values.items()}
             for (n, k), (lo, hi) in zip(dims, box):
                 ivs[n][k] = Interval(lo, hi)
+            ivs = {n: tuple(v) for n, v in ivs.items()}
             # (the leaves skip the cell-by-cell pieces of sum reductions: sound, looser, and cheap
             # enough for the many boxes; the bound at the defaults keeps them)
-            b = analyze_box(program, entry, {n: tuple(v) for n, v in ivs.items()}, sum_pieces=False)
-            spent[0] += b.work
-            out = max(out, _value(b))
+            if use:
+                b, work = scaled.bound(ivs)
+                spent[0] += work
+                out = max(out, b)
+            else:
+                b = analyze_box(program, entry, ivs, sum_pieces=False)
+                spent[0] += b.work
+                out = max(out, _value(b))
         return out
+
+    # The rescaled parts (sdflang.rescale) where they beat the entry as a whole over the domain.
+    use_parts = [False]
+    if scaled is not None:
+        whole, by_parts = analyse(domain, False), analyse(domain, True)
+        use_parts[0] = by_parts <= whole
 
     def centre(box):
         return [(c, c) for c in (_split_point(lo, hi) if lo < hi else lo for lo, hi in box)]
 
+    def corners(box):
+        return [[(lo, lo) for lo, _ in box], [(hi, hi) for _, hi in box]]
+
     def leaf(box) -> tuple[float, float, list]:
-        """(bound over the box, its looseness: bound over the box / bound at its centre, box)."""
+        """(bound over the box, its looseness, box). The looseness is the bound over the box over the
+        smaller of the bounds at its centre and at its lowest corner (bounds that grow with a param,
+        noise_pile's 1.22 (1 + level F): near level = 0 the centre hides how loose a box is). An
+        unbounded box is infinitely loose where its centre or a corner is bounded (a part of it may be)."""
         b = analyse(box)
         c = analyse(centre(box))
-        loose = 1.0 if b == c else (math.inf if not math.isfinite(b) or c == 0 else b / c)
+        if b == c and math.isfinite(b):
+            loose = 1.0
+        elif not math.isfinite(b):
+            loose = math.inf if math.isfinite(c) or any(math.isfinite(analyse(x)) for x in corners(box)) else 1.0
+        else:
+            c = min(c, analyse(corners(box)[0]))
+            loose = math.inf if c == 0 else b / c
         return b, loose, box
+
+    def with_side(box, d, lo, hi):
+        return [(lo, hi) if j == d else b for j, b in enumerate(box)]
+
+    def cut_unbounded(box, order):
+        """For an unbounded box: the split that leaves the largest bounded part on one side, found by
+        bisecting the split point (boxes shrink, so a bounded box's sub-boxes are bounded): rr in
+        [0, 0.6] of a ball of radius rr at the cell's centre splits near 0.5. None where no side of
+        the 4 widest components holds a bounded part of at least 1/16 of the box."""
+        best = None
+        for d in order[:TRY_DIMS]:
+            lo, hi = box[d]
+            for side in (0, 1):
+                face = (lo, lo) if side == 0 else (hi, hi)
+                if spent[0] >= TABLE_WORK or not math.isfinite(analyse(with_side(box, d, *face))):
+                    continue
+                good, bad = (lo, hi) if side == 0 else (hi, lo)  # the split point: bounded up to good
+                for _ in range(CUT_STEPS):
+                    at = _split_point(min(good, bad), max(good, bad))
+                    if not min(good, bad) < at < max(good, bad):
+                        break
+                    part = with_side(box, d, lo, at) if side == 0 else with_side(box, d, at, hi)
+                    if math.isfinite(analyse(part)):
+                        good = at
+                    else:
+                        bad = at
+                share = _width((lo, good) if side == 0 else (good, hi), domain[d]) / max(_width((lo, hi), domain[d]), 1e-300)
+                if lo < good < hi and share >= 1.0 / 16 and (best is None or share > best[0]):
+                    best = (share, d, good)
+        if best is None:
+            return None
+        _, d, at = best
+        lo, hi = box[d]
+        return None, d, at, leaf(with_side(box, d, lo, at)), leaf(with_side(box, d, at, hi))
 
     # Grow the tree: leaves by path (0 = left, 1 = right); the loosest leaf is split next, along
     # the component that makes its loosest half least loose.
@@ -217,22 +281,36 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
         bound, loose, box = boxes[path]
         widths = [_width(b, dom) for b, dom in zip(box, domain)]
         order = sorted((d for d in range(len(dims)) if widths[d] > 0), key=lambda d: (-widths[d], d))
-        best = None
-        for d in order[:TRY_DIMS]:
-            if spent[0] >= TABLE_WORK and best is not None:
-                break
-            lo, hi = box[d]
-            at = _split_point(lo, hi)
-            if not lo < at < hi:
+        if len(order) > TRY_DIMS and math.isfinite(bound):
+            # more components than are tried: those whose width costs the most first (the bound
+            # with the component at its box's centre, one analysis each; the widest of equals first)
+            shrunk = {d: analyse(with_side(box, d, *centre([box[d]])[0])) for d in order}
+            order.sort(key=lambda d: shrunk[d])
+        if not math.isfinite(bound):
+            best = cut_unbounded(box, order)
+            if best is None:
+                final.add(path)
                 continue
-            lft = leaf([(lo, at) if j == d else b for j, b in enumerate(box)])
-            rgt = leaf([(at, hi) if j == d else b for j, b in enumerate(box)])  # closed: double code too
-            score = (max(lft[1], rgt[1]), max(lft[0], rgt[0]))
-            if best is None or score < best[0]:
-                best = (score, d, at, lft, rgt)
-        if best is None or not (best[0][0] < loose * (1 - 1e-3) or best[0][1] < bound * (1 - 1e-3)):
-            final.add(path)
-            continue
+        else:
+            best = None
+            for d in order[:TRY_DIMS]:
+                if spent[0] >= TABLE_WORK and best is not None:
+                    break
+                lo, hi = box[d]
+                at = _split_point(lo, hi)
+                if not lo < at < hi:
+                    continue
+                lft = leaf(with_side(box, d, lo, at))
+                rgt = leaf(with_side(box, d, at, hi))  # closed: double code too
+                score = (max(lft[1], rgt[1]), max(lft[0], rgt[0]))
+                if best is None or score < best[0]:
+                    best = (score, d, at, lft, rgt)
+            # a split helps when its looser half is less loose, its larger bound is smaller, or one
+            # half's bound is a tenth smaller (many components: no one split lowers the largest)
+            if best is None or not (best[0][0] < loose * (1 - 1e-3) or best[0][1] < bound * (1 - 1e-3)
+                                    or min(best[3][0], best[4][0]) < 0.9 * bound):
+                final.add(path)
+                continue
         _, d, at, lft, rgt = best
         del boxes[path]
         splits[path] = (d, at)
@@ -374,17 +452,17 @@ def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -
     def go(p: RuntimePlan) -> float:
         if isinstance(p, Conditioned):
             leaves = [go(x) for x in p.parts]
-            rng, norms = natural_nodes(program.graph, p.st.node, a.nodes)
+            rng, norms = natural_nodes(program.graph, p.st.node, a.nodes, exact=True)
             bounds = {x: min(b, norms[x]) for x, b in zip(p.st.leaves, leaves)}
             for x, part in zip(p.st.leaves, p.parts):
                 if isinstance(part, Boxed) and part.ranged:
-                    m = grid_range(program.graph, part.root, a.nodes, list(part.angles), part.side)
+                    m = grid_range(program.graph, part.root, a.nodes, list(part.angles), part.side, exact=True)
                     r = Interval(max(rng[x].lo, -m), min(rng[x].hi, m))
                     rng[x] = r if r.lo <= r.hi else rng[x]
             return conditioned_eval(program.graph, p.st, rng, bounds, norms)[0]
         if isinstance(p, Boxed):
             b = refine_over_angles(program.graph, p.root, a.nodes, angles=list(p.angles),
-                                   max_boxes=p.side ** len(p.angles))
+                                   max_boxes=p.side ** len(p.angles), exact=True)
             return math.inf if b is None else b
         parts = [go(x) for x in p.parts]
         if p.kind == "max":
@@ -435,9 +513,25 @@ def _build(program, name: str, leaves: int) -> BoundFunction:
     plan = runtime_plan(program, name)
     b = analyze_box(program, name, param_intervals(program, None, use_ranges=False))
     # The interval code has no structural rules: where they win at the defaults (length of a
-    # linear map, say), the table is built too and the smaller of the two is returned.
-    table = build_table(program, name, leaves) if plan is None or b.structural_bound < b.gradient_bound else None
+    # linear map, say), the table is built too and the smaller of the two is returned; so it is
+    # where a factor of the field cancels against the point's (rescale: the TPMS of a period,
+    # whose table has the static search's bound where the code has its grid's).
+    need = plan is None or b.structural_bound < b.gradient_bound or _rescaled_wins(program, name, plan)
+    table = build_table(program, name, leaves) if need else None
     return BoundFunction(program, name, defaults, at_point(program, name, program.param_values(None)), plan, table)
+
+
+def _rescaled_wins(program, name: str, plan: RuntimePlan) -> bool:
+    """Whether the rescaled parts (sdflang.rescale) bound the entry over the whole declared ranges
+    as tightly as the interval code at the defaults: the table is then worth its build (else the
+    interval code's grid is kept alone; a table of a period's TPMS would be 16 leaves of searches)."""
+    scaled = rescale.rescaled(program, name)
+    if scaled is None:
+        return False
+    ivs = param_intervals(program, None, use_ranges=True)
+    if any(not math.isfinite(x.lo) or not math.isfinite(x.hi) for v in ivs.values() for x in v):
+        return False
+    return scaled.bound(ivs)[0] <= runtime_bound(program, name, plan, program.param_values(None)) * (1.0 + INFLATE)
 
 
 def at_point(program, entry: str | None, values: dict) -> float:

@@ -167,8 +167,9 @@ def test_no_bound_outside_the_declared_ranges_or_for_unranged_params():
 
 
 def test_table_leaves_are_sound_for_the_whole_box():
-    """Every leaf of the k-d tree is at least the pointwise bound anywhere in its box."""
-    prog = sdflang.load(ROOT / "examples/dataset/spheres_2d.sdf")
+    """Every leaf of the k-d tree is at least the pointwise bound anywhere in its box (the grains'
+    bound grows with their cells per unit: spheres_2d's is 1 everywhere since its rescaling)."""
+    prog = sdflang.load(ROOT / "examples/scenes/multiscale_particles.sdf")
     fn = bounds.build(prog, leaves=8)
     assert fn.table is not None and 1 < len(fn.table.leaves) <= 8
     rng = np.random.default_rng(9)
@@ -212,8 +213,8 @@ def test_cli_eval_function_and_bound_leaves(tmp_path, capsys):
     np.testing.assert_allclose(np.load(out), f / np.float32(math.sqrt(3.0) * (1 + 1e-9)), rtol=1e-6)
     assert main(["compile", str(ROOT / "examples/dataset/spheres_2d.sdf"), "--target", "c", "--bound-leaves", "0"]) == 1
     assert "--bound-leaves 0" in capsys.readouterr().err
-    assert main(["compile", str(ROOT / "examples/dataset/spheres_2d.sdf"), "--target", "c", "--bound-leaves", "2",
-                 "-o", str(tmp_path / "s.h")]) == 0
+    assert main(["compile", str(ROOT / "examples/scenes/multiscale_particles.sdf"), "--target", "c", "--bound-leaves",
+                 "2", "-o", str(tmp_path / "s.h")]) == 0
     assert len(re.findall(r"^\s+tb = ", (tmp_path / "s.h").read_text(), re.M)) == 2  # two leaves
 
 

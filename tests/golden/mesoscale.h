@@ -2,8 +2,8 @@
  * Interface (spec/abi.md): mesoscale_params, mesoscale_defaults(), mesoscale_eval().
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_mesoscale_H_5EFCA72935B2EFCD
-#define SDFLANG_mesoscale_H_5EFCA72935B2EFCD
+#ifndef SDFLANG_mesoscale_H_63833C2EAD10DF7E
+#define SDFLANG_mesoscale_H_63833C2EAD10DF7E
 #ifdef SDFLANG_mesoscale_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'mesoscale' in this C translation unit: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -462,67 +462,7 @@ static inline float mesoscale_lipschitz(const mesoscale_params *params) {
     }
     float tb = INFINITY;  /* no bound known outside the declared ranges */
     if (params->w >= 0.01f && params->w <= 1.0f && params->lo >= (-50.0f) && params->lo <= 50.0f && params->hi >= (-50.0f) && params->hi <= 50.0f && params->size >= 0.049999997f && params->size <= 0.3f) {
-        if (params->w <= 0.1f) {
-            if (params->w <= 0.031622775f) {
-                if (params->w <= 0.020811386f) {
-                    if (params->w <= 0.015405693f) {
-                        if (params->w <= 0.012702847f) {
-                            tb = 1.2702848f;
-                        } else {
-                            tb = 1.2127749f;
-                        }
-                    } else {
-                        tb = 1.3508894f;
-                    }
-                } else {
-                    tb = 1.5194939f;
-                }
-            } else {
-                if (params->w <= 0.06581139f) {
-                    if (params->w <= 0.04871708f) {
-                        if (params->w <= 0.04016993f) {
-                            tb = 1.2702848f;
-                        } else {
-                            tb = 1.212775f;
-                        }
-                    } else {
-                        tb = 1.3508894f;
-                    }
-                } else {
-                    tb = 1.5194939f;
-                }
-            }
-        } else {
-            if (params->w <= 0.31622776f) {
-                if (params->w <= 0.20811388f) {
-                    if (params->w <= 0.15405694f) {
-                        if (params->w <= 0.12702847f) {
-                            tb = 1.2702847f;
-                        } else {
-                            tb = 1.212775f;
-                        }
-                    } else {
-                        tb = 1.3508894f;
-                    }
-                } else {
-                    tb = 1.5194939f;
-                }
-            } else {
-                if (params->w <= 0.6581139f) {
-                    if (params->w <= 0.48717082f) {
-                        if (params->w <= 0.4016993f) {
-                            tb = 1.2702848f;
-                        } else {
-                            tb = 1.2127749f;
-                        }
-                    } else {
-                        tb = 1.3508894f;
-                    }
-                } else {
-                    tb = 1.5194939f;
-                }
-            }
-        }
+        tb = 1.0000001f;
     }
     const float bound = tb;
     return bound >= 0.0f ? bound : INFINITY;  /* NaN params: no bound */
@@ -747,4 +687,4 @@ static inline void mesoscale_grid(float *values, const mesoscale_params *params,
 #pragma float_control(pop)
 #endif
 
-#endif /* SDFLANG_mesoscale_H_5EFCA72935B2EFCD */
+#endif /* SDFLANG_mesoscale_H_63833C2EAD10DF7E */

@@ -2,8 +2,8 @@
  * Interface (spec/abi.md): spheres_2d_params, spheres_2d_defaults(), spheres_2d_eval().
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_spheres_2d_H_9CE5630170F7D133
-#define SDFLANG_spheres_2d_H_9CE5630170F7D133
+#ifndef SDFLANG_spheres_2d_H_9272839D935B6B9E
+#define SDFLANG_spheres_2d_H_9272839D935B6B9E
 #ifdef SDFLANG_spheres_2d_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'spheres_2d' in this C translation unit: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -414,67 +414,7 @@ static inline float spheres_2d_lipschitz(const spheres_2d_params *params) {
     }
     float tb = INFINITY;  /* no bound known outside the declared ranges */
     if (params->eta >= 1.0f && params->eta <= 500.0f && params->r >= 0.0f && params->r <= 0.5f) {
-        if (params->eta <= 22.36068f) {
-            if (params->eta <= 4.7287083f) {
-                if (params->eta <= 2.1745594f) {
-                    if (params->eta <= 1.5872797f) {
-                        tb = 1.5872798f;
-                    } else {
-                        tb = 1.3699914f;
-                    }
-                } else {
-                    if (params->eta <= 3.451634f) {
-                        tb = 1.5872798f;
-                    } else {
-                        tb = 1.3699913f;
-                    }
-                }
-            } else {
-                if (params->eta <= 10.282856f) {
-                    if (params->eta <= 7.505782f) {
-                        tb = 1.5872797f;
-                    } else {
-                        tb = 1.3699913f;
-                    }
-                } else {
-                    if (params->eta <= 16.321768f) {
-                        tb = 1.5872797f;
-                    } else {
-                        tb = 1.3699913f;
-                    }
-                }
-            }
-        } else {
-            if (params->eta <= 105.73713f) {
-                if (params->eta <= 48.624622f) {
-                    if (params->eta <= 35.492653f) {
-                        tb = 1.5872798f;
-                    } else {
-                        tb = 1.3699913f;
-                    }
-                } else {
-                    if (params->eta <= 77.18088f) {
-                        tb = 1.5872798f;
-                    } else {
-                        tb = 1.3699913f;
-                    }
-                }
-            } else {
-                if (params->eta <= 229.93166f) {
-                    if (params->eta <= 167.8344f) {
-                        tb = 1.5872798f;
-                    } else {
-                        tb = 1.3699913f;
-                    }
-                } else {
-                    if (params->eta <= 364.96582f) {
-                        tb = 1.5872797f;
-                    } else {
-                        tb = 1.3699914f;
-                    }
-                }
-            }
-        }
+        tb = 1.0000001f;
     }
     const float bound = tb;
     return bound >= 0.0f ? bound : INFINITY;  /* NaN params: no bound */
@@ -641,4 +581,4 @@ static inline void spheres_2d_grid(float *values, const spheres_2d_params *param
 #pragma float_control(pop)
 #endif
 
-#endif /* SDFLANG_spheres_2d_H_9CE5630170F7D133 */
+#endif /* SDFLANG_spheres_2d_H_9272839D935B6B9E */
