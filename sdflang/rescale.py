@@ -42,6 +42,7 @@ import numpy as np
 from .intervals import Interval
 from .ir import Graph, Op, Ty
 
+MAX_DEPTH = 16  # min/max operands split at most this deep (deeper ones are analysed whole)
 Mono = tuple[float, tuple[tuple[tuple[str, int], int], ...]]  # (coefficient, sorted (param component, exponent))
 
 
@@ -143,78 +144,82 @@ class _Sub:
 
 
 class _Scan:
-    def __init__(self, g: Graph):
+    """Which nodes read the point, which are param monomials and which monomial-linear forms, for
+    every node under root (computed once, in id order: ids are a topological order, so no
+    recursion however deep the graph)."""
+
+    def __init__(self, g: Graph, root: int):
         self.g = g
+        self._dep: dict[int, bool] = {}
         self._mono: dict[int, Mono | None] = {}
         self._lin: dict[int, dict | None] = {}
-        self._dep: dict[int, bool] = {}
+        for i in g.reachable([root]):
+            n = g.nodes[i]
+            self._dep[i] = n.op is Op.POINT or any(self._dep[a] for a in n.args)
+            self._mono[i] = self._mono_of(n)
+            self._lin[i] = self._lin_of(n)
 
     def depends(self, i: int) -> bool:
         """Whether node i reads the point."""
-        if i not in self._dep:
-            n = self.g.nodes[i]
-            self._dep[i] = n.op is Op.POINT or any(self.depends(a) for a in n.args)
         return self._dep[i]
 
     def mono(self, i: int) -> Mono | None:
         """Node i as coef * prod param^e (float params and constants, *, /, negation), or None."""
-        if i in self._mono:
-            return self._mono[i]
-        n = self.g.nodes[i]
-        out: Mono | None = None
-        if n.ty is Ty.F:
-            if n.op is Op.CONST and math.isfinite(n.attr):
-                out = (float(n.attr), ())
-            elif n.op is Op.PARAM:
-                out = (1.0, ((n.attr, 1),))
-            elif n.op is Op.NEG:
-                a = self.mono(n.args[0])
-                out = None if a is None else (-a[0], a[1])
-            elif n.op in (Op.MUL, Op.DIV):
-                a, b = self.mono(n.args[0]), self.mono(n.args[1])
-                if a is not None and b is not None and (n.op is Op.MUL or b[0] != 0.0):
-                    out = _mono_mul(a, b, 1 if n.op is Op.MUL else -1)
-        self._mono[i] = out
-        return out
+        return self._mono[i]
 
     def lin(self, i: int) -> dict | None:
         """Node i as sum_j c_j mu_j p_j: {axis: (c_j, exps of mu_j)}, or None."""
-        if i in self._lin:
-            return self._lin[i]
-        n = self.g.nodes[i]
-        out = None
-        if n.ty is Ty.F:
-            if n.op is Op.POINT:
-                out = {n.attr: ONE}
-            elif n.op is Op.NEG:
-                a = self.lin(n.args[0])
-                out = None if a is None else {j: (-c, e) for j, (c, e) in a.items()}
-            elif n.op in (Op.ADD, Op.SUB):
-                a, b = (self.lin(x) for x in n.args)
-                zero = [self.g.nodes[x].op is Op.CONST and self.g.nodes[x].attr == 0.0 for x in n.args]
-                if a is not None and zero[1]:
-                    out = a
-                elif b is not None and zero[0] and n.op is Op.ADD:
-                    out = b
-                elif a is not None and b is not None:
-                    out = dict(a)
-                    s = 1.0 if n.op is Op.ADD else -1.0
-                    for j, (c, e) in b.items():
-                        if j not in out:
-                            out[j] = (s * c, e)
-                        elif out[j][1] == e:
-                            out[j] = (out[j][0] + s * c, e)
-                        else:
-                            out = None
-                            break
-            elif n.op in (Op.MUL, Op.DIV):
-                for y, k in ((0, 1), (1, 0)) if n.op is Op.MUL else ((0, 1),):
-                    a, m = self.lin(n.args[y]), self.mono(n.args[k])
-                    if a is not None and m is not None and (n.op is Op.MUL or m[0] != 0.0):
-                        out = {j: _mono_mul((c, e), m, 1 if n.op is Op.MUL else -1) for j, (c, e) in a.items()}
-                        break
-        self._lin[i] = out
-        return out
+        return self._lin[i]
+
+    def _mono_of(self, n) -> Mono | None:
+        if n.ty is not Ty.F:
+            return None
+        if n.op is Op.CONST:
+            return (float(n.attr), ()) if math.isfinite(n.attr) else None
+        if n.op is Op.PARAM:
+            return (1.0, ((n.attr, 1),))
+        if n.op is Op.NEG:
+            a = self._mono[n.args[0]]
+            return None if a is None else (-a[0], a[1])
+        if n.op in (Op.MUL, Op.DIV):
+            a, b = self._mono[n.args[0]], self._mono[n.args[1]]
+            if a is not None and b is not None and (n.op is Op.MUL or b[0] != 0.0):
+                return _mono_mul(a, b, 1 if n.op is Op.MUL else -1)
+        return None
+
+    def _lin_of(self, n) -> dict | None:
+        if n.ty is not Ty.F:
+            return None
+        if n.op is Op.POINT:
+            return {n.attr: ONE}
+        if n.op is Op.NEG:
+            a = self._lin[n.args[0]]
+            return None if a is None else {j: (-c, e) for j, (c, e) in a.items()}
+        if n.op in (Op.ADD, Op.SUB):
+            a, b = (self._lin[x] for x in n.args)
+            zero = [self.g.nodes[x].op is Op.CONST and self.g.nodes[x].attr == 0.0 for x in n.args]
+            if a is not None and zero[1]:
+                return a
+            if b is not None and zero[0] and n.op is Op.ADD:
+                return b
+            if a is None or b is None:
+                return None
+            out = dict(a)
+            s = 1.0 if n.op is Op.ADD else -1.0
+            for j, (c, e) in b.items():
+                if j not in out:
+                    out[j] = (s * c, e)
+                elif out[j][1] == e:
+                    out[j] = (out[j][0] + s * c, e)
+                else:
+                    return None
+            return out
+        if n.op in (Op.MUL, Op.DIV):
+            for y, k in ((0, 1), (1, 0)) if n.op is Op.MUL else ((0, 1),):
+                a, m = self._lin[n.args[y]], self._mono[n.args[k]]
+                if a is not None and m is not None and (n.op is Op.MUL or m[0] != 0.0):
+                    return {j: _mono_mul((c, e), m, 1 if n.op is Op.MUL else -1) for j, (c, e) in a.items()}
+        return None
 
     def forms(self, root: int) -> list[int] | None:
         """The maximal monomial-linear nodes through which root reaches the point, or None where
@@ -411,36 +416,40 @@ def rescaled(program, entry: str | None = None) -> Rescaled | None:
     g = program.graph
     if g.nodes[e.root].ty is not Ty.F:
         return None
-    scan = _Scan(g)
+    scan = _Scan(g, e.root)
 
     def varying(i: int) -> bool:
         return scan.depends(i)
 
-    def clamp(i: int) -> bool:
+    def clamp(i: int, depth: int = 0) -> bool:
         """Part of a min reduction's clamp, MIN(MIN(REDUCE, REACH), FALLBACK), which is continuous only
         as a whole: never split."""
         n = g.nodes[i]
-        return n.op in (Op.REDUCE, Op.REACH) or (n.op is Op.MIN and any(clamp(a) for a in n.args))
+        return n.op in (Op.REDUCE, Op.REACH) or (n.op is Op.MIN and depth < 2 and any(clamp(a, depth + 1) for a in n.args))
 
     def factor(i: int) -> Mono | None:
         k = None if varying(i) else scan.mono(i)
         return k if k is not None and k[0] != 0.0 else None
 
-    def descend(i: int, m: Mono, top: int, above: Mono) -> list:
+    def descend(i: int, m: Mono, top: int, above: Mono, depth: int = 0) -> list:
         """The parts of node i, whose field is m times i's plus terms constant in p. Where i's factor
         does not cancel, the part is top (where m's peeling began) times the factor above it."""
-        n = g.nodes[i]
-        if n.op in (Op.NEG, Op.ABS):
-            return descend(n.args[0], m, top, above)
-        if n.op in (Op.ADD, Op.SUB) and not all(varying(a) for a in n.args):
-            return descend(n.args[0] if varying(n.args[0]) else n.args[1], m, top, above)
-        if n.op in (Op.MUL, Op.DIV) and factor(n.args[1]) is not None:
-            return descend(n.args[0], _mono_mul(m, factor(n.args[1]), 1 if n.op is Op.MUL else -1), top, above)
-        if n.op is Op.MUL and factor(n.args[0]) is not None:
-            return descend(n.args[1], _mono_mul(m, factor(n.args[0])), top, above)
+        while True:  # the peeling (a loop: a long sum of constants is a long chain)
+            n = g.nodes[i]
+            if n.op in (Op.NEG, Op.ABS):
+                i = n.args[0]
+            elif n.op in (Op.ADD, Op.SUB) and not all(varying(a) for a in n.args):
+                i = n.args[0] if varying(n.args[0]) else n.args[1]
+            elif n.op in (Op.MUL, Op.DIV) and factor(n.args[1]) is not None:
+                m, i = _mono_mul(m, factor(n.args[1]), 1 if n.op is Op.MUL else -1), n.args[0]
+            elif n.op is Op.MUL and factor(n.args[0]) is not None:
+                m, i = _mono_mul(m, factor(n.args[0])), n.args[1]
+            else:
+                break
         plain = [Part(_Sub(g, top, e.name), above[0], above[1])]
-        if n.op in (Op.MIN, Op.MAX) and all(varying(a) for a in n.args) and not any(clamp(a) for a in n.args):
-            below = [x for a in n.args for x in descend(a, m, a, m)]  # the larger of the operands' bounds
+        if (n.op in (Op.MIN, Op.MAX) and all(varying(a) for a in n.args) and not any(clamp(a) for a in n.args)
+                and depth < MAX_DEPTH):
+            below = [x for a in n.args for x in descend(a, m, a, m, depth + 1)]  # the larger of the operands' bounds
             return below if any(x.nonzero for x in below) else plain
         forms = scan.forms(i) if m[1] else None
         nonzero = tuple(k for k, _ in m[1])
@@ -448,7 +457,7 @@ def rescaled(program, entry: str | None = None) -> Rescaled | None:
             try:
                 graph, root = _rebuild(g, scan, i, set(forms), m[1])
                 return [Part(_Sub(graph, root, e.name), m[0], (), nonzero)]
-            except _NotCancelled:
+            except (_NotCancelled, RecursionError):  # (a form nested deeper than Python's stack: as it is)
                 pass
         chain = _chain(g, scan, i, m[1], e.name) if m[1] else None
         if chain is not None:

@@ -215,3 +215,15 @@ def test_every_example_is_near_its_static_bound_over_its_ranges(path):
                 continue
             assert math.isfinite(L), (e.name, values)
             assert L <= GAPS.get(e.name, 1.5) * static, (e.name, values, L, static)
+
+
+def test_deep_programs_do_not_hit_the_recursion_limit():
+    """The rescaling walks the graph in id order and peels in a loop: a 1500-term sum of constants
+    and 1500 nested unions (deeper than Python's stack) are ordinary programs."""
+    src = "param s: float = 2.0 in [1.0, 3.0];\nsdf a(p) = length(p * s) / s" + " + 0.001" * 1500 + " - 1.0;\n"
+    prog = sdflang.loads(src, path="<long>")
+    assert bounds.build(prog)({"s": (1.5,)}) <= 1.0 + 1e-6  # a distance: slope 1 for every s
+    lines = ["let d0 = length(p * s) / s - 1.0;"]
+    lines += [f"let d{i + 1} = min(d{i}, length(p * s - vec3({i}.0, 0.0, 0.0)) / s - 0.5);" for i in range(1500)]
+    prog = sdflang.loads("param s: float = 2.0 in [1.0, 3.0];\nsdf f(p) {\n" + "\n".join(lines) + "\nd1500\n}")
+    assert bounds.rescale.rescaled(prog) is not None
