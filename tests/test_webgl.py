@@ -6,7 +6,7 @@ computes the reference's numbers there (spec/abi.md, "The bound in GLSL").
 SwiftShader used to take minutes on the bound's loops (its branches: ``?:``, ``&&``, ``||``, early
 returns), and then Chromium's GPU process died; llvmpipe compiled the same code in milliseconds.
 Each page must finish within TIMEOUT seconds (Chromium's start included); the time of compiling
-and running the shader is printed (``-s``) and recorded as a property (JUnit XML), and was 0.1-5 s
+and running the shader is printed (``-s``) and recorded as a property (JUnit XML), and was 0.15-5.8 s
 per example on a loaded 2-core machine (the target is 10 s). The test is skipped, saying why,
 only where there is no Chromium (Debian's ``chromium`` package; ``SDFLANG_CHROMIUM`` names another
 binary).

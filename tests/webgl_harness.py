@@ -116,6 +116,7 @@ SCRIPT = r"""
       gl.drawArrays(gl.TRIANGLES, 0, 3);
       const px = new Float32Array(4 * n);
       gl.readPixels(0, 0, n, 1, gl.RGBA, gl.FLOAT, px);
+      if (gl.isContextLost()) throw new Error("the WebGL context was lost (Chromium's GPU process died?)");
       const err = gl.getError();
       if (err !== gl.NO_ERROR) throw new Error("GL error " + err);
       // JSON has no infinities or NaN: strings for those
