@@ -152,18 +152,21 @@ uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
 // Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
 // generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
 // line, and the ends of the range of sin over [lo, hi], widened for rounding (the argument is
-// reduced first: GPU sin is inaccurate at large arguments).
-float sdf_ivp(float x, float y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
-float sdf_ivlo(float x) { return isnan(x) ? -uintBitsToFloat(0x7F800000u) : x; }
-float sdf_ivhi(float x) { return isnan(x) ? uintBitsToFloat(0x7F800000u) : x; }
+// reduced first: GPU sin is inaccurate at large arguments). Branch-free (spec/abi.md, "The bound
+// in GLSL"): SwiftShader compiles ?:, && and || and early returns as branches, and branches in
+// the bound's loops took it minutes to compile; mix(x, y, bool) is GLSL's select, and any / all
+// of bvecs its non-short-circuit || and &&.
+float sdf_ivp(float x, float y) { return mix(x * y, 0.0, any(equal(vec2(x, y), vec2(0.0)))); }
+float sdf_ivlo(float x) { return mix(x, -uintBitsToFloat(0x7F800000u), isnan(x)); }
+float sdf_ivhi(float x) { return mix(x, uintBitsToFloat(0x7F800000u), isnan(x)); }
 float sdf_ivsinhi(float lo, float hi) {
     // beyond 2^20 the reduction loses more than the widening covers: no information
     float m = max(abs(lo), abs(hi));
-    if (!(hi - lo < 6.2831853) || !(m < 1048576.0)) return 1.0;
+    bool wide = !all(lessThan(vec2(hi - lo, m), vec2(6.2831853, 1048576.0)));
     float k = floor(lo / 6.28318530718) * 6.28318530718;
-    lo -= k; hi -= k;
-    if (floor((hi - 1.5707963268) / 6.28318530718) >= ceil((lo - 1.5707963268) / 6.28318530718)) return 1.0;
-    return min(1.0, max(sin(lo), sin(hi)) + 1e-4 + 1e-6 * m);
+    float l = lo - k, h = hi - k;
+    bool peak = floor((h - 1.5707963268) / 6.28318530718) >= ceil((l - 1.5707963268) / 6.28318530718);
+    return mix(min(1.0, max(sin(l), sin(h)) + 1e-4 + 1e-6 * m), 1.0, any(bvec2(wide, peak)));
 }
 float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, hi + 3.14159265359); }
 
@@ -327,17 +330,17 @@ gyroid_1d_params gyroid_1d_defaults() {
 uniform gyroid_1d_params gyroid_1d_u;
 
 float gyroid_1d_eval(vec3 p, gyroid_1d_params params) {
-    float v7 = (p.x * params.eta);
-    float v8 = sdf_fast_sin(v7);
-    float v9 = (v8 / params.eta);
-    float v10 = (p.y * params.eta);
-    float v11 = sdf_fast_sin(v10);
-    float v12 = (v11 / params.eta);
-    float v13 = (v9 + v12);
-    float v14 = (p.z * params.eta);
-    float v15 = sdf_fast_sin(v14);
-    float v16 = (v15 / params.eta);
-    float v17 = (v13 + v16);
+    SDF_PRECISE float v7 = (p.x * params.eta);
+    SDF_PRECISE float v8 = sdf_fast_sin(v7);
+    SDF_PRECISE float v9 = (v8 / params.eta);
+    SDF_PRECISE float v10 = (p.y * params.eta);
+    SDF_PRECISE float v11 = sdf_fast_sin(v10);
+    SDF_PRECISE float v12 = (v11 / params.eta);
+    SDF_PRECISE float v13 = (v9 + v12);
+    SDF_PRECISE float v14 = (p.z * params.eta);
+    SDF_PRECISE float v15 = sdf_fast_sin(v14);
+    SDF_PRECISE float v16 = (v15 / params.eta);
+    SDF_PRECISE float v17 = (v13 + v16);
     return v17;
 }
 
@@ -365,8 +368,8 @@ float gyroid_1d_lipschitz(gyroid_1d_params params) {
                 float b27 = sdf_ivp(b25, b4);
                 float b28 = min(b26, b27);
                 float b29 = max(b26, b27);
-                float b30 = (params.eta <= 0.0 && params.eta >= 0.0) ? (-uintBitsToFloat(0x7F800000u)) : 1.0 / params.eta;
-                float b31 = (params.eta <= 0.0 && params.eta >= 0.0) ? uintBitsToFloat(0x7F800000u) : 1.0 / params.eta;
+                float b30 = mix(1.0 / params.eta, (-uintBitsToFloat(0x7F800000u)), (all(bvec2(params.eta <= 0.0, params.eta >= 0.0))));
+                float b31 = mix(1.0 / params.eta, uintBitsToFloat(0x7F800000u), (all(bvec2(params.eta <= 0.0, params.eta >= 0.0))));
                 float b50 = sdf_ivp(b30, b28);
                 float b51 = sdf_ivp(b30, b29);
                 float b52 = sdf_ivp(b31, b28);
@@ -379,8 +382,8 @@ float gyroid_1d_lipschitz(gyroid_1d_params params) {
                 float b61 = sdf_ivp(b59, b9);
                 float b62 = min(b60, b61);
                 float b63 = max(b60, b61);
-                float b64 = (params.eta <= 0.0 && params.eta >= 0.0) ? (-uintBitsToFloat(0x7F800000u)) : 1.0 / params.eta;
-                float b65 = (params.eta <= 0.0 && params.eta >= 0.0) ? uintBitsToFloat(0x7F800000u) : 1.0 / params.eta;
+                float b64 = mix(1.0 / params.eta, (-uintBitsToFloat(0x7F800000u)), (all(bvec2(params.eta <= 0.0, params.eta >= 0.0))));
+                float b65 = mix(1.0 / params.eta, uintBitsToFloat(0x7F800000u), (all(bvec2(params.eta <= 0.0, params.eta >= 0.0))));
                 float b84 = sdf_ivp(b64, b62);
                 float b85 = sdf_ivp(b64, b63);
                 float b86 = sdf_ivp(b65, b62);
@@ -393,8 +396,8 @@ float gyroid_1d_lipschitz(gyroid_1d_params params) {
                 float b97 = sdf_ivp(b95, b14);
                 float b98 = min(b96, b97);
                 float b99 = max(b96, b97);
-                float b100 = (params.eta <= 0.0 && params.eta >= 0.0) ? (-uintBitsToFloat(0x7F800000u)) : 1.0 / params.eta;
-                float b101 = (params.eta <= 0.0 && params.eta >= 0.0) ? uintBitsToFloat(0x7F800000u) : 1.0 / params.eta;
+                float b100 = mix(1.0 / params.eta, (-uintBitsToFloat(0x7F800000u)), (all(bvec2(params.eta <= 0.0, params.eta >= 0.0))));
+                float b101 = mix(1.0 / params.eta, uintBitsToFloat(0x7F800000u), (all(bvec2(params.eta <= 0.0, params.eta >= 0.0))));
                 float b120 = sdf_ivp(b100, b98);
                 float b121 = sdf_ivp(b100, b99);
                 float b122 = sdf_ivp(b101, b98);
@@ -402,13 +405,13 @@ float gyroid_1d_lipschitz(gyroid_1d_params params) {
                 float b124 = min(min(min(b120, b121), b122), b123);
                 float b125 = max(max(max(b120, b121), b122), b123);
                 float b128 = sqrt((max(abs(b54), abs(b55))) * (max(abs(b54), abs(b55))) + (max(abs(b88), abs(b89))) * (max(abs(b88), abs(b89))) + (max(abs(b124), abs(b125))) * (max(abs(b124), abs(b125))));
-                best15 = (b128 >= best15) ? b128 : ((b128 != b128) ? uintBitsToFloat(0x7F800000u) : best15);
+                best15 = mix((mix(best15, uintBitsToFloat(0x7F800000u), (b128 != b128))), b128, (b128 >= best15));
             }
         }
     }
     float best = best15 * 1.0001;
     float bound = best;
-    return bound >= 0.0 ? bound : uintBitsToFloat(0x7F800000u);  // NaN params: no bound
+    return mix(uintBitsToFloat(0x7F800000u), bound, bound >= 0.0);  // NaN params: no bound
 }
 
 // gyroid_1d_eval / gyroid_1d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0).

@@ -152,18 +152,21 @@ uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
 // Interval helpers of the runtime Lipschitz bound (spec/lipschitz.md, "The bound in the
 // generated code"): a product that takes 0 * inf as 0, NaN ends (inf - inf) widened to the whole
 // line, and the ends of the range of sin over [lo, hi], widened for rounding (the argument is
-// reduced first: GPU sin is inaccurate at large arguments).
-float sdf_ivp(float x, float y) { return (x == 0.0 || y == 0.0) ? 0.0 : x * y; }
-float sdf_ivlo(float x) { return isnan(x) ? -uintBitsToFloat(0x7F800000u) : x; }
-float sdf_ivhi(float x) { return isnan(x) ? uintBitsToFloat(0x7F800000u) : x; }
+// reduced first: GPU sin is inaccurate at large arguments). Branch-free (spec/abi.md, "The bound
+// in GLSL"): SwiftShader compiles ?:, && and || and early returns as branches, and branches in
+// the bound's loops took it minutes to compile; mix(x, y, bool) is GLSL's select, and any / all
+// of bvecs its non-short-circuit || and &&.
+float sdf_ivp(float x, float y) { return mix(x * y, 0.0, any(equal(vec2(x, y), vec2(0.0)))); }
+float sdf_ivlo(float x) { return mix(x, -uintBitsToFloat(0x7F800000u), isnan(x)); }
+float sdf_ivhi(float x) { return mix(x, uintBitsToFloat(0x7F800000u), isnan(x)); }
 float sdf_ivsinhi(float lo, float hi) {
     // beyond 2^20 the reduction loses more than the widening covers: no information
     float m = max(abs(lo), abs(hi));
-    if (!(hi - lo < 6.2831853) || !(m < 1048576.0)) return 1.0;
+    bool wide = !all(lessThan(vec2(hi - lo, m), vec2(6.2831853, 1048576.0)));
     float k = floor(lo / 6.28318530718) * 6.28318530718;
-    lo -= k; hi -= k;
-    if (floor((hi - 1.5707963268) / 6.28318530718) >= ceil((lo - 1.5707963268) / 6.28318530718)) return 1.0;
-    return min(1.0, max(sin(lo), sin(hi)) + 1e-4 + 1e-6 * m);
+    float l = lo - k, h = hi - k;
+    bool peak = floor((h - 1.5707963268) / 6.28318530718) >= ceil((l - 1.5707963268) / 6.28318530718);
+    return mix(min(1.0, max(sin(l), sin(h)) + 1e-4 + 1e-6 * m), 1.0, any(bvec2(wide, peak)));
 }
 float sdf_ivsinlo(float lo, float hi) { return -sdf_ivsinhi(lo + 3.14159265359, hi + 3.14159265359); }
 
@@ -328,30 +331,30 @@ spheres_2d_params spheres_2d_defaults() {
 uniform spheres_2d_params spheres_2d_u;
 
 float spheres_2d_eval(vec3 p, spheres_2d_params params) {
-    float v10 = (params.eta * p.x);
-    float v11 = (params.eta * p.y);
-    float v12 = (params.eta * p.z);
-    float v13 = (v10 + 0.5);
-    float v14 = floor(v13);
+    SDF_PRECISE float v10 = (params.eta * p.x);
+    SDF_PRECISE float v11 = (params.eta * p.y);
+    SDF_PRECISE float v12 = (params.eta * p.z);
+    SDF_PRECISE float v13 = (v10 + 0.5);
+    SDF_PRECISE float v14 = floor(v13);
     int v15 = sdf_f2i(v14);
     int v17 = int(uint(v15) - uint(1));
-    float v18 = (v11 + 0.5);
-    float v19 = floor(v18);
+    SDF_PRECISE float v18 = (v11 + 0.5);
+    SDF_PRECISE float v19 = floor(v18);
     int v20 = sdf_f2i(v19);
     int v21 = int(uint(v20) - uint(1));
-    float v22 = (v12 + 0.5);
-    float v23 = floor(v22);
+    SDF_PRECISE float v22 = (v12 + 0.5);
+    SDF_PRECISE float v23 = floor(v22);
     int v24 = sdf_f2i(v23);
     int v25 = int(uint(v24) - uint(1));
-    float a123 = 0.0;
+    SDF_PRECISE float a123 = 0.0;
     bool h123 = false;
     for (int k1 = 0; k1 < 8; ++k1) {
         int v26 = int(uint(v17) + uint((k1 % 2)));
         int v27 = int(uint(v21) + uint(((k1 / 2) % 2)));
         int v28 = int(uint(v25) + uint((k1 / 4)));
-        float v30 = float(v26);
-        float v31 = float(v27);
-        float v32 = float(v28);
+        SDF_PRECISE float v30 = float(v26);
+        SDF_PRECISE float v31 = float(v27);
+        SDF_PRECISE float v32 = float(v28);
         uint v35 = uint(v26);
         uint v36 = uint(v27);
         uint v37 = uint(v28);
@@ -384,8 +387,8 @@ float spheres_2d_eval(vec3 p, spheres_2d_params params) {
         uint v80 = (v78 >> 22u);
         uint v81 = (v80 ^ v78);
         uint v83 = (v81 >> 8u);
-        float v84 = float(v83);
-        float v86 = (v84 * 5.9604645e-08);
+        SDF_PRECISE float v84 = float(v83);
+        SDF_PRECISE float v86 = (v84 * 5.9604645e-08);
         uint v88 = (v65 + 2654435769u);
         uint v89 = (v88 * 747796405u);
         uint v90 = (v89 + 2891336453u);
@@ -397,8 +400,8 @@ float spheres_2d_eval(vec3 p, spheres_2d_params params) {
         uint v96 = (v95 >> 22u);
         uint v97 = (v96 ^ v95);
         uint v98 = (v97 >> 8u);
-        float v99 = float(v98);
-        float v100 = (v99 * 5.9604645e-08);
+        SDF_PRECISE float v99 = float(v98);
+        SDF_PRECISE float v100 = (v99 * 5.9604645e-08);
         uint v103 = (v65 + 1013904242u);
         uint v104 = (v103 * 747796405u);
         uint v105 = (v104 + 2891336453u);
@@ -410,23 +413,23 @@ float spheres_2d_eval(vec3 p, spheres_2d_params params) {
         uint v111 = (v110 >> 22u);
         uint v112 = (v111 ^ v110);
         uint v113 = (v112 >> 8u);
-        float v114 = float(v113);
-        float v115 = (v114 * 5.9604645e-08);
-        float v116 = (v30 + v86);
-        float v117 = (v31 + v100);
-        float v118 = (v32 + v115);
-        float v119 = (v116 - v10);
-        float v120 = (v117 - v11);
-        float v121 = (v118 - v12);
-        float v122 = sqrt((v119 * v119 + v120 * v120 + v121 * v121));
+        SDF_PRECISE float v114 = float(v113);
+        SDF_PRECISE float v115 = (v114 * 5.9604645e-08);
+        SDF_PRECISE float v116 = (v30 + v86);
+        SDF_PRECISE float v117 = (v31 + v100);
+        SDF_PRECISE float v118 = (v32 + v115);
+        SDF_PRECISE float v119 = (v116 - v10);
+        SDF_PRECISE float v120 = (v117 - v11);
+        SDF_PRECISE float v121 = (v118 - v12);
+        SDF_PRECISE float v122 = sqrt((v119 * v119 + v120 * v120 + v121 * v121));
         a123 = h123 ? min(a123, v122) : v122;
         h123 = true;
     }
-    float v123 = h123 ? a123 : 0.0;
-    float v124 = sdf_reach2(v10, v11, v12);
-    float v125 = min(v123, v124);
-    float v127 = (v125 - params.r);
-    float v128 = (v127 / params.eta);
+    SDF_PRECISE float v123 = h123 ? a123 : 0.0;
+    SDF_PRECISE float v124 = sdf_reach2(v10, v11, v12);
+    SDF_PRECISE float v125 = min(v123, v124);
+    SDF_PRECISE float v127 = (v125 - params.r);
+    SDF_PRECISE float v128 = (v127 / params.eta);
     return v128;
 }
 
@@ -437,70 +440,10 @@ float spheres_2d_lipschitz(spheres_2d_params params) {
     }
     float tb = uintBitsToFloat(0x7F800000u);  // no bound known outside the declared ranges
     if (params.eta >= 1.0 && params.eta <= 500.0 && params.r >= 0.0 && params.r <= 0.5) {
-        if (params.eta <= 22.36068) {
-            if (params.eta <= 4.7287083) {
-                if (params.eta <= 2.1745594) {
-                    if (params.eta <= 1.5872797) {
-                        tb = 1.5872798;
-                    } else {
-                        tb = 1.3699914;
-                    }
-                } else {
-                    if (params.eta <= 3.451634) {
-                        tb = 1.5872798;
-                    } else {
-                        tb = 1.3699913;
-                    }
-                }
-            } else {
-                if (params.eta <= 10.282856) {
-                    if (params.eta <= 7.505782) {
-                        tb = 1.5872797;
-                    } else {
-                        tb = 1.3699913;
-                    }
-                } else {
-                    if (params.eta <= 16.321768) {
-                        tb = 1.5872797;
-                    } else {
-                        tb = 1.3699913;
-                    }
-                }
-            }
-        } else {
-            if (params.eta <= 105.73713) {
-                if (params.eta <= 48.624622) {
-                    if (params.eta <= 35.492653) {
-                        tb = 1.5872798;
-                    } else {
-                        tb = 1.3699913;
-                    }
-                } else {
-                    if (params.eta <= 77.18088) {
-                        tb = 1.5872798;
-                    } else {
-                        tb = 1.3699913;
-                    }
-                }
-            } else {
-                if (params.eta <= 229.93166) {
-                    if (params.eta <= 167.8344) {
-                        tb = 1.5872798;
-                    } else {
-                        tb = 1.3699913;
-                    }
-                } else {
-                    if (params.eta <= 364.96582) {
-                        tb = 1.5872797;
-                    } else {
-                        tb = 1.3699914;
-                    }
-                }
-            }
-        }
+        tb = 1.0000001;
     }
     float bound = tb;
-    return bound >= 0.0 ? bound : uintBitsToFloat(0x7F800000u);  // NaN params: no bound
+    return mix(uintBitsToFloat(0x7F800000u), bound, bound >= 0.0);  // NaN params: no bound
 }
 
 // spheres_2d_eval / spheres_2d_lipschitz: a field with Lipschitz bound 1 (unchanged where the bound is 0).
