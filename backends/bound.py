@@ -6,7 +6,8 @@ Two forms (the choice and the numbers come from :mod:`sdflang.bounds`):
   trig families): the forward-mode interval gradient of :mod:`sdflang.lipschitz`, with each
   angle of a sin/cos boxed over a grid of [0, 2 pi)^m, run at the param values the caller passes.
   Params are points here, so correlations such as ``eta * (1 / eta)`` cancel exactly;
-- a **k-d tree** of bounds over boxes of the declared param ranges for every other entry.
+- a **k-d tree** of bounds over boxes of the declared param ranges for every other entry (or one
+  per operand of its top min/max, the larger of their bounds).
 
 Both start with the bound at the default params (the compile-time analysis, tightest) and return
 +infinity where no bound is known.
@@ -193,9 +194,17 @@ class BoundEmitter:
         return self.live_lines()
 
     def table(self, pad: str, inf: str) -> None:
-        fn, em = self.fn, self.em
-        t = fn.table
-        self.lines.append(f"{pad}{em.real} tb = {inf};  {em._comment('no bound known outside the declared ranges')}")
+        tables = getattr(self.fn.table, "tables", None)
+        if tables is None:
+            self.one_table(self.fn.table, "tb", pad, inf)
+            return
+        for i, t in enumerate(tables):  # the operands' tables (bounds.TableMax): the larger
+            self.one_table(t, f"tb{i}", pad, inf)
+        self.lines.append(f"{pad}{self.em.real} tb = {self.mx(*(f'tb{i}' for i in range(len(tables))))};")
+
+    def one_table(self, t, tb: str, pad: str, inf: str) -> None:
+        em = self.em
+        self.lines.append(f"{pad}{em.real} {tb} = {inf};  {em._comment('no bound known outside the declared ranges')}")
         conds = [f"{em.param_access(n, k)} == {self.lit(d)}" for n, k, d in t.fixed]
         for (n, k), (lo, hi) in zip(t.dims, t.domain):
             a = em.param_access(n, k)
@@ -206,7 +215,7 @@ class BoundEmitter:
         def walk(node, depth: int) -> None:
             p = pad * depth
             if isinstance(node, Leaf):
-                self.lines.append(f"{p}tb = {self.lit_up(node.bound)};")
+                self.lines.append(f"{p}{tb} = {self.lit_up(node.bound)};")
                 return
             assert isinstance(node, Split)
             n, k = t.dims[node.dim]

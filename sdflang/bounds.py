@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from types import SimpleNamespace
 
 import numpy as np
 
 from . import rescale
 from .intervals import Interval
-from .ir import Op
+from .ir import Op, Ty
 from .lipschitz import (
     COND_HOW,
     INFLATE,
@@ -90,6 +91,12 @@ class BoundTable:
         v = {(n, k): float(np.float32(values[n][k])) for n, k, _ in self.defaults}
         if all(v[(n, k)] == float(np.float32(d)) for n, k, d in self.defaults):
             return self.at_defaults
+        return self.lookup(values)
+
+    def lookup(self, values: dict[str, tuple[float, ...]]) -> float:
+        """The tree's bound at these values, without the shortcut at the defaults (what the code
+        of a part's table computes: the entry's defaults are checked once, before every table)."""
+        v = {(n, k): float(np.float32(values[n][k])) for n, k, _ in self.defaults}
         if any(v[(n, k)] != float(np.float32(d)) for n, k, d in self.fixed):
             return math.inf
         for (n, k), (lo, hi) in zip(self.dims, self.domain):
@@ -110,6 +117,72 @@ class BoundTable:
             else:
                 todo += [n.right, n.left]
         return out
+
+
+@dataclass
+class TableMax:
+    """The larger of the tables of an entry's min/max operands (table_parts), each over the param
+    components its operand reads: the bound of a min or max is the larger of its operands'."""
+
+    tables: list[BoundTable]
+
+    def lookup(self, values: dict[str, tuple[float, ...]]) -> float:
+        return max(t.lookup(values) for t in self.tables)
+
+    @property
+    def leaves(self) -> list[float]:
+        return [b for t in self.tables for b in t.leaves]
+
+
+class _PartProgram:
+    """A program-like view of one operand of an entry (what build_table and analyze_box read)."""
+
+    def __init__(self, program, root: int, name: str):
+        self.graph, self.params, self._program = program.graph, program.params, program
+        self._entry = SimpleNamespace(root=root, name=name)
+
+    def entry(self, name=None):
+        return self._entry
+
+    def param_values(self, values):
+        return self._program.param_values(values)
+
+
+MAX_TABLE_PARTS = 4
+
+
+def table_parts(program, entry: str | None) -> list[int] | None:
+    """The operands of the entry's top min/max tree (through negation) whose tables are built
+    apart: a min or max is split where both operands read the point and ranged params, different
+    ones (multiscale_particles' three layers, by fine, medium, coarse); a min reduction's clamp,
+    min(min(REDUCE, REACH), FALLBACK), is never split. None: fewer than 2, or more than 4, parts."""
+    g = program.graph
+    e = program.entry(entry)
+    ranged = {p.name for p in program.params if p.lo is not None}
+
+    def reads(i: int) -> tuple[frozenset, bool]:
+        nodes = [g.nodes[j] for j in g.reachable([i])]
+        return (frozenset(n.attr for n in nodes if n.op is Op.PARAM and n.attr[0] in ranged),
+                any(n.op is Op.POINT for n in nodes))
+
+    def clamp(i: int, depth: int = 0) -> bool:
+        n = g.nodes[i]
+        return n.op in (Op.REDUCE, Op.REACH) or (n.op is Op.MIN and depth < 2 and any(clamp(a, depth + 1) for a in n.args))
+
+    out, stack = [], [e.root]
+    while stack and len(out) <= MAX_TABLE_PARTS:
+        i = stack.pop()
+        n = g.nodes[i]
+        if n.op is Op.NEG and n.ty is Ty.F:
+            stack.append(n.args[0])
+            continue
+        if n.op in (Op.MIN, Op.MAX) and n.ty is Ty.F and not any(clamp(a) for a in n.args):
+            (ra, pa), (rb, pb) = reads(n.args[0]), reads(n.args[1])
+            if pa and pb and ra and rb and ra != rb:
+                stack += [n.args[1], n.args[0]]
+                continue
+        out.append(i)
+    return out if 2 <= len(out) <= MAX_TABLE_PARTS else None
 
 
 def _f32_down(x: float) -> float:
@@ -164,8 +237,19 @@ def reached_components(program, entry: str | None) -> list[tuple[str, int]]:
                   key=lambda nk: ([p.name for p in program.params].index(nk[0]), nk[1]))
 
 
-def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> BoundTable:
-    """Analyse the entry at its defaults and over a k-d tree of at most ``leaves`` boxes."""
+def build_tables(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> BoundTable | TableMax:
+    """The entry's table, or the tables of its operands (table_parts), each of at most ``leaves``
+    boxes over the components its operand reads, sharing the work of one table."""
+    parts = table_parts(program, entry)
+    if parts is None:
+        return build_table(program, entry, leaves)
+    name = program.entry(entry).name
+    return TableMax([build_table(_PartProgram(program, r, name), None, leaves, TABLE_WORK // len(parts)) for r in parts])
+
+
+def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES, budget: int = TABLE_WORK) -> BoundTable:
+    """Analyse the entry at its defaults and over a k-d tree of at most ``leaves`` boxes (the
+    splitting stops once the analyses have evaluated ``budget`` nodes)."""
     comps = reached_components(program, entry)
     info = {p.name: p for p in program.params}
     defaults = [(n, k, float(info[n].default[k])) for n, k in comps]
@@ -182,12 +266,16 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
         variants.append(rounded)
 
     spent = [0]
+    memo: dict[tuple, float] = {}
     scaled = rescale.rescaled(program, entry) if dims else None
 
     def analyse(box: list[tuple[float, float]], parts: bool | None = None) -> float:
         """The bound over the box: of the entry, or (parts) the larger of its rescaled parts' (each
         times its factor over the box); parts=None: the choice made over the whole domain."""
         use = use_parts[0] if parts is None else parts
+        key = (use, tuple(box))
+        if key in memo:  # (a box's lowest corner is its low half's)
+            return memo[key]
         out = 0.0
         for values in variants:
             ivs = {n: [Interval.point(x) for x in v] for n, v in values.items()}
@@ -204,6 +292,7 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
                 b = analyze_box(program, entry, ivs, sum_pieces=False)
                 spent[0] += b.work
                 out = max(out, _value(b))
+        memo[key] = out
         return out
 
     # The rescaled parts (sdflang.rescale) where they beat the entry as a whole over the domain.
@@ -247,7 +336,7 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
             lo, hi = box[d]
             for side in (0, 1):
                 face = (lo, lo) if side == 0 else (hi, hi)
-                if spent[0] >= TABLE_WORK or not math.isfinite(analyse(with_side(box, d, *face))):
+                if spent[0] >= budget or not math.isfinite(analyse(with_side(box, d, *face))):
                     continue
                 good, bad = (lo, hi) if side == 0 else (hi, lo)  # the split point: bounded up to good
                 for _ in range(CUT_STEPS):
@@ -273,7 +362,7 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
     boxes: dict[tuple, tuple[float, float, list]] = {(): leaf(domain) if dims else (at_defaults, 1.0, [])}
     splits: dict[tuple, tuple[int, float]] = {}
     final: set[tuple] = set()
-    while dims and len(boxes) < leaves and spent[0] < TABLE_WORK:
+    while dims and len(boxes) < leaves and spent[0] < budget:
         open_ = [p for p in boxes if p not in final and boxes[p][1] > 1.0 + 1e-6]
         if not open_:
             break
@@ -294,7 +383,7 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES)
         else:
             best = None
             for d in order[:TRY_DIMS]:
-                if spent[0] >= TABLE_WORK and best is not None:
+                if spent[0] >= budget and best is not None:
                     break
                 lo, hi = box[d]
                 at = _split_point(lo, hi)
@@ -371,7 +460,7 @@ class BoundFunction:
     defaults: list[tuple[str, int, float]]  # every param component the entry reads, with its default
     at_defaults: float
     plan: RuntimePlan | None  # the interval code, when the entry's ops allow it
-    table: BoundTable | None  # the k-d tree, otherwise or where structural rules win
+    table: BoundTable | TableMax | None  # the k-d tree(s), otherwise or where structural rules win
 
     def __call__(self, values: dict[str, tuple[float, ...]]) -> float:
         flat = {n: tuple(float(x) for x in v) for n, v in values.items()}
@@ -381,7 +470,7 @@ class BoundFunction:
             return self.at_defaults
         out = math.inf
         if self.table is not None:
-            out = self.table(flat)
+            out = self.table.lookup(flat)
         if self.plan is not None:
             # at the float64 values and at their float32 roundings, which float code holds (as the
             # bound at the defaults), inflated for the rounding of the float64 intervals
@@ -517,7 +606,7 @@ def _build(program, name: str, leaves: int) -> BoundFunction:
     # where a factor of the field cancels against the point's (rescale: the TPMS of a period,
     # whose table has the static search's bound where the code has its grid's).
     need = plan is None or b.structural_bound < b.gradient_bound or _rescaled_wins(program, name, plan)
-    table = build_table(program, name, leaves) if need else None
+    table = build_tables(program, name, leaves) if need else None
     return BoundFunction(program, name, defaults, at_point(program, name, program.param_values(None)), plan, table)
 
 

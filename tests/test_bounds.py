@@ -171,7 +171,9 @@ def test_table_leaves_are_sound_for_the_whole_box():
     bound grows with their cells per unit: spheres_2d's is 1 everywhere since its rescaling)."""
     prog = sdflang.load(ROOT / "examples/scenes/multiscale_particles.sdf")
     fn = bounds.build(prog, leaves=8)
-    assert fn.table is not None and 1 < len(fn.table.leaves) <= 8
+    # a table per layer (its grains read their own cells per unit), at most 8 leaves each
+    assert isinstance(fn.table, bounds.TableMax) and len(fn.table.tables) == 3
+    assert all(1 < len(t.leaves) <= 8 for t in fn.table.tables)
     rng = np.random.default_rng(9)
     for _ in range(30):
         params = _random_values(prog, rng)
@@ -215,7 +217,7 @@ def test_cli_eval_function_and_bound_leaves(tmp_path, capsys):
     assert "--bound-leaves 0" in capsys.readouterr().err
     assert main(["compile", str(ROOT / "examples/scenes/multiscale_particles.sdf"), "--target", "c", "--bound-leaves",
                  "2", "-o", str(tmp_path / "s.h")]) == 0
-    assert len(re.findall(r"^\s+tb = ", (tmp_path / "s.h").read_text(), re.M)) == 2  # two leaves
+    assert len(re.findall(r"^\s+tb\d = ", (tmp_path / "s.h").read_text(), re.M)) == 6  # two leaves per layer
 
 
 @fuzz_settings(60, shrink=False)
