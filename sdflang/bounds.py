@@ -230,6 +230,44 @@ def _value(b) -> float:
     return math.inf if b.lipschitz is None else b.lipschitz
 
 
+INNER_PIECES = 8  # the pieces of the inner component's side in every analysis of a box
+
+
+def _pieces(lo: float, hi: float, n: int) -> list[float]:
+    """n + 1 float32 cuts from lo to hi (geometric for a positive side), shared by neighbours."""
+    if 0.0 < lo and math.isfinite(hi):
+        cuts = [lo * (hi / lo) ** (i / n) for i in range(n + 1)]
+    elif math.isfinite(lo) and math.isfinite(hi):
+        cuts = [lo + (hi - lo) * i / n for i in range(n + 1)]
+    else:
+        return [lo, hi]
+    inner = sorted({float(np.float32(x)) for x in cuts[1:-1]} - {lo, hi})
+    return [lo] + [x for x in inner if lo < x < hi] + [hi]
+
+
+def _inner_component(domain: list, analyse) -> int | None:
+    """A component the bound does not depend on, though intervals over its range lose a ratio:
+    ice_bubbles' ellipsoid, (|q / size| - 1) min(size) with size = r v, has the bound of v alone,
+    and r_hi / r_lo of it over a box of r. The bound at the domain's centre with the component at
+    its lowest, middle and highest value is one number, and with it over its whole range at least
+    1.2 times more: the largest such ratio wins. Every analysis then takes the larger of the bounds
+    over pieces of its side (sound: they cover it), so the tree spends its leaves on the others."""
+    if len(domain) < 2:
+        return None
+    mid = [(c, c) for c in (_split_point(lo, hi) if lo < hi else lo for lo, hi in domain)]
+    best, out = 1.2, None
+    for d, (lo, hi) in enumerate(domain):
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            continue
+        at = [analyse([(x, x) if j == d else b for j, b in enumerate(mid)]) for x in (lo, mid[d][0], hi)]
+        if not all(math.isfinite(x) and x > 0 for x in at) or max(at) - min(at) > 1e-9 * max(at):
+            continue
+        whole = analyse([(lo, hi) if j == d else b for j, b in enumerate(mid)])
+        if math.isfinite(whole) and whole > best * max(at):
+            best, out = whole / max(at), d
+    return out
+
+
 def reached_components(program, entry: str | None) -> list[tuple[str, int]]:
     e = program.entry(entry)
     g = program.graph
@@ -270,6 +308,15 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES,
     scaled = rescale.rescaled(program, entry) if dims else None
 
     def analyse(box: list[tuple[float, float]], parts: bool | None = None) -> float:
+        """The bound over the box: the larger of the bounds over INNER_PIECES pieces of the inner
+        component's side (see below), or the bound over the box as it is."""
+        if inner[0] is None or not box[inner[0]][0] < box[inner[0]][1]:
+            return analyse_whole(box, parts)
+        d = inner[0]
+        cuts = _pieces(*box[d], INNER_PIECES)
+        return max(analyse_whole(with_side(box, d, a, b), parts) for a, b in zip(cuts, cuts[1:]))
+
+    def analyse_whole(box: list[tuple[float, float]], parts: bool | None = None) -> float:
         """The bound over the box: of the entry, or (parts) the larger of its rescaled parts' (each
         times its factor over the box); parts=None: the choice made over the whole domain."""
         use = use_parts[0] if parts is None else parts
@@ -296,10 +343,11 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES,
         return out
 
     # The rescaled parts (sdflang.rescale) where they beat the entry as a whole over the domain.
-    use_parts = [False]
+    use_parts, inner = [False], [None]
     if scaled is not None:
         whole, by_parts = analyse(domain, False), analyse(domain, True)
         use_parts[0] = by_parts <= whole
+    inner[0] = _inner_component(domain, analyse_whole)
 
     def centre(box):
         return [(c, c) for c in (_split_point(lo, hi) if lo < hi else lo for lo, hi in box)]
@@ -369,7 +417,7 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES,
         path = max(open_, key=lambda p: (boxes[p][1], -len(p), p))
         bound, loose, box = boxes[path]
         widths = [_width(b, dom) for b, dom in zip(box, domain)]
-        order = sorted((d for d in range(len(dims)) if widths[d] > 0), key=lambda d: (-widths[d], d))
+        order = sorted((d for d in range(len(dims)) if widths[d] > 0 and d != inner[0]), key=lambda d: (-widths[d], d))
         if len(order) > TRY_DIMS and math.isfinite(bound):
             # more components than are tried: those whose width costs the most first (the bound
             # with the component at its box's centre, one analysis each; the widest of equals first)

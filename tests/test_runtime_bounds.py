@@ -195,9 +195,9 @@ def test_rescaled_bounds_hold_at_random_params(entry):
 
 # runtime bound / static bound at the same params, at most 1.5 (the aim) but for the measured gaps
 # (spec/lipschitz.md, "The bound in the generated code"; the largest of 40 random settings:
-# ice_bubbles 2.33, the multiphase entries 10.1, noise_pile 4.11; multiscale_particles 1.22 since
-# its layers get a table each), with some margin
-GAPS = {"ice_bubbles": 2.5, "multiphase": 12.0, "multiphase_ice": 12.0, "noise_pile": 5.0}
+# the multiphase entries 10.1, noise_pile 4.11; multiscale_particles 1.22 since its layers get a
+# table each, ice_bubbles 1.27 since r is cut into pieces in every box), with some margin
+GAPS = {"multiphase": 12.0, "multiphase_ice": 12.0, "noise_pile": 5.0}
 SETTINGS = 3
 
 
