@@ -7,7 +7,8 @@ Two forms (the choice and the numbers come from :mod:`sdflang.bounds`):
   angle of a sin/cos boxed over a grid of [0, 2 pi)^m, run at the param values the caller passes.
   Params are points here, so correlations such as ``eta * (1 / eta)`` cancel exactly;
 - a **k-d tree** of bounds over boxes of the declared param ranges for every other entry (or one
-  per operand of its top min/max, the larger of their bounds).
+  per operand of its top min/max, the larger of their bounds; or, for a composition with a warp
+  affine in a param, the tables of the factors of ``|c| h (|J_A| + |theta| |J_B|)``, multiplied).
 
 Both start with the bound at the default params (the compile-time analysis, tightest) and return
 +infinity where no bound is known.
@@ -18,7 +19,17 @@ from __future__ import annotations
 import math
 import re
 
-from sdflang.bounds import BoundFunction, Boxed, Combine, Conditioned, Leaf, RuntimePlan, Split
+from sdflang.bounds import (
+    CHAIN_INFLATE,
+    BoundFunction,
+    Boxed,
+    Combine,
+    Conditioned,
+    Leaf,
+    RuntimePlan,
+    Split,
+    TableChain,
+)
 from sdflang.ir import Op, Ty
 from sdflang.lipschitz import _COND_PIECES, _COND_RATIO, _SUM_PIECES, angle_box, multiple_of
 
@@ -194,7 +205,21 @@ class BoundEmitter:
         return self.live_lines()
 
     def table(self, pad: str, inf: str) -> None:
-        tables = getattr(self.fn.table, "tables", None)
+        t = self.fn.table
+        if isinstance(t, TableChain):  # |c| h (a + |theta| b), +inf outside the guards or for NaN (0 * inf)
+            em = self.em
+            for name, sub in (("tbh", t.h), ("tba", t.a), ("tbb", t.b)):
+                self.one_table(sub, name, pad, inf)
+            th = self.f(Op.ABS, em.param_access(*t.theta))
+            infl = self.lit(1.0 + 2.0 * CHAIN_INFLATE)
+            self.lines.append(f"{pad}{em.real} tb = {self.lit_up(t.coef)} * tbh * (tba + {th} * tbb) * {infl};")
+            conds = [f"{em.param_access(n, k)} >= {self.lit(lo)} && {em.param_access(n, k)} <= {self.lit(hi)}"
+                     for n, k, lo, hi in t.guards]
+            self.lines.append(f"{pad}if (!({' && '.join(conds + [f'tb >= {self.lit(0.0)}'])})) {{")
+            self.lines.append(f"{pad}    tb = {inf};")
+            self.lines.append(f"{pad}}}")
+            return
+        tables = getattr(t, "tables", None)
         if tables is None:
             self.one_table(self.fn.table, "tb", pad, inf)
             return

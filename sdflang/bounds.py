@@ -134,6 +134,72 @@ class TableMax:
         return [b for t in self.tables for b in t.leaves]
 
 
+CHAIN_INFLATE = 1e-5  # of the product below, for its rounding (the code inflates by 2e-5)
+
+
+@dataclass
+class TableChain:
+    """|c| h * (a + |theta| b) for an entry c h(Y(p) / m) whose warp is affine in theta,
+    Y = A + theta B (rescale.affine_split): tables of h's bound, of |J_A| and of |J_B|, each over
+    the components it reads; the code computes the product at the values. ``guards``: the
+    components of m (nonzero over their declared ranges), +inf outside them."""
+
+    coef: float
+    theta: tuple[str, int]
+    h: BoundTable
+    a: BoundTable
+    b: BoundTable
+    guards: list[tuple[str, int, float, float]]
+
+    def lookup(self, values: dict[str, tuple[float, ...]]) -> float:
+        if not all(lo <= float(np.float32(values[n][k])) <= hi for n, k, lo, hi in self.guards):
+            return math.inf
+        h, a, b = self.h.lookup(values), self.a.lookup(values), self.b.lookup(values)
+        if not all(math.isfinite(x) for x in (h, a, b)):
+            return math.inf
+        th = abs(float(np.float32(values[self.theta[0]][self.theta[1]])))
+        return self.coef * h * (a + th * b) * (1.0 + CHAIN_INFLATE)
+
+    @property
+    def leaves(self) -> list[float]:
+        return self.h.leaves + self.a.leaves + self.b.leaves
+
+
+def build_chain(program, entry: str | None, leaves: int) -> TableChain | None:
+    """The TableChain of an entry whose rescaled form is one composition with a warp affine in a
+    ranged param component, or None."""
+    scaled = rescale.rescaled(program, entry)
+    if scaled is None or len(scaled.parts) != 1 or scaled.parts[0].chain is None:
+        return None
+    part = scaled.parts[0]
+    info = {p.name: p for p in program.params}
+    ranged = {p.name for p in program.params if p.lo is not None}
+    if not all(n in ranged and (info[n].lo[k] > 0 or info[n].hi[k] < 0) for n, k in part.nonzero):
+        return None
+    split = rescale.affine_split(part.chain, part.ys, ranged)
+    if split is None:
+        return None
+    theta, suba, ysa, subb, ysb = split
+
+    def reads(sub) -> list:
+        g = sub.graph
+        return sorted({g.nodes[i].attr for i in g.reachable([sub.entry().root]) if g.nodes[i].op is Op.PARAM},
+                      key=lambda nk: ([p.name for p in program.params].index(nk[0]), nk[1]))
+
+    def bound_of(ivs):
+        b, w = scaled._analyse(part.program, ivs)
+        return _value(b), w
+
+    def table(fn, sub, share):
+        return build_table(program, entry, leaves, TABLE_WORK // share, analysis=fn, comps=reads(sub))
+
+    h = table(bound_of, part.program, 3)
+    a = table(lambda ivs: rescale.jacobian(scaled, suba, ysa, ivs), suba, 3)
+    b = table(lambda ivs: rescale.jacobian(scaled, subb, ysb, ivs), subb, 3)
+    guards = [(n, k, _f32_down(info[n].lo[k]), _f32_up(info[n].hi[k])) for n, k in part.nonzero]
+    return TableChain(abs(part.coef), theta, h, a, b, guards)
+
+
 class _PartProgram:
     """A program-like view of one operand of an entry (what build_table and analyze_box read)."""
 
@@ -275,20 +341,23 @@ def reached_components(program, entry: str | None) -> list[tuple[str, int]]:
                   key=lambda nk: ([p.name for p in program.params].index(nk[0]), nk[1]))
 
 
-def build_tables(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> BoundTable | TableMax:
+def build_tables(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> BoundTable | TableMax | TableChain:
     """The entry's table, or the tables of its operands (table_parts), each of at most ``leaves``
     boxes over the components its operand reads, sharing the work of one table."""
     parts = table_parts(program, entry)
     if parts is None:
-        return build_table(program, entry, leaves)
+        chain = build_chain(program, entry, leaves)
+        return build_table(program, entry, leaves) if chain is None else chain
     name = program.entry(entry).name
     return TableMax([build_table(_PartProgram(program, r, name), None, leaves, TABLE_WORK // len(parts)) for r in parts])
 
 
-def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES, budget: int = TABLE_WORK) -> BoundTable:
+def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES, budget: int = TABLE_WORK,
+                analysis=None, comps=None) -> BoundTable:
     """Analyse the entry at its defaults and over a k-d tree of at most ``leaves`` boxes (the
-    splitting stops once the analyses have evaluated ``budget`` nodes)."""
-    comps = reached_components(program, entry)
+    splitting stops once the analyses have evaluated ``budget`` nodes); or, given ``analysis``
+    (intervals -> (bound, nodes evaluated)) and the components it reads, that function's table."""
+    comps = reached_components(program, entry) if comps is None else comps
     info = {p.name: p for p in program.params}
     defaults = [(n, k, float(info[n].default[k])) for n, k in comps]
     dims = [(n, k) for n, k in comps if info[n].lo is not None]
@@ -296,7 +365,7 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES,
     domain = [(_f32_down(info[n].lo[k]), _f32_up(info[n].hi[k])) for n, k in dims]
 
     flat = program.param_values(None)
-    at_defaults = at_point(program, entry, flat)
+    at_defaults = at_point(program, entry, flat) if analysis is None else math.nan  # (lookup only)
     # the unranged params sit at their defaults: float64 and, where it differs, float32
     variants = [{n: [float(x) for x in v] for n, v in flat.items()}]
     rounded = {n: [float(np.float32(x)) for x in v] for n, v in flat.items()}
@@ -305,7 +374,7 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES,
 
     spent = [0]
     memo: dict[tuple, float] = {}
-    scaled = rescale.rescaled(program, entry) if dims else None
+    scaled = rescale.rescaled(program, entry) if dims and analysis is None else None
 
     def analyse(box: list[tuple[float, float]], parts: bool | None = None) -> float:
         """The bound over the box: the larger of the bounds over INNER_PIECES pieces of the inner
@@ -331,7 +400,11 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES,
             ivs = {n: tuple(v) for n, v in ivs.items()}
             # (the leaves skip the cell-by-cell pieces of sum reductions: sound, looser, and cheap
             # enough for the many boxes; the bound at the defaults keeps them)
-            if use:
+            if analysis is not None:
+                b, work = analysis(ivs)
+                spent[0] += work
+                out = max(out, b)
+            elif use:
                 b, work = scaled.bound(ivs)
                 spent[0] += work
                 out = max(out, b)
@@ -508,7 +581,7 @@ class BoundFunction:
     defaults: list[tuple[str, int, float]]  # every param component the entry reads, with its default
     at_defaults: float
     plan: RuntimePlan | None  # the interval code, when the entry's ops allow it
-    table: BoundTable | TableMax | None  # the k-d tree(s), otherwise or where structural rules win
+    table: BoundTable | TableMax | TableChain | None  # the k-d tree(s), otherwise or where structural rules win
 
     def __call__(self, values: dict[str, tuple[float, ...]]) -> float:
         flat = {n: tuple(float(x) for x in v) for n, v in values.items()}

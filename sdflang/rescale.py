@@ -470,3 +470,85 @@ def rescaled(program, entry: str | None = None) -> Rescaled | None:
     if not any(x.nonzero for x in parts):
         return None
     return Rescaled(tuple(parts))
+
+
+def jacobian(rs: Rescaled, sub: _Sub, ys: tuple, intervals: dict) -> tuple[float, int]:
+    """A bound of |J_Y| over the box for Y's components ys in sub's graph (sub's root bounds
+    their length), and the nodes evaluated: as in Rescaled.bound."""
+    from .lipschitz import _spectral
+
+    j, w = rs._analyse(sub, intervals)
+    mags = np.array([[g.mag for g in j.nodes[y].grad] for y in ys])
+    if j.lipschitz is None or not np.all(np.isfinite(mags)):
+        return math.inf, w
+    return min(_spectral(mags), j.lipschitz), w
+
+
+def _jac_sub(out: Graph, ys: list[int], name: str) -> tuple[_Sub, tuple]:
+    root = ys[0] if len(ys) == 1 else out.add(Op.LENGTH, Ty.F, tuple(ys))
+    return _Sub(out, root, name), tuple(ys)
+
+
+def affine_split(sub: _Sub, ys: tuple, ranged: set) -> tuple | None:
+    """For a warp Y(p) affine in a ranged param component theta, Y = A(p) + theta B(p) (theta
+    reached only through +, -, negation, products by theta-free nodes and quotients of such):
+    (theta, A's Jacobian program and ys, B's). |J_Y| <= |J_A| + |theta| |J_B|, each bounded over
+    a box of the components it reads (noise_pile's pile_point, level control(p) N(p): |J_A| = |R|,
+    |J_B| grows with freq alone). None where no component is affine."""
+    g = sub.graph
+    nodes = g.reachable(list(ys))
+    comps = sorted({g.nodes[i].attr for i in nodes if g.nodes[i].op is Op.PARAM and g.nodes[i].attr[0] in ranged})
+    for theta in comps:
+        tids = {i for i in nodes if g.nodes[i].op is Op.PARAM and g.nodes[i].attr == theta}
+        deg: dict[int, int | None] = {}
+        for i in nodes:
+            n = g.nodes[i]
+            ds = [deg[a] for a in n.args]
+            if i in tids:
+                deg[i] = 1
+            elif all(d == 0 for d in ds):
+                deg[i] = 0
+            elif None in ds or n.ty is not Ty.F:
+                deg[i] = None
+            elif n.op in (Op.ADD, Op.SUB):
+                deg[i] = max(ds)
+            elif n.op is Op.NEG:
+                deg[i] = ds[0]
+            elif n.op is Op.MUL:
+                deg[i] = 1 if sum(ds) == 1 else None
+            elif n.op is Op.DIV:
+                deg[i] = ds[0] if ds[1] == 0 else None
+            else:
+                deg[i] = None
+        if not all(deg[y] in (0, 1) for y in ys) or not any(deg[y] == 1 for y in ys):
+            continue
+        ga, pa, da = Graph(), {}, {}
+        zero = ga.const(Ty.F, 0.0)
+        a_ys = [_copy(g, y, {t: zero for t in tids}, ga, pa, da) for y in ys]
+        gb, pb, db = Graph(), {}, {}
+        dmemo: dict[int, int] = {}
+        for i in nodes:  # d/dtheta of the degree-1 nodes, in id order (no recursion)
+            if deg[i] != 1:
+                continue
+            n = g.nodes[i]
+            if i in tids:
+                dmemo[i] = gb.const(Ty.F, 1.0)
+            elif n.op in (Op.ADD, Op.SUB):
+                da_, db_ = (dmemo.get(x) if deg[x] == 1 else None for x in n.args)
+                if db_ is None:
+                    dmemo[i] = da_
+                elif da_ is None:
+                    dmemo[i] = db_ if n.op is Op.ADD else gb.add(Op.NEG, Ty.F, (db_,))
+                else:
+                    dmemo[i] = gb.add(n.op, Ty.F, (da_, db_))
+            elif n.op is Op.NEG:
+                dmemo[i] = gb.add(Op.NEG, Ty.F, (dmemo[n.args[0]],))
+            elif n.op is Op.MUL:
+                y = 0 if deg[n.args[0]] == 1 else 1
+                dmemo[i] = gb.add(Op.MUL, Ty.F, (dmemo[n.args[y]], _copy(g, n.args[1 - y], {}, gb, pb, db)))
+            else:  # DIV with a theta-free divisor
+                dmemo[i] = gb.add(Op.DIV, Ty.F, (dmemo[n.args[0]], _copy(g, n.args[1], {}, gb, pb, db)))
+        b_ys = [dmemo[y] if deg[y] == 1 else gb.const(Ty.F, 0.0) for y in ys]
+        name = sub.entry().name
+        return (theta, *_jac_sub(ga, a_ys, name), *_jac_sub(gb, b_ys, name))
+    return None

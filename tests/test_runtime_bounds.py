@@ -191,13 +191,31 @@ def test_rescaled_bounds_hold_at_random_params(entry):
         _check_pairs(prog, entry, L, *_pairs(rng, 300), params=params)
 
 
+def test_a_warp_affine_in_a_param_gets_tables_of_its_factors():
+    """noise_pile looks its lattice up at (R p + level control(p) N(p)) cells: the bound is
+    |h| (|J_A| + level |J_B|), |J_A| = |R| and |J_B| growing with freq alone, each a table over
+    what it reads, multiplied in the code (one table over the four components gave 4.1x the
+    static bound near level = 0, where the slope is 1)."""
+    prog = sdflang.load(ROOT / "examples/figures/noise_pile.sdf")
+    fn = bounds.build(prog, "noise_pile")
+    assert isinstance(fn.table, bounds.TableChain) and fn.table.theta == ("level", 0)
+    assert [d for d, _ in fn.table.b.dims] == ["freq"]
+    rng = np.random.default_rng(8)
+    for params in ({"cells": 7.0, "r": 0.3, "level": 0.0, "freq": 12.0}, {"cells": 2.0, "r": 0.2, "level": 0.3, "freq": 2.0}):
+        L = fn(prog.param_values(params))
+        assert _largest_slope(prog, "noise_pile", params, rng) <= L <= 1.5 * bounds.at_point(prog, "noise_pile", prog.param_values(params))
+    assert fn(prog.param_values({"level": 0.0, "cells": 7.0})) <= 1.0 + 1e-4  # a distance when undeformed
+    assert fn(prog.param_values({"cells": 13.0})) == math.inf
+
+
 # --- every example over its ranges ----------------------------------------------------------------
 
 # runtime bound / static bound at the same params, at most 1.5 (the aim) but for the measured gaps
 # (spec/lipschitz.md, "The bound in the generated code"; the largest of 40 random settings:
-# the multiphase entries 10.1, noise_pile 4.11; multiscale_particles 1.22 since its layers get a
-# table each, ice_bubbles 1.27 since r is cut into pieces in every box), with some margin
-GAPS = {"multiphase": 12.0, "multiphase_ice": 12.0, "noise_pile": 5.0}
+# the multiphase entries 10.1; multiscale_particles 1.22 since its layers get a table each,
+# ice_bubbles 1.27 since r is cut into pieces in every box, noise_pile 1.14 since its warp's
+# Jacobian is |J_A| + level |J_B|), with some margin
+GAPS = {"multiphase": 12.0, "multiphase_ice": 12.0}
 SETTINGS = 3
 
 
