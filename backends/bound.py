@@ -208,16 +208,18 @@ class BoundEmitter:
         t = self.fn.table
         if isinstance(t, TableChain):  # |c| h (a + |theta| b), +inf outside the guards or for NaN (0 * inf)
             em = self.em
-            for name, sub in (("tbh", t.h), ("tba", t.a), ("tbb", t.b)):
+            for name, sub in [("tbh", t.h), ("tba", t.a)] + [(f"tbb{i}", b) for i, b in enumerate(t.b)]:
                 self.one_table(sub, name, pad, inf)
-            th = self.f(Op.ABS, em.param_access(*t.theta))
+            terms = " + ".join(["tba"] + [f"{self.f(Op.ABS, em.param_access(*th))} * tbb{i}" for i, th in enumerate(t.thetas)])
             infl = self.lit(1.0 + 2.0 * CHAIN_INFLATE)
-            self.lines.append(f"{pad}{em.real} tb = {self.lit_up(t.coef)} * tbh * (tba + {th} * tbb) * {infl};")
+            self.lines.append(f"{pad}{em.real} tb = {self.lit_up(t.coef)} * tbh * ({terms}) * {infl};")
             conds = [f"{em.param_access(n, k)} >= {self.lit(lo)} && {em.param_access(n, k)} <= {self.lit(hi)}"
                      for n, k, lo, hi in t.guards]
             self.lines.append(f"{pad}if (!({' && '.join(conds + [f'tb >= {self.lit(0.0)}'])})) {{")
             self.lines.append(f"{pad}    tb = {inf};")
             self.lines.append(f"{pad}}}")
+            if t.floor > 0:  # (after the NaN check: fmax drops a NaN)
+                self.lines.append(f"{pad}tb = {self.mx('tb', self.lit_up(t.floor))};")
             return
         tables = getattr(t, "tables", None)
         if tables is None:

@@ -134,70 +134,88 @@ class TableMax:
         return [b for t in self.tables for b in t.leaves]
 
 
+CHAIN_LEAVES = 3  # the B_t tables share 3 tables' leaves
 CHAIN_INFLATE = 1e-5  # of the product below, for its rounding (the code inflates by 2e-5)
 
 
 @dataclass
 class TableChain:
-    """|c| h * (a + |theta| b) for an entry c h(Y(p) / m) whose warp is affine in theta,
-    Y = A + theta B (rescale.affine_split): tables of h's bound, of |J_A| and of |J_B|, each over
-    the components it reads; the code computes the product at the values. ``guards``: the
-    components of m (nonzero over their declared ranges), +inf outside them."""
+    """max(floor, |c| h (a + sum_t |theta_t| b_t)) for an entry c h(Y(p) / m) whose warp is affine
+    in the thetas, Y = A + sum_t theta_t B_t (rescale.affine_split): tables of h's bound, of |J_A|
+    and of each |J_B_t|, each over the components it reads; the code computes the sum and product
+    at the values. ``floor``: the bound of the entry's other min/max operands, which read no param
+    (multiphase's box). ``guards``: the components of m (nonzero over their declared ranges) and
+    the thetas, +inf outside their declared ranges (as every table)."""
 
     coef: float
-    theta: tuple[str, int]
+    thetas: tuple
     h: BoundTable
     a: BoundTable
-    b: BoundTable
+    b: list
     guards: list[tuple[str, int, float, float]]
+    floor: float = 0.0
 
     def lookup(self, values: dict[str, tuple[float, ...]]) -> float:
         if not all(lo <= float(np.float32(values[n][k])) <= hi for n, k, lo, hi in self.guards):
             return math.inf
-        h, a, b = self.h.lookup(values), self.a.lookup(values), self.b.lookup(values)
-        if not all(math.isfinite(x) for x in (h, a, b)):
+        h, a, bs = self.h.lookup(values), self.a.lookup(values), [t.lookup(values) for t in self.b]
+        if not all(math.isfinite(x) for x in [h, a, *bs]):
             return math.inf
-        th = abs(float(np.float32(values[self.theta[0]][self.theta[1]])))
-        return self.coef * h * (a + th * b) * (1.0 + CHAIN_INFLATE)
+        s = a + sum(abs(float(np.float32(values[n][k]))) * b for (n, k), b in zip(self.thetas, bs))
+        return max(self.floor, self.coef * h * s * (1.0 + CHAIN_INFLATE))
 
     @property
     def leaves(self) -> list[float]:
-        return self.h.leaves + self.a.leaves + self.b.leaves
+        return self.h.leaves + self.a.leaves + [x for t in self.b for x in t.leaves]
 
 
 def build_chain(program, entry: str | None, leaves: int) -> TableChain | None:
-    """The TableChain of an entry whose rescaled form is one composition with a warp affine in a
-    ranged param component, or None."""
+    """The TableChain of an entry whose rescaled form is one composition with a warp affine in
+    ranged param components (beside operands that read no param), or None."""
     scaled = rescale.rescaled(program, entry)
-    if scaled is None or len(scaled.parts) != 1 or scaled.parts[0].chain is None:
+    chains = [] if scaled is None else [x for x in scaled.parts if x.chain is not None]
+    if len(chains) != 1:
         return None
-    part = scaled.parts[0]
+    part = chains[0]
     info = {p.name: p for p in program.params}
     ranged = {p.name for p in program.params if p.lo is not None}
     if not all(n in ranged and (info[n].lo[k] > 0 or info[n].hi[k] < 0) for n, k in part.nonzero):
         return None
+    ivs = param_intervals(program, None, use_ranges=False)
+    floor = 0.0
+    for other in scaled.parts:
+        if other is not part:
+            b = analyze_box(other.program, None, ivs)
+            if other.exps or other.nonzero or b.lipschitz is None or _reads(other.program):
+                return None
+            floor = max(floor, abs(other.coef) * b.lipschitz * (1.0 + INFLATE))
     split = rescale.affine_split(part.chain, part.ys, ranged)
     if split is None:
         return None
-    theta, suba, ysa, subb, ysb = split
-
-    def reads(sub) -> list:
-        g = sub.graph
-        return sorted({g.nodes[i].attr for i in g.reachable([sub.entry().root]) if g.nodes[i].op is Op.PARAM},
-                      key=lambda nk: ([p.name for p in program.params].index(nk[0]), nk[1]))
+    thetas, suba, ysa, subs = split
+    order = [p.name for p in program.params]
 
     def bound_of(ivs):
         b, w = scaled._analyse(part.program, ivs)
         return _value(b), w
 
-    def table(fn, sub, share):
-        return build_table(program, entry, leaves, TABLE_WORK // share, analysis=fn, comps=reads(sub))
+    def table(fn, sub, n=leaves):
+        comps = sorted(_reads(sub), key=lambda nk: (order.index(nk[0]), nk[1]))
+        return build_table(program, entry, n, TABLE_WORK // (2 + len(subs)), analysis=fn, comps=comps)
 
-    h = table(bound_of, part.program, 3)
-    a = table(lambda ivs: rescale.jacobian(scaled, suba, ysa, ivs), suba, 3)
-    b = table(lambda ivs: rescale.jacobian(scaled, subb, ysb, ivs), subb, 3)
-    guards = [(n, k, _f32_down(info[n].lo[k]), _f32_up(info[n].hi[k])) for n, k in part.nonzero]
-    return TableChain(abs(part.coef), theta, h, a, b, guards)
+    def jac(sub, ys, n=leaves):
+        return table(lambda ivs: rescale.jacobian(scaled, sub, ys, ivs), sub, n)
+
+    per = max(2, min(leaves, CHAIN_LEAVES * leaves // len(subs)))  # (the code's size: 9 B_t of multiphase get 5)
+
+    guards = [(n, k, _f32_down(info[n].lo[k]), _f32_up(info[n].hi[k])) for n, k in (*part.nonzero, *thetas)]
+    return TableChain(abs(part.coef), thetas, table(bound_of, part.program), jac(suba, ysa),
+                      [jac(s, y, per) for s, y in subs], guards, floor)
+
+
+def _reads(sub) -> set:
+    g = sub.graph
+    return {g.nodes[i].attr for i in g.reachable([sub.entry().root]) if g.nodes[i].op is Op.PARAM}
 
 
 class _PartProgram:

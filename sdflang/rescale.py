@@ -489,66 +489,84 @@ def _jac_sub(out: Graph, ys: list[int], name: str) -> tuple[_Sub, tuple]:
     return _Sub(out, root, name), tuple(ys)
 
 
+def _degrees(g: Graph, nodes: list[int], tids: set[int]) -> dict[int, int | None]:
+    """The degree of each node in the params tids (0, 1, or None: not affine), in id order."""
+    deg: dict[int, int | None] = {}
+    for i in nodes:
+        n = g.nodes[i]
+        ds = [deg[a] for a in n.args]
+        if i in tids:
+            deg[i] = 1
+        elif all(d == 0 for d in ds):
+            deg[i] = 0
+        elif None in ds or n.ty is not Ty.F:
+            deg[i] = None
+        elif n.op in (Op.ADD, Op.SUB):
+            deg[i] = max(ds)
+        elif n.op is Op.NEG:
+            deg[i] = ds[0]
+        elif n.op is Op.MUL:
+            deg[i] = 1 if sum(ds) == 1 else None
+        elif n.op is Op.DIV:
+            deg[i] = ds[0] if ds[1] == 0 else None
+        else:
+            deg[i] = None
+    return deg
+
+
 def affine_split(sub: _Sub, ys: tuple, ranged: set) -> tuple | None:
-    """For a warp Y(p) affine in a ranged param component theta, Y = A(p) + theta B(p) (theta
-    reached only through +, -, negation, products by theta-free nodes and quotients of such):
-    (theta, A's Jacobian program and ys, B's). |J_Y| <= |J_A| + |theta| |J_B|, each bounded over
-    a box of the components it reads (noise_pile's pile_point, level control(p) N(p): |J_A| = |R|,
-    |J_B| grows with freq alone). None where no component is affine."""
+    """For a warp Y(p) affine in ranged param components theta_t, Y = A(p) + sum_t theta_t B_t(p)
+    (the thetas reached only through +, -, negation, products by theta-free nodes and quotients
+    of such, no product of two): (the thetas, A's Jacobian program and ys, [B_t's]). |J_Y| <=
+    |J_A| + sum_t |theta_t| |J_B_t|, each bounded over a box of the components it reads
+    (noise_pile's pile_point, level control(p) N(p): |J_A| = |R|, |J_B| grows with freq alone; the
+    multiphase warp q A D(q) is linear in A's 9 entries). The thetas: every component in which Y
+    is affine where Y is jointly affine in all of them, else the first. None where there is none."""
     g = sub.graph
     nodes = g.reachable(list(ys))
     comps = sorted({g.nodes[i].attr for i in nodes if g.nodes[i].op is Op.PARAM and g.nodes[i].attr[0] in ranged})
-    for theta in comps:
-        tids = {i for i in nodes if g.nodes[i].op is Op.PARAM and g.nodes[i].attr == theta}
-        deg: dict[int, int | None] = {}
-        for i in nodes:
-            n = g.nodes[i]
-            ds = [deg[a] for a in n.args]
-            if i in tids:
-                deg[i] = 1
-            elif all(d == 0 for d in ds):
-                deg[i] = 0
-            elif None in ds or n.ty is not Ty.F:
-                deg[i] = None
-            elif n.op in (Op.ADD, Op.SUB):
-                deg[i] = max(ds)
-            elif n.op is Op.NEG:
-                deg[i] = ds[0]
-            elif n.op is Op.MUL:
-                deg[i] = 1 if sum(ds) == 1 else None
-            elif n.op is Op.DIV:
-                deg[i] = ds[0] if ds[1] == 0 else None
-            else:
-                deg[i] = None
-        if not all(deg[y] in (0, 1) for y in ys) or not any(deg[y] == 1 for y in ys):
-            continue
-        ga, pa, da = Graph(), {}, {}
-        zero = ga.const(Ty.F, 0.0)
-        a_ys = [_copy(g, y, {t: zero for t in tids}, ga, pa, da) for y in ys]
+
+    def ids(thetas) -> set[int]:
+        return {i for i in nodes if g.nodes[i].op is Op.PARAM and g.nodes[i].attr in thetas}
+
+    def affine(deg) -> bool:
+        return all(deg[y] in (0, 1) for y in ys) and any(deg[y] == 1 for y in ys)
+
+    single = [t for t in comps if affine(_degrees(g, nodes, ids({t})))]
+    if not single:
+        return None
+    thetas = single if affine(_degrees(g, nodes, ids(set(single)))) else single[:1]
+    tids = ids(set(thetas))
+    deg = _degrees(g, nodes, tids)
+    name = sub.entry().name
+    ga, pa, da = Graph(), {}, {}
+    zero = ga.const(Ty.F, 0.0)
+    a_ys = [_copy(g, y, {t: zero for t in tids}, ga, pa, da) for y in ys]
+    subs = []
+    for theta in thetas:
         gb, pb, db = Graph(), {}, {}
-        dmemo: dict[int, int] = {}
-        for i in nodes:  # d/dtheta of the degree-1 nodes, in id order (no recursion)
+        dm: dict[int, int | None] = {}  # d/dtheta of the degree-1 nodes (None: 0), in id order
+        for i in nodes:
             if deg[i] != 1:
                 continue
             n = g.nodes[i]
             if i in tids:
-                dmemo[i] = gb.const(Ty.F, 1.0)
+                dm[i] = gb.const(Ty.F, 1.0) if n.attr == theta else None
             elif n.op in (Op.ADD, Op.SUB):
-                da_, db_ = (dmemo.get(x) if deg[x] == 1 else None for x in n.args)
-                if db_ is None:
-                    dmemo[i] = da_
-                elif da_ is None:
-                    dmemo[i] = db_ if n.op is Op.ADD else gb.add(Op.NEG, Ty.F, (db_,))
+                x, y = (dm[a] if deg[a] == 1 else None for a in n.args)
+                if y is None:
+                    dm[i] = x
+                elif x is None:
+                    dm[i] = y if n.op is Op.ADD else gb.add(Op.NEG, Ty.F, (y,))
                 else:
-                    dmemo[i] = gb.add(n.op, Ty.F, (da_, db_))
+                    dm[i] = gb.add(n.op, Ty.F, (x, y))
             elif n.op is Op.NEG:
-                dmemo[i] = gb.add(Op.NEG, Ty.F, (dmemo[n.args[0]],))
-            elif n.op is Op.MUL:
+                dm[i] = None if dm[n.args[0]] is None else gb.add(Op.NEG, Ty.F, (dm[n.args[0]],))
+            else:  # a product by, or a quotient by, a theta-free node
                 y = 0 if deg[n.args[0]] == 1 else 1
-                dmemo[i] = gb.add(Op.MUL, Ty.F, (dmemo[n.args[y]], _copy(g, n.args[1 - y], {}, gb, pb, db)))
-            else:  # DIV with a theta-free divisor
-                dmemo[i] = gb.add(Op.DIV, Ty.F, (dmemo[n.args[0]], _copy(g, n.args[1], {}, gb, pb, db)))
-        b_ys = [dmemo[y] if deg[y] == 1 else gb.const(Ty.F, 0.0) for y in ys]
-        name = sub.entry().name
-        return (theta, *_jac_sub(ga, a_ys, name), *_jac_sub(gb, b_ys, name))
-    return None
+                d = dm[n.args[y]]
+                dm[i] = None if d is None else gb.add(n.op, Ty.F, (d, _copy(g, n.args[1 - y], {}, gb, pb, db)) if y == 0
+                                                      else (_copy(g, n.args[0], {}, gb, pb, db), d))
+        b_ys = [dm[y] if deg[y] == 1 and dm[y] is not None else gb.const(Ty.F, 0.0) for y in ys]
+        subs.append(_jac_sub(gb, b_ys, name))
+    return tuple(thetas), *_jac_sub(ga, a_ys, name), subs

@@ -198,24 +198,33 @@ def test_a_warp_affine_in_a_param_gets_tables_of_its_factors():
     static bound near level = 0, where the slope is 1)."""
     prog = sdflang.load(ROOT / "examples/figures/noise_pile.sdf")
     fn = bounds.build(prog, "noise_pile")
-    assert isinstance(fn.table, bounds.TableChain) and fn.table.theta == ("level", 0)
-    assert [d for d, _ in fn.table.b.dims] == ["freq"]
+    assert isinstance(fn.table, bounds.TableChain) and fn.table.thetas == (("level", 0),)
+    assert [d for d, _ in fn.table.b[0].dims] == ["freq"]
     rng = np.random.default_rng(8)
     for params in ({"cells": 7.0, "r": 0.3, "level": 0.0, "freq": 12.0}, {"cells": 2.0, "r": 0.2, "level": 0.3, "freq": 2.0}):
         L = fn(prog.param_values(params))
         assert _largest_slope(prog, "noise_pile", params, rng) <= L <= 1.5 * bounds.at_point(prog, "noise_pile", prog.param_values(params))
     assert fn(prog.param_values({"level": 0.0, "cells": 7.0})) <= 1.0 + 1e-4  # a distance when undeformed
-    assert fn(prog.param_values({"cells": 13.0})) == math.inf
+    assert fn(prog.param_values({"cells": 13.0})) == math.inf and fn(prog.param_values({"level": 0.4})) == math.inf
+    # the multiphase warp q A D(q) is linear in A's 9 entries: a table per entry, over w and o
+    prog = sdflang.load(ROOT / "examples/figures/multiphase.sdf")
+    fn = bounds.build(prog, "multiphase")
+    assert isinstance(fn.table, bounds.TableChain) and fn.table.thetas == tuple(("A", k) for k in range(9))
+    assert fn.table.floor >= 1.0  # the box's bound, a distance
+    for _ in range(2):
+        params = _random_values(prog, rng)
+        assert _largest_slope(prog, "multiphase", params, rng) <= fn(prog.param_values(params))
 
 
 # --- every example over its ranges ----------------------------------------------------------------
 
 # runtime bound / static bound at the same params, at most 1.5 (the aim) but for the measured gaps
 # (spec/lipschitz.md, "The bound in the generated code"; the largest of 40 random settings:
-# the multiphase entries 10.1; multiscale_particles 1.22 since its layers get a table each,
+# the multiphase entries 4.2, 7.1 of 100, since their warp's Jacobian is the sum of A's entries
+# times tables of theirs, was 10.1; multiscale_particles 1.22 since its layers get a table each,
 # ice_bubbles 1.27 since r is cut into pieces in every box, noise_pile 1.14 since its warp's
 # Jacobian is |J_A| + level |J_B|), with some margin
-GAPS = {"multiphase": 12.0, "multiphase_ice": 12.0}
+GAPS = {"multiphase": 8.0, "multiphase_ice": 8.0}
 SETTINGS = 3
 
 
