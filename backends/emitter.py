@@ -11,6 +11,7 @@ function of the program text and the options, so it is byte-identical on every r
 
 from __future__ import annotations
 
+import hashlib
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -627,8 +628,6 @@ class _Emitter:
         text (a hash of it), so the same file included or concatenated twice is read once. A second,
         different file of the same prefix in one translation unit (or OpenCL program) is an #error,
         not a silently skipped definition (spec/abi.md, "Several files in one program")."""
-        import hashlib
-
         digest = hashlib.sha256("\n".join(code).encode("utf-8")).hexdigest()[:16].upper()
         guard, mark = f"SDFLANG_{self.prefix}_{kind}_{digest}", f"SDFLANG_{self.prefix}_DEFINED"
         target = "C translation unit" if self.opts.target == "c" else "OpenCL program"
