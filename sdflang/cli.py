@@ -50,6 +50,8 @@ OPTIONAL_MODULES = {
     "cma": ("cma", "fit"),
     "flip_evaluator": ("flip-evaluator", "fit"),
     "skimage": ("scikit-image", "fit"),
+    **{m: (d, "geometry") for m, d in (("trimesh", "trimesh"), ("zarr", "zarr"), ("ome_zarr", "ome-zarr"),
+                                      ("tifffile", "tifffile"), ("distributed", "dask.distributed"))},
 }
 
 
@@ -726,6 +728,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="size of the renders compared by FLIP and SSIM for volume targets (default 256x256)")
     ft.add_argument("--progress", choices=["on", "off"], help="progress line (default: on when stderr is a terminal)")
     ft.set_defaults(func=cmd_fit)
+    from .geometry.cli import add_parsers
+
+    add_parsers(sub)
     for command in sub.choices.values():
         command.add_argument("--verbose", action="store_true", help="also show what compilers print (OpenCL build logs)")
     return parser

@@ -1,0 +1,126 @@
+"""Running independent blocks: in this process, or on a dask.distributed cluster.
+
+``run_blocks(fn, sampler, blocks, ...)`` calls ``fn(sampler, block)`` for every block and yields
+``(index, result)`` pairs as blocks finish (in any order; callers that need an order sort or
+place by index). Without a cluster the blocks run here one after another, each sampled by all
+cores (the sampler splits a block's rows over threads). ``workers=N`` starts a LocalCluster of N
+one-thread worker processes; ``scheduler=ADDR`` connects to a running cluster. On a cluster the
+sampler is sent to every worker once (it carries the generated source, which each worker
+compiles once); a block whose worker dies is run again elsewhere (dask reschedules the lost
+tasks; ``retries`` covers errors raised inside a task), and at most ``window`` blocks are in
+flight, so results stream to the writer and memory stays bounded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
+
+from ..diagnostics import error
+
+RETRIES = 3
+
+
+def _dask():
+    try:
+        import distributed  # noqa: F401
+    except ImportError as exc:
+        raise error("--workers and --scheduler need dask.distributed, which "
+                    f"{'is not installed' if isinstance(exc, ModuleNotFoundError) else f'does not import ({exc})'}: "
+                    "pip install 'sdflang[geometry]'") from None
+    import distributed
+
+    return distributed
+
+
+@contextlib.contextmanager
+def cluster(workers: int | None = None, scheduler: str | None = None):
+    """A dask Client for --workers/--scheduler, or None to run in this process."""
+    if workers is not None and scheduler is not None:
+        raise error("give --workers or --scheduler, not both")
+    if workers is None and scheduler is None:
+        yield None
+        return
+    distributed = _dask()
+    import logging
+
+    for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+    if workers is not None:
+        if workers < 1:
+            raise error(f"--workers {workers}: must be at least 1")
+        local = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                         dashboard_address=None, silence_logs=40)
+        try:
+            with distributed.Client(local) as client:
+                yield client
+        finally:
+            local.close()
+        return
+    try:
+        client = distributed.Client(scheduler, timeout=20)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise error(f"--scheduler '{scheduler}': cannot connect: {exc}") from None
+    with client:
+        yield client
+
+
+def run_blocks(fn: Callable, sampler, blocks: Sequence, client=None, progress=None,
+               weights: Sequence[int] | None = None, window: int | None = None) -> Iterator[tuple[int, object]]:
+    """Yield (index, fn(sampler, blocks[index])) for every block. ``progress`` is a tqdm bar
+    (or None) advanced by ``weights[index]`` (voxels) as each block finishes."""
+    def advance(i: int) -> None:
+        if progress is not None:
+            progress.update(weights[i] if weights is not None else 1)
+
+    if client is None:
+        for i, block in enumerate(blocks):
+            result = fn(sampler, block)
+            advance(i)
+            yield i, result
+        return
+    distributed = _dask()
+    nworkers = max(1, len(client.scheduler_info().get("workers", {})))
+    window = window or 2 * nworkers + 2
+    sampler.threads = 1
+    remote = client.scatter(sampler, broadcast=True)
+    pending = {}
+    queue = distributed.as_completed()
+    todo = iter(enumerate(blocks))
+
+    def submit_next() -> bool:
+        for i, block in todo:
+            fut = client.submit(fn, remote, block, pure=False, retries=RETRIES, key=f"sdf-block-{os.getpid()}-{id(blocks)}-{i}")
+            pending[fut.key] = i
+            queue.add(fut)
+            return True
+        return False
+
+    for _ in range(window):
+        if not submit_next():
+            break
+    for fut in queue:
+        i = pending.pop(fut.key)
+        try:
+            result = fut.result()
+        except Exception as exc:  # a task that failed RETRIES times: report it, stop the rest
+            for other in list(queue.futures):
+                other.cancel()
+            raise error(f"block {i} failed on the cluster: {type(exc).__name__}: {exc}") from None
+        fut.release()
+        advance(i)
+        submit_next()
+        yield i, result
+
+
+def progress_bar(total: int, desc: str, enabled: bool | None = None):
+    """A tqdm bar over voxels on stderr (shown when stderr is a terminal unless told)."""
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled:
+        return contextlib.nullcontext(None)
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="vox", unit_scale=True, file=sys.stderr, dynamic_ncols=True)

@@ -1,0 +1,164 @@
+"""`sdfc mesh` and `sdfc measure`, and the Python API behind them (spec/geometry.md)."""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import sys
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from ..diagnostics import error
+from . import options
+
+MESH_FORMATS = {".stl": "stl", ".obj": "obj", ".ply": "ply", ".glb": "glb", ".3mf": "3mf"}
+
+
+def mesh_bytes(verts: np.ndarray, faces: np.ndarray, file_type: str) -> bytes:
+    """The mesh in a format, by trimesh; the same bytes for the same mesh (3MF's object UUIDs,
+    random in trimesh, are derived from the mesh's content)."""
+    import trimesh
+
+    m = trimesh.Trimesh(verts, faces, process=False, validate=False)
+    if file_type != "3mf":
+        data = m.export(file_type=file_type)
+    else:
+        from trimesh.exchange import threemf
+
+        digest = hashlib.sha256(verts.tobytes() + faces.tobytes()).hexdigest()
+        count = iter(range(1 << 30))
+
+        def content_uuid():
+            return uuid.uuid5(uuid.NAMESPACE_URL, f"sdflang-3mf-{digest}-{next(count)}")
+
+        saved = threemf.uuid.uuid4
+        threemf.uuid.uuid4 = content_uuid  # trimesh has no option for it
+        try:
+            data = m.export(file_type=file_type)
+        finally:
+            threemf.uuid.uuid4 = saved
+    return data.encode("utf-8") if isinstance(data, str) else bytes(data)
+
+
+def mesh_program(program, entry=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1.0, 1.0), voxel=None,
+                 resolution=None, backend="c", math="fast", block=None, workers=None, scheduler=None,
+                 progress=False):
+    """The mesh of an entry's f <= 0 inside box: (lattice, vertices (n, 3) float64, faces (m, 3))."""
+    from .executor import cluster
+    from .lattice import check_box, voxel_edge
+    from .mesh import BLOCK, mesh
+    from .sampler import Sampler
+
+    box = check_box(box)
+    h = voxel_edge(box, voxel, resolution)
+    sampler = Sampler(program, entry or program.entries[0].name, params or {}, backend, math)
+    with cluster(workers, scheduler) as client, _bar(box, h, progress, "mesh") as bar:
+        return mesh(sampler, box, h, block or BLOCK, client, bar)
+
+
+def measure_program(program, entries=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1.0, 1.0), voxel=None,
+                    resolution=None, backend="c", math="fast", block=None, workers=None, scheduler=None,
+                    progress=False) -> dict:
+    """Volume fraction, surface area and their error estimates of each entry (default: every one)."""
+    from .executor import cluster
+    from .lattice import check_box, voxel_edge
+    from .measure import measure
+    from .mesh import BLOCK
+    from .sampler import Sampler
+
+    box = check_box(box)
+    h = voxel_edge(box, voxel, resolution)
+    names = [program.entry(n).name for n in (entries or [e.name for e in program.entries])]
+    samplers = {n: Sampler(program, n, params or {}, backend, math) for n in names}
+    with cluster(workers, scheduler) as client, _bar(box, h, progress, "measure", 1.125 * len(names)) as bar:
+        return measure(samplers, box, h, block or BLOCK, client, bar)
+
+
+def _bar(box, h, enabled, desc, passes=1.0):
+    from .executor import progress_bar
+
+    if enabled is False:
+        return contextlib.nullcontext(None)
+    cells = int(np.prod([np.ceil((box[a + 3] - box[a]) / h) + 1 for a in range(3)]) * passes)
+    return progress_bar(cells, desc, enabled)
+
+
+def cmd_mesh(args) -> int:
+    from ..cli import write_atomically
+
+    suffix = Path(args.output).suffix.lower()
+    if suffix not in MESH_FORMATS:
+        raise error(f"-o '{args.output}': choose a mesh format by its suffix: {', '.join(MESH_FORMATS)}")
+    _check_target(args.output)
+    job = options.resolve(args)
+    from ..cli import require
+
+    require("sdfc mesh", "geometry", "skimage", "trimesh")
+    lat, verts, faces = mesh_program(job.program, job.entry, job.params, job.box, voxel=job.h, backend=job.backend,
+                                     math=job.math, block=args.block, workers=args.workers, scheduler=args.scheduler,
+                                     progress=options.progress_enabled(args))
+    if len(faces) == 0:
+        raise error(f"entry '{job.entry}' has no surface in the box at voxel {lat.h:.6g} (f > 0 everywhere or "
+                    "f <= 0 everywhere at the samples); nothing written")
+    data = mesh_bytes(verts, faces, MESH_FORMATS[suffix])
+    write_atomically(args.output, data)
+    stats = {"output": args.output, "entry": job.entry, "vertices": int(len(verts)), "triangles": int(len(faces)),
+             "voxel": lat.h, "lattice": list(lat.shape), "box": list(job.box), "bytes": len(data)}
+    if args.json:
+        print(json.dumps(stats, indent=2))
+    else:
+        print(f"{args.output}: {len(faces)} triangles, {len(verts)} vertices (voxel {lat.h:.6g}, "
+              f"{lat.voxels[0]}x{lat.voxels[1]}x{lat.voxels[2]} voxels)", file=sys.stderr)
+    return 0
+
+
+def _check_target(path: str) -> None:
+    target = Path(path)
+    if target.is_dir():
+        raise error(f"-o '{path}': is a directory")
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise error(f"-o '{path}': directory '{parent}' does not exist")
+
+
+def cmd_measure(args) -> int:
+    job = options.resolve(args)
+    from ..cli import _json_safe, require
+
+    require("sdfc measure", "geometry", "skimage")
+    report = measure_program(job.program, job.entries, job.params, job.box, voxel=job.h, backend=job.backend,
+                             math=job.math, block=args.block, workers=args.workers, scheduler=args.scheduler,
+                             progress=options.progress_enabled(args))
+    report = {"file": args.file, **report}
+    if args.json:
+        print(json.dumps(_json_safe(report), indent=2, allow_nan=False))
+        return 0
+    rows = report.get("phases", [report])
+    print(f"{args.file}: box {', '.join(f'{x:g}' for x in job.box)}, voxel {report['voxel']:.6g} "
+          f"(error estimates from voxel {2 * report['voxel']:.6g})")
+    for r in rows:
+        e = r["error_estimate"]
+        print(f"  {r['entry']}: volume fraction {r['volume_fraction']:.6g} +- {e['volume_fraction']:.2g}, "
+              f"surface area {r['surface_area']:.6g} +- {e['surface_area']:.2g} "
+              f"({r['surface_area_per_volume']:.6g} per unit volume), cut faces {r['cut_area']:.6g}")
+    if len(rows) > 1:
+        print(f"  all phases: volume fraction {report['total_volume_fraction']:.6g}")
+    return 0
+
+
+def add_parsers(sub) -> None:
+    ms = sub.add_parser("mesh", help="a closed triangle mesh of f <= 0 in a box: STL, OBJ, PLY, GLB or 3MF "
+                        "(spec/geometry.md)")
+    options.add_common(ms)
+    ms.add_argument("-o", "--output", required=True, metavar="OUT", help="the mesh: .stl, .obj, .ply, .glb or .3mf")
+    ms.add_argument("--json", action="store_true", help="print counts and sizes as JSON on stdout")
+    ms.set_defaults(func=cmd_mesh)
+
+    me = sub.add_parser("measure", help="volume fraction and surface area of each entry (phase) in a box, with "
+                        "error estimates (spec/geometry.md)")
+    options.add_common(me, entries=True)
+    me.add_argument("--json", action="store_true", help="print the measurements as JSON")
+    me.set_defaults(func=cmd_measure)

@@ -1,0 +1,79 @@
+"""The options every geometry command shares, and what they resolve to (spec/geometry.md)."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+
+from ..diagnostics import error
+from .lattice import parse_box, voxel_edge
+from .sampler import Sampler
+
+
+def add_common(p: argparse.ArgumentParser, voxel: bool = True, entries: bool = False) -> None:
+    """--entry, --set, --box, --voxel/--resolution, --backend, --math, --workers/--scheduler, --progress.
+    entries=True: --entry may be repeated (the default is then every entry)."""
+    p.add_argument("file", metavar="FILE", help="a .sdf file, or - for standard input")
+    if entries:
+        p.add_argument("--entry", action="append", default=[], metavar="NAME",
+                       help="an sdf entry (a phase); repeat for several (default: every entry)")
+    else:
+        p.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a param (as for eval)")
+    p.add_argument("--box", metavar="X0,Y0,Z0,X1,Y1,Z1", help="the region (default -1,-1,-1,1,1,1)")
+    if voxel:
+        size = p.add_mutually_exclusive_group()
+        size.add_argument("--voxel", type=float, metavar="H", help="the voxel edge")
+        size.add_argument("--resolution", type=int, metavar="N",
+                          help="voxels along the box's longest side (default 128)")
+    p.add_argument("--backend", choices=["c", "opencl", "numpy"], default="c",
+                   help="what samples the field: the generated C grid function (default), the OpenCL grid kernel "
+                   "(SDFLANG_CL_DEVICE picks the device) or the numpy reference")
+    p.add_argument("--math", choices=["fast", "precise", "native"], default="fast",
+                   help="the float functions of the generated code (default fast; spec/abi.md)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N", help="run the blocks on a local Dask cluster of N processes")
+    where.add_argument("--scheduler", metavar="ADDR", help="run the blocks on a running Dask cluster (tcp://host:port)")
+    p.add_argument("--block", type=int, default=None, metavar="N", help="block edge in voxels (default 128)")
+    p.add_argument("--progress", choices=["on", "off"], help="progress bar (default: on when stderr is a terminal)")
+
+
+@dataclass
+class Job:
+    """A loaded program, its entry and params, the box and voxel edge of a geometry command."""
+
+    program: object
+    entry: str
+    entries: list
+    params: dict
+    box: tuple
+    h: float | None
+    backend: str
+    math: str
+
+    def sampler(self, entry: str | None = None) -> Sampler:
+        return Sampler(self.program, entry or self.entry, self.params, self.backend, self.math)
+
+
+def resolve(args, voxel: bool = True) -> Job:
+    """Load FILE, check --set, --box and the voxel size; every problem a located diagnostic."""
+    from ..cli import _print_diagnostics, _read, resolve_params
+    from ..program import load_source
+
+    program = load_source(_read(args.file))
+    _print_diagnostics(program.warnings)
+    if isinstance(args.entry, list):
+        entries = [program.entry(name).name for name in args.entry] or [e.name for e in program.entries]
+    else:
+        entries = [program.entry(args.entry).name]
+    entry = entries[0]
+    params = resolve_params(program, args.set)
+    box = parse_box(args.box)
+    h = voxel_edge(box, args.voxel, args.resolution) if voxel else None
+    if args.block is not None and not 4 <= args.block <= 1024:
+        raise error(f"--block {args.block}: must be from 4 to 1024")
+    return Job(program, entry, entries, params, box, h, args.backend, args.math)
+
+
+def progress_enabled(args) -> bool | None:
+    return None if args.progress is None else args.progress == "on"

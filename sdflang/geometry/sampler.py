@@ -1,0 +1,173 @@
+"""Sampling an entry on blocks of a lattice through the generated grid kernels.
+
+A :class:`Sampler` is made once per run on the client and is small to pickle: it carries the
+generated source (C or OpenCL) and the params struct, not the compiler's state. Each process
+that samples (the client, or a Dask worker) compiles the source once and keeps the result in
+``_COMPILED``, keyed by a hash of the source. The numpy backend carries the checked Program
+(the reference evaluator). Points (for projecting mesh vertices) are always evaluated by the
+numpy reference in float64: one definition, the same bits in every process and for every block.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..diagnostics import error
+from ..program import Program
+from .lattice import Lattice
+
+BACKENDS = ("c", "opencl", "numpy")
+# O2 (the generated code gives the same bits at every optimization level, spec/abi.md); no OpenMP:
+# rows are split over threads here, so that a Dask worker's threads are not oversubscribed
+C_GRID_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
+_COMPILED: dict = {}
+
+
+@dataclass
+class Sampler:
+    """The entry ``entry`` of ``program`` at ``params`` through ``backend``."""
+
+    program: Program
+    entry: str
+    params: dict
+    backend: str = "c"
+    math: str = "fast"
+    threads: int = field(default_factory=lambda: os.cpu_count() or 1)
+    source: str = ""
+    prefix: str = ""
+    struct: bytes = b""
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise error(f"--backend '{self.backend}': choose one of {', '.join(BACKENDS)}")
+        from ..backends import runners
+        from ..backends.emitter import Options, default_prefix, emit, symbol
+
+        e = self.program.entry(self.entry)
+        self.entry = e.name
+        values = self.program.param_values(self.params)
+        self.prefix = default_prefix(e.name)
+        if self.backend == "c":
+            runners.c_compiler()  # a clear error when there is none
+            src = emit(self.program, e.name, Options("c", math=self.math))
+            p = symbol(self.prefix, "params")
+            src += (f"\nvoid sdf_block(float *v, const {p} *p, const float *g, long nx, long ny, long nz);\n"
+                    f"void sdf_block(float *v, const {p} *p, const float *g, long nx, long ny, long nz) {{\n"
+                    f"    {symbol(self.prefix, 'grid')}(v, p, g[0], g[1], g[2], g[3], g[4], g[5], nx, ny, nz);\n}}\n")
+            self.source = src
+        elif self.backend == "opencl":
+            runners.opencl_context()  # BackendUnavailable when there is no OpenCL platform
+            self.source = emit(self.program, e.name, Options("opencl", math=self.math))
+        self.struct = runners.flat_params(self.program, values, np.float32).tobytes()
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        if self.backend != "numpy":  # the workers need the source, not the checked program
+            state["program"] = None
+        return state
+
+    # --- grids -----------------------------------------------------------------------------------
+    def grid(self, lat: Lattice, start, shape) -> np.ndarray:
+        """The (nz, ny, nx) float32 values of nodes start + (i, j, k), i < shape[0], ..."""
+        origin = [lat.origin[a] + lat.h * start[a] for a in range(3)]  # exact (lattice.py)
+        return self.grid_at(origin, (lat.h,) * 3, shape)
+
+    def grid_at(self, origin, spacing, shape) -> np.ndarray:
+        """The (nz, ny, nx) float32 values at origin + spacing * (i, j, k), the coordinates
+        computed in float32 as the grid kernels do (spec/abi.md, "Grids")."""
+        nx, ny, nz = (int(n) for n in shape)
+        if self.backend == "numpy":
+            from ..backends.runners import evaluate_grid
+
+            return evaluate_grid("numpy", self.program, origin, spacing, (nx, ny, nz), self.entry,
+                                 self.params, math=self.math)
+        if self.backend == "c":
+            return self._grid_c(origin, spacing, nx, ny, nz)
+        return self._grid_opencl(origin, spacing, nx, ny, nz)
+
+    def _grid_c(self, origin, spacing, nx, ny, nz) -> np.ndarray:
+        fn = _compiled_c(self.source)
+        out = np.empty((nz, ny, nx), dtype=np.float32)
+        struct = np.frombuffer(self.struct, dtype=np.float32)
+        step = max(1, -(-nz // self.threads))
+        pieces = [(k0, min(nz, k0 + step)) for k0 in range(0, nz, step)]
+        if not _exact_rows(origin[2], spacing[2], nz):
+            pieces = [(0, nz)]  # z not exact in float32: one call, coordinates as the kernel computes them
+
+        def run(piece):
+            k0, k1 = piece
+            # a piece starting at row k0 computes its z as (oz + sz * k0) + sz * k: exact on a snapped
+            # lattice (lattice.py), and pieces are only cut where that holds (see below)
+            g = np.array([origin[0], origin[1], origin[2] + spacing[2] * k0, *spacing], dtype=np.float32)
+            view = out[k0:k1]
+            fn(view.ctypes.data, struct.ctypes.data, g.ctypes.data, nx, ny, k1 - k0)
+
+        if len(pieces) == 1:
+            run(pieces[0])
+        else:
+            with ThreadPoolExecutor(len(pieces)) as pool:
+                list(pool.map(run, pieces))
+        return out
+
+    def _grid_opencl(self, origin, spacing, nx, ny, nz) -> np.ndarray:
+        import pyopencl as cl
+
+        from ..backends import runners
+        from ..backends.emitter import GRIDV_RUN, symbol
+
+        ctx, queue = runners.opencl_context()
+        prog = runners.build_opencl(self.source)
+        lanes = runners.use_gridv(ctx.devices[0], False)
+        kernel = cl.Kernel(prog, symbol(self.prefix, "gridv" if lanes else "grid"))
+        out = np.empty((nz, ny, nx), dtype=np.float32)
+        struct = self.struct if self.program_has_params() else np.zeros(1, dtype=np.int32).tobytes()
+        buf = runners.output_buffer(ctx, out)
+        o = [np.float32(v) for v in origin]
+        s = [np.float32(v) for v in spacing]
+        kernel.set_args(buf, struct, *o, *s, np.uint32(nx), np.uint32(ny), np.uint32(nz))
+        if lanes:
+            cl.enqueue_nd_range_kernel(queue, kernel, (-(-nx // GRIDV_RUN), ny, nz), None)
+        else:
+            cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), runners.grid_local_size(ctx.devices[0], (nx, ny, nz)))
+        runners.read_back(queue, buf, out)
+        return out
+
+    def program_has_params(self) -> bool:
+        return len(self.struct) > 4 or (self.program is not None and bool(self.program.params))
+
+    # --- points ----------------------------------------------------------------------------------
+    def points(self, pts: np.ndarray) -> np.ndarray:
+        """float64 values at (N, 3) float64 points: the numpy reference (needs the program)."""
+        if self.program is None:
+            raise AssertionError("point evaluation needs the program (Sampler.with_program)")
+        return self.program.evaluate(pts, entry=self.entry, params=self.params, double=True, math="precise")
+
+
+def _exact_rows(o: float, s: float, n: int) -> bool:
+    """Whether float32(o + s * k) is exact for every row k < n (then rows can be split)."""
+    o32, s32 = np.float32(o), np.float32(s)
+    if float(o32) != o or float(s32) != s:
+        return False
+    k = np.arange(n, dtype=np.float64)
+    return bool(np.all((o + s * k).astype(np.float32).astype(np.float64) == o + s * k))
+
+
+def _compiled_c(source: str):
+    key = ("c", hashlib.sha256(source.encode()).hexdigest())
+    fn = _COMPILED.get(key)
+    if fn is None:
+        from ..backends.runners import compile_c_source
+
+        lib = compile_c_source(source, C_GRID_FLAGS)
+        fn = lib.sdf_block
+        ptr = ctypes.c_void_p
+        fn.argtypes = [ptr, ptr, ptr, ctypes.c_long, ctypes.c_long, ctypes.c_long]
+        fn.restype = None
+        _COMPILED[key] = fn
+    return fn
