@@ -14,24 +14,17 @@ from __future__ import annotations
 import numpy as np
 
 from .lattice import cell_blocks, make_lattice
-from .mesh import BLOCK, box_field, crossings, project
+from .mesh import BLOCK, surface
 
 FIELDS = ("volume_fraction", "surface_area", "surface_area_per_volume")
 
 
 def measure_block(sampler, block):
     """(volume, surface area, cut area) of one block's triangles."""
-    lat, ((x0, x1), (y0, y1), (z0, z1)) = block
-    start, shape = (x0, y0, z0), (x1 - x0 + 1, y1 - y0 + 1, z1 - z0 + 1)
-    f = sampler.grid(lat, start, shape).astype(np.float64)
-    boxf = box_field(lat, start, shape)
-    field = np.maximum(f, boxf)
-    node, axis, t, faces = crossings(field, lat.h)
+    lat, cells = block
+    _, pos, faces = surface(sampler, lat, cells)
     if len(faces) == 0:
         return 0.0, 0.0, 0.0
-    pos = np.array(lat.origin) + lat.h * (node + np.array(start)).astype(np.float64)
-    pos[np.arange(len(pos)), axis] += lat.h * t
-    pos = project(sampler, lat, pos)
     lo, hi = np.array(lat.box[:3]), np.array(lat.box[3:])
     on_box = np.min(np.minimum(np.abs(pos - lo), np.abs(pos - hi)), axis=1) <= 1e-9 * max(1.0, np.abs(pos).max())
     v0, v1, v2 = pos[faces[:, 0]], pos[faces[:, 1]], pos[faces[:, 2]]

@@ -7,7 +7,7 @@ the values of the shared face alone, so two blocks agree on every face they shar
 cubes is given a monotone rescaling of the values that keeps every crossing in the middle third
 of its edge; that names each vertex by the lattice edge it lies on (``edge_key``), and the
 vertex's position is then computed here from the true values at the edge's two nodes, and
-projected onto the surface by Newton steps on the field (the numpy reference in float64). A
+projected onto the surface along its edge (a root of the field in float64). A
 vertex on a block face has the same key, values and position in both blocks: the blocks stitch
 exactly. The merged mesh is ordered by key and by face, so its bytes do not depend on the
 blocking or on which worker ran what. spec/geometry.md has the details.
@@ -20,8 +20,8 @@ import numpy as np
 from .lattice import Lattice, cell_blocks, make_lattice
 
 BLOCK = 128  # cells along a block's edge (spec/geometry.md, "Lattice and blocks")
-NEWTON_STEPS = 6
-TOLERANCE = 1e-6  # of the voxel edge: projected vertices are this close to the surface (|F| / slope)
+ROOT_STEPS = 40  # root steps along an edge (secant, every third a bisection)
+TOLERANCE = 1e-7  # of the voxel edge: |F| at a projected vertex
 
 
 def box_field(lat: Lattice, start, shape) -> np.ndarray:
@@ -36,97 +36,151 @@ def box_field(lat: Lattice, start, shape) -> np.ndarray:
 
 
 def crossings(field: np.ndarray, scale: float):
-    """Marching cubes on a (nz, ny, nx) float64 field at level 0 (inside: f <= 0 ... values of 0
-    count as outside). Returns (node, axis, t, faces): each vertex's lattice edge as its lower
-    node (n, 3) in (x, y, z) index order and its axis (0 x, 1 y, 2 z), the crossing's parameter
-    t along the edge from the true values, and the triangles (m, 3) as vertex indices, wound so
-    that normals point out of the solid."""
+    """Marching cubes on a (nz, ny, nx) float64 field at level 0 (inside: f <= 0; values of 0
+    count as outside). Returns (node, axis, t, faces): each vertex's place as a lower node (n, 3)
+    in (x, y, z) index order and an axis: 0, 1, 2 for a vertex on the lattice edge along x, y, z
+    from that node, 3 for a vertex inside the cube of that node (Lewiner's tiling adds one in some
+    ambiguous cases); t the crossing's parameter along the edge from the true values (NaN inside
+    a cube); and the triangles (m, 3) as vertex indices, wound so that normals point out."""
     from skimage.measure import marching_cubes
 
     inside = field <= 0.0
     if inside.all() or not inside.any():
         return np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3), np.int64)
     mag = np.abs(field)
-    # the rescaling: sign kept, magnitude into [1, 2): every crossing at t in (1/3, 2/3)
+    # the rescaling: sign kept, magnitude into [1, 2): every crossing at t in [1/3, 2/3]
     w = (1.0 + mag / (mag + scale)) * np.where(inside, -1.0, 1.0)
-    verts, faces, _, _ = marching_cubes(w.astype(np.float64), 0.0, method="lewiner")
+    verts, faces, _, _ = marching_cubes(w, 0.0, method="lewiner")
     zyx = verts.astype(np.float64)
     frac = np.abs(zyx - np.round(zyx))
+    cube = (frac > 0.2).sum(axis=1) > 1
     along = np.argmax(frac, axis=1)  # in (z, y, x) order
+    rows = np.arange(len(zyx))
     base = np.round(zyx).astype(np.int64)
-    base[np.arange(len(base)), along] = np.floor(zyx[np.arange(len(base)), along]).astype(np.int64)
-    node = base[:, ::-1].copy()  # (x, y, z)
-    axis = 2 - along
-    lo = field[base[:, 0], base[:, 1], base[:, 2]]
+    base[rows, along] = np.floor(zyx[rows, along]).astype(np.int64)
+    base[cube] = np.floor(zyx[cube]).astype(np.int64)
+    axis = np.where(cube, 3, 2 - along)
+    edge = ~cube
     step = np.zeros_like(base)
-    step[np.arange(len(base)), along] = 1
-    hi_idx = base + step
-    hi = field[hi_idx[:, 0], hi_idx[:, 1], hi_idx[:, 2]]
-    t = lo / (lo - hi)
+    step[rows[edge], along[edge]] = 1
+    lo = field[base[:, 0], base[:, 1], base[:, 2]]
+    top = base + step
+    hi = field[top[:, 0], top[:, 1], top[:, 2]]
+    t = np.full(len(zyx), np.nan)
+    t[edge] = lo[edge] / (lo[edge] - hi[edge])
     # skimage's 'descent' winding with (z, y, x) axes gives inward normals: reverse each triangle
-    return node, axis.astype(np.int64), t, faces[:, ::-1].astype(np.int64)
+    return base[:, ::-1].copy(), axis.astype(np.int64), t, faces[:, ::-1].astype(np.int64)
 
 
 def edge_key(lat: Lattice, node: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """A lattice edge's number: ((k * ny + j) * nx + i) * 3 + axis."""
+    """A vertex's number: ((k * ny + j) * nx + i) * 4 + axis (3: inside the cube)."""
     nx, ny, _ = lat.shape
-    return ((node[:, 2] * ny + node[:, 1]) * nx + node[:, 0]) * 3 + axis
+    return ((node[:, 2] * ny + node[:, 1]) * nx + node[:, 0]) * 4 + axis
 
 
 def field_at(sampler, lat: Lattice, pts: np.ndarray) -> np.ndarray:
-    """max(f, box) at (N, 3) float64 points, f by the numpy reference in float64."""
+    """max(f, box) at (N, 3) float64 points, f in float64 (Sampler.points)."""
     f = sampler.points(pts)
     lo, hi = np.array(lat.box[:3]), np.array(lat.box[3:])
     return np.maximum(f, np.max(np.maximum(lo - pts, pts - hi), axis=1))
 
 
-def project(sampler, lat: Lattice, pts: np.ndarray) -> np.ndarray:
-    """Newton steps onto max(f, box) = 0, each at most half a voxel, kept only where |F| shrinks."""
+def project(sampler, lat: Lattice, node: np.ndarray, axis: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Each vertex moved along its lattice edge onto max(f, box) = 0 (f in float64 by
+    Sampler.points): a root of the field on the edge, bracketed by the edge's nodes, found by secant
+    steps with a bisection every third step, to |F| <= TOLERANCE * h. Moving along the edge
+    rather than down the gradient keeps marching cubes' triangulation valid at sharp edges (free
+    gradient steps there fold triangles over). Where float64 sees no sign change across the edge
+    (the float32 samples and the reference disagree within rounding) t stays as interpolated."""
+    pts = np.array(lat.origin) + lat.h * node.astype(np.float64)
     if len(pts) == 0:
         return pts
-    h = lat.h
-    d = 1e-5 * h
-    x = pts.copy()
-    fx = field_at(sampler, lat, x)
-    # a vertex is done when |F| is below TOLERANCE * h (in F's units: slope about 1 near the surface)
-    active = np.flatnonzero(np.abs(fx) > TOLERANCE * h)
-    for _ in range(NEWTON_STEPS):
+    rows = np.arange(len(pts))
+
+    def at(tt, idx):
+        x = pts[idx].copy()
+        x[np.arange(len(idx)), axis[idx]] += lat.h * tt
+        return x
+
+    everyone = rows
+    f_lo = field_at(sampler, lat, at(np.zeros(len(rows)), everyone))
+    f_hi = field_at(sampler, lat, at(np.ones(len(rows)), everyone))
+    t = t.astype(np.float64).copy()
+    lo, hi = np.zeros(len(rows)), np.ones(len(rows))
+    active = np.flatnonzero((f_lo < 0) != (f_hi < 0))
+    for step in range(ROOT_STEPS):
         if len(active) == 0:
             break
-        xa, fa = x[active], fx[active]
-        probe = np.concatenate([xa + d * e for e in np.eye(3)] + [xa - d * e for e in np.eye(3)])
-        fp = field_at(sampler, lat, probe).reshape(6, len(xa))
+        fx = field_at(sampler, lat, at(t[active], active))
+        done = np.abs(fx) <= TOLERANCE * lat.h
+        below = (fx < 0) == (f_lo[active] < 0)  # the root is above t
+        a = active[below]
+        lo[a], f_lo[a] = t[a], fx[below]
+        b = active[~below]
+        hi[b], f_hi[b] = t[b], fx[~below]
+        keep = ~done & (hi[active] - lo[active] > 1e-12)
+        active = active[keep]
+        if step % 3 == 2:
+            t[active] = 0.5 * (lo[active] + hi[active])
+        else:
+            den = f_hi[active] - f_lo[active]
+            guess = lo[active] - f_lo[active] * (hi[active] - lo[active]) / np.where(den == 0, 1.0, den)
+            inside = (guess > lo[active]) & (guess < hi[active]) & (den != 0)
+            t[active] = np.where(inside, guess, 0.5 * (lo[active] + hi[active]))
+    return at(t, rows)
+
+
+def cube_vertices(sampler, lat: Lattice, pos: np.ndarray, node, axis, faces) -> None:
+    """Place the vertices inside cubes (axis 3): at the mean of the edge vertices they share
+    triangles with, then gradient (Newton) steps onto the surface that stay inside the cube."""
+    idx = np.flatnonzero(axis == 3)
+    if len(idx) == 0:
+        return
+    slot = np.full(len(pos), -1)
+    slot[idx] = np.arange(len(idx))
+    total = np.zeros((len(idx), 3))
+    count = np.zeros(len(idx))
+    for c in range(3):
+        owner = slot[faces[:, c]]
+        hit = owner >= 0
+        for other in ((c + 1) % 3, (c + 2) % 3):
+            nb = faces[hit, other]
+            ok = axis[nb] != 3
+            np.add.at(total, owner[hit][ok], pos[nb[ok]])
+            np.add.at(count, owner[hit][ok], 1.0)
+    x = total / np.maximum(count, 1.0)[:, None]
+    lo = np.array(lat.origin) + lat.h * node[idx].astype(np.float64)
+    d = 1e-5 * lat.h
+    for _ in range(8):
+        fx = field_at(sampler, lat, x)
+        probe = np.concatenate([x + d * e for e in np.eye(3)] + [x - d * e for e in np.eye(3)])
+        fp = field_at(sampler, lat, probe).reshape(6, len(x))
         g = ((fp[:3] - fp[3:]) / (2 * d)).T
-        gg = np.einsum("ij,ij->i", g, g)
-        ok = gg > 0
-        step = np.zeros_like(xa)
-        step[ok] = -(fa[ok] / gg[ok])[:, None] * g[ok]
-        length = np.linalg.norm(step, axis=1)
-        too_far = length > 0.5 * h
-        step[too_far] *= (0.5 * h / length[too_far])[:, None]
-        y = xa + step
-        fy = field_at(sampler, lat, y)
-        better = np.abs(fy) < np.abs(fa)
-        x[active[better]] = y[better]
-        fx[active[better]] = fy[better]
-        active = active[better & (np.abs(fy) > TOLERANCE * h)]
-    return x
+        gg = np.maximum(np.einsum("ij,ij->i", g, g), 1e-300)
+        x = np.clip(x - (fx / gg)[:, None] * g, lo, lo + lat.h)
+    pos[idx] = x
 
 
-def mesh_block(sampler, block):
-    """One block: (keys, positions, face keys) of its vertices and triangles."""
-    lat, ((x0, x1), (y0, y1), (z0, z1)) = block
+def surface(sampler, lat: Lattice, block):
+    """One block's surface: (keys, positions, faces as vertex indices)."""
+    (x0, x1), (y0, y1), (z0, z1) = block
     start, shape = (x0, y0, z0), (x1 - x0 + 1, y1 - y0 + 1, z1 - z0 + 1)
     f = sampler.grid(lat, start, shape).astype(np.float64)
     field = np.maximum(f, box_field(lat, start, shape))
     node, axis, t, faces = crossings(field, lat.h)
-    if len(faces) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3), np.int64)
-    node = node + np.array(start)
+    node = node + np.array(start, dtype=np.int64)
     keys = edge_key(lat, node, axis)
-    pos = np.array(lat.origin) + lat.h * node.astype(np.float64)
-    pos[np.arange(len(pos)), axis] += lat.h * t
-    pos = project(sampler, lat, pos)
+    pos = np.zeros((len(node), 3))
+    edge = axis != 3
+    pos[edge] = project(sampler, lat, node[edge], axis[edge], t[edge])
+    cube_vertices(sampler, lat, pos, node, axis, faces)
+    return keys, pos, faces
+
+
+def mesh_block(sampler, block):
+    """One block: (keys, positions, face keys) of its vertices and triangles."""
+    lat, cells = block
+    keys, pos, faces = surface(sampler, lat, cells)
     return keys, pos, keys[faces]
 
 

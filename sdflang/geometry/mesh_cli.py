@@ -45,8 +45,8 @@ def mesh_bytes(verts: np.ndarray, faces: np.ndarray, file_type: str) -> bytes:
 
 def mesh_program(program, entry=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1.0, 1.0), voxel=None,
                  resolution=None, backend="c", math="fast", block=None, workers=None, scheduler=None,
-                 progress=False):
-    """The mesh of an entry's f <= 0 inside box: (lattice, vertices (n, 3) float64, faces (m, 3))."""
+                 progress=False, level=0.0):
+    """The mesh of an entry's f <= level inside box: (lattice, vertices (n, 3) float64, faces (m, 3))."""
     from .executor import cluster
     from .lattice import check_box, voxel_edge
     from .mesh import BLOCK, mesh
@@ -54,14 +54,14 @@ def mesh_program(program, entry=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1
 
     box = check_box(box)
     h = voxel_edge(box, voxel, resolution)
-    sampler = Sampler(program, entry or program.entries[0].name, params or {}, backend, math)
+    sampler = Sampler(program, entry or program.entries[0].name, params or {}, backend, math, level)
     with cluster(workers, scheduler) as client, _bar(box, h, progress, "mesh") as bar:
         return mesh(sampler, box, h, block or BLOCK, client, bar)
 
 
 def measure_program(program, entries=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1.0, 1.0), voxel=None,
                     resolution=None, backend="c", math="fast", block=None, workers=None, scheduler=None,
-                    progress=False) -> dict:
+                    progress=False, level=0.0) -> dict:
     """Volume fraction, surface area and their error estimates of each entry (default: every one)."""
     from .executor import cluster
     from .lattice import check_box, voxel_edge
@@ -72,7 +72,7 @@ def measure_program(program, entries=None, params=None, box=(-1.0, -1.0, -1.0, 1
     box = check_box(box)
     h = voxel_edge(box, voxel, resolution)
     names = [program.entry(n).name for n in (entries or [e.name for e in program.entries])]
-    samplers = {n: Sampler(program, n, params or {}, backend, math) for n in names}
+    samplers = {n: Sampler(program, n, params or {}, backend, math, level) for n in names}
     with cluster(workers, scheduler) as client, _bar(box, h, progress, "measure", 1.125 * len(names)) as bar:
         return measure(samplers, box, h, block or BLOCK, client, bar)
 
@@ -99,10 +99,11 @@ def cmd_mesh(args) -> int:
     require("sdfc mesh", "geometry", "skimage", "trimesh")
     lat, verts, faces = mesh_program(job.program, job.entry, job.params, job.box, voxel=job.h, backend=job.backend,
                                      math=job.math, block=args.block, workers=args.workers, scheduler=args.scheduler,
-                                     progress=options.progress_enabled(args))
+                                     progress=options.progress_enabled(args), level=job.level)
     if len(faces) == 0:
-        raise error(f"entry '{job.entry}' has no surface in the box at voxel {lat.h:.6g} (f > 0 everywhere or "
-                    "f <= 0 everywhere at the samples); nothing written")
+        raise error(f"entry '{job.entry}' has no surface in the box at voxel {lat.h:.6g}: f > {job.level:g} at every "
+                    f"sample (a finer --voxel, another --box, or --level for a field that is never negative); "
+                    "nothing written")
     data = mesh_bytes(verts, faces, MESH_FORMATS[suffix])
     write_atomically(args.output, data)
     stats = {"output": args.output, "entry": job.entry, "vertices": int(len(verts)), "triangles": int(len(faces)),
@@ -131,8 +132,8 @@ def cmd_measure(args) -> int:
     require("sdfc measure", "geometry", "skimage")
     report = measure_program(job.program, job.entries, job.params, job.box, voxel=job.h, backend=job.backend,
                              math=job.math, block=args.block, workers=args.workers, scheduler=args.scheduler,
-                             progress=options.progress_enabled(args))
-    report = {"file": args.file, **report}
+                             progress=options.progress_enabled(args), level=job.level)
+    report = {"file": args.file, "level": job.level, **report}
     if args.json:
         print(json.dumps(_json_safe(report), indent=2, allow_nan=False))
         return 0

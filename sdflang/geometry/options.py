@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..diagnostics import error
 from .lattice import parse_box, voxel_edge
 from .sampler import Sampler
@@ -20,7 +22,11 @@ def add_common(p: argparse.ArgumentParser, voxel: bool = True, entries: bool = F
     else:
         p.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a param (as for eval)")
-    p.add_argument("--box", metavar="X0,Y0,Z0,X1,Y1,Z1", help="the region (default -1,-1,-1,1,1,1)")
+    p.add_argument("--box", metavar="X0,Y0,Z0,X1,Y1,Z1",
+                   help="the region (default -1,-1,-1,1,1,1; negative numbers as --box=-2,...)")
+    p.add_argument("--level", type=float, default=0.0, metavar="ISO",
+                   help="take the solid f <= ISO (default 0): for fields that are never negative, such as sums "
+                   "of squares, whose zero set is a curve")
     if voxel:
         size = p.add_mutually_exclusive_group()
         size.add_argument("--voxel", type=float, metavar="H", help="the voxel edge")
@@ -50,9 +56,10 @@ class Job:
     h: float | None
     backend: str
     math: str
+    level: float = 0.0
 
     def sampler(self, entry: str | None = None) -> Sampler:
-        return Sampler(self.program, entry or self.entry, self.params, self.backend, self.math)
+        return Sampler(self.program, entry or self.entry, self.params, self.backend, self.math, self.level)
 
 
 def resolve(args, voxel: bool = True) -> Job:
@@ -72,7 +79,9 @@ def resolve(args, voxel: bool = True) -> Job:
     h = voxel_edge(box, args.voxel, args.resolution) if voxel else None
     if args.block is not None and not 4 <= args.block <= 1024:
         raise error(f"--block {args.block}: must be from 4 to 1024")
-    return Job(program, entry, entries, params, box, h, args.backend, args.math)
+    if not np.isfinite(args.level):
+        raise error(f"--level {args.level}: must be a finite number")
+    return Job(program, entry, entries, params, box, h, args.backend, args.math, args.level)
 
 
 def progress_enabled(args) -> bool | None:

@@ -4,8 +4,9 @@ A :class:`Sampler` is made once per run on the client and is small to pickle: it
 generated source (C or OpenCL) and the params struct, not the compiler's state. Each process
 that samples (the client, or a Dask worker) compiles the source once and keeps the result in
 ``_COMPILED``, keyed by a hash of the source. The numpy backend carries the checked Program
-(the reference evaluator). Points (for projecting mesh vertices) are always evaluated by the
-numpy reference in float64: one definition, the same bits in every process and for every block.
+(the reference evaluator). Points (for projecting mesh vertices) are evaluated in float64 by the
+generated C in double (or the numpy reference without a C compiler): the same bits in every
+process and for every block.
 """
 
 from __future__ import annotations
@@ -31,17 +32,21 @@ _COMPILED: dict = {}
 
 @dataclass
 class Sampler:
-    """The entry ``entry`` of ``program`` at ``params`` through ``backend``."""
+    """The entry ``entry`` of ``program`` at ``params`` through ``backend``, less ``level`` (the
+    geometry commands take the solid ``f <= level``)."""
 
     program: Program
     entry: str
     params: dict
     backend: str = "c"
     math: str = "fast"
+    level: float = 0.0
     threads: int = field(default_factory=lambda: os.cpu_count() or 1)
     source: str = ""
     prefix: str = ""
     struct: bytes = b""
+    point_source: str = ""
+    struct64: bytes = b""
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -65,6 +70,10 @@ class Sampler:
             runners.opencl_context()  # BackendUnavailable when there is no OpenCL platform
             self.source = emit(self.program, e.name, Options("opencl", math=self.math))
         self.struct = runners.flat_params(self.program, values, np.float32).tobytes()
+        if self.backend != "numpy" and _has_c_compiler():
+            header = emit(self.program, e.name, Options("c", double=True, math="precise"))
+            self.point_source = runners._c_wrapper(header, self.prefix, True, "sdf_points")
+            self.struct64 = runners.flat_params(self.program, values, np.float64).tobytes()
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -85,11 +94,15 @@ class Sampler:
         if self.backend == "numpy":
             from ..backends.runners import evaluate_grid
 
-            return evaluate_grid("numpy", self.program, origin, spacing, (nx, ny, nz), self.entry,
-                                 self.params, math=self.math)
-        if self.backend == "c":
-            return self._grid_c(origin, spacing, nx, ny, nz)
-        return self._grid_opencl(origin, spacing, nx, ny, nz)
+            out = evaluate_grid("numpy", self.program, origin, spacing, (nx, ny, nz), self.entry,
+                                self.params, math=self.math)
+        elif self.backend == "c":
+            out = self._grid_c(origin, spacing, nx, ny, nz)
+        else:
+            out = self._grid_opencl(origin, spacing, nx, ny, nz)
+        if self.level:
+            out -= np.float32(self.level)
+        return out
 
     def _grid_c(self, origin, spacing, nx, ny, nz) -> np.ndarray:
         fn = _compiled_c(self.source)
@@ -143,10 +156,21 @@ class Sampler:
 
     # --- points ----------------------------------------------------------------------------------
     def points(self, pts: np.ndarray) -> np.ndarray:
-        """float64 values at (N, 3) float64 points: the numpy reference (needs the program)."""
+        """float64 values at (N, 3) float64 points: the generated C in double with the C library's
+        functions where there is a C compiler (one call per batch, however small), else the numpy
+        reference in float64 (the same function; tests/test_backends.py checks they agree)."""
+        if self.point_source:
+            fn = _compiled_c(self.point_source, "sdf_points", (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long,
+                                                               ctypes.c_void_p))
+            p = np.ascontiguousarray(pts, dtype=np.float64)
+            out = np.empty(len(p))
+            struct = np.frombuffer(self.struct64, dtype=np.float64)
+            fn(p.ctypes.data, out.ctypes.data, len(p), struct.ctypes.data)
+            return out - self.level if self.level else out
         if self.program is None:
             raise AssertionError("point evaluation needs the program (Sampler.with_program)")
-        return self.program.evaluate(pts, entry=self.entry, params=self.params, double=True, math="precise")
+        out = self.program.evaluate(pts, entry=self.entry, params=self.params, double=True, math="precise")
+        return out - self.level if self.level else out
 
 
 def _exact_rows(o: float, s: float, n: int) -> bool:
@@ -158,16 +182,28 @@ def _exact_rows(o: float, s: float, n: int) -> bool:
     return bool(np.all((o + s * k).astype(np.float32).astype(np.float64) == o + s * k))
 
 
-def _compiled_c(source: str):
-    key = ("c", hashlib.sha256(source.encode()).hexdigest())
+def _has_c_compiler() -> bool:
+    from ..backends.runners import BackendUnavailable, c_compiler
+
+    try:
+        c_compiler()
+    except BackendUnavailable:
+        return False
+    return True
+
+
+GRID_ARGS = (ctypes.c_void_p,) * 3 + (ctypes.c_long,) * 3
+
+
+def _compiled_c(source: str, name: str = "sdf_block", argtypes=GRID_ARGS):
+    key = (name, hashlib.sha256(source.encode()).hexdigest())
     fn = _COMPILED.get(key)
     if fn is None:
         from ..backends.runners import compile_c_source
 
         lib = compile_c_source(source, C_GRID_FLAGS)
-        fn = lib.sdf_block
-        ptr = ctypes.c_void_p
-        fn.argtypes = [ptr, ptr, ptr, ctypes.c_long, ctypes.c_long, ctypes.c_long]
+        fn = getattr(lib, name)
+        fn.argtypes = list(argtypes)
         fn.restype = None
         _COMPILED[key] = fn
     return fn
