@@ -7,8 +7,11 @@ Two forms (the choice and the numbers come from :mod:`sdflang.bounds`):
   angle of a sin/cos boxed over a grid of [0, 2 pi)^m, run at the param values the caller passes.
   Params are points here, so correlations such as ``eta * (1 / eta)`` cancel exactly;
 - a **k-d tree** of bounds over boxes of the declared param ranges for every other entry (or one
-  per operand of its top min/max, the larger of their bounds; or, for a composition with a warp
-  affine in a param, the tables of the factors of ``|c| h (|J_A| + |theta| |J_B|)``, multiplied).
+  per operand of its top min/max, the larger of their bounds; or, for a composition ``c h(Y / m)``
+  through a warp ``Y`` (sdflang.chain), a table of ``h``'s bound times ``|J_Y|``: the interval code
+  of the warp's Jacobian at the values with a bound of its spectral norm, or the smaller of that
+  and a table of ``|J_Y|``, where the warp's ops allow it, else ``|J_A| + |theta| |J_B|`` from
+  tables of a warp affine in a param).
 
 Both start with the bound at the default params (the compile-time analysis, tightest) and return
 +infinity where no bound is known.
@@ -19,17 +22,8 @@ from __future__ import annotations
 import math
 import re
 
-from sdflang.bounds import (
-    CHAIN_INFLATE,
-    BoundFunction,
-    Boxed,
-    Combine,
-    Conditioned,
-    Leaf,
-    RuntimePlan,
-    Split,
-    TableChain,
-)
+from sdflang.bounds import BoundFunction, Boxed, Combine, Conditioned, Leaf, RuntimePlan, Split
+from sdflang.chain import CHAIN_INFLATE, CW_FLOOR, CW_STEPS, Jacobian, TableChain
 from sdflang.ir import Op, Ty
 from sdflang.lipschitz import _COND_PIECES, _COND_RATIO, _SUM_PIECES, angle_box, multiple_of
 
@@ -118,6 +112,7 @@ class BoundEmitter:
     def __init__(self, em, fn: BoundFunction):
         self.em = em
         self.fn = fn
+        self.g = em.g  # the graph the interval code reads (a warp's own, for a TableChain's Jacobian)
         self.lines: list = []  # str, or (pad, name, definition, expression) of a value
         self.n = 0
 
@@ -184,6 +179,8 @@ class BoundEmitter:
         pad = "    "
         checks = [f"{em.param_access(n, k)} == {self.lit(d)}" for n, k, d in fn.defaults]
         inf = self.lit(math.inf)
+        if em.opts.target == "opencl" and em.opts.double:  # OpenCL's INFINITY is a float: fmax(INFINITY, 1.0) is ambiguous
+            inf = f"((double){inf})"
         at_def = self.lit_up(fn.at_defaults)
         if checks:
             self.lines.append(f"{pad}if ({' && '.join(checks)}) {{")
@@ -206,11 +203,14 @@ class BoundEmitter:
 
     def table(self, pad: str, inf: str) -> None:
         t = self.fn.table
-        if isinstance(t, TableChain):  # |c| h (a + |theta| b), +inf outside the guards or for NaN (0 * inf)
+        if isinstance(t, TableChain):  # |c| h J, +inf outside the guards or for NaN (0 * inf)
             em = self.em
             for name, sub in [("tbh", t.h), ("tba", t.a)] + [(f"tbb{i}", b) for i, b in enumerate(t.b)]:
                 self.one_table(sub, name, pad, inf)
-            terms = " + ".join(["tba"] + [f"{self.f(Op.ABS, em.param_access(*th))} * tbb{i}" for i, th in enumerate(t.thetas)])
+            if t.jac is not None:  # J: the smaller of the interval code's Jacobian bound and a's
+                terms = self.mn(f"{self.jacobian_code(t, pad, inf)} * {self.lit(1.0 + RUNTIME_INFLATE[em.opts.double])}", "tba")
+            else:  # J = a + sum |theta| b
+                terms = " + ".join(["tba"] + [f"{self.f(Op.ABS, em.param_access(*th))} * tbb{i}" for i, th in enumerate(t.thetas)])
             infl = self.lit(1.0 + 2.0 * CHAIN_INFLATE)
             self.lines.append(f"{pad}{em.real} tb = {self.lit_up(t.coef)} * tbh * ({terms}) * {infl};")
             conds = [f"{em.param_access(n, k)} >= {self.lit(lo)} && {em.param_access(n, k)} <= {self.lit(hi)}"
@@ -276,7 +276,7 @@ class BoundEmitter:
                 return self.var(f"({parts[0]} >= {parts[1]} || {parts[1]} != {parts[1]}) ? {parts[0]} : {parts[1]}")
             if plan.kind == "sum":
                 return self.var(f"{parts[0]} + {parts[1]}")
-            self.emit_nodes([i for i in self.em.g.reachable([plan.k]) if i not in self._rng], self._rng, self._grad, {}, inf)
+            self.emit_nodes([i for i in self.g.reachable([plan.k]) if i not in self._rng], self._rng, self._grad, {}, inf)
             k = self._rng[plan.k]
             if plan.kind == "scale":
                 m = self.var(self.mag(k))
@@ -289,7 +289,7 @@ class BoundEmitter:
         """lipschitz.conditioned_eval at the params, in straight-line code with a loop over the cases
         of the split factor, inside one over those of the split summand (the same sweep, rules and
         pieces; ranges and gradients from emit_nodes)."""
-        em, g, st = self.em, self.em.g, plan.st
+        em, g, st = self.em, self.g, plan.st
         zero, one = self.lit(0.0), self.lit(1.0)
         var, mn, mx = self.var, self.mn, self.mx
         parts = [self.plan_value(p, pad, inf) for p in plan.parts]
@@ -499,11 +499,78 @@ class BoundEmitter:
         return var(f"{sum_ok} > {zero} ? {best} : {whole}")
 
     def boxed(self, plan: Boxed, pad: str, inf: str) -> str:
-        em, g = self.em, self.em.g
+        var = self.var
         zero = self.lit(0.0)
-        width = 2.0 * math.pi / plan.side
-        ids = g.reachable([plan.root])
-        boxed = {a: (0.0, 0.0) for a in plan.angles}  # (only which angles are boxed matters here)
+
+        def per_box(rng: dict, grad: dict, q: str, acc: list[str]) -> None:
+            best = acc[0]
+            comps = [self.mag(x) for x in grad[plan.root] if x is not None]
+            norm = var(self.f(Op.SQRT, " + ".join(f"({c}) * ({c})" for c in comps)) if comps else zero)
+            self.lines.append(f"{q}{best} = ({norm} >= {best}) ? {norm} : (({norm} != {norm}) ? {inf} : {best});")
+            if plan.ranged:
+                top = acc[1]
+                v = var(self.mag(rng[plan.root]))
+                self.lines.append(f"{q}{top} = ({v} >= {top}) ? {v} : (({v} != {v}) ? {inf} : {top});")
+
+        acc = self.box_loops([plan.root], plan.angles, plan.side, pad, inf, 2 if plan.ranged else 1, per_box)
+        if plan.ranged:
+            self._ranges[plan] = acc[1]
+        return acc[0]
+
+    def jacobian(self, plan: Jacobian, pad: str, inf: str) -> str:
+        """chain.jacobian_bound: per box, the magnitudes M of the interval gradients of Y's
+        components, S = M^T M, CW_STEPS normalized power iterations x <- S x / max(S x) from
+        (1, 1, 1), and sqrt(min(max_i (S x)_i / x_i, trace S)) (chain.spectral_bound); the largest."""
+        var, mx = self.var, self.mx
+        zero, one, floor = self.lit(0.0), self.lit(1.0), self.lit(CW_FLOOR)
+
+        def per_box(rng: dict, grad: dict, q: str, acc: list[str]) -> None:
+            best = acc[0]
+            M = [[zero if x is None else var(self.mag(x)) for x in grad[y]] for y in plan.ys]
+            S = {}
+            for j in range(3):
+                for k in range(j, 3):
+                    S[j, k] = S[k, j] = var(" + ".join(f"{M[i][j]} * {M[i][k]}" for i in range(len(M))))
+            tr = var(f"{S[0, 0]} + {S[1, 1]} + {S[2, 2]}")
+            x = [f"b{self.n + j}" for j in range(3)]
+            self.n += 3
+            self.lines += [f"{q}{self.em.real} {v} = {one};" for v in x]
+
+            def times() -> list[str]:
+                return [var(f"{S[j, 0]} * {x[0]} + {S[j, 1]} * {x[1]} + {S[j, 2]} * {x[2]}") for j in range(3)]
+
+            self.lines.append(f"{q}for (int cw = 0; cw < {CW_STEPS}; ++cw) {{")
+            self._q = q + "    "
+            y = times()
+            m = var(mx(y[0], y[1], y[2], floor))
+            self.lines += [f"{self._q}{v} = {mx(f'{w} / {m}', floor)};" for v, w in zip(x, y)]
+            self.lines.append(f"{q}}}")
+            self._q = q
+            y = times()
+            lam = var(mx(*(f"{w} / {v}" for v, w in zip(x, y))))
+            norm = var(f"{tr} < {inf} ? {self.f(Op.SQRT, self.mn(lam, tr))} : {inf}")
+            self.lines.append(f"{q}{best} = ({norm} >= {best}) ? {norm} : (({norm} != {norm}) ? {inf} : {best});")
+
+        return self.box_loops(list(plan.ys), plan.angles, plan.side, pad, inf, 1, per_box)[0]
+
+    def jacobian_code(self, t: TableChain, pad: str, inf: str) -> str:
+        """The TableChain's Jacobian plan, on the warp's own graph (its params are the entry's)."""
+        self._q, self._rng, self._grad, self._ranges = pad, {}, {}, {}
+        self.g = t.jprog.graph
+        try:
+            return self.jacobian(t.jac, pad, inf)
+        finally:
+            self.g = self.em.g
+
+    def box_loops(self, roots: list[int], angles: tuple, side: int, pad: str, inf: str, count: int, per_box) -> list[str]:
+        """The nodes under roots, those that depend on the angle boxes inside loops over ``side``
+        boxes per angle; ``count`` accumulators, declared as 0 before the loops, which
+        ``per_box(rng, grad, indent, accumulators)`` updates in each box. Returns their names."""
+        em, g = self.em, self.g
+        zero = self.lit(0.0)
+        width = 2.0 * math.pi / side
+        ids = g.reachable(roots)
+        boxed = {a: (0.0, 0.0) for a in angles}  # (only which angles are boxed matters here)
         varies: set[int] = set()  # nodes that depend on the angle boxes: inside the loops
         for i in ids:
             n = g.nodes[i]
@@ -512,38 +579,28 @@ class BoundEmitter:
         var = self.var
         self._q = pad
         self.emit_nodes([i for i in ids if i not in varies and i not in self._rng], self._rng, self._grad, {}, inf)
-        best = f"best{self.n}"
-        self.n += 1
-        self.lines.append(f"{pad}{em.real} {best} = {zero};")
-        top = None
-        if plan.ranged:
-            top = f"best{self.n}"
+        acc = []
+        for _ in range(count):
+            acc.append(f"best{self.n}")
             self.n += 1
-            self.lines.append(f"{pad}{em.real} {top} = {zero};")
-            self._ranges[plan] = top
+            self.lines.append(f"{pad}{em.real} {acc[-1]} = {zero};")
         rng, grad = dict(self._rng), dict(self._grad)  # the loop's own values stay in the loop
         box_of = {}
         depth = 1
-        for j, a in enumerate(plan.angles):
+        for j, a in enumerate(angles):
             p = pad * depth
-            self.lines.append(f"{p}for (int i{j} = 0; i{j} < {plan.side}; ++i{j}) {{")
+            self.lines.append(f"{p}for (int i{j} = 0; i{j} < {side}; ++i{j}) {{")
             depth += 1
             cast = f"{em.real}(i{j})" if em.glsl else f"({em.real})i{j}"
             cast1 = f"{em.real}(i{j} + 1)" if em.glsl else f"({em.real})(i{j} + 1)"
             self._q = pad * depth
             box_of[a] = (var(f"{cast} * {self.lit(width)}"), var(f"{cast1} * {self.lit(width)}"))
         self.emit_nodes([i for i in ids if i in varies], rng, grad, box_of, inf)
-        q = self._q
-        comps = [self.mag(x) for x in grad[plan.root] if x is not None]
-        norm = var(self.f(Op.SQRT, " + ".join(f"({c}) * ({c})" for c in comps)) if comps else zero)
-        self.lines.append(f"{q}{best} = ({norm} >= {best}) ? {norm} : (({norm} != {norm}) ? {inf} : {best});")
-        if top is not None:
-            v = var(self.mag(rng[plan.root]))
-            self.lines.append(f"{q}{top} = ({v} >= {top}) ? {v} : (({v} != {v}) ? {inf} : {top});")
-        for d in range(len(plan.angles), 0, -1):
+        per_box(rng, grad, self._q, acc)
+        for d in range(len(angles), 0, -1):
             self.lines.append(f"{pad * d}}}")
         self._q = pad
-        return best
+        return acc
 
     def mig(self, a: tuple[str, str]) -> str:
         zero = self.lit(0.0)
@@ -557,7 +614,7 @@ class BoundEmitter:
         return self.f(Op.MAX, self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1]))
 
     def emit_nodes(self, ids: list[int], rng: dict, grad: dict, box_of: dict, inf: str) -> None:
-        em, g = self.em, self.em.g
+        em, g = self.em, self.g
         zero = self.lit(0.0)
         P = self.helper("ivp")
         var = self.var

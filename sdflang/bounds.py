@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from types import SimpleNamespace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -49,6 +50,9 @@ from .lipschitz import (
     refine_tree,
     select_angles,
 )
+
+if TYPE_CHECKING:
+    from .chain import TableChain
 
 DEFAULT_LEAVES = 16  # backends.emitter.Options.bound_leaves has the same default
 RUNTIME_PART_BOXES = 4096  # the boxes of each operand of a split sum (16^3: the static parts are searched)
@@ -134,95 +138,17 @@ class TableMax:
         return [b for t in self.tables for b in t.leaves]
 
 
-CHAIN_LEAVES = 3  # the B_t tables share 3 tables' leaves
-CHAIN_INFLATE = 1e-5  # of the product below, for its rounding (the code inflates by 2e-5)
-
-
-@dataclass
-class TableChain:
-    """max(floor, |c| h (a + sum_t |theta_t| b_t)) for an entry c h(Y(p) / m) whose warp is affine
-    in the thetas, Y = A + sum_t theta_t B_t (rescale.affine_split): tables of h's bound, of |J_A|
-    and of each |J_B_t|, each over the components it reads; the code computes the sum and product
-    at the values. ``floor``: the bound of the entry's other min/max operands, which read no param
-    (multiphase's box). ``guards``: the components of m (nonzero over their declared ranges) and
-    the thetas, +inf outside their declared ranges (as every table)."""
-
-    coef: float
-    thetas: tuple
-    h: BoundTable
-    a: BoundTable
-    b: list
-    guards: list[tuple[str, int, float, float]]
-    floor: float = 0.0
-
-    def lookup(self, values: dict[str, tuple[float, ...]]) -> float:
-        if not all(lo <= float(np.float32(values[n][k])) <= hi for n, k, lo, hi in self.guards):
-            return math.inf
-        h, a, bs = self.h.lookup(values), self.a.lookup(values), [t.lookup(values) for t in self.b]
-        if not all(math.isfinite(x) for x in [h, a, *bs]):
-            return math.inf
-        s = a + sum(abs(float(np.float32(values[n][k]))) * b for (n, k), b in zip(self.thetas, bs))
-        return max(self.floor, self.coef * h * s * (1.0 + CHAIN_INFLATE))
-
-    @property
-    def leaves(self) -> list[float]:
-        return self.h.leaves + self.a.leaves + [x for t in self.b for x in t.leaves]
-
-
-def build_chain(program, entry: str | None, leaves: int) -> TableChain | None:
-    """The TableChain of an entry whose rescaled form is one composition with a warp affine in
-    ranged param components (beside operands that read no param), or None."""
-    scaled = rescale.rescaled(program, entry)
-    chains = [] if scaled is None else [x for x in scaled.parts if x.chain is not None]
-    if len(chains) != 1:
-        return None
-    part = chains[0]
-    info = {p.name: p for p in program.params}
-    ranged = {p.name for p in program.params if p.lo is not None}
-    if not all(n in ranged and (info[n].lo[k] > 0 or info[n].hi[k] < 0) for n, k in part.nonzero):
-        return None
-    ivs = param_intervals(program, None, use_ranges=False)
-    floor = 0.0
-    for other in scaled.parts:
-        if other is not part:
-            b = analyze_box(other.program, None, ivs)
-            if other.exps or other.nonzero or b.lipschitz is None or _reads(other.program):
-                return None
-            floor = max(floor, abs(other.coef) * b.lipschitz * (1.0 + INFLATE))
-    split = rescale.affine_split(part.chain, part.ys, ranged)
-    if split is None:
-        return None
-    thetas, suba, ysa, subs = split
-    order = [p.name for p in program.params]
-
-    def bound_of(ivs):
-        b, w = scaled._analyse(part.program, ivs)
-        return _value(b), w
-
-    def table(fn, sub, n=leaves):
-        comps = sorted(_reads(sub), key=lambda nk: (order.index(nk[0]), nk[1]))
-        return build_table(program, entry, n, TABLE_WORK // (2 + len(subs)), analysis=fn, comps=comps)
-
-    def jac(sub, ys, n=leaves):
-        return table(lambda ivs: rescale.jacobian(scaled, sub, ys, ivs), sub, n)
-
-    per = max(2, min(leaves, CHAIN_LEAVES * leaves // len(subs)))  # (the code's size: 9 B_t of multiphase get 5)
-
-    guards = [(n, k, _f32_down(info[n].lo[k]), _f32_up(info[n].hi[k])) for n, k in (*part.nonzero, *thetas)]
-    return TableChain(abs(part.coef), thetas, table(bound_of, part.program), jac(suba, ysa),
-                      [jac(s, y, per) for s, y in subs], guards, floor)
-
-
 def _reads(sub) -> set:
     g = sub.graph
     return {g.nodes[i].attr for i in g.reachable([sub.entry().root]) if g.nodes[i].op is Op.PARAM}
 
 
 class _PartProgram:
-    """A program-like view of one operand of an entry (what build_table and analyze_box read)."""
+    """A program-like view of one operand of an entry (what build_table and analyze_box read), or of a
+    root in a graph of its own (``graph``: a warp's Jacobian, sdflang.chain) with the entry's params."""
 
-    def __init__(self, program, root: int, name: str):
-        self.graph, self.params, self._program = program.graph, program.params, program
+    def __init__(self, program, root: int, name: str, graph=None):
+        self.graph, self.params, self._program = program.graph if graph is None else graph, program.params, program
         self._entry = SimpleNamespace(root=root, name=name)
 
     def entry(self, name=None):
@@ -362,6 +288,8 @@ def reached_components(program, entry: str | None) -> list[tuple[str, int]]:
 def build_tables(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES) -> BoundTable | TableMax | TableChain:
     """The entry's table, or the tables of its operands (table_parts), each of at most ``leaves``
     boxes over the components its operand reads, sharing the work of one table."""
+    from .chain import build_chain
+
     parts = table_parts(program, entry)
     if parts is None:
         chain = build_chain(program, entry, leaves)
@@ -498,7 +426,7 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES,
 
     # Grow the tree: leaves by path (0 = left, 1 = right); the loosest leaf is split next, along
     # the component that makes its loosest half least loose.
-    boxes: dict[tuple, tuple[float, float, list]] = {(): leaf(domain) if dims else (at_defaults, 1.0, [])}
+    boxes: dict[tuple, tuple[float, float, list]] = {(): leaf(domain) if dims or analysis is not None else (at_defaults, 1.0, [])}
     splits: dict[tuple, tuple[int, float]] = {}
     final: set[tuple] = set()
     while dims and len(boxes) < leaves and spent[0] < budget:
@@ -672,12 +600,16 @@ def runtime_plan(program, entry: str | None = None) -> RuntimePlan | None:
 
 def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -> float:
     """The interval code's result at these param values (flat tuples per param), in float64."""
+    from .chain import Jacobian, jacobian_bound
+
     e = program.entry(entry)
     ivs = {n: tuple(Interval.point(x) for x in v) for n, v in values.items()}
     a = _Analysis(program.graph, ivs)
     a.run(e.root)
 
     def go(p: RuntimePlan) -> float:
+        if isinstance(p, Jacobian):  # (a warp's, for a TableChain: sdflang.chain)
+            return jacobian_bound(program.graph, p, a.nodes)
         if isinstance(p, Conditioned):
             leaves = [go(x) for x in p.parts]
             rng, norms = natural_nodes(program.graph, p.st.node, a.nodes, exact=True)

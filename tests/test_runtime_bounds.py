@@ -21,7 +21,7 @@ from test_bounds import ONE, _largest_slope, _random_values
 from test_lipschitz import _check_pairs, _pairs
 
 import sdflang
-from sdflang import bounds
+from sdflang import bounds, chain
 from sdflang.backends import Options, emit, runners
 from sdflang.lipschitz import analyze
 
@@ -198,7 +198,7 @@ def test_a_warp_affine_in_a_param_gets_tables_of_its_factors():
     static bound near level = 0, where the slope is 1)."""
     prog = sdflang.load(ROOT / "examples/figures/noise_pile.sdf")
     fn = bounds.build(prog, "noise_pile")
-    assert isinstance(fn.table, bounds.TableChain) and fn.table.thetas == (("level", 0),)
+    assert isinstance(fn.table, chain.TableChain) and fn.table.thetas == (("level", 0),) and fn.table.jac is None
     assert [d for d, _ in fn.table.b[0].dims] == ["freq"]
     rng = np.random.default_rng(8)
     for params in ({"cells": 7.0, "r": 0.3, "level": 0.0, "freq": 12.0}, {"cells": 2.0, "r": 0.2, "level": 0.3, "freq": 2.0}):
@@ -206,25 +206,92 @@ def test_a_warp_affine_in_a_param_gets_tables_of_its_factors():
         assert _largest_slope(prog, "noise_pile", params, rng) <= L <= 1.5 * bounds.at_point(prog, "noise_pile", prog.param_values(params))
     assert fn(prog.param_values({"level": 0.0, "cells": 7.0})) <= 1.0 + 1e-4  # a distance when undeformed
     assert fn(prog.param_values({"cells": 13.0})) == math.inf and fn(prog.param_values({"level": 0.4})) == math.inf
-    # the multiphase warp q A D(q) is linear in A's 9 entries: a table per entry, over w and o
+
+
+def test_a_warp_of_interval_code_ops_gets_its_jacobian_bound_at_the_params():
+    """The multiphase clouds look their cells up at q A D(q), q the clamped point: the bound is
+    |h| |J_Y|, h's a table (a distance: 1), |J_Y| the warp's interval gradient at the param values
+    with the spectral-norm bound of its magnitudes (chain.spectral_bound), near the static analysis
+    at the same params, which does the same with the params as points (the sum of norms of the 9
+    terms of A's entries, each from a table, gave up to 7.1x of it)."""
+    prog = sdflang.load(ROOT / "examples/figures/multiphase.sdf")
+    rng = np.random.default_rng(9)
+    for entry in ("multiphase", "multiphase_ice"):
+        fn = bounds.build(prog, entry)
+        assert isinstance(fn.table, chain.TableChain) and fn.table.jac is not None and fn.plan is None
+        assert fn.table.floor >= 1.0  # the box's bound, a distance
+        for _ in range(3):
+            params = _random_values(prog, rng)
+            L = fn(prog.param_values(params))
+            assert _largest_slope(prog, entry, params, rng) <= L <= 1.1 * bounds.at_point(prog, entry, prog.param_values(params))
+
+
+
+@pytest.mark.parametrize("backend", ["c", "opencl"])
+def test_the_jacobian_code_of_a_clamped_warp_builds_and_agrees_in_double(backend):
+    """The clamp of the multiphase warp's point takes min and max with the point's infinite range:
+    OpenCL's INFINITY is a float, and fmax(INFINITY, -1.0) did not build in double."""
+    require(backend)
     prog = sdflang.load(ROOT / "examples/figures/multiphase.sdf")
     fn = bounds.build(prog, "multiphase")
-    assert isinstance(fn.table, bounds.TableChain) and fn.table.thetas == tuple(("A", k) for k in range(9))
-    assert fn.table.floor >= 1.0  # the box's bound, a distance
-    for _ in range(2):
+    params = _random_values(prog, np.random.default_rng(12))
+    ref = fn(prog.param_values(params))
+    got = float(runners.evaluate(backend, prog, ONE, "multiphase", params, double=True, function="lipschitz")[0])
+    assert math.isfinite(ref) and ref * (1 - 1e-9) <= got <= ref * (1 + 1e-4), (got, ref)  # (the chain: 2e-5 against 1e-5)
+
+
+WAVY = """param k: vec3 = vec3(0.4, 0.2, 0.1) in [-0.9, 0.9];
+param s: float = 3.0 in [0.5, 8.0];
+fn wave(p: vec3, k: vec3) -> vec3 = p + k * vec3(sin(3.0 * p.y), cos(2.0 * p.z) * sin(p.x), sin(2.0 * p.x + p.y));
+sdf wavy(p) = (min c in cells2(wave(p, k) * s) { length(c.cell + 0.5 - wave(p, k) * s) - 0.3 }) / s;
+"""
+
+
+@pytest.mark.parametrize("backend", ["c", "opencl", "glsl"])
+def test_the_code_of_a_warps_jacobian_agrees_with_the_model_over_its_angle_boxes(backend):
+    """A cell reduction (no interval code for the entry) looked up through a warp of sines of the
+    unclamped point: the Jacobian's code loops over 6^4 boxes of its 4 angles, with the spectral
+    bound in each. C, OpenCL and GLSL agree with the model to 1e-3 and never fall below it, and the
+    model is at least the sampled slopes."""
+    require(backend)
+    prog = sdflang.loads(WAVY, path="<wavy>")
+    fn = bounds.build(prog, "wavy")
+    assert isinstance(fn.table, chain.TableChain) and len(fn.table.jac.angles) == 4 and fn.plan is None
+    rng = np.random.default_rng(10)
+    for _ in range(3):
         params = _random_values(prog, rng)
-        assert _largest_slope(prog, "multiphase", params, rng) <= fn(prog.param_values(params))
+        ref = fn(prog.param_values(params))
+        got = float(runners.evaluate(backend, prog, ONE, "wavy", params, function="lipschitz")[0])
+        assert math.isfinite(ref) and ref * (1 - 1e-6) <= got <= ref * (1 + 1e-3), (params, got, ref)
+        if backend == "c":
+            assert _largest_slope(prog, "wavy", params, rng) <= ref
+
+
+def test_the_spectral_bound_is_at_least_the_largest_singular_value_and_near_it():
+    """chain.spectral_bound against numpy's SVD on nonnegative matrices of 1 to 3 rows (uniform,
+    spread over orders of magnitude, of rank 1, with zero entries): never below the norm, at most
+    0.5% above it; 0 for the zero matrix, +inf with an infinite or NaN entry."""
+    rng = np.random.default_rng(11)
+    mats = []
+    for _ in range(400):
+        rows = int(rng.integers(1, 4))
+        mats += [rng.uniform(0, 1, (rows, 3)), np.exp(rng.normal(0, 3, (rows, 3))),
+                 np.outer(rng.uniform(0, 1, rows), rng.uniform(0, 1, 3)),
+                 rng.uniform(0, 1, (rows, 3)) * (rng.uniform(size=(rows, 3)) < 0.4)]
+    for M in mats:
+        got = float(chain.spectral_bound([[np.array([x]) for x in r] for r in M])[0])
+        norm = float(np.linalg.svd(M, compute_uv=False)[0])
+        assert norm * (1 - 1e-12) <= got <= norm * 1.005 + 1e-300, (M, got, norm)
+    assert chain.spectral_bound([[np.zeros(1)] * 3] * 3)[0] == 0.0
+    for bad in (np.inf, np.nan):
+        assert chain.spectral_bound([[np.array([1.0]), np.array([bad]), np.zeros(1)]])[0] == np.inf
 
 
 # --- every example over its ranges ----------------------------------------------------------------
 
-# runtime bound / static bound at the same params, at most 1.5 (the aim) but for the measured gaps
-# (spec/lipschitz.md, "The bound in the generated code"; the largest of 40 random settings:
-# the multiphase entries 4.2, 7.1 of 100, since their warp's Jacobian is the sum of A's entries
-# times tables of theirs, was 10.1; multiscale_particles 1.22 since its layers get a table each,
-# ice_bubbles 1.27 since r is cut into pieces in every box, noise_pile 1.14 since its warp's
-# Jacobian is |J_A| + level |J_B|), with some margin
-GAPS = {"multiphase": 8.0, "multiphase_ice": 8.0}
+# runtime bound / static bound at the same params, at most 1.5 (spec/lipschitz.md, "The bound in
+# the generated code"; the largest of 40 random settings: multiscale_particles 1.22, ice_bubbles
+# 1.27, noise_pile 1.14; of 100, the multiphase entries 1.05)
 SETTINGS = 3
 
 
@@ -241,7 +308,7 @@ def test_every_example_is_near_its_static_bound_over_its_ranges(path):
             if not math.isfinite(static):
                 continue
             assert math.isfinite(L), (e.name, values)
-            assert L <= GAPS.get(e.name, 1.5) * static, (e.name, values, L, static)
+            assert L <= 1.5 * static, (e.name, values, L, static)
 
 
 def test_deep_programs_do_not_hit_the_recursion_limit():
