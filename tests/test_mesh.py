@@ -7,6 +7,7 @@ numpy reference in float64; watertightness and winding by trimesh's own checks."
 from __future__ import annotations
 
 import io
+import json
 import math
 from pathlib import Path
 
@@ -141,12 +142,19 @@ SETTINGS = {"dataset": ["--box=-0.1,-0.1,-0.1,0.1,0.1,0.1"], "fibers_2d": ["--le
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: str(p.relative_to(ROOT / "examples")))
-def test_every_example_meshes_closed(path, tmp_path):
+def test_every_example_meshes_closed_and_measures(path, tmp_path, capsys):
     out = tmp_path / "m.ply"
     extra = SETTINGS.get(path.parent.name, []) + SETTINGS.get(path.stem, [])
     assert main(["mesh", str(path), "-o", str(out), "--resolution", "20", "--block", "8", *extra]) == 0
     m = trimesh.load(out, process=False)
     _closed(m)
+    capsys.readouterr()
+    assert main(["measure", str(path), "--resolution", "20", "--block", "8", "--json", "--entry",
+                 sdflang.load(path).entries[0].name, *extra]) == 0
+    report = json.loads(capsys.readouterr().out)
+    # the mesh's volume is the one measured (cut faces included), its area the surface plus the cut
+    assert abs(report["volume"] - m.volume) <= 1e-7 * max(1.0, abs(m.volume))
+    assert abs(report["surface_area"] + report["cut_area"] - m.area) <= 1e-7 * max(1.0, m.area)
 
 
 @pytest.mark.parametrize("argv, message", [

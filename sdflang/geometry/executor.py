@@ -14,8 +14,8 @@ flight, so results stream to the writer and memory stays bounded.
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 
 from ..diagnostics import error
@@ -85,14 +85,17 @@ def run_blocks(fn: Callable, sampler, blocks: Sequence, client=None, progress=No
     nworkers = max(1, len(client.scheduler_info().get("workers", {})))
     window = window or 2 * nworkers + 2
     sampler.threads = 1
-    remote = client.scatter(sampler, broadcast=True)
+    # hash=False: a fresh key per run (content-hashed keys of consecutive runs collide with the
+    # release of the previous run's copy: "lost dependencies")
+    remote = client.scatter(sampler, broadcast=True, hash=False)
+    run = uuid.uuid4().hex
     pending = {}
     queue = distributed.as_completed()
     todo = iter(enumerate(blocks))
 
     def submit_next() -> bool:
         for i, block in todo:
-            fut = client.submit(fn, remote, block, pure=False, retries=RETRIES, key=f"sdf-block-{os.getpid()}-{id(blocks)}-{i}")
+            fut = client.submit(fn, remote, block, pure=False, retries=RETRIES, key=f"sdf-block-{run}-{i}")
             pending[fut.key] = i
             queue.add(fut)
             return True
