@@ -7,3 +7,4 @@ def add_parsers(sub) -> None:
     from . import mesh_cli
 
     mesh_cli.add_parsers(sub)
+    __import__(f"{__package__}.volume_cli", fromlist=["add_parsers"]).add_parsers(sub)
