@@ -257,7 +257,7 @@ def test_interrupted_zarr_resumes_to_the_same_store(hello, tmp_path, monkeypatch
     assert store_files(killed) == store_files(whole)
 
 
-def test_zarr_store_with_other_arguments_is_refused(ball_file, tmp_path, capsys):
+def test_zarr_store_with_other_arguments_is_refused(ball_file, tmp_path, capsys, monkeypatch):
     out = tmp_path / "b.zarr"
     assert sdfc(capsys, "voxelize", ball_file, "-o", out, "--resolution", 16, "--block", 8)[0] == 0
     before = store_files(out)
@@ -265,6 +265,12 @@ def test_zarr_store_with_other_arguments_is_refused(ball_file, tmp_path, capsys)
     assert_error(rc, err, "other arguments", "voxel", "--overwrite")
     rc, _, err = sdfc(capsys, "voxelize", ball_file, "-o", out, "--resolution", 16, "--block", 8, "--set", "radius=0.5")
     assert_error(rc, err, "other arguments", "params")
+    assert store_files(out) == before
+    real = shutil.disk_usage
+    with monkeypatch.context() as m:  # --overwrite removes the old store only once the new one fits
+        m.setattr(shutil, "disk_usage", lambda path: real(path)._replace(free=1000))
+        rc, _, err = sdfc(capsys, "voxelize", ball_file, "-o", out, "--resolution", 20, "--block", 8, "--overwrite")
+        assert_error(rc, err, "needs about")
     assert store_files(out) == before
     rc, out_text, err = sdfc(capsys, "voxelize", ball_file, "-o", out, "--resolution", 20, "--block", 8,
                              "--overwrite", "--json")

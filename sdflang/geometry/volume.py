@@ -417,7 +417,8 @@ def read_done(store: Path, count: int) -> set[int]:
 
 
 def store_state(store: Path, record: dict, overwrite: bool) -> str:
-    """'new' (nothing there, or replaced by --overwrite) or 'resume' (the same job)."""
+    """'new' (nothing there), 'replace' (a store of sdfc voxelize, and --overwrite) or 'resume'
+    (the same job)."""
     if not store.exists():
         if not store.parent.is_dir():
             raise error(f"-o '{store}': directory '{store.parent}' does not exist")
@@ -433,8 +434,7 @@ def store_state(store: Path, record: dict, overwrite: bool) -> str:
         raise error(f"-o '{store}': exists and is not a store written by sdfc voxelize; "
                     "remove it or choose another name") from None
     if overwrite:
-        shutil.rmtree(store)
-        return "new"
+        return "replace"
     if old != record:
         raise error(f"-o '{store}': the store was written with other arguments (it differs in "
                     f"{_differences(old, record)}); give the same arguments to resume it, or --overwrite "
@@ -493,7 +493,7 @@ def _write_zarr(plan: Plan, job: Job, store: Path, overwrite: bool, workers, sch
     share = plan.nbytes * len(todo) // max(1, len(blocks))
     need = share // (4 if plan.kind == "occupancy" else 1) + 1024 * len(todo)
     created = False
-    if not store.exists():
+    if state == "new" and not store.exists():
         try:
             store.mkdir()
         except OSError as exc:
@@ -505,6 +505,10 @@ def _write_zarr(plan: Plan, job: Job, store: Path, overwrite: bool, workers, sch
         if created:
             store.rmdir()
         raise
+    if state == "replace":  # only now that the new store fits
+        shutil.rmtree(store)
+        store.mkdir()
+        state = "new"
     info = {"version": __version__, "job": record, "complete": False}
     try:
         if state == "new":
