@@ -74,7 +74,7 @@ def test_a_structure_filling_the_box_is_cut_with_closed_faces():
     lat, v, f, m = _mesh("slab", None, box=box, voxel=0.05)
     _closed(m)
     on_a_face = np.min(np.minimum(np.abs(v - np.array(box[:3])), np.abs(v - np.array(box[3:]))), axis=1)
-    assert on_a_face.max() < 1e-12
+    assert on_a_face.max() <= 1e-5 * lat.h  # the projection's tolerance (spec/geometry.md)
     edges = 4 * (0.8 + 0.6 + 0.25)
     cut = 0.8 * 0.6 * 0.25 - m.volume
     assert 0 < cut <= edges * (lat.h / 2) ** 2 / 2 + 1e-12
@@ -85,7 +85,7 @@ def _torus_euler(field: np.ndarray) -> int:
     its faces glued across the period: the surface on the 3-torus."""
     n = field.shape[0]
     w = np.pad(field, ((0, 1), (0, 1), (0, 1)), mode="wrap")
-    node, axis, _, faces = crossings(w, 1.0)
+    node, axis, _, faces, _, _ = crossings(w, 1.0)
     node = node % n
     key = ((node[:, 2] * n + node[:, 1]) * n + node[:, 0]) * 3 + axis
     uniq, inv = np.unique(key, return_inverse=True)

@@ -6,5 +6,7 @@ the generated grid kernels (sampler.py), run here or on a Dask cluster (executor
 """
 
 from .mesh_cli import measure_program, mesh_bytes, mesh_program
+from .slices import write_slices
+from .volume import voxelize
 
-__all__ = ["measure_program", "mesh_bytes", "mesh_program"]
+__all__ = ["measure_program", "mesh_bytes", "mesh_program", "voxelize", "write_slices"]

@@ -2,8 +2,7 @@
 
 ``run_blocks(fn, sampler, blocks, ...)`` calls ``fn(sampler, block)`` for every block and yields
 ``(index, result)`` pairs as blocks finish (in any order; callers that need an order sort or
-place by index). Without a cluster the blocks run here one after another, each sampled by all
-cores (the sampler splits a block's rows over threads). ``workers=N`` starts a LocalCluster of N
+place by index). Without a cluster the blocks run here on a thread per core. ``workers=N`` starts a LocalCluster of N
 one-thread worker processes; ``scheduler=ADDR`` connects to a running cluster. On a cluster the
 sampler is sent to every worker once (it carries the generated source, which each worker
 compiles once); a block whose worker dies is run again elsewhere (dask reschedules the lost
@@ -14,9 +13,13 @@ flight, so results stream to the writer and memory stays bounded.
 from __future__ import annotations
 
 import contextlib
+import copy
+import itertools
+import os
 import sys
 import uuid
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
 from ..diagnostics import error
 
@@ -52,7 +55,7 @@ def cluster(workers: int | None = None, scheduler: str | None = None):
         if workers < 1:
             raise error(f"--workers {workers}: must be at least 1")
         local = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=40)
+                                         dashboard_address=":0", silence_logs=40)
         try:
             with distributed.Client(local) as client:
                 yield client
@@ -76,10 +79,30 @@ def run_blocks(fn: Callable, sampler, blocks: Sequence, client=None, progress=No
             progress.update(weights[i] if weights is not None else 1)
 
     if client is None:
-        for i, block in enumerate(blocks):
-            result = fn(sampler, block)
-            advance(i)
-            yield i, result
+        threads = min(len(blocks), os.cpu_count() or 1)
+        if threads <= 1:
+            for i, block in enumerate(blocks):
+                result = fn(sampler, block)
+                advance(i)
+                yield i, result
+            return
+        # one block per thread (numpy, the generated C and marching cubes release the GIL), each
+        # sampled by that thread alone; at most 2 blocks per thread in flight
+        alone = copy.copy(sampler)
+        alone.threads = 1
+        with ThreadPoolExecutor(threads) as pool:
+            todo = iter(enumerate(blocks))
+            running = {}
+            for i, block in itertools.islice(todo, 2 * threads):
+                running[pool.submit(fn, alone, block)] = i
+            while running:
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in sorted(finished, key=running.get):
+                    i = running.pop(fut)
+                    for j, block in itertools.islice(todo, 1):
+                        running[pool.submit(fn, alone, block)] = j
+                    advance(i)
+                    yield i, fut.result()
         return
     distributed = _dask()
     nworkers = max(1, len(client.scheduler_info().get("workers", {})))

@@ -19,9 +19,9 @@ import numpy as np
 
 from .lattice import Lattice, cell_blocks, make_lattice
 
-BLOCK = 128  # cells along a block's edge (spec/geometry.md, "Lattice and blocks")
-ROOT_STEPS = 40  # root steps along an edge (secant, every third a bisection)
-TOLERANCE = 1e-7  # of the voxel edge: |F| at a projected vertex
+BLOCK = 64  # cells along a block's edge (spec/geometry.md, "Lattice and blocks")
+ROOT_STEPS = 40  # root steps along an edge, at most (regula falsi, Illinois)
+TOLERANCE = 1e-5  # of the voxel edge: |F| at a projected vertex (float32 coordinates of STL resolve about 1e-5 h at 256 voxels)
 
 
 def box_field(lat: Lattice, start, shape) -> np.ndarray:
@@ -41,12 +41,14 @@ def crossings(field: np.ndarray, scale: float):
     in (x, y, z) index order and an axis: 0, 1, 2 for a vertex on the lattice edge along x, y, z
     from that node, 3 for a vertex inside the cube of that node (Lewiner's tiling adds one in some
     ambiguous cases); t the crossing's parameter along the edge from the true values (NaN inside
-    a cube); and the triangles (m, 3) as vertex indices, wound so that normals point out."""
+    a cube); the triangles (m, 3) as vertex indices, wound so that normals point out; and the
+    field at each edge's two nodes."""
     from skimage.measure import marching_cubes
 
     inside = field <= 0.0
     if inside.all() or not inside.any():
-        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3), np.int64)
+        return (np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3), np.int64),
+                np.zeros(0), np.zeros(0))
     mag = np.abs(field)
     # the rescaling: sign kept, magnitude into [1, 2): every crossing at t in [1/3, 2/3]
     w = (1.0 + mag / (mag + scale)) * np.where(inside, -1.0, 1.0)
@@ -69,7 +71,7 @@ def crossings(field: np.ndarray, scale: float):
     t = np.full(len(zyx), np.nan)
     t[edge] = lo[edge] / (lo[edge] - hi[edge])
     # skimage's 'descent' winding with (z, y, x) axes gives inward normals: reverse each triangle
-    return base[:, ::-1].copy(), axis.astype(np.int64), t, faces[:, ::-1].astype(np.int64)
+    return base[:, ::-1].copy(), axis.astype(np.int64), t, faces[:, ::-1].astype(np.int64), lo, hi
 
 
 def edge_key(lat: Lattice, node: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -78,56 +80,67 @@ def edge_key(lat: Lattice, node: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return ((node[:, 2] * ny + node[:, 1]) * nx + node[:, 0]) * 4 + axis
 
 
-def field_at(sampler, lat: Lattice, pts: np.ndarray) -> np.ndarray:
-    """max(f, box) at (N, 3) float64 points, f in float64 (Sampler.points)."""
+def field_at(sampler, lat: Lattice, pts: np.ndarray, near: np.ndarray | None = None) -> np.ndarray:
+    """max(f, box) at (N, 3) float64 points, f in float64 (Sampler.points). ``near`` marks the
+    points within two voxels of the box's faces: elsewhere the box term, below -2h, cannot win
+    over f near the surface, and is not computed."""
     f = sampler.points(pts)
-    lo, hi = np.array(lat.box[:3]), np.array(lat.box[3:])
-    return np.maximum(f, np.max(np.maximum(lo - pts, pts - hi), axis=1))
+    sel = slice(None) if near is None else near
+    q = pts[sel]
+    if len(q):
+        lo, hi = np.array(lat.box[:3]), np.array(lat.box[3:])
+        f[sel] = np.maximum(f[sel], np.max(np.maximum(lo - q, q - hi), axis=1))
+    return f
 
 
-def project(sampler, lat: Lattice, node: np.ndarray, axis: np.ndarray, t: np.ndarray) -> np.ndarray:
+def project(sampler, lat: Lattice, node: np.ndarray, axis: np.ndarray, t: np.ndarray, f_lo: np.ndarray,
+            f_hi: np.ndarray) -> np.ndarray:
     """Each vertex moved along its lattice edge onto max(f, box) = 0 (f in float64 by
-    Sampler.points): a root of the field on the edge, bracketed by the edge's nodes, found by secant
-    steps with a bisection every third step, to |F| <= TOLERANCE * h. Moving along the edge
-    rather than down the gradient keeps marching cubes' triangulation valid at sharp edges (free
-    gradient steps there fold triangles over). Where float64 sees no sign change across the edge
-    (the float32 samples and the reference disagree within rounding) t stays as interpolated."""
-    pts = np.array(lat.origin) + lat.h * node.astype(np.float64)
-    if len(pts) == 0:
-        return pts
-    rows = np.arange(len(pts))
-
-    def at(tt, idx):
-        x = pts[idx].copy()
-        x[np.arange(len(idx)), axis[idx]] += lat.h * tt
-        return x
-
-    everyone = rows
-    f_lo = field_at(sampler, lat, at(np.zeros(len(rows)), everyone))
-    f_hi = field_at(sampler, lat, at(np.ones(len(rows)), everyone))
+    Sampler.points): a root of the field on the edge, bracketed by the edge's nodes (their
+    sampled values f_lo, f_hi), found by secant steps on the last two points, or where one
+    would leave the bracket by regula falsi with the Illinois rule, to |F| <= TOLERANCE * h. Moving along the edge rather than down the gradient keeps marching
+    cubes' triangulation valid at sharp edges (free gradient steps there fold triangles over)."""
+    base = np.array(lat.origin) + lat.h * node.astype(np.float64)
+    n = len(base)
+    if n == 0:
+        return base
+    lo_box, hi_box = np.array(lat.box[:3]), np.array(lat.box[3:])
+    near = np.any((base < lo_box + 2 * lat.h) | (base > hi_box - 2 * lat.h), axis=1)
+    f_lo, f_hi = f_lo.astype(np.float64), f_hi.astype(np.float64)
     t = t.astype(np.float64).copy()
-    lo, hi = np.zeros(len(rows)), np.ones(len(rows))
-    active = np.flatnonzero((f_lo < 0) != (f_hi < 0))
-    for step in range(ROOT_STEPS):
+    lo, hi = np.zeros(n), np.ones(n)
+    side = np.full(n, -1)
+    t_prev, f_prev = np.full(n, np.nan), np.full(n, np.nan)
+    active = np.arange(n)
+    for _ in range(ROOT_STEPS):
         if len(active) == 0:
             break
-        fx = field_at(sampler, lat, at(t[active], active))
+        x = base[active]
+        x[np.arange(len(active)), axis[active]] += lat.h * t[active]
+        fx = field_at(sampler, lat, x, near[active])
         done = np.abs(fx) <= TOLERANCE * lat.h
-        below = (fx < 0) == (f_lo[active] < 0)  # the root is above t
-        a = active[below]
-        lo[a], f_lo[a] = t[a], fx[below]
-        b = active[~below]
-        hi[b], f_hi[b] = t[b], fx[~below]
+        up = (fx < 0) == (f_lo[active] < 0)  # the root is above t: t becomes the lower end
+        a, b = active[up], active[~up]
+        f_hi[a[side[a] == 0]] *= 0.5  # Illinois: an end kept twice has its value halved
+        f_lo[b[side[b] == 1]] *= 0.5
+        lo[a], f_lo[a], side[a] = t[a], fx[up], 0
+        hi[b], f_hi[b], side[b] = t[b], fx[~up], 1
+        t_last, f_last = t[active], fx
         keep = ~done & (hi[active] - lo[active] > 1e-12)
-        active = active[keep]
-        if step % 3 == 2:
-            t[active] = 0.5 * (lo[active] + hi[active])
-        else:
-            den = f_hi[active] - f_lo[active]
-            guess = lo[active] - f_lo[active] * (hi[active] - lo[active]) / np.where(den == 0, 1.0, den)
-            inside = (guess > lo[active]) & (guess < hi[active]) & (den != 0)
-            t[active] = np.where(inside, guess, 0.5 * (lo[active] + hi[active]))
-    return at(t, rows)
+        active, t_last, f_last = active[keep], t_last[keep], f_last[keep]
+        fl, fh, tl, th = f_lo[active], f_hi[active], lo[active], hi[active]
+        den = fh - fl
+        falsi = (tl * fh - th * fl) / np.where(den == 0, 1.0, den)
+        falsi = np.where((falsi > tl) & (falsi < th) & (den != 0), falsi, 0.5 * (tl + th))
+        # the secant of the last two points where it stays in the bracket (order 1.6), else falsi
+        tp, fp = t_prev[active], f_prev[active]
+        dsec = f_last - fp
+        secant = t_last - f_last * (t_last - tp) / np.where(dsec == 0, 1.0, dsec)
+        good = np.isfinite(secant) & (dsec != 0) & (secant > tl) & (secant < th)
+        t_prev[active], f_prev[active] = t_last, f_last
+        t[active] = np.where(good, secant, falsi)
+    base[np.arange(n), axis] += lat.h * t
+    return base
 
 
 def cube_vertices(sampler, lat: Lattice, pos: np.ndarray, node, axis, faces) -> None:
@@ -167,21 +180,20 @@ def surface(sampler, lat: Lattice, block):
     start, shape = (x0, y0, z0), (x1 - x0 + 1, y1 - y0 + 1, z1 - z0 + 1)
     f = sampler.grid(lat, start, shape).astype(np.float64)
     field = np.maximum(f, box_field(lat, start, shape))
-    node, axis, t, faces = crossings(field, lat.h)
+    node, axis, t, faces, f_lo, f_hi = crossings(field, lat.h)
     node = node + np.array(start, dtype=np.int64)
     keys = edge_key(lat, node, axis)
     pos = np.zeros((len(node), 3))
     edge = axis != 3
-    pos[edge] = project(sampler, lat, node[edge], axis[edge], t[edge])
+    pos[edge] = project(sampler, lat, node[edge], axis[edge], t[edge], f_lo[edge], f_hi[edge])
     cube_vertices(sampler, lat, pos, node, axis, faces)
     return keys, pos, faces
 
 
 def mesh_block(sampler, block):
-    """One block: (keys, positions, face keys) of its vertices and triangles."""
+    """One block: (keys, positions, faces as indices into the block's keys)."""
     lat, cells = block
-    keys, pos, faces = surface(sampler, lat, cells)
-    return keys, pos, keys[faces]
+    return surface(sampler, lat, cells)
 
 
 def merge(parts) -> tuple[np.ndarray, np.ndarray]:
@@ -190,11 +202,10 @@ def merge(parts) -> tuple[np.ndarray, np.ndarray]:
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
     keys = np.concatenate([p[0] for p in parts])
-    pos = np.concatenate([p[1] for p in parts])
-    face_keys = np.concatenate([p[2] for p in parts])
-    uniq, first = np.unique(keys, return_index=True)
-    verts = pos[first]
-    faces = np.searchsorted(uniq, face_keys)
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    verts = np.concatenate([p[1] for p in parts])[first]
+    faces = inverse[np.concatenate([p[2] + o for p, o in zip(parts, offsets)])]
     shift = np.argmin(faces, axis=1)
     rows = np.arange(len(faces))[:, None]
     faces = faces[rows, (shift[:, None] + np.arange(3)) % 3]

@@ -28,6 +28,7 @@ BACKENDS = ("c", "opencl", "numpy")
 # rows are split over threads here, so that a Dask worker's threads are not oversubscribed
 C_GRID_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
 _COMPILED: dict = {}
+POINT_CHUNK = 32768  # points per thread, at least
 
 
 @dataclass
@@ -165,7 +166,18 @@ class Sampler:
             p = np.ascontiguousarray(pts, dtype=np.float64)
             out = np.empty(len(p))
             struct = np.frombuffer(self.struct64, dtype=np.float64)
-            fn(p.ctypes.data, out.ctypes.data, len(p), struct.ctypes.data)
+            step = max(POINT_CHUNK, -(-len(p) // self.threads))
+
+            def run(s0):
+                fn(p[s0:].ctypes.data, out[s0:].ctypes.data, min(step, len(p) - s0), struct.ctypes.data)
+
+            starts = range(0, len(p), step)
+            if len(starts) <= 1:
+                for s0 in starts:
+                    run(s0)
+            else:
+                with ThreadPoolExecutor(len(starts)) as pool:
+                    list(pool.map(run, starts))
             return out - self.level if self.level else out
         if self.program is None:
             raise AssertionError("point evaluation needs the program (Sampler.with_program)")
