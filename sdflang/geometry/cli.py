@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def add_parsers(sub) -> None:
-    from . import mesh_cli
+    from . import mesh_cli, volume_cli
 
     mesh_cli.add_parsers(sub)
-    __import__(f"{__package__}.volume_cli", fromlist=["add_parsers"]).add_parsers(sub)
+    volume_cli.add_parsers(sub)
