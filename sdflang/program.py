@@ -138,6 +138,38 @@ class Program:
         return out
 
 
+    # --- geometry out (sdflang.geometry, spec/geometry.md) -----------------------------------------
+    def mesh(self, out=None, entry: str | None = None, params: dict | None = None, **options):
+        """The closed mesh of the entry's ``f <= level`` in ``box`` (as ``sdfc mesh``): (vertices
+        (n, 3) float64, faces (m, 3) int64), also written to ``out`` (.stl, .obj, .ply, .glb, .3mf)
+        when given. Options: box, voxel or resolution, level, backend, math, block, workers,
+        scheduler, progress."""
+        from .geometry import mesh_cli
+
+        _, verts, faces = mesh_cli.mesh_program(self, entry, params, **options)
+        if out is not None:
+            suffix = Path(out).suffix.lower()
+            if suffix not in mesh_cli.MESH_FORMATS:
+                raise error(f"'{out}': choose a mesh format by its suffix: {', '.join(mesh_cli.MESH_FORMATS)}")
+            from .cli import write_atomically
+
+            write_atomically(str(out), mesh_cli.mesh_bytes(verts, faces, mesh_cli.MESH_FORMATS[suffix]))
+        return verts, faces
+
+    def voxelize(self, out, entry: str | None = None, params: dict | None = None, **options) -> dict:
+        """The sampled field or its occupancy written to ``out`` (.npy, .zarr, .vti, .tif), as
+        ``sdfc voxelize``; returns its summary. Options as sdflang.geometry.voxelize."""
+        from .geometry import voxelize
+
+        return voxelize(self, out, entry, params, **options)
+
+    def measure(self, entries: list[str] | None = None, params: dict | None = None, **options) -> dict:
+        """Volume fraction, surface area and error estimates of each entry (``sdfc measure --json``)."""
+        from .geometry import measure_program
+
+        return measure_program(self, entries, params, **options)
+
+
 class _Loader:
     """Parses a main file and its imports, depth first, detecting cycles."""
 

@@ -177,3 +177,20 @@ def test_bad_input_is_a_diagnostic_and_nothing_is_written(tmp_path, capsys, argv
     err = capsys.readouterr().err
     assert "error:" in err and message in err and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b.sdf"]
+
+
+def test_program_methods_are_the_commands(tmp_path):
+    prog = sdflang.loads("sdf ball(p) = length(p) - 0.5;\nsdf cube(p) { let q = abs(p) - vec3(0.4); "
+                         "length(max(q, vec3(0.0))) + min(max(q.x, max(q.y, q.z)), 0.0) }\n")
+    v, f = prog.mesh(tmp_path / "b.stl", resolution=24)
+    _, v2, f2 = mesh_program(prog, resolution=24)
+    assert np.array_equal(v, v2) and np.array_equal(f, f2)
+    assert (tmp_path / "b.stl").read_bytes() == mesh_bytes(v, f, "stl")
+    report = prog.measure(["cube"], resolution=24)
+    assert abs(report["volume_fraction"] - 0.8 ** 3 / 8) <= report["error_estimate"]["volume_fraction"]
+    summary = prog.voxelize(tmp_path / "c.npy", entry="cube", resolution=8)
+    dense = np.load(tmp_path / "c.npy")
+    assert summary["shape"] == [8, 8, 8] and dense.shape == (8, 8, 8)
+    assert dense[4, 4, 4] == np.float32(-0.4 + 0.125)  # the voxel centred at (0.125, 0.125, 0.125)
+    with pytest.raises(sdflang.SdfError, match="choose a mesh format"):
+        prog.mesh(tmp_path / "b.xyz", resolution=8)
