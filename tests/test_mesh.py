@@ -194,3 +194,19 @@ def test_program_methods_are_the_commands(tmp_path):
     assert dense[4, 4, 4] == np.float32(-0.4 + 0.125)  # the voxel centred at (0.125, 0.125, 0.125)
     with pytest.raises(sdflang.SdfError, match="choose a mesh format"):
         prog.mesh(tmp_path / "b.xyz", resolution=8)
+
+
+@pytest.mark.parametrize("fmt", ["stl", "ply"])
+def test_streamed_files_are_the_merged_mesh(tmp_path, fmt):
+    """sdfc mesh writes STL and PLY slab by slab (memory bounded): the same bytes as the merged
+    mesh, whatever the blocks."""
+    path = ROOT / "examples/dataset/gyroid_3d.sdf"
+    box = (-0.2, -0.2, -0.2, 0.2, 0.2, 0.15)
+    _, v, f = mesh_program(sdflang.load(path), box=box, resolution=36, block=64)
+    for block in ("5", "13", "64"):
+        out = tmp_path / f"g{block}.{fmt}"
+        assert main(["mesh", str(path), "-o", str(out), "--resolution", "36", "--block", block,
+                     "--box=" + ",".join(map(str, box))]) == 0
+        assert out.read_bytes() == mesh_bytes(v, f, fmt)
+    back = trimesh.load(out, process=fmt == "stl")
+    assert back.is_watertight and len(back.faces) == len(f)

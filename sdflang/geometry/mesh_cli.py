@@ -18,8 +18,14 @@ MESH_FORMATS = {".stl": "stl", ".obj": "obj", ".ply": "ply", ".glb": "glb", ".3m
 
 
 def mesh_bytes(verts: np.ndarray, faces: np.ndarray, file_type: str) -> bytes:
-    """The mesh in a format, by trimesh; the same bytes for the same mesh (3MF's object UUIDs,
-    random in trimesh, are derived from the mesh's content)."""
+    """The mesh in a format: binary STL and PLY by mesh_stream.py, the others by trimesh; the same
+    bytes for the same mesh (3MF's object UUIDs, random in trimesh, are derived from its content)."""
+    from . import mesh_stream
+
+    if file_type == "stl":
+        return mesh_stream.stl_bytes(verts, faces)
+    if file_type == "ply":
+        return mesh_stream.ply_bytes(verts, faces)
     import trimesh
 
     m = trimesh.Trimesh(verts, faces, process=False, validate=False)
@@ -96,24 +102,50 @@ def cmd_mesh(args) -> int:
     job = options.resolve(args)
     from ..cli import require
 
-    require("sdfc mesh", "geometry", "skimage", "trimesh")
-    lat, verts, faces = mesh_program(job.program, job.entry, job.params, job.box, voxel=job.h, backend=job.backend,
-                                     math=job.math, block=args.block, workers=args.workers, scheduler=args.scheduler,
-                                     progress=options.progress_enabled(args), level=job.level)
-    if len(faces) == 0:
-        raise error(f"entry '{job.entry}' has no surface in the box at voxel {lat.h:.6g}: f > {job.level:g} at every "
-                    f"sample (a finer --voxel, another --box, or --level for a field that is never negative); "
-                    "nothing written")
-    data = mesh_bytes(verts, faces, MESH_FORMATS[suffix])
-    write_atomically(args.output, data)
-    stats = {"output": args.output, "entry": job.entry, "vertices": int(len(verts)), "triangles": int(len(faces)),
-             "voxel": lat.h, "lattice": list(lat.shape), "box": list(job.box), "bytes": len(data)}
+    require("sdfc mesh", "geometry", "skimage", *(("trimesh",) if suffix not in STREAMED else ()))
+    if suffix in STREAMED:  # slab by slab, memory bounded (mesh_stream.py)
+        stats = _stream(args, job, suffix)
+    else:
+        lat, verts, faces = mesh_program(job.program, job.entry, job.params, job.box, voxel=job.h,
+                                         backend=job.backend, math=job.math, block=args.block, workers=args.workers,
+                                         scheduler=args.scheduler, progress=options.progress_enabled(args),
+                                         level=job.level)
+        if len(faces) == 0:
+            raise _no_surface(job, lat)
+        data = mesh_bytes(verts, faces, MESH_FORMATS[suffix])
+        write_atomically(args.output, data)
+        stats = {"vertices": int(len(verts)), "triangles": int(len(faces)), "lattice": lat, "bytes": len(data)}
+    lat = stats.pop("lattice")
+    stats = {"output": args.output, "entry": job.entry, **stats, "voxel": lat.h, "lattice": list(lat.shape),
+             "box": list(job.box)}
     if args.json:
         print(json.dumps(stats, indent=2))
     else:
-        print(f"{args.output}: {len(faces)} triangles, {len(verts)} vertices (voxel {lat.h:.6g}, "
+        print(f"{args.output}: {stats['triangles']} triangles, {stats['vertices']} vertices (voxel {lat.h:.6g}, "
               f"{lat.voxels[0]}x{lat.voxels[1]}x{lat.voxels[2]} voxels)", file=sys.stderr)
     return 0
+
+
+STREAMED = (".stl", ".ply")
+
+
+def _no_surface(job, lat):
+    return error(f"entry '{job.entry}' has no surface in the box at voxel {lat.h:.6g}: f > {job.level:g} at every "
+                 f"sample (a finer --voxel, another --box, or --level for a field that is never negative); "
+                 "nothing written")
+
+
+def _stream(args, job, suffix: str) -> dict:
+    from .executor import cluster
+    from .mesh import BLOCK
+    from .mesh_stream import stream_mesh
+
+    with cluster(args.workers, args.scheduler) as client, \
+            _bar(job.box, job.h, options.progress_enabled(args), "mesh") as bar:
+        stats = stream_mesh(job.sampler(), job.box, job.h, Path(args.output), MESH_FORMATS[suffix],
+                            args.block or BLOCK, client, bar, lambda lat: _no_surface(job, lat))
+    stats["bytes"] = Path(args.output).stat().st_size
+    return stats
 
 
 def _check_target(path: str) -> None:
