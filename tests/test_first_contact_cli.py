@@ -221,9 +221,9 @@ def test_quick_start_says_make_installs_the_checkout_editable():
     text = " ".join(quick_start().split())
     assert "from the package index, checks" not in text
     assert "installs sdflang from the package index" not in text
-    assert "editable install (`pip install -e '.[test,opencl,glsl,render,fit]'`" in text
+    assert "editable install (`pip install -e '.[test,opencl,glsl,render,fit,geometry]'`" in text
     recipe = re.search(r"^\$\(STAMP\):.*?(?=^\S)", (ROOT / "Makefile").read_text(), re.S | re.M).group(0)
-    assert "pip install --quiet -e '.[test,opencl,glsl,render,fit]'" in recipe
+    assert "pip install --quiet -e '.[test,opencl,glsl,render,fit,geometry]'" in recipe
 
 
 # ==================================================================================================

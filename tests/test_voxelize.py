@@ -124,6 +124,13 @@ def store_files(store: Path, log: bool = True) -> dict[str, bytes]:
             if p.is_file() and (log or p.name != volume.DONE_LOG)}
 
 
+def same_store(a: Path, b: Path) -> bool:
+    """Byte for byte the same store; the log of complete chunks the same lines, in any order
+    (blocks run on a thread per core and finish in any order)."""
+    lines = [sorted((s / volume.DONE_LOG).read_text().splitlines()) for s in (a, b)]
+    return store_files(a, log=False) == store_files(b, log=False) and lines[0] == lines[1]
+
+
 # --- every format equals the dense evaluation ------------------------------------------------------
 def test_every_format_reads_back_as_the_dense_evaluation(hello, tmp_path, capsys, monkeypatch):
     lat, truth = dense(hello, BOX, 28, "shell")
@@ -244,7 +251,7 @@ def test_interrupted_zarr_resumes_to_the_same_store(hello, tmp_path, monkeypatch
     monkeypatch.setattr(volume, "_zarr_block", counting)
     s = volume.voxelize(hello, part, **args)
     assert (s["computed"], s["skipped"]) == (17, 10) and len(sampled) == 17
-    assert store_files(part) == store_files(whole)  # byte for byte, the log of chunks included
+    assert same_store(part, whole)
     again = volume.voxelize(hello, part, **args)
     assert again["computed"] == 0 and len(sampled) == 17
 
@@ -254,7 +261,7 @@ def test_interrupted_zarr_resumes_to_the_same_store(hello, tmp_path, monkeypatch
     assert len(volume.read_done(killed, 27)) == 10
     s = volume.voxelize(hello, killed, **args)
     assert (s["computed"], s["skipped"]) == (17, 10) and len(sampled) == 34
-    assert store_files(killed) == store_files(whole)
+    assert same_store(killed, whole)
 
 
 def test_zarr_store_with_other_arguments_is_refused(ball_file, tmp_path, capsys, monkeypatch):
