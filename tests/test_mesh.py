@@ -142,7 +142,8 @@ SETTINGS = {"dataset": ["--box=-0.1,-0.1,-0.1,0.1,0.1,0.1"], "fibers_2d": ["--le
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: str(p.relative_to(ROOT / "examples")))
-def test_every_example_meshes_closed_and_measures(path, tmp_path, capsys):
+def test_every_example_meshes_voxelizes_slices_and_measures(path, tmp_path, capsys):
+    """Every command on every example (the compiled kernels are shared within the process)."""
     out = tmp_path / "m.ply"
     extra = SETTINGS.get(path.parent.name, []) + SETTINGS.get(path.stem, [])
     assert main(["mesh", str(path), "-o", str(out), "--resolution", "20", "--block", "8", *extra]) == 0
@@ -155,6 +156,21 @@ def test_every_example_meshes_closed_and_measures(path, tmp_path, capsys):
     # the mesh's volume is the one measured (cut faces included), its area the surface plus the cut
     assert abs(report["volume"] - m.volume) <= 1e-7 * max(1.0, abs(m.volume))
     assert abs(report["surface_area"] + report["cut_area"] - m.area) <= 1e-7 * max(1.0, m.area)
+    vol = tmp_path / "v.npy"
+    assert main(["voxelize", str(path), "-o", str(vol), "--resolution", "12", *extra]) == 0
+    prog = sdflang.load(path)
+    box = [float(x) for x in extra[0].split("=")[1].split(",")] if extra and extra[0].startswith("--box") else \
+        [-1.0, -1.0, -1.0, 1.0, 1.0, 1.0]
+    h = (box[3] - box[0]) / 12
+    x = [box[a] + h * (np.arange(12) + 0.5) for a in range(3)]
+    zz, yy, xx = np.meshgrid(x[2], x[1], x[0], indexing="ij")
+    dense = prog.evaluate(np.stack([xx, yy, zz], -1).reshape(-1, 3).astype(np.float32), math="fast").reshape(12, 12, 12)
+    level = float(extra[extra.index("--level") + 1]) if "--level" in extra else 0.0
+    # the lattice is snapped by less than h / 2^11: the centres move by far less than a feature
+    assert np.mean(np.abs(np.load(vol) - (dense - np.float32(level)))) <= 1e-3 * np.mean(np.abs(dense)) + 1e-6
+    stack = tmp_path / "s"
+    assert main(["slice", str(path), "-o", str(stack), "--layer", repr(h), "--pixel", repr(h), *extra[:1]]) == 0
+    assert len(list(stack.glob("layer_*.png"))) == json.loads((stack / "slices.json").read_text())["count"] == 12
 
 
 @pytest.mark.parametrize("argv, message", [
