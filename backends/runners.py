@@ -493,6 +493,15 @@ def grid_local_size(device, shape):
     return GRID_LOCAL_SIZE
 
 
+def gridv_local_size(ny: int) -> tuple[int, int, int]:
+    """P_gridv's work-group: one work-item along x (each runs 128 points of a row itself) and up
+    to 8 rows. PoCL 3.0 (pthread, x86-64 without AVX-512) crashes with its own choice once the grid
+    has two or more work-items along x and enough rows (gyroid_3d on 256 x 64 x 64 points: a
+    segfault inside the kernel); every explicit size with one work-item along x runs, and
+    (1, 8, 1) is as fast as any (tests/test_gridv.py)."""
+    return (1, next(d for d in (8, 4, 2, 1) if ny % d == 0), 1)
+
+
 def output_buffer(ctx, out: np.ndarray):
     """The OpenCL buffer a kernel writes `out` through: on a CPU device `out`'s own memory (a
     buffer over host memory, as the C functions write), elsewhere device memory of its size."""
@@ -581,7 +590,7 @@ def evaluate_grid(backend: str, program: Program, origin, spacing, shape, entry:
         buf = output_buffer(ctx, out)
         kernel.set_args(buf, struct.tobytes(), *o, *s, np.uint32(nx), np.uint32(ny), np.uint32(nz))
         if lanes:
-            cl.enqueue_nd_range_kernel(queue, kernel, (-(-nx // GRIDV_RUN), ny, nz), None)
+            cl.enqueue_nd_range_kernel(queue, kernel, (-(-nx // GRIDV_RUN), ny, nz), gridv_local_size(ny))
         else:
             cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), grid_local_size(ctx.devices[0], (nx, ny, nz)))
         read_back(queue, buf, out)

@@ -147,7 +147,7 @@ def opencl_runs(name: str, program, n: int, local_sizes: bool) -> tuple[dict, st
         prog = runners.build_opencl(emit(program, name, Options("opencl", math=math)))
         kv = cl.Kernel(prog, f"{name}_gridv")
         kv.set_args(buf, struct.tobytes(), o, o, o, s, s, s, np.uint32(n), np.uint32(n), np.uint32(n))
-        runs[f"OpenCL generated P_gridv (16 lanes, 128 points per work-item), --math {math}"] = launch(kv, None, runners.GRIDV_RUN)
+        runs[f"OpenCL generated P_gridv (16 lanes, 128 points per work-item), --math {math}"] = launch(kv, runners.gridv_local_size(n), runners.GRIDV_RUN)
         k = cl.Kernel(prog, f"{name}_grid")
         k.set_args(buf, struct.tobytes(), o, o, o, s, s, s, np.uint32(n), np.uint32(n), np.uint32(n))
         runs[f"OpenCL generated P_grid, --math {math}"] = launch(k, default)

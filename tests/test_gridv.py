@@ -269,3 +269,28 @@ def test_float_to_int_conversions_saturate_and_take_nan_to_zero():
     queue.finish()
     for got, want in zip(outs, (want_i, want_u, want_i, want_u)):
         np.testing.assert_array_equal(got.astype(np.int64), want)
+
+
+GRIDV_CHILD = """
+import sys, numpy as np, sdflang
+from sdflang.backends.runners import evaluate_grid
+prog = sdflang.load(sys.argv[1])
+args = ((-0.9, -0.9, -0.9), (0.01, 0.01, 0.01), (256, 64, 64))
+v = evaluate_grid("opencl", prog, *args, vector=True)
+w = evaluate_grid("numpy", prog, *args, math="fast")
+sys.exit(0 if np.array_equal(v, w) else 3)
+"""
+
+
+def test_gridv_runs_grids_two_work_items_wide():
+    """A grid of two or more P_gridv work-items along x, launched with the implementation's own
+    work-group (PoCL crashed in the kernel: gyroid_3d on 256 x 64 x 64 points), gives the
+    reference's values; run in a child process, so that a crash is a failure here, not a lost
+    test worker."""
+    require("opencl")
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-c", GRIDV_CHILD, str(ROOT / "examples/dataset/gyroid_3d.sdf")],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, (run.returncode, run.stderr[-2000:])

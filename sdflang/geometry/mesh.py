@@ -205,12 +205,9 @@ def merge(parts) -> tuple[np.ndarray, np.ndarray]:
     offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
     uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     verts = np.concatenate([p[1] for p in parts])[first]
-    faces = inverse[np.concatenate([p[2] + o for p, o in zip(parts, offsets)])]
-    shift = np.argmin(faces, axis=1)
-    rows = np.arange(len(faces))[:, None]
-    faces = faces[rows, (shift[:, None] + np.arange(3)) % 3]
-    order = np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0]))
-    return verts, faces[order]
+    from .mesh_stream import canonical
+
+    return verts, canonical(inverse[np.concatenate([p[2] + o for p, o in zip(parts, offsets)])], len(uniq))
 
 
 def mesh(sampler, box, h: float, block: int = BLOCK, client=None, progress=None):

@@ -71,15 +71,18 @@ def ply_bytes(verts: np.ndarray, faces: np.ndarray) -> bytes:
     return ply_header(len(verts), len(faces)) + verts.astype("<f4").tobytes() + ply_faces(faces)
 
 
-def _canonical(tri: np.ndarray) -> np.ndarray:
-    """Triangles (m, 3) of sortable ids, each rotated to start at its smallest, sorted."""
+def canonical(tri: np.ndarray, count: int) -> np.ndarray:
+    """Triangles (m, 3) of vertex indices below ``count``, each rotated to start at its smallest,
+    sorted. In a closed, consistently wound mesh each directed edge is in one triangle, so the
+    first two indices alone order them: one sort of one int64 key."""
     shift = np.argmin(tri, axis=1)
     tri = tri[np.arange(len(tri))[:, None], (shift[:, None] + np.arange(3)) % 3]
-    return tri[np.lexsort((tri[:, 2], tri[:, 1], tri[:, 0]))]
+    return tri[np.argsort(tri[:, 0].astype(np.int64) * count + tri[:, 1], kind="stable")]
 
 
 class _Slab:
-    """One z-slab's merged vertices (keys sorted, positions) and canonical triangles (as keys)."""
+    """One z-slab's merged vertices (keys sorted, positions) and canonical triangles (as indices
+    into keys)."""
 
     def __init__(self, parts):
         parts = [p for p in parts if len(p[0])]
@@ -87,9 +90,11 @@ class _Slab:
             self.keys, self.pos, self.tri = np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3), np.int64)
             return
         keys = np.concatenate([p[0] for p in parts])
-        self.keys, first = np.unique(keys, return_index=True)
+        offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+        self.keys, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
         self.pos = np.concatenate([p[1] for p in parts])[first]
-        self.tri = _canonical(np.concatenate([p[0][p[2]] for p in parts]))
+        tri = inverse[np.concatenate([p[2] + o for p, o in zip(parts, offsets)])]
+        self.tri = canonical(tri, len(self.keys))
 
 
 def stream_mesh(sampler, box, h: float, target: Path, fmt: str, block: int, client=None, progress=None,
@@ -123,10 +128,8 @@ def stream_mesh(sampler, box, h: float, target: Path, fmt: str, block: int, clie
                 below = slab.keys < top
                 if fmt == "stl":
                     counts["vertices"] += int(below.sum())
-                    if len(slab.tri):
-                        idx = np.searchsorted(slab.keys, slab.tri)
-                        for s in range(0, len(idx), CHUNK):
-                            out.write(stl_records(slab.pos[idx[s:s + CHUNK]]))
+                    for s in range(0, len(slab.tri), CHUNK):
+                        out.write(stl_records(slab.pos[slab.tri[s:s + CHUNK]]))
                     counts["triangles"] += len(slab.tri)
                     return
                 ranks = state["next"] + np.arange(int(below.sum()))
@@ -138,7 +141,7 @@ def stream_mesh(sampler, box, h: float, target: Path, fmt: str, block: int, clie
                 if state["held"] is not None:
                     _write_faces(face_file, state["held"], keys, allranks)
                     counts["triangles"] += len(state["held"])
-                state["held"] = slab.tri
+                state["held"] = slab.keys[slab.tri]
                 state["prev_keys"], state["prev_ranks"] = slab.keys[below], ranks
 
             pending = list(order)

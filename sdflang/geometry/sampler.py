@@ -146,7 +146,7 @@ class Sampler:
         s = [np.float32(v) for v in spacing]
         kernel.set_args(buf, struct, *o, *s, np.uint32(nx), np.uint32(ny), np.uint32(nz))
         if lanes:
-            cl.enqueue_nd_range_kernel(queue, kernel, (-(-nx // GRIDV_RUN), ny, nz), None)
+            cl.enqueue_nd_range_kernel(queue, kernel, (-(-nx // GRIDV_RUN), ny, nz), runners.gridv_local_size(ny))
         else:
             cl.enqueue_nd_range_kernel(queue, kernel, (nx, ny, nz), runners.grid_local_size(ctx.devices[0], (nx, ny, nz)))
         runners.read_back(queue, buf, out)
@@ -208,6 +208,9 @@ GRID_ARGS = (ctypes.c_void_p,) * 3 + (ctypes.c_long,) * 3
 
 
 def _compiled_c(source: str, name: str = "sdf_block", argtypes=GRID_ARGS):
+    fn = _COMPILED.get((name, id(source)))  # the same string object: no need to hash it again
+    if fn is not None and _COMPILED.get(("source", id(source))) is source:
+        return fn
     key = (name, hashlib.sha256(source.encode()).hexdigest())
     fn = _COMPILED.get(key)
     if fn is None:
@@ -218,4 +221,6 @@ def _compiled_c(source: str, name: str = "sdf_block", argtypes=GRID_ARGS):
         fn.argtypes = list(argtypes)
         fn.restype = None
         _COMPILED[key] = fn
+    _COMPILED[(name, id(source))] = fn
+    _COMPILED[("source", id(source))] = source  # keeps the string alive, so its id is not reused
     return fn
