@@ -40,7 +40,8 @@ def add_common(p: argparse.ArgumentParser, voxel: bool = True, entries: bool = F
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, metavar="N", help="run the blocks on a local Dask cluster of N processes")
     where.add_argument("--scheduler", metavar="ADDR", help="run the blocks on a running Dask cluster (tcp://host:port)")
-    p.add_argument("--block", type=int, default=None, metavar="N", help="block edge in voxels (default 64)")
+    p.add_argument("--block", type=int, default=None, metavar="N", help="block edge: cells for mesh and measure (default 64), voxels for voxelize "
+                   "(default 128), layers for slice (default 128)")
     p.add_argument("--progress", choices=["on", "off"], help="progress bar (default: on when stderr is a terminal)")
 
 
