@@ -7,6 +7,13 @@ from pathlib import Path
 
 import pytest
 
+from sdflang.geometry import sampler as _sampler
+
+# The geometry commands compile the generated C with spec/abi.md's flags for speed (-O3
+# -march=native ...); in the tests they take -O1, which gives the same bits in half the compile
+# time (tests/test_mesh.py::test_speed_flags_give_the_same_bits checks it).
+_sampler.C_GRID_FLAGS = ("-std=c99", "-O1", "-fPIC", "-shared")
+
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
 

@@ -226,3 +226,17 @@ def test_streamed_files_are_the_merged_mesh(tmp_path, fmt):
         assert out.read_bytes() == mesh_bytes(v, f, fmt)
     back = trimesh.load(out, process=fmt == "stl")
     assert back.is_watertight and len(back.faces) == len(f)
+
+
+def test_speed_flags_give_the_same_bits(monkeypatch):
+    """The samplers' own flags (-O3 -march=native ...) and the tests' -O1 give the same samples."""
+    from sdflang.geometry import sampler as sampler_module
+    from sdflang.geometry.lattice import make_lattice
+
+    lat = make_lattice((-0.3, -0.3, -0.3, 0.3, 0.3, 0.3), 0.6 / 48)
+    out = []
+    for flags in (sampler_module.SPEED_FLAGS, ("-std=c99", "-O1", "-fPIC", "-shared")):
+        monkeypatch.setattr(sampler_module, "C_GRID_FLAGS", flags)
+        for path in ("dataset/spheres_2d.sdf", "figures/rock_pile.sdf"):
+            out.append(Sampler(sdflang.load(ROOT / "examples" / path), None, {}, "c").grid(lat, (0, 0, 0), lat.shape))
+    assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(out[:2], out[2:]))

@@ -24,9 +24,13 @@ from ..program import Program
 from .lattice import Lattice
 
 BACKENDS = ("c", "opencl", "numpy")
-# O2 (the generated code gives the same bits at every optimization level, spec/abi.md); no OpenMP:
-# rows are split over threads here, so that a Dask worker's threads are not oversubscribed
-C_GRID_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
+# spec/abi.md's flags for speed, which keep the generated code's bits (ISO C: no contraction, no
+# fast-math): P_grid's rows vectorize, gyroid_3d 5.7x and spheres_2d 6.9x faster than with -O2 alone
+# (bench/README.md); no OpenMP: rows are split over threads here, so that a Dask worker's threads
+# are not oversubscribed. Each process compiles for its own CPU (-march=native).
+SPEED_FLAGS = ("-std=c99", "-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math",
+               "-mprefer-vector-width=512", "-fPIC", "-shared")
+C_GRID_FLAGS = SPEED_FLAGS  # what the samplers of this process compile with (the tests take -O1)
 _COMPILED: dict = {}
 POINT_CHUNK = 32768  # points per thread, at least
 
@@ -208,10 +212,10 @@ GRID_ARGS = (ctypes.c_void_p,) * 3 + (ctypes.c_long,) * 3
 
 
 def _compiled_c(source: str, name: str = "sdf_block", argtypes=GRID_ARGS):
-    fn = _COMPILED.get((name, id(source)))  # the same string object: no need to hash it again
+    fn = _COMPILED.get((name, id(source), C_GRID_FLAGS))  # the same string object: no need to hash it
     if fn is not None and _COMPILED.get(("source", id(source))) is source:
         return fn
-    key = (name, hashlib.sha256(source.encode()).hexdigest())
+    key = (name, hashlib.sha256(source.encode()).hexdigest(), C_GRID_FLAGS)
     fn = _COMPILED.get(key)
     if fn is None:
         from ..backends.runners import compile_c_source
@@ -221,6 +225,6 @@ def _compiled_c(source: str, name: str = "sdf_block", argtypes=GRID_ARGS):
         fn.argtypes = list(argtypes)
         fn.restype = None
         _COMPILED[key] = fn
-    _COMPILED[(name, id(source))] = fn
+    _COMPILED[(name, id(source), C_GRID_FLAGS)] = fn
     _COMPILED[("source", id(source))] = source  # keeps the string alive, so its id is not reused
     return fn
