@@ -85,9 +85,9 @@ def _torus_euler(field: np.ndarray) -> int:
     its faces glued across the period: the surface on the 3-torus."""
     n = field.shape[0]
     w = np.pad(field, ((0, 1), (0, 1), (0, 1)), mode="wrap")
-    node, axis, _, faces, _, _ = crossings(w, 1.0)
+    node, axis, _, faces, _, _, _ = crossings(w)
     node = node % n
-    key = ((node[:, 2] * n + node[:, 1]) * n + node[:, 0]) * 3 + axis
+    key = ((node[:, 2] * n + node[:, 1]) * n + node[:, 0]) * 4 + axis
     uniq, inv = np.unique(key, return_inverse=True)
     tri = inv[faces]
     edges = np.unique(np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1), axis=0)

@@ -22,7 +22,7 @@ FIELDS = ("volume_fraction", "surface_area", "surface_area_per_volume")
 def measure_block(sampler, block):
     """(volume, surface area, cut area) of one block's triangles."""
     lat, cells = block
-    _, pos, faces = surface(sampler, lat, cells)
+    _, pos, faces, _ = surface(sampler, lat, cells)
     if len(faces) == 0:
         return 0.0, 0.0, 0.0
     lo, hi = np.array(lat.box[:3]), np.array(lat.box[3:])

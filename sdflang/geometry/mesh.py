@@ -2,25 +2,28 @@
 
 Each block samples its nodes (blocks share a face of nodes with their neighbours), clamps the
 field by the box (``max(f, box)``, so a structure that fills the box is cut by it with closed
-faces) and runs scikit-image's marching cubes (Lewiner's, which resolves the ambiguous cases from
-the values of the shared face alone, so two blocks agree on every face they share). Marching
-cubes is given a monotone rescaling of the values that keeps every crossing in the middle third
-of its edge; that names each vertex by the lattice edge it lies on (``edge_key``), and the
-vertex's position is then computed here from the true values at the edge's two nodes, and
-projected onto the surface along its edge (a root of the field in float64). A
-vertex on a block face has the same key, values and position in both blocks: the blocks stitch
-exactly. The merged mesh is ordered by key and by face, so its bytes do not depend on the
-blocking or on which worker ran what. spec/geometry.md has the details.
+faces) and runs marching cubes (marching.py: it resolves an ambiguous face from that face's
+values alone, so two blocks agree on every face they share). Each vertex is named by the
+lattice edge it lies on (``edge_key``); its position is computed from the true values at the
+edge's two nodes and projected onto the surface along its edge (a root of the field in
+float64). A vertex on a block face has the same key, values and position in both blocks: the
+blocks stitch exactly. The merged mesh orders vertices by key and triangles by cube, so its
+bytes do not depend on the blocking or on which worker ran what. spec/geometry.md has the
+details.
 """
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .lattice import Lattice, cell_blocks, make_lattice
+from .marching import crossings
 
 BLOCK = 64  # cells along a block's edge (spec/geometry.md, "Lattice and blocks")
 ROOT_STEPS = 40  # root steps along an edge, at most (regula falsi, Illinois)
+SUB = 8  # cells along a sub-block's edge, for skipping the sub-blocks that hold no surface (sample)
 TOLERANCE = 1e-5  # of the voxel edge: |F| at a projected vertex (float32 coordinates of STL resolve about 1e-5 h at 256 voxels)
 
 
@@ -35,43 +38,84 @@ def box_field(lat: Lattice, start, shape) -> np.ndarray:
     return np.broadcast_to(out, (shape[2], shape[1], shape[0]))
 
 
-def crossings(field: np.ndarray, scale: float):
-    """Marching cubes on a (nz, ny, nx) float64 field at level 0 (inside: f <= 0; values of 0
-    count as outside). Returns (node, axis, t, faces): each vertex's place as a lower node (n, 3)
-    in (x, y, z) index order and an axis: 0, 1, 2 for a vertex on the lattice edge along x, y, z
-    from that node, 3 for a vertex inside the cube of that node (Lewiner's tiling adds one in some
-    ambiguous cases); t the crossing's parameter along the edge from the true values (NaN inside
-    a cube); the triangles (m, 3) as vertex indices, wound so that normals point out; and the
-    field at each edge's two nodes."""
-    from skimage.measure import marching_cubes
+def box_below(lat: Lattice, start, shape) -> float:
+    """The largest value of box_field over the block's nodes (where f is at least this, the box
+    term changes nothing)."""
+    out = -np.inf
+    for a in range(3):
+        x = lat.coords(a, start[a], start[a] + shape[a])
+        out = max(out, float(np.max(np.maximum(lat.box[a] - x, x - lat.box[a + 3]))))
+    return out
 
-    inside = field <= 0.0
-    if inside.all() or not inside.any():
-        return (np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3), np.int64),
-                np.zeros(0), np.zeros(0))
-    mag = np.abs(field)
-    # the rescaling: sign kept, magnitude into [1, 2): every crossing at t in [1/3, 2/3]
-    w = (1.0 + mag / (mag + scale)) * np.where(inside, -1.0, 1.0)
-    verts, faces, _, _ = marching_cubes(w, 0.0, method="lewiner")
-    zyx = verts.astype(np.float64)
-    frac = np.abs(zyx - np.round(zyx))
-    cube = (frac > 0.2).sum(axis=1) > 1
-    along = np.argmax(frac, axis=1)  # in (z, y, x) order
-    rows = np.arange(len(zyx))
-    base = np.round(zyx).astype(np.int64)
-    base[rows, along] = np.floor(zyx[rows, along]).astype(np.int64)
-    base[cube] = np.floor(zyx[cube]).astype(np.int64)
-    axis = np.where(cube, 3, 2 - along)
-    edge = ~cube
-    step = np.zeros_like(base)
-    step[rows[edge], along[edge]] = 1
-    lo = field[base[:, 0], base[:, 1], base[:, 2]]
-    top = base + step
-    hi = field[top[:, 0], top[:, 1], top[:, 2]]
-    t = np.full(len(zyx), np.nan)
-    t[edge] = lo[edge] / (lo[edge] - hi[edge])
-    # skimage's 'descent' winding with (z, y, x) axes gives inward normals: reverse each triangle
-    return base[:, ::-1].copy(), axis.astype(np.int64), t, faces[:, ::-1].astype(np.int64), lo, hi
+
+_NODE_SECONDS: dict = {}  # id(sampler.source) -> seconds per node of its grid calls, in this process
+CALL_SECONDS = 4e-5  # the fixed cost of one grid call (Python, ctypes, the float64 copy)
+MC_NODE_SECONDS = 1.5e-8  # marching cubes per node (marching.py)
+PART_SECONDS = 2e-4  # the fixed cost of one part of a block: a grid call, marching cubes, arrays
+
+
+def _clamped(sampler, lat: Lattice, start, shape) -> np.ndarray:
+    t0 = time.perf_counter()
+    f = sampler.grid(lat, start, shape).astype(np.float64)
+    nodes = shape[0] * shape[1] * shape[2]
+    if nodes >= 4096:
+        _NODE_SECONDS[id(sampler.source)] = max(time.perf_counter() - t0 - CALL_SECONDS, 0.0) / nodes
+    return f if box_below(lat, start, shape) <= f.min() else np.maximum(f, box_field(lat, start, shape))
+
+
+def _runs(mask: np.ndarray):
+    """(j, k, i0, i1): the runs along x of True in mask[i, j, k]."""
+    out = []
+    for j in range(mask.shape[1]):
+        for k in range(mask.shape[2]):
+            i = 0
+            while i < mask.shape[0]:
+                if mask[i, j, k]:
+                    i1 = i
+                    while i1 + 1 < mask.shape[0] and mask[i1 + 1, j, k]:
+                        i1 += 1
+                    out.append((j, k, i, i1))
+                    i = i1 + 1
+                else:
+                    i += 1
+    return out
+
+
+def regions(sampler, lat: Lattice, start, shape) -> list:
+    """The parts of a block that can hold surface, sampled: [(start, shape, F)] with F = max(f,
+    box) at the part's nodes, (nz, ny, nx) float64. With a Lipschitz bound L of f, a sub-block of
+    SUB^3 cells whose centre c has ``|F(c)| > max(L, 1) (r + h / 2)`` (r its half diagonal; the
+    box term is 1-Lipschitz) has the sign of F(c) everywhere in it, with a margin of
+    ``max(L, 1) h / 2`` at its nodes for the rounding of the sampled values: it holds no crossing
+    edge and no cube with triangles, and is left out; the others are sampled in runs along x.
+    Every crossing edge and every cube with triangles lies in a part, with the values it has in
+    the whole block (the sampled values are the same in any grid: lattice.py), so the mesh is the
+    whole block's, bit for bit. The block is sampled whole when that is estimated cheaper (the
+    cost per node measured on this process's earlier blocks)."""
+    whole = [(start, shape, None)]
+    if sampler.lipschitz is not None:
+        cuts = [list(range(0, shape[a] - 1, SUB)) + [shape[a] - 1] for a in range(3)]
+        lo = [np.array(c[:-1]) for c in cuts]
+        hi = [np.array(c[1:]) for c in cuts]
+        grid = [np.meshgrid(*[v[a] for a in range(3)], indexing="ij") for v in (lo, hi)]
+        mid = np.stack([(grid[0][a] + grid[1][a]) / 2.0 for a in range(3)], axis=-1).reshape(-1, 3)
+        half = np.stack([(grid[1][a] - grid[0][a]) / 2.0 for a in range(3)], axis=-1).reshape(-1, 3)
+        value = field_at(sampler, lat, np.array(lat.origin) + lat.h * (np.array(start) + mid))
+        reach = max(sampler.lipschitz, 1.0) * lat.h * (np.linalg.norm(half, axis=1) + 0.5)
+        keep = (np.abs(value) <= reach).reshape(grid[0][0].shape)
+        if not keep.any():
+            return []
+        runs = _runs(keep)
+        parts = [((start[0] + lo[0][i0], start[1] + lo[1][j], start[2] + lo[2][k]),
+                  (hi[0][i1] - lo[0][i0] + 1, hi[1][j] - lo[1][j] + 1, hi[2][k] - lo[2][k] + 1), None)
+                 for j, k, i0, i1 in runs]
+        per_node = _NODE_SECONDS.get(id(sampler.source))
+        if per_node is not None:
+            cost = per_node + MC_NODE_SECONDS
+            sampled = sum(n[0] * n[1] * n[2] for _, n, _ in parts)
+            if sampled * cost + len(parts) * PART_SECONDS < shape[0] * shape[1] * shape[2] * cost:
+                whole = parts
+    return [(a, n, _clamped(sampler, lat, a, n)) for a, n, _ in whole]
 
 
 def edge_key(lat: Lattice, node: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -106,6 +150,9 @@ def project(sampler, lat: Lattice, node: np.ndarray, axis: np.ndarray, t: np.nda
         return base
     lo_box, hi_box = np.array(lat.box[:3]), np.array(lat.box[3:])
     near = np.any((base < lo_box + 2 * lat.h) | (base > hi_box - 2 * lat.h), axis=1)
+    base = np.ascontiguousarray(base)
+    if sampler.roots(base, axis, t, f_lo, f_hi, near, lat.box, lat.h, TOLERANCE * lat.h, ROOT_STEPS):
+        return base  # roots.py: this loop in C, per vertex
     f_lo, f_hi = f_lo.astype(np.float64), f_hi.astype(np.float64)
     t = t.astype(np.float64).copy()
     lo, hi = np.zeros(n), np.ones(n)
@@ -175,39 +222,67 @@ def cube_vertices(sampler, lat: Lattice, pos: np.ndarray, node, axis, faces) -> 
 
 
 def surface(sampler, lat: Lattice, block):
-    """One block's surface: (keys, positions, faces as vertex indices)."""
+    """One block's surface: (vertex keys, ascending in each of the block's parts (regions), a key
+    on two parts' shared face in both; positions; faces as vertex indices, cube by cube; each
+    face's cube as the lattice index of its lower node)."""
     (x0, x1), (y0, y1), (z0, z1) = block
     start, shape = (x0, y0, z0), (x1 - x0 + 1, y1 - y0 + 1, z1 - z0 + 1)
-    f = sampler.grid(lat, start, shape).astype(np.float64)
-    field = np.maximum(f, box_field(lat, start, shape))
-    node, axis, t, faces, f_lo, f_hi = crossings(field, lat.h)
+    parts = [_part_surface(sampler, lat, *r) for r in regions(sampler, lat, start, shape)]
+    if len(parts) == 1:
+        return parts[0]
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            np.concatenate([p[2] + o for p, o in zip(parts, offsets)]), np.concatenate([p[3] for p in parts]))
+
+
+def _part_surface(sampler, lat: Lattice, start, shape, field):
+    node, axis, t, faces, f_lo, f_hi, cube = crossings(field)
     node = node + np.array(start, dtype=np.int64)
     keys = edge_key(lat, node, axis)
+    nx, ny, _ = lat.shape
+    i, j, k = cube % shape[0], (cube // shape[0]) % shape[1], cube // (shape[0] * shape[1])
+    cubes = ((k + start[2]) * ny + (j + start[1])) * nx + (i + start[0])
     pos = np.zeros((len(node), 3))
     edge = axis != 3
     pos[edge] = project(sampler, lat, node[edge], axis[edge], t[edge], f_lo[edge], f_hi[edge])
     cube_vertices(sampler, lat, pos, node, axis, faces)
-    return keys, pos, faces
+    return keys, pos, faces, cubes
 
 
 def mesh_block(sampler, block):
-    """One block: (keys, positions, faces as indices into the block's keys)."""
+    """One block: (keys, positions, faces as indices into the block's keys, each face's cube)."""
     lat, cells = block
     return surface(sampler, lat, cells)
 
 
-def merge(parts) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices ordered by key, triangles by (smallest vertex first, rotated) lexicographically."""
+def merge_parts(parts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(keys, positions, triangles) of parts in block order: vertices ordered by key, triangles by
+    cube (then in the tiling's order), the order of one dense marching cubes whatever the blocks."""
     parts = [p for p in parts if len(p[0])]
     if not parts:
-        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3), np.int64)
     keys = np.concatenate([p[0] for p in parts])
     offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
-    uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-    verts = np.concatenate([p[1] for p in parts])[first]
-    from .mesh_stream import canonical
+    # each part's keys and cubes ascend: stable sorts (timsort) merge the runs, and the stable
+    # sort of the cubes keeps each cube's triangles in their order (np.unique does not use the runs)
+    order = np.argsort(keys, kind="stable")
+    ordered = keys[order]
+    new = np.ones(len(keys), bool)
+    new[1:] = ordered[1:] != ordered[:-1]
+    uniq = ordered[new]
+    inverse = np.empty(len(keys), np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    pos = np.concatenate([p[1] for p in parts])[order[new]]
+    tri = inverse[np.concatenate([p[2] + o for p, o in zip(parts, offsets)])]
+    return uniq, pos, tri[np.argsort(np.concatenate([p[3] for p in parts]), kind="stable")]
 
-    return verts, canonical(inverse[np.concatenate([p[2] + o for p, o in zip(parts, offsets)])], len(uniq))
+
+def merge(parts) -> tuple[np.ndarray, np.ndarray]:
+    """The merged mesh of parts in block order: (vertices, triangles)."""
+    _, pos, tri = merge_parts(parts)
+    return pos, tri
 
 
 def mesh(sampler, box, h: float, block: int = BLOCK, client=None, progress=None):

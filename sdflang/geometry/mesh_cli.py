@@ -102,7 +102,8 @@ def cmd_mesh(args) -> int:
     job = options.resolve(args)
     from ..cli import require
 
-    require("sdfc mesh", "geometry", "skimage", *(("trimesh",) if suffix not in STREAMED else ()))
+    if suffix not in STREAMED:
+        require("sdfc mesh", "geometry", "trimesh")
     if suffix in STREAMED:  # slab by slab, memory bounded (mesh_stream.py)
         stats = _stream(args, job, suffix)
     else:
@@ -161,7 +162,6 @@ def cmd_measure(args) -> int:
     job = options.resolve(args)
     from ..cli import _json_safe, require
 
-    require("sdfc measure", "geometry", "skimage")
     report = measure_program(job.program, job.entries, job.params, job.box, voxel=job.h, backend=job.backend,
                              math=job.math, block=args.block, workers=args.workers, scheduler=args.scheduler,
                              progress=options.progress_enabled(args), level=job.level)

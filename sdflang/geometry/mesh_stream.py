@@ -2,11 +2,10 @@
 
 A mesh at print resolution does not fit in memory, but its blocks come in z-slabs (the blocks
 that share a z range). The merged mesh (mesh.py) orders vertices by key, z-major, and triangles
-by their vertex indices, each rotated so that its smallest comes first. Every triangle of a slab
-has its smallest key in that slab's own node planes (a triangle touches the cube's lower plane
-or a vertical edge: none lies in a cube's top face), so sorting each slab's triangles alone and
-writing the slabs in z order gives the merged mesh's order: the streamed file is byte for byte
-the file written from the merged arrays (tests/test_mesh.py). A vertex's index is its rank among
+by their cube, z-major; every triangle of a slab comes from one of that slab's cubes, so
+ordering each slab's triangles alone and writing the slabs in z order gives the merged mesh's
+order: the streamed file is byte for byte the file written from the merged arrays
+(tests/test_mesh.py). A vertex's index is its rank among
 all keys; keys in a slab's top plane are also in the next slab, so a slab's vertices below its
 top plane are numbered when it completes and its triangles are written after the next slab is
 numbered. Memory holds two slabs of the mesh and the blocks in flight.
@@ -19,6 +18,7 @@ triangle more than the file); OBJ, glTF and 3MF go through trimesh from the merg
 from __future__ import annotations
 
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -35,16 +35,52 @@ def stl_header(count: int) -> bytes:
     return b"binary STL written by sdfc mesh".ljust(80, b" ") + np.uint32(count).tobytes()
 
 
-def stl_records(tri: np.ndarray) -> bytes:
-    """(m, 3, 3) triangle corners as binary STL records: float32 corners, the unit normal of the
-    float32 corners (0 where the triangle has no area)."""
-    v = tri.astype(np.float32)
-    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    length = np.linalg.norm(n, axis=1)
-    n = np.where(length[:, None] > 0, n / np.where(length > 0, length, 1)[:, None], 0).astype(np.float32)
-    rec = np.zeros(len(v), STL_RECORD)
-    rec["normal"], rec["v"] = n, v
-    return rec.tobytes()
+STL_SOURCE = r"""
+#include <math.h>
+#include <string.h>
+/* m binary STL records of triangles tri (m, 3) over vertices pos (n, 3): float32 corners and the
+   unit normal of the float32 corners in float (0 where the triangle has no area) */
+void sdf_stl(const double *pos, const long *tri, long m, unsigned char *out);
+void sdf_stl(const double *pos, const long *tri, long m, unsigned char *out) {
+    long t;
+    for (t = 0; t < m; t++) {
+        float v[9], n[3], len;
+        int s, c;
+        unsigned char *r = out + 50 * t;
+        for (s = 0; s < 3; s++)
+            for (c = 0; c < 3; c++) v[3 * s + c] = (float)pos[3 * tri[3 * t + s] + c];
+        {
+            float ax = v[3] - v[0], ay = v[4] - v[1], az = v[5] - v[2];
+            float bx = v[6] - v[0], by = v[7] - v[1], bz = v[8] - v[2];
+            n[0] = ay * bz - az * by; n[1] = az * bx - ax * bz; n[2] = ax * by - ay * bx;
+        }
+        len = sqrtf(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+        for (c = 0; c < 3; c++) n[c] = len > 0.0f ? n[c] / len : 0.0f;
+        memcpy(r, n, 12);
+        memcpy(r + 12, v, 36);
+        r[48] = 0; r[49] = 0;
+    }
+}
+"""
+
+
+def stl_records(pos: np.ndarray, tri: np.ndarray) -> memoryview:
+    """Binary STL records (little-endian, as x86 and ARM store floats) of triangles ``tri`` (m, 3)
+    over vertices ``pos`` (n, 3), by STL_SOURCE in C: numpy's gather and cross product cost more
+    than the rest of meshing a dense sheet."""
+    import ctypes
+
+    from .sampler import _compiled_c
+
+    fn = _compiled_c(STL_SOURCE, "sdf_stl", (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p))
+    p = np.ascontiguousarray(pos, dtype=np.float64)
+    t = np.ascontiguousarray(tri, dtype=np.int64)
+    out = np.empty(50 * len(t), np.uint8)
+    if len(t):
+        fn(p.ctypes.data, t.ctypes.data, len(t), out.ctypes.data)
+    if sys.byteorder != "little":  # the C wrote native floats
+        return memoryview(np.frombuffer(out, STL_RECORD.newbyteorder("=")).astype(STL_RECORD).view(np.uint8))
+    return memoryview(out)
 
 
 def ply_header(vertices: int, faces: int) -> bytes:
@@ -63,7 +99,7 @@ def ply_faces(faces: np.ndarray) -> bytes:
 
 
 def stl_bytes(verts: np.ndarray, faces: np.ndarray) -> bytes:
-    return stl_header(len(faces)) + b"".join(stl_records(verts[faces[s:s + CHUNK]])
+    return stl_header(len(faces)) + b"".join(stl_records(verts, faces[s:s + CHUNK])
                                              for s in range(0, len(faces), CHUNK))
 
 
@@ -71,30 +107,14 @@ def ply_bytes(verts: np.ndarray, faces: np.ndarray) -> bytes:
     return ply_header(len(verts), len(faces)) + verts.astype("<f4").tobytes() + ply_faces(faces)
 
 
-def canonical(tri: np.ndarray, count: int) -> np.ndarray:
-    """Triangles (m, 3) of vertex indices below ``count``, each rotated to start at its smallest,
-    sorted. In a closed, consistently wound mesh each directed edge is in one triangle, so the
-    first two indices alone order them: one sort of one int64 key."""
-    shift = np.argmin(tri, axis=1)
-    tri = tri[np.arange(len(tri))[:, None], (shift[:, None] + np.arange(3)) % 3]
-    return tri[np.argsort(tri[:, 0].astype(np.int64) * count + tri[:, 1], kind="stable")]
-
-
 class _Slab:
-    """One z-slab's merged vertices (keys sorted, positions) and canonical triangles (as indices
-    into keys)."""
+    """One z-slab's merged vertices (keys sorted, positions) and triangles in cube order (as
+    indices into keys)."""
 
     def __init__(self, parts):
-        parts = [p for p in parts if len(p[0])]
-        if not parts:
-            self.keys, self.pos, self.tri = np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3), np.int64)
-            return
-        keys = np.concatenate([p[0] for p in parts])
-        offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
-        self.keys, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-        self.pos = np.concatenate([p[1] for p in parts])[first]
-        tri = inverse[np.concatenate([p[2] + o for p, o in zip(parts, offsets)])]
-        self.tri = canonical(tri, len(self.keys))
+        from .mesh import merge_parts
+
+        self.keys, self.pos, self.tri = merge_parts(parts)
 
 
 def stream_mesh(sampler, box, h: float, target: Path, fmt: str, block: int, client=None, progress=None,
@@ -129,7 +149,7 @@ def stream_mesh(sampler, box, h: float, target: Path, fmt: str, block: int, clie
                 if fmt == "stl":
                     counts["vertices"] += int(below.sum())
                     for s in range(0, len(slab.tri), CHUNK):
-                        out.write(stl_records(slab.pos[slab.tri[s:s + CHUNK]]))
+                        out.write(stl_records(slab.pos, slab.tri[s:s + CHUNK]))
                     counts["triangles"] += len(slab.tri)
                     return
                 ranks = state["next"] + np.arange(int(below.sum()))

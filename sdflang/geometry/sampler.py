@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..diagnostics import error
-from ..program import Program
+from ..program import Program, _keep_freed_memory
 from .lattice import Lattice
 
 BACKENDS = ("c", "opencl", "numpy")
@@ -52,6 +52,7 @@ class Sampler:
     struct: bytes = b""
     point_source: str = ""
     struct64: bytes = b""
+    lipschitz: float | None = None  # the entry's sound bound at params (None: it may jump)
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -59,6 +60,7 @@ class Sampler:
         from ..backends import runners
         from ..backends.emitter import Options, default_prefix, emit, symbol
 
+        _keep_freed_memory()  # blocks' temporaries of a few MiB, freed and taken again on every thread
         e = self.program.entry(self.entry)
         self.entry = e.name
         values = self.program.param_values(self.params)
@@ -75,9 +77,16 @@ class Sampler:
             runners.opencl_context()  # BackendUnavailable when there is no OpenCL platform
             self.source = emit(self.program, e.name, Options("opencl", math=self.math))
         self.struct = runners.flat_params(self.program, values, np.float32).tobytes()
+        from ..lipschitz import analyze
+
+        bound = analyze(self.program, e.name, self.params).lipschitz
+        self.lipschitz = bound if bound is not None and np.isfinite(bound) else None
         if self.backend != "numpy" and _has_c_compiler():
             header = emit(self.program, e.name, Options("c", double=True, math="precise"))
-            self.point_source = runners._c_wrapper(header, self.prefix, True, "sdf_points")
+            from .roots import source as roots_source
+
+            self.point_source = (runners._c_wrapper(header, self.prefix, True, "sdf_points")
+                                 + roots_source(symbol(self.prefix, "eval"), symbol(self.prefix, "params")))
             self.struct64 = runners.flat_params(self.program, values, np.float64).tobytes()
 
     def __getstate__(self):
@@ -85,6 +94,10 @@ class Sampler:
         if self.backend != "numpy":  # the workers need the source, not the checked program
             state["program"] = None
         return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        _keep_freed_memory()  # in each worker process too
 
     # --- grids -----------------------------------------------------------------------------------
     def grid(self, lat: Lattice, start, shape) -> np.ndarray:
@@ -187,6 +200,23 @@ class Sampler:
             raise AssertionError("point evaluation needs the program (Sampler.with_program)")
         out = self.program.evaluate(pts, entry=self.entry, params=self.params, double=True, math="precise")
         return out - self.level if self.level else out
+
+
+    def roots(self, base: np.ndarray, axis: np.ndarray, t: np.ndarray, f_lo: np.ndarray, f_hi: np.ndarray,
+              near: np.ndarray, box, h: float, tol: float, steps: int) -> bool:
+        """Move each vertex's lower node ``base`` (n, 3) to the root of max(f, box) - level along its
+        edge, in place, by roots.py's C; False (nothing done) without compiled point code."""
+        if not self.point_source or len(base) == 0:
+            return bool(self.point_source)
+        fn = _compiled_c(self.point_source, "sdf_roots", (ctypes.c_void_p,) * 6 + (ctypes.c_long,) + (
+            ctypes.c_void_p,) * 2 + (ctypes.c_double,) * 3 + (ctypes.c_long,))
+        arrays = [np.ascontiguousarray(a, dtype=d) for a, d in (
+            (axis, np.int64), (t, np.float64), (f_lo, np.float64), (f_hi, np.float64), (near, np.uint8))]
+        struct = np.frombuffer(self.struct64, dtype=np.float64)
+        b = np.asarray(box, dtype=np.float64)
+        fn(base.ctypes.data, *(a.ctypes.data for a in arrays), len(base), struct.ctypes.data, b.ctypes.data,
+           float(h), float(tol), float(self.level), int(steps))
+        return True
 
 
 def _exact_rows(o: float, s: float, n: int) -> bool:
