@@ -9,7 +9,7 @@ import numpy as np
 
 from ..diagnostics import error
 from .lattice import parse_box, voxel_edge
-from .sampler import Sampler
+from .sampler import BACKENDS, Sampler
 
 
 def add_common(p: argparse.ArgumentParser, voxel: bool = True, entries: bool = False) -> None:
@@ -32,9 +32,10 @@ def add_common(p: argparse.ArgumentParser, voxel: bool = True, entries: bool = F
         size.add_argument("--voxel", type=float, metavar="H", help="the voxel edge")
         size.add_argument("--resolution", type=int, metavar="N",
                           help="voxels along the box's longest side (default 128)")
-    p.add_argument("--backend", choices=["c", "opencl", "numpy"], default="c",
-                   help="what samples the field: the generated C grid function (default), the OpenCL grid kernel "
-                   "(SDFLANG_CL_DEVICE picks the device) or the numpy reference")
+    p.add_argument("--backend", choices=list(BACKENDS), default="auto",
+                   help="what samples the field: auto (default: the C grid function, or the OpenCL grid kernel where "
+                   "it is faster on this entry, for jobs of 256^3 nodes or more under --math fast, where both give the "
+                   "same bits), c, opencl (SDFLANG_CL_DEVICE picks the device) or the numpy reference")
     p.add_argument("--math", choices=["fast", "precise", "native"], default="fast",
                    help="the float functions of the generated code (default fast; spec/abi.md)")
     where = p.add_mutually_exclusive_group()
@@ -60,7 +61,11 @@ class Job:
     level: float = 0.0
 
     def sampler(self, entry: str | None = None) -> Sampler:
-        return Sampler(self.program, entry or self.entry, self.params, self.backend, self.math, self.level)
+        nodes = 0
+        if self.h is not None:
+            nodes = int(np.prod([(self.box[a + 3] - self.box[a]) / self.h + 2 for a in range(3)]))
+        return Sampler(self.program, entry or self.entry, self.params, self.backend, self.math, self.level,
+                       box=self.box, nodes=nodes)
 
 
 def resolve(args, voxel: bool = True) -> Job:

@@ -23,7 +23,9 @@ from ..diagnostics import error
 from ..program import Program, _keep_freed_memory
 from .lattice import Lattice
 
-BACKENDS = ("c", "opencl", "numpy")
+BACKENDS = ("auto", "c", "opencl", "numpy")
+AUTO_NODES = 1 << 24  # auto considers OpenCL for jobs of at least this many nodes (256^3)
+PROBE = 48  # auto times each backend on a PROBE^3 grid spanning the job's box
 # spec/abi.md's flags for speed, which keep the generated code's bits (ISO C: no contraction, no
 # fast-math): P_grid's rows vectorize, gyroid_3d 5.7x and spheres_2d 6.9x faster than with -O2 alone
 # (bench/README.md); no OpenMP: rows are split over threads here, so that a Dask worker's threads
@@ -53,10 +55,15 @@ class Sampler:
     point_source: str = ""
     struct64: bytes = b""
     lipschitz: float | None = None  # the entry's sound bound at params (None: it may jump)
+    box: tuple | None = None  # auto: the job's box (its probe grid) ...
+    nodes: int = 0  # ... and its size
+    probe_seconds: dict = field(default_factory=dict)  # auto: each candidate's time on the probe grid
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise error(f"--backend '{self.backend}': choose one of {', '.join(BACKENDS)}")
+        if self.backend == "auto":
+            self.backend = self._fastest()
         from ..backends import runners
         from ..backends.emitter import Options, default_prefix, emit, symbol
 
@@ -98,6 +105,31 @@ class Sampler:
     def __setstate__(self, state):
         self.__dict__.update(state)
         _keep_freed_memory()  # in each worker process too
+
+    def _fastest(self) -> str:
+        """auto: C, or OpenCL where it samples this entry faster on a probe grid of the job's box.
+        Only under --math fast, where both compute the same bits (spec/abi.md), so the choice
+        changes the speed and nothing else; and only for jobs of AUTO_NODES nodes or more, where
+        building the OpenCL program once pays."""
+        if self.math != "fast" or self.box is None or self.nodes < AUTO_NODES:
+            return "c"
+        from ..backends.runners import BackendUnavailable, opencl_context
+
+        try:
+            opencl_context()
+        except BackendUnavailable:
+            return "c"
+        import time
+
+        lo, hi = np.array(self.box[:3]), np.array(self.box[3:])
+        spacing = (hi - lo) / (PROBE - 1)
+        for name in ("c", "opencl"):
+            s = Sampler(self.program, self.entry, self.params, name, self.math, self.level, self.threads)
+            s.grid_at(lo, spacing, (4, 4, 4))  # compiles
+            t0 = time.perf_counter()
+            s.grid_at(lo, spacing, (PROBE,) * 3)
+            self.probe_seconds[name] = time.perf_counter() - t0
+        return min(("c", "opencl"), key=lambda n: self.probe_seconds[n])
 
     # --- grids -----------------------------------------------------------------------------------
     def grid(self, lat: Lattice, start, shape) -> np.ndarray:
