@@ -240,3 +240,32 @@ def test_speed_flags_give_the_same_bits(monkeypatch):
         for path in ("dataset/spheres_2d.sdf", "figures/rock_pile.sdf"):
             out.append(Sampler(sdflang.load(ROOT / "examples" / path), None, {}, "c").grid(lat, (0, 0, 0), lat.shape))
     assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(out[:2], out[2:]))
+
+
+@pytest.mark.parametrize("fmt", ["stl", "ply", "obj"])
+def test_a_mesh_the_disk_cannot_hold_is_refused_before_writing(tmp_path, capsys, monkeypatch, fmt):
+    """Where the worst case does not fit, a coarse mesh estimates the size (mesh_stream.check_room):
+    a filesystem with less room than that is refused and nothing is written; with room for the
+    estimate but not the worst case, the mesh is written, and its size is near the estimate."""
+    import collections
+
+    from sdflang.geometry import mesh_stream
+
+    src = tmp_path / "b.sdf"
+    src.write_text("sdf ball(p) = length(p) - 0.5;\n")
+    out = tmp_path / f"m.{fmt}"
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(mesh_stream, "COARSE", 24)
+    monkeypatch.setattr(mesh_stream.shutil, "disk_usage", lambda path: usage(1 << 40, 0, 20_000))
+    assert main(["mesh", str(src), "-o", str(out), "--resolution", "48", "--block", "16"]) == 1
+    err = capsys.readouterr().err
+    assert "needs about" in err and "triangles, from" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.sdf"]
+    triangles = float(err.split("(about ")[1].split(" triangles")[0])
+    estimate = mesh_stream.file_bytes(fmt, triangles)
+    free = int(2 * estimate)
+    assert mesh_stream.file_bytes(fmt, mesh_stream.WORST * 50 ** 3) > free  # the estimate is what decides
+    monkeypatch.setattr(mesh_stream.shutil, "disk_usage", lambda path: usage(1 << 40, 0, free))
+    assert main(["mesh", str(src), "-o", str(out), "--resolution", "48", "--block", "16"]) == 0
+    written = int(capsys.readouterr().err.split(": ")[1].split(" triangles")[0])
+    assert 0.8 < written / triangles < 1.25

@@ -101,6 +101,10 @@ def cmd_mesh(args) -> int:
     _check_target(args.output)
     job = options.resolve(args)
     from ..cli import require
+    from .mesh import BLOCK
+    from .mesh_stream import check_room
+
+    check_room(job.sampler, job.box, job.h, Path(args.output), MESH_FORMATS[suffix], args.block or BLOCK)
 
     if suffix not in STREAMED:
         require("sdfc mesh", "geometry", "trimesh")

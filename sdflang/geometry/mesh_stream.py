@@ -197,3 +197,39 @@ def _write_faces(fh, tri_keys: np.ndarray, keys: np.ndarray, ranks: np.ndarray) 
         if idx.size and (idx.max() >= len(keys) or not np.array_equal(keys[idx], part)):
             raise AssertionError("a triangle refers to a vertex of no slab")
         fh.write(ply_faces(ranks[idx].astype(np.int32)))
+
+
+# --- room on the disk, before writing ----------------------------------------------------------
+COARSE = 128  # cells along the box's longest side of the mesh that estimates a large mesh's size
+WORST = 10  # triangles per cube, at most (marching.MAX_TRIANGLES)
+
+
+def file_bytes(fmt: str, triangles: float) -> float:
+    """About how many bytes a mesh of this many triangles takes on disk while it is written (a
+    closed mesh of marching cubes has about half as many vertices as triangles)."""
+    v = triangles / 2
+    return {"stl": 84 + 50 * triangles,
+            "ply": PLY_HEADER + 12 * v + 2 * 13 * triangles,  # the faces' temp file, then the file
+            "obj": 40 * v + 26 * triangles,
+            "glb": 12 * v + 12 * triangles,
+            "3mf": 30 * v + 25 * triangles}[fmt]
+
+
+def check_room(make_sampler, box, h: float, target: Path, fmt: str, block: int) -> None:
+    """Refuse a mesh that its filesystem cannot hold, before writing. The check costs nothing
+    while the worst case (WORST triangles in every cube) fits; otherwise the mesh at a voxel of
+    about 1/COARSE of the box gives the estimate, its triangle count scaled by the square of the
+    ratio of the voxels (triangles grow as the area over h^2)."""
+    from .mesh import mesh
+    from .volume import check_space
+
+    lat = make_lattice(box, h, pad=1)
+    directory = target.parent if str(target.parent) else Path(".")
+    free = shutil.disk_usage(directory).free
+    if file_bytes(fmt, WORST * lat.count) <= free:
+        return
+    coarse_h = max(h, max(box[a + 3] - box[a] for a in range(3)) / COARSE)
+    coarse, _, faces = mesh(make_sampler(), box, coarse_h, block)
+    estimate = len(faces) * (coarse.h / lat.h) ** 2
+    check_space(directory, int(file_bytes(fmt, estimate)), target,
+                f" (about {estimate:.3g} triangles, from {len(faces)} at voxel {coarse.h:.3g})")
