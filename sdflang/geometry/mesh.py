@@ -267,16 +267,17 @@ def merge_parts(parts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
     # each part's keys and cubes ascend: stable sorts (timsort) merge the runs, and the stable
     # sort of the cubes keeps each cube's triangles in their order (np.unique does not use the runs)
+    # (np.take: several times faster than indexing with an array here)
     order = np.argsort(keys, kind="stable")
-    ordered = keys[order]
+    ordered = np.take(keys, order)
     new = np.ones(len(keys), bool)
     new[1:] = ordered[1:] != ordered[:-1]
     uniq = ordered[new]
     inverse = np.empty(len(keys), np.int64)
     inverse[order] = np.cumsum(new) - 1
-    pos = np.concatenate([p[1] for p in parts])[order[new]]
-    tri = inverse[np.concatenate([p[2] + o for p, o in zip(parts, offsets)])]
-    return uniq, pos, tri[np.argsort(np.concatenate([p[3] for p in parts]), kind="stable")]
+    pos = np.take(np.concatenate([p[1] for p in parts]), order[new], axis=0)
+    tri = np.take(inverse, np.concatenate([p[2] + o for p, o in zip(parts, offsets)]))
+    return uniq, pos, np.take(tri, np.argsort(np.concatenate([p[3] for p in parts]), kind="stable"), axis=0)
 
 
 def merge(parts) -> tuple[np.ndarray, np.ndarray]:
