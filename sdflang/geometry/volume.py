@@ -535,19 +535,45 @@ def _write_zarr(plan: Plan, job: Job, store: Path, overwrite: bool, workers, sch
     return {"blocks": len(blocks), "computed": len(todo), "skipped": len(done), "bytes": size}
 
 
+WRITERS = 4  # chunks encoded and written at once (zarr compresses a chunk on one thread)
+
+
 def _write_chunks(arrays, blocks, todo, results: Iterable, log, on_block: Callable | None) -> None:
-    """Each chunk's levels into the store, then its line in the log: a chunk in the log is whole."""
-    for done, (j, parts) in enumerate(results, 1):
-        i = todo[j]
+    """Each chunk's levels into the store, then its line in the log: a chunk in the log is whole.
+    Up to WRITERS blocks' full-resolution chunks are written at once (each one's compression runs
+    on its own thread: a block is one chunk of level 0); the coarser levels, whose chunks several
+    blocks share (a write there reads, updates and writes the chunk), are written here, one
+    block at a time, as each block's level 0 completes; then the log takes the block."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    def put(level, i, part):
         (x0, _), (y0, _), (z0, _) = blocks[i]
-        for level, (a, part) in enumerate(zip(arrays, parts)):
-            f = 1 << level  # chunk starts are multiples of 2^levels: every level's share is whole groups
-            nz, ny, nx = part.shape
-            a[z0 // f:z0 // f + nz, y0 // f:y0 // f + ny, x0 // f:x0 // f + nx] = part
-        log.write(f"{i}\n")
-        log.flush()
-        if on_block is not None:
-            on_block(i, done)
+        f = 1 << level  # chunk starts are multiples of 2^levels: every level's share is whole groups
+        nz, ny, nx = part.shape
+        arrays[level][z0 // f:z0 // f + nz, y0 // f:y0 // f + ny, x0 // f:x0 // f + nx] = part
+
+    done = 0
+    pending: dict = {}
+
+    def finish(futures) -> None:
+        nonlocal done
+        for fut in sorted(futures, key=lambda x: pending[x][0]):
+            fut.result()
+            i, parts = pending.pop(fut)
+            for level in range(1, len(parts)):
+                put(level, i, parts[level])
+            done += 1
+            log.write(f"{i}\n")
+            log.flush()
+            if on_block is not None:
+                on_block(i, done)
+
+    with ThreadPoolExecutor(WRITERS) as pool:
+        for j, parts in results:
+            pending[pool.submit(put, 0, todo[j], parts[0])] = (todo[j], parts)
+            if len(pending) >= WRITERS:
+                finish(wait(pending, return_when=FIRST_COMPLETED)[0])
+        finish(list(pending))
 
 
 # --- the entry points ----------------------------------------------------------------------------
