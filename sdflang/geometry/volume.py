@@ -458,6 +458,16 @@ def multiscales(plan: Plan) -> dict:
                                                **({"type": PYRAMID[plan.kind]} if plan.levels else {})}]}
 
 
+def _compressor(plan: Plan):
+    """Blosc LZ4 with byte shuffle for a field's floats (0.79 of their size on gyroid_3d, 3x
+    faster than zstd, which keeps 0.89); zstd for 0/1 occupancy, which it keeps under a quarter."""
+    from zarr.codecs import BloscCodec, ZstdCodec
+
+    if plan.dtype == "uint8":
+        return ZstdCodec(level=0)
+    return BloscCodec(cname="lz4", clevel=5, shuffle="shuffle", typesize=np.dtype(plan.dtype).itemsize)
+
+
 def _arrays(group, plan: Plan, new: bool) -> list:
     fill = 0 if plan.dtype == "uint8" else float("nan")
     arrays = []
@@ -472,7 +482,7 @@ def _arrays(group, plan: Plan, new: bool) -> list:
                             "give --overwrite to write the store again")
         else:
             a = group.create_array(key, shape=shape, chunks=chunks, dtype=plan.dtype, fill_value=fill,
-                                   dimension_names=("z", "y", "x"), overwrite=True)
+                                   dimension_names=("z", "y", "x"), overwrite=True, compressors=_compressor(plan))
         arrays.append(a)
     return arrays
 
@@ -489,7 +499,7 @@ def _write_zarr(plan: Plan, job: Job, store: Path, overwrite: bool, workers, sch
     state = store_state(store, record, overwrite)
     done = read_done(store, len(blocks)) if state == "resume" else set()
     todo = [i for i in range(len(blocks)) if i not in done]
-    # zstd keeps a field's floats near their size, and 0/1 values under a quarter of it (random voxels: 0.19)
+    # a field's floats may not compress (Blosc), 0/1 values stay under a quarter (zstd; random voxels: 0.19)
     share = plan.nbytes * len(todo) // max(1, len(blocks))
     need = share // (4 if plan.kind == "occupancy" else 1) + 1024 * len(todo)
     created = False
