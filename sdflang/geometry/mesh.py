@@ -24,7 +24,7 @@ from .marching import crossings
 BLOCK = 64  # cells along a block's edge (spec/geometry.md, "Lattice and blocks")
 ROOT_STEPS = 40  # root steps along an edge, at most (regula falsi, Illinois)
 SUB = 8  # cells along a sub-block's edge, for skipping the sub-blocks that hold no surface (sample)
-TOLERANCE = 1e-5  # of the voxel edge: |F| at a projected vertex (float32 coordinates of STL resolve about 1e-5 h at 256 voxels)
+TOLERANCE = 1e-5  # |F| at a projected vertex, of its edge's rise |F(hi) - F(lo)|: about 1e-5 h of distance (float32 STL coordinates resolve about that at 256 voxels)
 
 
 def box_field(lat: Lattice, start, shape) -> np.ndarray:
@@ -142,7 +142,7 @@ def project(sampler, lat: Lattice, node: np.ndarray, axis: np.ndarray, t: np.nda
     """Each vertex moved along its lattice edge onto max(f, box) = 0 (f in float64 by
     Sampler.points): a root of the field on the edge, bracketed by the edge's nodes (their
     sampled values f_lo, f_hi), found by secant steps on the last two points, or where one
-    would leave the bracket by regula falsi with the Illinois rule, to |F| <= TOLERANCE * h. Moving along the edge rather than down the gradient keeps marching
+    would leave the bracket by regula falsi with the Illinois rule, to |F| <= TOLERANCE |F(hi) - F(lo)| (about TOLERANCE h of distance). Moving along the edge rather than down the gradient keeps marching
     cubes' triangulation valid at sharp edges (free gradient steps there fold triangles over)."""
     base = np.array(lat.origin) + lat.h * node.astype(np.float64)
     n = len(base)
@@ -151,9 +151,10 @@ def project(sampler, lat: Lattice, node: np.ndarray, axis: np.ndarray, t: np.nda
     lo_box, hi_box = np.array(lat.box[:3]), np.array(lat.box[3:])
     near = np.any((base < lo_box + 2 * lat.h) | (base > hi_box - 2 * lat.h), axis=1)
     base = np.ascontiguousarray(base)
-    if sampler.roots(base, axis, t, f_lo, f_hi, near, lat.box, lat.h, TOLERANCE * lat.h, ROOT_STEPS):
+    if sampler.roots(base, axis, t, f_lo, f_hi, near, lat.box, lat.h, TOLERANCE, ROOT_STEPS):
         return base  # roots.py: this loop in C, per vertex
     f_lo, f_hi = f_lo.astype(np.float64), f_hi.astype(np.float64)
+    tol = TOLERANCE * np.abs(f_hi - f_lo)  # of the edge's rise: a distance of about TOLERANCE h
     t = t.astype(np.float64).copy()
     lo, hi = np.zeros(n), np.ones(n)
     side = np.full(n, -1)
@@ -165,7 +166,7 @@ def project(sampler, lat: Lattice, node: np.ndarray, axis: np.ndarray, t: np.nda
         x = base[active]
         x[np.arange(len(active)), axis[active]] += lat.h * t[active]
         fx = field_at(sampler, lat, x, near[active])
-        done = np.abs(fx) <= TOLERANCE * lat.h
+        done = np.abs(fx) <= tol[active]
         up = (fx < 0) == (f_lo[active] < 0)  # the root is above t: t becomes the lower end
         a, b = active[up], active[~up]
         f_hi[a[side[a] == 0]] *= 0.5  # Illinois: an end kept twice has its value halved

@@ -5,7 +5,8 @@ secant steps on the last two points, regula falsi with the Illinois rule where a
 would leave the bracket. This is the same iteration written per vertex in C beside the entry's
 double-precision code (Sampler.point_source), so that a vertex costs its few evaluations and
 nothing else; mesh.project runs the numpy form where there is no compiled point code (the numpy
-backend). Both stop at ``|F| <= tol`` or a bracket narrower than 1e-12 of the edge.
+backend). Both stop at ``|F| <= rel |F(hi) - F(lo)|`` (a distance of about ``rel h`` along the
+edge, whatever the field's slope) or a bracket narrower than 1e-12 of the edge.
 """
 
 from __future__ import annotations
@@ -33,16 +34,16 @@ static double sdf_root_field(const double *x, const {params_type} *p, const doub
    within two voxels of the box's faces (only there can the box term win). */
 void sdf_roots(double *base, const long *axis, const double *t0, const double *f_lo0,
                const double *f_hi0, const unsigned char *near, long n, const {params_type} *p,
-               const double *box, double h, double tol, double level, long steps);
+               const double *box, double h, double rel, double level, long steps);
 void sdf_roots(double *base, const long *axis, const double *t0, const double *f_lo0,
                const double *f_hi0, const unsigned char *near, long n, const {params_type} *p,
-               const double *box, double h, double tol, double level, long steps) {{
+               const double *box, double h, double rel, double level, long steps) {{
     long i, it;
     for (i = 0; i < n; i++) {{
         double *b = base + 3 * i, x[3];
         long a = axis[i];
         double t = t0[i], lo = 0.0, hi = 1.0, flo = f_lo0[i], fhi = f_hi0[i];
-        double tp = NAN, fp = NAN;
+        double tp = NAN, fp = NAN, tol = rel * fabs(fhi - flo);  /* rel of the edge: a distance of rel h */
         int side = -1;
         for (it = 0; it < steps; it++) {{
             double fx, falsi, secant, den, ds;
