@@ -143,10 +143,11 @@ class Program:
         """The closed mesh of the entry's ``f <= level`` in ``box`` (as ``sdfc mesh``): (vertices
         (n, 3) float64, faces (m, 3) int64), also written to ``out`` (.stl, .obj, .ply, .glb, .3mf)
         when given. Options: box, voxel or resolution, level, backend, math, block, workers,
-        scheduler, progress."""
+        scheduler, progress, decimate. With ``decimate=E`` the mesh is decimated within E of the
+        surface and the decimation's report (spec/geometry.md) comes third: (vertices, faces, report)."""
         from .geometry import mesh_cli
 
-        _, verts, faces = mesh_cli.mesh_program(self, entry, params, **options)
+        _, verts, faces, *report = mesh_cli.mesh_program(self, entry, params, **options)
         if out is not None:
             suffix = Path(out).suffix.lower()
             if suffix not in mesh_cli.MESH_FORMATS:
@@ -154,7 +155,7 @@ class Program:
             from .cli import write_atomically
 
             write_atomically(str(out), mesh_cli.mesh_bytes(verts, faces, mesh_cli.MESH_FORMATS[suffix]))
-        return verts, faces
+        return (verts, faces, *report)
 
     def voxelize(self, out, entry: str | None = None, params: dict | None = None, **options) -> dict:
         """The sampled field or its occupancy written to ``out`` (.npy, .zarr, .vti, .tif), as

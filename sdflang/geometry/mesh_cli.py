@@ -51,18 +51,29 @@ def mesh_bytes(verts: np.ndarray, faces: np.ndarray, file_type: str) -> bytes:
 
 def mesh_program(program, entry=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1.0, 1.0), voxel=None,
                  resolution=None, backend="c", math="fast", block=None, workers=None, scheduler=None,
-                 progress=False, level=0.0):
-    """The mesh of an entry's f <= level inside box: (lattice, vertices (n, 3) float64, faces (m, 3))."""
+                 progress=False, level=0.0, decimate=None):
+    """The mesh of an entry's f <= level inside box: (lattice, vertices (n, 3) float64, faces (m, 3)).
+    With decimate=E (a length): the mesh decimated within E of the surface (decimate.py), and the
+    decimation's report: (lattice, vertices, faces, report)."""
     from .executor import cluster
     from .lattice import check_box, voxel_edge
     from .mesh import BLOCK, mesh
     from .sampler import Sampler
 
+    if decimate is not None:
+        from .decimate import check_bound
+
+        decimate = check_bound(decimate, "decimate")
     box = check_box(box)
     h = voxel_edge(box, voxel, resolution)
     sampler = Sampler(program, entry or program.entries[0].name, params or {}, backend, math, level)
     with cluster(workers, scheduler) as client, _bar(box, h, progress, "mesh") as bar:
-        return mesh(sampler, box, h, block or BLOCK, client, bar)
+        lat, verts, faces = mesh(sampler, box, h, block or BLOCK, client, bar)
+    if decimate is None:
+        return lat, verts, faces
+    from .decimate import decimate as simplify
+
+    return (lat, *simplify(sampler, lat, verts, faces, decimate))
 
 
 def measure_program(program, entries=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1.0, 1.0), voxel=None,
@@ -104,29 +115,42 @@ def cmd_mesh(args) -> int:
     from .mesh import BLOCK
     from .mesh_stream import check_room
 
-    check_room(job.sampler, job.box, job.h, Path(args.output), MESH_FORMATS[suffix], args.block or BLOCK)
+    bound = None
+    if args.decimate is not None:
+        from .decimate import check_bound
+
+        bound = check_bound(args.decimate)
+    else:  # a decimated mesh is far smaller than this estimate, and written whole or not at all
+        check_room(job.sampler, job.box, job.h, Path(args.output), MESH_FORMATS[suffix], args.block or BLOCK)
 
     if suffix not in STREAMED:
         require("sdfc mesh", "geometry", "trimesh")
-    if suffix in STREAMED:  # slab by slab, memory bounded (mesh_stream.py)
+    report = None
+    if suffix in STREAMED and bound is None:  # slab by slab, memory bounded (mesh_stream.py)
         stats = _stream(args, job, suffix)
-    else:
-        lat, verts, faces = mesh_program(job.program, job.entry, job.params, job.box, voxel=job.h,
-                                         backend=job.backend, math=job.math, block=args.block, workers=args.workers,
-                                         scheduler=args.scheduler, progress=options.progress_enabled(args),
-                                         level=job.level)
+    else:  # merged in memory (and decimated)
+        lat, verts, faces, *rest = mesh_program(
+            job.program, job.entry, job.params, job.box, voxel=job.h, backend=job.backend, math=job.math,
+            block=args.block, workers=args.workers, scheduler=args.scheduler,
+            progress=options.progress_enabled(args), level=job.level, decimate=bound)
         if len(faces) == 0:
             raise _no_surface(job, lat)
+        report = rest[0] if rest else None
         data = mesh_bytes(verts, faces, MESH_FORMATS[suffix])
         write_atomically(args.output, data)
         stats = {"vertices": int(len(verts)), "triangles": int(len(faces)), "lattice": lat, "bytes": len(data)}
     lat = stats.pop("lattice")
     stats = {"output": args.output, "entry": job.entry, **stats, "voxel": lat.h, "lattice": list(lat.shape),
              "box": list(job.box)}
+    if report is not None:
+        stats["decimate"] = report
     if args.json:
         print(json.dumps(stats, indent=2))
     else:
-        print(f"{args.output}: {stats['triangles']} triangles, {stats['vertices']} vertices (voxel {lat.h:.6g}, "
+        done = "" if report is None else (
+            f", decimated from {report['triangles_before']} triangles within {report['error_bound']:.6g} "
+            f"(measured error {report['error']:.3g})")
+        print(f"{args.output}: {stats['triangles']} triangles, {stats['vertices']} vertices{done} (voxel {lat.h:.6g}, "
               f"{lat.voxels[0]}x{lat.voxels[1]}x{lat.voxels[2]} voxels)", file=sys.stderr)
     return 0
 
@@ -192,6 +216,9 @@ def add_parsers(sub) -> None:
     options.add_common(ms)
     ms.add_argument("-o", "--output", required=True, metavar="OUT", help="the mesh: .stl, .obj, .ply, .glb or .3mf")
     ms.add_argument("--json", action="store_true", help="print counts and sizes as JSON on stdout")
+    ms.add_argument("--decimate", type=float, metavar="E",
+                    help="decimate the mesh, keeping it closed and within E (a length in the box's units) of the "
+                    "surface; merged in memory, not streamed (spec/geometry.md, \"Decimation\")")
     ms.set_defaults(func=cmd_mesh)
 
     me = sub.add_parser("measure", help="volume fraction and surface area of each entry (phase) in a box, with "
