@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import threading
 
 import numpy as np
 
@@ -35,8 +36,10 @@ MAX_ROW = 4096  # nodes along x in one call (blocks are 65)
 
 
 def _ends(e):
-    a, b = EDGES[e]
-    return b, b | (1 << a)
+    return _ENDS[e]
+
+
+_ENDS = [(b, b | (1 << a)) for a, b in EDGES]
 
 
 def _face_corners(f):
@@ -47,13 +50,17 @@ def _face_corners(f):
 
 
 def _face_edges(f):
-    cs = set(_face_corners(f))
-    return [e for e in range(12) if set(_ends(e)) <= cs]
+    return _FACE_EDGES[f]
 
 
-def _mid(e):
-    p, q = _ends(e)
-    return (np.array(CORNERS[p]) + np.array(CORNERS[q])) / 2.0
+def _mid2(e):
+    """Twice the midpoint of edge e: integers."""
+    return _MID2[e]
+
+
+_FACE_EDGES = [[e for e in range(12) if set(_ENDS[e]) <= set(_face_corners(f))] for f in range(6)]
+_MID2 = [tuple(CORNERS[p][i] + CORNERS[q][i] for i in range(3)) for p, q in _ENDS]
+_WEIGHT = [[sum((_MID2[a][i] - _MID2[b][i]) ** 2 for i in range(3)) for b in range(12)] for a in range(12)]
 
 
 def _ambiguous(case, f):
@@ -64,8 +71,8 @@ def _ambiguous(case, f):
 def _segments(case, f, centre_inside):
     """The oriented segments (edge, edge) on face f: inside corners on the left seen from outside."""
     a, s = FACES[f]
-    normal = np.zeros(3)
-    normal[a] = 1.0 if s else -1.0
+    normal = [0, 0, 0]
+    normal[a] = 1 if s else -1
     cs = _face_corners(f)
     ins = {c: (case >> c) & 1 for c in cs}
     cross = [e for e in _face_edges(f) if ins[_ends(e)[0]] != ins[_ends(e)[1]]]
@@ -77,10 +84,13 @@ def _segments(case, f, centre_inside):
         pairs = [tuple(e for e in cross if c in _ends(e)) for c in cs if ins[c] != centre_inside]
     out = []
     for e1, e2 in pairs:
-        m1, m2 = _mid(e1), _mid(e2)
+        m1, m2 = _mid2(e1), _mid2(e2)
+        d = [m2[i] - m1[i] for i in range(3)]
 
-        def left(c):
-            return float(np.dot(normal, np.cross(m2 - m1, np.array(CORNERS[c]) - m1))) > 0
+        def left(c, m1=m1, d=d):  # normal . (d x (2 corner - m1)) > 0, in integers
+            w = [2 * CORNERS[c][i] - m1[i] for i in range(3)]
+            cross3 = (d[1] * w[2] - d[2] * w[1], d[2] * w[0] - d[0] * w[2], d[0] * w[1] - d[1] * w[0])
+            return sum(normal[i] * cross3[i] for i in range(3)) > 0
 
         common = set(_ends(e1)) & set(_ends(e2))
         ok = left(next(iter(common))) == bool(ins[next(iter(common))]) if common else all(left(c) for c in cs if ins[c])
@@ -97,8 +107,7 @@ def _chord_ok(e1, e2):
 
 
 def _weight(e1, e2):
-    d = _mid(e1) - _mid(e2)
-    return int(round(4 * float(np.dot(d, d))))  # exact: midpoints are multiples of 1/2
+    return _WEIGHT[e1][e2]  # 4 |mid1 - mid2|^2: an integer
 
 
 def _triangulate(loop):
@@ -164,8 +173,18 @@ def _tiling(case, decisions):
     return [(a, c, b) for a, b, c in tris]
 
 
-@functools.lru_cache(maxsize=1)
+_TABLE_LOCK = threading.Lock()
+
+
 def table():
+    """(ambiguous-face masks (256,), entry offsets (256,), entries (n, 1 + 3 * MAX_TRIANGLES)),
+    built once per process (block threads may ask at once)."""
+    with _TABLE_LOCK:
+        return _table()
+
+
+@functools.lru_cache(maxsize=1)
+def _table():
     """(ambiguous-face masks (256,), entry offsets (256,), entries (n, 1 + 3 * MAX_TRIANGLES))."""
     amb = np.zeros(256, np.uint8)
     offset = np.zeros(256, np.int32)
