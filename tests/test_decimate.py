@@ -188,6 +188,7 @@ def test_the_output_is_deterministic_and_the_api_is_the_command(tmp_path, capsys
     rep = summary["decimate"]
     assert rep["triangles"] == summary["triangles"] < rep["triangles_before"]
     assert rep["error_bound"] == 0.04 and 0 < rep["error"] <= 0.04 * 1.05
+    assert 0 <= rep["kept_triangles"] < rep["triangles"] and rep["kept_error"] >= 0
     v, f, report = sdflang.load(src).mesh(tmp_path / "g.stl", resolution=24, decimate=0.04)
     assert mesh_bytes(v, f, "ply") == first and (tmp_path / "g.stl").read_bytes() == mesh_bytes(v, f, "stl")
     assert report == rep

@@ -116,7 +116,7 @@ def decimate(sampler, lat, verts: np.ndarray, faces: np.ndarray, bound: float, p
     report = {"error_bound": bound, "triangles_before": int(nf), "vertices_before": int(nv)}
     if nf == 0:
         return verts, faces, {**report, "triangles": 0, "vertices": int(nv), "collapses": 0, "error": 0.0,
-                              "surface_error": 0.0, "vertex_error": 0.0}
+                              "surface_error": 0.0, "vertex_error": 0.0, "kept_triangles": 0, "kept_error": 0.0}
     if nv >= 2 ** 31 - 1 or nf >= 2 ** 31 - 1:
         raise error(f"--decimate: at most {2 ** 31 - 2} vertices and triangles (the mesh has {nf} triangles)")
     source, struct = _field_source(sampler)
@@ -162,10 +162,14 @@ def decimate(sampler, lat, verts: np.ndarray, faces: np.ndarray, bound: float, p
     owner[on_face] = row[order[assign[on_face]]]
     if np.any(order[assign[on_face]] < 0) or np.any(index[~on_face] < 0):
         raise AssertionError("an input vertex is assigned to a removed face")
-    surface = measure_surface(sampler, lat, out_v, out_f, MEASURE_GRID)
+    in_place = assign[keep] == -1  # output vertices still at their input positions
+    kept = in_place[out_f].all(axis=1)  # input triangles no collapse touched (the mesher's own error)
+    surface = measure_surface(sampler, lat, out_v, out_f[~kept], MEASURE_GRID)
     vertex = measure_vertices(p0, out_v, out_f, owner)
     report.update(triangles=int(len(out_f)), vertices=int(len(keep)), collapses=int(counts[1]),
-                  error=max(surface, vertex), surface_error=surface, vertex_error=vertex)
+                  error=max(surface, vertex), surface_error=surface, vertex_error=vertex,
+                  kept_triangles=int(kept.sum()),
+                  kept_error=measure_surface(sampler, lat, out_v, out_f[kept], MEASURE_GRID))
     report["rejected"] = {"topology": int(counts[4]), "projection": int(counts[5]), "shape": int(counts[6]),
                           "vertices": int(counts[7]), "field": int(counts[8] + counts[9]),
                           "orientation": int(counts[10]), "crease": int(counts[11])}

@@ -20,6 +20,7 @@ _HEAD = r"""
 #define DQ_PROJ_STEPS 12    /* Newton steps onto the surface */
 #define DQ_PROJ_TOL 1e-5    /* of h: the first-order distance of a placed vertex */
 #define DQ_KINK_COS 0.9    /* dq_kinks, dq_corners: gradients that differ by more than 25.8 degrees */
+#define DQ_FACING -0.1     /* dq_facing: a new face's normal . the unit gradient at its vertices, above */
 #define DQ_EARLY 3.0        /* reject early when |F| / |grad F at the vertex| > DQ_EARLY * E at a sample */
 
 typedef struct { double cost; int u, v; unsigned su, sv; } dq_entry;
@@ -340,9 +341,10 @@ static int dq_collapse(dq_ctx *c, int u, int v) {
         assign[g] = bi;
         if (best > worst_pt) worst_pt = best;
     }
-    /* the field at the region's new samples: each spoke from x at 1/4, 1/2, 3/4, each new face's
-       interior points of the barycentric grid of step 1/4, the crease points of chamfers at the
-       box's edges, then each new face's centroid */
+    /* the field at the region's new samples: x, each spoke from x at 1/K ... (K - 1)/K, each new
+       face's interior points of the barycentric grid of step 1/K, its opposite edge's where that
+       is an edge of the input, the crease points of chamfers at the box's edges, then each new
+       face's centroid; the grids of step 1/4 of the faces near the box */
     long nb = 0;  /* new faces with a vertex on a box plane */
     for (int j = 0; j < nn; ++j) nb += (m | c->mask[nf[3 * j + 1]] | c->mask[nf[3 * j + 2]]) != 0;
     int K = c->K;
@@ -368,6 +370,12 @@ static int dq_collapse(dq_ctx *c, int u, int v) {
                 for (int a = 0; a < 3; ++a) sp[3 * s + a] = ((double)r * x[a] + (double)i * p1[a] + (double)l * p2[a]) / K;
             }
         }
+    for (int j = 0; j < nn; ++j) {  /* an edge of the input (both ends in place): never sampled yet */
+        int w1 = nf[3 * j + 1], w2 = nf[3 * j + 2];
+        if (!c->orig[w1] || !c->orig[w2]) continue;  /* else a spoke of an earlier collapse: sampled then */
+        for (int t = 1; t < K; ++t, ++s)
+            for (int a = 0; a < 3; ++a) sp[3 * s + a] = c->P[3L * w1 + a] + (double)t / K * (c->P[3L * w2 + a] - c->P[3L * w1 + a]);
+    }
     for (int j = 0; j < nn; ++j) {
         int mf = m | c->mask[nf[3 * j + 1]] | c->mask[nf[3 * j + 2]];
         if (mf & (mf - 1))
@@ -388,7 +396,8 @@ static int dq_collapse(dq_ctx *c, int u, int v) {
     }
     n = s;
     double worst = 0.0;
-    if (!dq_samples(c, n, g0, gx, cn, cfrom, nn, &worst) || !dq_kinks(c, x, nf, nn, &worst) || !dq_corners(c, x, nf, nn, &worst) ||
+    if (!dq_samples(c, n, g0, gx, cn, cfrom, nn, &worst) || !dq_facing(c, m, nf, nn, cn) || !dq_kinks(c, x, nf, nn, &worst) ||
+        !dq_corners(c, x, nf, nn, &worst) ||
         !dq_crossings(c, g0, nb, &worst))
         return 0;
     double sx = ((const double *)c->sv.p)[0], *gx3 = c->gv.p, lx = sqrt(gx3[0] * gx3[0] + gx3[1] * gx3[1] + gx3[2] * gx3[2]);

@@ -211,7 +211,8 @@ static int dq_kinks(dq_ctx *c, const double *x, const int *nf, int nn, double *w
             for (int a = 0; a < 3; ++a) na[a] = gv[3 * ia + a] / ga;
             sa = sv[ia] / ga;
             if (t == K - 1) {
-                if (c->N[3L * w] == 0.0 && c->N[3L * w + 1] == 0.0 && c->N[3L * w + 2] == 0.0) continue;
+                if (c->mask[w] || (c->N[3L * w] == 0.0 && c->N[3L * w + 1] == 0.0 && c->N[3L * w + 2] == 0.0))
+                    continue;  /* on a box plane the box is the nearer term there */
                 for (int a = 0; a < 3; ++a) nb[a] = c->N[3L * w + a];
                 sb = c->S[w];
             } else {
@@ -235,6 +236,29 @@ static int dq_kinks(dq_ctx *c, const double *x, const int *nf, int nn, double *w
     return 1;
 }
 
+/* A new face must face the way the surface does at its vertices: its unit normal (cn) and the
+   unit gradient of f at each vertex off the box's planes (x: m = 0) are less than acos(DQ_FACING)
+   apart. A triangle whose vertices lie on opposite sides of a thin wall or fibre fails; one across
+   a sharp edge (gradients up to 90 degrees from its normal) passes. */
+static int dq_facing(dq_ctx *c, int m, const int *nf, int nn, const double *cn) {
+    const double *gv = c->gv.p;
+    for (int j = 0; j < nn; ++j) {
+        const double *n = cn + 3 * j;
+        for (int k = 1; k <= 2; ++k) {
+            int w = nf[3 * j + k];
+            const double *g = c->N + 3L * w;
+            if (!c->mask[w] && !(n[0] * g[0] + n[1] * g[1] + n[2] * g[2] > DQ_FACING) &&
+                (g[0] != 0.0 || g[1] != 0.0 || g[2] != 0.0)) { c->counts[10]++; return 0; }
+        }
+        double gl = sqrt(gv[0] * gv[0] + gv[1] * gv[1] + gv[2] * gv[2]);
+        if (!m && ((const double *)c->df.p)[0] < INFINITY && !(n[0] * gv[0] + n[1] * gv[1] + n[2] * gv[2] > DQ_FACING * gl)) {
+            c->counts[10]++;
+            return 0;
+        }
+    }
+    return 1;
+}
+
 /* At a corner of the structure (three smooth pieces meeting), a triangle across it is farthest
    inside the triangle, where the tangent planes of f / |grad f| at its three vertices meet: where
    the vertices' gradients differ pairwise by more than acos(DQ_KINK_COS), that point of the
@@ -244,6 +268,7 @@ static int dq_corners(dq_ctx *c, const double *x, const int *nf, int nn, double 
     double gl = sqrt(gv[0] * gv[0] + gv[1] * gv[1] + gv[2] * gv[2]);
     if (!(df[0] < INFINITY) || !(sv[0] > bv[0]) || !(gl > 0.0)) return 1;
     for (int j = 0; j < nn; ++j) {
+        if (c->mask[nf[3 * j + 1]] | c->mask[nf[3 * j + 2]]) continue;  /* near the box: dq_crossings */
         const double *v[3] = {x, c->P + 3L * nf[3 * j + 1], c->P + 3L * nf[3 * j + 2]};
         const double *n[3] = {NULL, c->N + 3L * nf[3 * j + 1], c->N + 3L * nf[3 * j + 2]};
         double n0[3] = {gv[0] / gl, gv[1] / gl, gv[2] / gl}, sg[3] = {sv[0] / gl, c->S[nf[3 * j + 1]], c->S[nf[3 * j + 2]]};

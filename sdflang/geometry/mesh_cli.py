@@ -149,7 +149,8 @@ def cmd_mesh(args) -> int:
     else:
         done = "" if report is None else (
             f", decimated from {report['triangles_before']} triangles within {report['error_bound']:.6g} "
-            f"(measured error {report['error']:.3g})")
+            f"(measured error {report['error']:.3g}; {report['kept_triangles']} input triangles kept as they were, "
+            f"error {report['kept_error']:.3g})")
         print(f"{args.output}: {stats['triangles']} triangles, {stats['vertices']} vertices{done} (voxel {lat.h:.6g}, "
               f"{lat.voxels[0]}x{lat.voxels[1]}x{lat.voxels[2]} voxels)", file=sys.stderr)
     return 0
