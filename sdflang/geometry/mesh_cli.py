@@ -189,7 +189,7 @@ def _check_target(path: str) -> None:
 
 def cmd_measure(args) -> int:
     job = options.resolve(args)
-    from ..cli import _json_safe, require
+    from ..cli import _json_safe
 
     report = measure_program(job.program, job.entries, job.params, job.box, voxel=job.h, backend=job.backend,
                              math=job.math, block=args.block, workers=args.workers, scheduler=args.scheduler,
