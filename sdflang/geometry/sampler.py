@@ -14,6 +14,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -67,7 +68,7 @@ class Sampler:
         from ..backends import runners
         from ..backends.emitter import Options, default_prefix, emit, symbol
 
-        _keep_freed_memory()  # blocks' temporaries of a few MiB, freed and taken again on every thread
+        _keep_block_memory()  # blocks' temporaries of a few MiB, freed and taken again on every thread
         e = self.program.entry(self.entry)
         self.entry = e.name
         values = self.program.param_values(self.params)
@@ -104,7 +105,7 @@ class Sampler:
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        _keep_freed_memory()  # in each worker process too
+        _keep_block_memory()  # in each worker process too
 
     def _fastest(self) -> str:
         """auto: C, or OpenCL where it samples this entry faster on a probe grid of the job's box.
@@ -249,6 +250,30 @@ class Sampler:
         fn(base.ctypes.data, *(a.ctypes.data for a in arrays), len(base), struct.ctypes.data, b.ctypes.data,
            float(h), float(tol), float(self.level), int(steps))
         return True
+
+
+_ALLOCATOR = False
+
+
+def _keep_block_memory() -> None:
+    """Program's allocator tuning (heap allocation up to 4 MiB), and for the geometry commands,
+    whose blocks free and take again arrays of 4-32 MiB on every thread (a block's float64 field,
+    a slab's triangles, a chunk's pyramid): heap allocation up to glibc's largest threshold, and
+    trimming only past 128 MiB of free heap, so that they stop paying page faults each time
+    (gyroid_3d at 512^3: the system time of a .zarr 1.5 -> 0.7 s, of a mesh 2.4 -> 1.8 s). Once
+    per process, glibc only, as Program's."""
+    global _ALLOCATOR
+    _keep_freed_memory()
+    if _ALLOCATOR or os.environ.get("SDFLANG_NO_MALLOPT") or not sys.platform.startswith("linux"):
+        return
+    _ALLOCATOR = True
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return  # not glibc
+    m_trim_threshold, m_mmap_threshold = -1, -3
+    mallopt(m_mmap_threshold, 32 << 20)
+    mallopt(m_trim_threshold, 128 << 20)
 
 
 def _exact_rows(o: float, s: float, n: int) -> bool:

@@ -180,17 +180,18 @@ def convert(v: np.ndarray, kind: str, dtype: str) -> np.ndarray:
 def downsample(a: np.ndarray, kind: str) -> np.ndarray:
     """One 2x level: the mean (sdf: float32 values summed in float64) or the max (occupancy: solid
     where any voxel is) of each 2x2x2 group; a last odd row makes groups of its own."""
-    out = a if kind == "occupancy" else a.astype(np.float64)
+    out = a  # (sdf: each sum takes float64, the first from the float32 values, without a float64 copy)
     count = np.ones(1)
     for axis in range(3):
         n = out.shape[axis]
         lo = [slice(None)] * 3
         hi = [slice(None)] * 3
         lo[axis], hi[axis] = slice(0, n - 1, 2), slice(1, n, 2)
-        pairs = np.maximum(out[tuple(lo)], out[tuple(hi)]) if kind == "occupancy" else out[tuple(lo)] + out[tuple(hi)]
+        pairs = (np.maximum(out[tuple(lo)], out[tuple(hi)]) if kind == "occupancy"
+                 else np.add(out[tuple(lo)], out[tuple(hi)], dtype=np.float64))
         if n % 2:
             lo[axis] = slice(n - 1, n)
-            pairs = np.concatenate([pairs, out[tuple(lo)]], axis=axis)
+            pairs = np.concatenate([pairs, out[tuple(lo)].astype(pairs.dtype)], axis=axis)
         out = pairs
         shape = [1, 1, 1]
         shape[axis] = -1
