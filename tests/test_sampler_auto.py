@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from sdflang.backends.runners import BackendUnavailable, opencl_context
+from sdflang.geometry import sampler as sampler_module
 from sdflang.geometry.lattice import make_lattice
 from sdflang.geometry.sampler import AUTO_NODES, Sampler
 from sdflang.program import load
@@ -32,7 +33,10 @@ def test_small_jobs_and_other_math_modes_take_c():
 
 
 @pytest.mark.skipif(not _opencl(), reason="no OpenCL platform (pocl-binary-distribution provides one)")
-def test_auto_times_both_and_either_gives_the_same_bits():
+def test_auto_times_both_and_either_gives_the_same_bits(monkeypatch):
+    s = Sampler(GYROID, None, {}, "auto", box=BOX, nodes=AUTO_NODES)
+    assert set(s.probe_seconds) == {"c"} and s.backend == "c"  # gyroid_3d is cheap in C: OpenCL not tried
+    monkeypatch.setattr(sampler_module, "CHEAP_NODE_SECONDS", 0.0)
     s = Sampler(GYROID, None, {}, "auto", box=BOX, nodes=AUTO_NODES)
     assert set(s.probe_seconds) == {"c", "opencl"}
     assert s.backend == min(s.probe_seconds, key=s.probe_seconds.get)

@@ -27,6 +27,7 @@ from .lattice import Lattice
 BACKENDS = ("auto", "c", "opencl", "numpy")
 AUTO_NODES = 1 << 24  # auto considers OpenCL for jobs of at least this many nodes (256^3)
 PROBE = 48  # auto times each backend on a PROBE^3 grid spanning the job's box
+CHEAP_NODE_SECONDS = 1e-7  # auto takes C without trying OpenCL where C samples a node faster than this
 # spec/abi.md's flags for speed, which keep the generated code's bits (ISO C: no contraction, no
 # fast-math): P_grid's rows vectorize, gyroid_3d 5.7x and spheres_2d 6.9x faster than with -O2 alone
 # (bench/README.md); no OpenMP: rows are split over threads here, so that a Dask worker's threads
@@ -130,6 +131,8 @@ class Sampler:
             t0 = time.perf_counter()
             s.grid_at(lo, spacing, (PROBE,) * 3)
             self.probe_seconds[name] = time.perf_counter() - t0
+            if name == "c" and self.probe_seconds["c"] < CHEAP_NODE_SECONDS * PROBE ** 3:
+                return "c"  # cheap in C already: the OpenCL build would cost more than it could save
         return min(("c", "opencl"), key=lambda n: self.probe_seconds[n])
 
     # --- grids -----------------------------------------------------------------------------------

@@ -483,7 +483,9 @@ def _arrays(group, plan: Plan, new: bool) -> list:
                             "give --overwrite to write the store again")
         else:
             a = group.create_array(key, shape=shape, chunks=chunks, dtype=plan.dtype, fill_value=fill,
-                                   dimension_names=("z", "y", "x"), overwrite=True, compressors=_compressor(plan))
+                                   dimension_names=("z", "y", "x"), overwrite=True, compressors=_compressor(plan),
+                                   # a field's chunk is never all NaN: no need to compare every value first
+                                   config={"write_empty_chunks": plan.dtype != "uint8"})
         arrays.append(a)
     return arrays
 
