@@ -542,7 +542,7 @@ def _write_zarr(plan: Plan, job: Job, store: Path, overwrite: bool, workers, sch
                 executor.progress_bar(sum(weights), f"voxelize {store.name}", progress) as bar, \
                 open(store / DONE_LOG, "a") as log:
             results = executor.run_blocks(_zarr_block, sampler, payload, client, bar, weights)
-            _write_chunks(arrays, blocks, todo, results, log, on_block)
+            _write_chunks(arrays, blocks, todo, results, log, on_block, c)
     group.attrs.update({"sdfc": {**info, "complete": True}})
     size = sum(p.stat().st_size for p in store.rglob("*") if p.is_file())
     return {"blocks": len(blocks), "computed": len(todo), "skipped": len(done), "bytes": size}
@@ -551,13 +551,20 @@ def _write_zarr(plan: Plan, job: Job, store: Path, overwrite: bool, workers, sch
 WRITERS = 4  # chunks encoded and written at once (zarr compresses a chunk on one thread)
 
 
-def _write_chunks(arrays, blocks, todo, results: Iterable, log, on_block: Callable | None) -> None:
+def _write_chunks(arrays, blocks, todo, results: Iterable, log, on_block: Callable | None, chunk: int) -> None:
     """Each chunk's levels into the store, then its line in the log: a chunk in the log is whole.
-    Up to WRITERS blocks' full-resolution chunks are written at once (each one's compression runs
-    on its own thread: a block is one chunk of level 0); the coarser levels, whose chunks several
-    blocks share (a write there reads, updates and writes the chunk), are written here, one
-    block at a time, as each block's level 0 completes; then the log takes the block."""
+    Up to WRITERS blocks are written at once (each chunk's compression runs on its own thread),
+    each the levels where it fills whole chunks (level 0, and the levels above the chunk edge's
+    floor of 32: Plan.level_chunks); the levels whose chunks several blocks share (a write there
+    reads, updates and writes the chunk) are written here, one block at a time, as each block's
+    own chunks complete; then the log takes the block."""
     from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    own = [level for level in range(len(arrays)) if chunk >> level >= min(chunk, 32)]  # Plan.level_chunks
+
+    def put_own(i, parts):
+        for level in own:
+            put(level, i, parts[level])
 
     def put(level, i, part):
         (x0, _), (y0, _), (z0, _) = blocks[i]
@@ -574,7 +581,8 @@ def _write_chunks(arrays, blocks, todo, results: Iterable, log, on_block: Callab
             fut.result()
             i, parts = pending.pop(fut)
             for level in range(1, len(parts)):
-                put(level, i, parts[level])
+                if level not in own:
+                    put(level, i, parts[level])
             done += 1
             log.write(f"{i}\n")
             log.flush()
@@ -583,7 +591,7 @@ def _write_chunks(arrays, blocks, todo, results: Iterable, log, on_block: Callab
 
     with ThreadPoolExecutor(WRITERS) as pool:
         for j, parts in results:
-            pending[pool.submit(put, 0, todo[j], parts[0])] = (todo[j], parts)
+            pending[pool.submit(put_own, todo[j], parts)] = (todo[j], parts)
             if len(pending) >= WRITERS:
                 finish(wait(pending, return_when=FIRST_COMPLETED)[0])
         finish(list(pending))
