@@ -462,7 +462,7 @@ def projection(args, work: Path) -> None:
         arrays = volume._arrays(group, plan, True)
         with open(store / volume.DONE_LOG, "a") as log:
             t_write, _ = timed(volume._write_chunks, arrays, blocks, [i for i, _ in kept],
-                               [(j, part) for j, (_, part) in enumerate(kept)], log, None)
+                               [(j, part) for j, (_, part) in enumerate(kept)], log, None, plan.chunk)
         written = sum(math.prod(b - a for a, b in blocks[i]) for i, _ in kept) * plan.itemsize
         remove(store)
         writer = written / t_write  # bytes of float32 samples per second
