@@ -49,8 +49,13 @@ def mesh_bytes(verts: np.ndarray, faces: np.ndarray, file_type: str) -> bytes:
     return data.encode("utf-8") if isinstance(data, str) else bytes(data)
 
 
+def _nodes(box, h: float) -> int:
+    """About how many nodes a job samples (what --backend auto weighs)."""
+    return int(np.prod([(box[a + 3] - box[a]) / h + 2 for a in range(3)]))
+
+
 def mesh_program(program, entry=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1.0, 1.0), voxel=None,
-                 resolution=None, backend="c", math="fast", block=None, workers=None, scheduler=None,
+                 resolution=None, backend="auto", math="fast", block=None, workers=None, scheduler=None,
                  progress=False, level=0.0, decimate=None):
     """The mesh of an entry's f <= level inside box: (lattice, vertices (n, 3) float64, faces (m, 3)).
     With decimate=E (a length): the mesh decimated within E of the surface (decimate.py), and the
@@ -66,7 +71,8 @@ def mesh_program(program, entry=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1
         decimate = check_bound(decimate, "decimate")
     box = check_box(box)
     h = voxel_edge(box, voxel, resolution)
-    sampler = Sampler(program, entry or program.entries[0].name, params or {}, backend, math, level)
+    sampler = Sampler(program, entry or program.entries[0].name, params or {}, backend, math, level,
+                      box=box, nodes=_nodes(box, h))
     with cluster(workers, scheduler) as client, _bar(box, h, progress, "mesh") as bar:
         lat, verts, faces = mesh(sampler, box, h, block or BLOCK, client, bar)
     if decimate is None:
@@ -77,7 +83,7 @@ def mesh_program(program, entry=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1
 
 
 def measure_program(program, entries=None, params=None, box=(-1.0, -1.0, -1.0, 1.0, 1.0, 1.0), voxel=None,
-                    resolution=None, backend="c", math="fast", block=None, workers=None, scheduler=None,
+                    resolution=None, backend="auto", math="fast", block=None, workers=None, scheduler=None,
                     progress=False, level=0.0) -> dict:
     """Volume fraction, surface area and their error estimates of each entry (default: every one)."""
     from .executor import cluster
@@ -89,7 +95,8 @@ def measure_program(program, entries=None, params=None, box=(-1.0, -1.0, -1.0, 1
     box = check_box(box)
     h = voxel_edge(box, voxel, resolution)
     names = [program.entry(n).name for n in (entries or [e.name for e in program.entries])]
-    samplers = {n: Sampler(program, n, params or {}, backend, math, level) for n in names}
+    samplers = {n: Sampler(program, n, params or {}, backend, math, level, box=box, nodes=_nodes(box, h))
+                for n in names}
     with cluster(workers, scheduler) as client, _bar(box, h, progress, "measure", 1.125 * len(names)) as bar:
         return measure(samplers, box, h, block or BLOCK, client, bar)
 

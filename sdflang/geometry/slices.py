@@ -203,7 +203,7 @@ def slice_stack(job: Job, out, layer: float, pixel: float, unit: str = "millimet
 
 
 def write_slices(program, out, layer: float, pixel: float, entry: str | None = None, params: dict | None = None,
-                 box=(-1, -1, -1, 1, 1, 1), backend: str = "c", math: str = "fast", unit: str = "millimeter",
+                 box=(-1, -1, -1, 1, 1, 1), backend: str = "auto", math: str = "fast", unit: str = "millimeter",
                  overwrite: bool = False, workers: int | None = None, scheduler: str | None = None,
                  block: int | None = None, progress: bool | None = False, level: float = 0.0) -> dict:
     """The PNG stack of ``program``'s entry over ``box`` in directory ``out`` (as ``sdfc slice``):

@@ -627,7 +627,7 @@ def write_volume(job: Job, out, kind: str = "sdf", dtype: str | None = None, chu
 
 def voxelize(program, out, entry: str | None = None, params: dict | None = None, box=(-1, -1, -1, 1, 1, 1),
              voxel: float | None = None, resolution: int | None = None, kind: str = "sdf",
-             dtype: str | None = None, backend: str = "c", math: str = "fast", workers: int | None = None,
+             dtype: str | None = None, backend: str = "auto", math: str = "fast", workers: int | None = None,
              scheduler: str | None = None, chunk: int = 128, pyramid: int | None = None,
              unit: str = "millimeter", overwrite: bool = False, progress: bool | None = False,
              level: float = 0.0, on_block: Callable[[int, int], None] | None = None) -> dict:
