@@ -48,6 +48,12 @@ def _keep_freed_memory() -> None:
     if _ALLOCATOR_TUNED:
         return
     _ALLOCATOR_TUNED = True
+    set_allocator(4 << 20, 32 << 20)
+
+
+def set_allocator(mmap_threshold: int, trim_threshold: int) -> None:
+    """glibc's thresholds: heap allocation up to mmap_threshold bytes, heap trimming only beyond
+    trim_threshold bytes free. Nothing on other platforms or with SDFLANG_NO_MALLOPT set."""
     if os.environ.get("SDFLANG_NO_MALLOPT") or not sys.platform.startswith("linux"):
         return
     import ctypes
@@ -57,8 +63,8 @@ def _keep_freed_memory() -> None:
     except (OSError, AttributeError):
         return  # not glibc
     m_trim_threshold, m_mmap_threshold = -1, -3
-    mallopt(m_mmap_threshold, 4 << 20)
-    mallopt(m_trim_threshold, 32 << 20)
+    mallopt(m_mmap_threshold, mmap_threshold)
+    mallopt(m_trim_threshold, trim_threshold)
 
 
 @dataclass

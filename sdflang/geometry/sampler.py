@@ -14,14 +14,13 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..diagnostics import error
-from ..program import Program, _keep_freed_memory
+from ..program import Program, _keep_freed_memory, set_allocator
 from .lattice import Lattice
 
 BACKENDS = ("auto", "c", "opencl", "numpy")
@@ -267,16 +266,9 @@ def _keep_block_memory() -> None:
     per process, glibc only, as Program's."""
     global _ALLOCATOR
     _keep_freed_memory()
-    if _ALLOCATOR or os.environ.get("SDFLANG_NO_MALLOPT") or not sys.platform.startswith("linux"):
-        return
-    _ALLOCATOR = True
-    try:
-        mallopt = ctypes.CDLL("libc.so.6").mallopt
-    except (OSError, AttributeError):
-        return  # not glibc
-    m_trim_threshold, m_mmap_threshold = -1, -3
-    mallopt(m_mmap_threshold, 32 << 20)
-    mallopt(m_trim_threshold, 128 << 20)
+    if not _ALLOCATOR:
+        _ALLOCATOR = True
+        set_allocator(32 << 20, 128 << 20)
 
 
 def _exact_rows(o: float, s: float, n: int) -> bool:
