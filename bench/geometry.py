@@ -10,9 +10,10 @@ Three parts, each printing markdown tables (bench/README.md, "Geometry", has the
    interpreter's start, about 0.4 s here), against the naive route a user would write, in the
    same run: the voxel-centre points of the same box and voxel made with numpy, the numpy
    reference ``program.evaluate(points)`` on the whole grid, then ``np.save`` (the naive
-   voxelize) or ``skimage.measure.marching_cubes`` and ``trimesh.Trimesh(verts, faces)`` exported
-   to STL (the naive mesh). The naive evaluation runs once per round and counts in both naive
-   routes. The ratio is naive seconds over ours (the median over rounds of the ratio within a
+   voxelize to .npy), the same pyramid levels written by zarr from numpy means (the naive
+   voxelize to .zarr: ``naive_zarr``, ours' codec and chunks), or ``skimage.measure.marching_cubes``
+   and ``trimesh.Trimesh(verts, faces)`` exported to STL (the naive mesh). The naive evaluation
+   runs once per round and counts in every naive route. The ratio is naive seconds over ours (the median over rounds of the ratio within a
    round); rounds (``--repeats``) by default 3 for gyroid_3d, 2 for spheres_2d and 1 for
    rock_pile (whose naive route alone takes minutes). Target >= 5x, printed met/MISSED.
    ``--naive-cap NAME=M`` (default rock_pile=256; ``--naive-full`` for none) measures an
@@ -70,6 +71,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from sdflang import load  # noqa: E402
+from sdflang.geometry.volume import pyramid_levels  # noqa: E402
 
 EXAMPLES = {
     "gyroid_3d": ("examples/dataset/gyroid_3d.sdf", "-0.35,-0.35,-0.35,0.35,0.35,0.35", "10 cells a side"),
@@ -145,6 +147,27 @@ def naive_grid(program, box, n: int) -> np.ndarray:
     return program.evaluate(pts).reshape(shape)
 
 
+def naive_zarr(v: np.ndarray, out: Path, levels: int, chunk: int = 128) -> None:
+    """What a user writes for a pyramid: the whole grid into a zarr group, level by level, each
+    level the 2x2x2 means of the one below by numpy (reshape and mean), with ours' codec (Blosc
+    LZ4 with byte shuffle; zarr's default zstd is slower) and chunks (edge ``chunk``, halved per
+    level down to 32)."""
+    import zarr
+    from zarr.codecs import BloscCodec
+
+    group = zarr.open_group(str(out), mode="w")
+    level = v
+    for k in range(levels + 1):
+        if k:
+            nz, ny, nx = (s // 2 for s in level.shape)
+            level = level[:2 * nz, :2 * ny, :2 * nx].reshape(nz, 2, ny, 2, nx, 2).mean(axis=(1, 3, 5),
+                                                                                        dtype=np.float32)
+        c = max(min(chunk, 32), chunk >> k)
+        a = group.create_array(str(k), shape=level.shape, chunks=(c, c, c), dtype="float32",
+                               compressors=BloscCodec(cname="lz4", clevel=5, shuffle="shuffle", typesize=4))
+        a[:] = level
+
+
 def naive_mesh(v: np.ndarray, box, n: int, out: Path) -> int:
     """skimage's marching cubes on the whole grid, trimesh, STL; the triangle count."""
     import trimesh
@@ -202,7 +225,7 @@ def throughput(args, work: Path) -> bool:
         cap = caps.get(name)
         cap = cap if cap and cap < n else None
         repeats = args.repeats or REPEATS[name]
-        times: dict[str, list[float]] = {k: [] for k in ("eval", "save", "mc", "npy", "zarr", "mesh")}
+        times: dict[str, list[float]] = {k: [] for k in ("eval", "save", "nzarr", "mc", "npy", "zarr", "mesh")}
         info = {}
         progress(f"{name}: warming up (compiling the grid kernels once, at 32^3)")
         for kind, suffix in (("voxelize", ".npy"), ("mesh", ".stl")):
@@ -234,6 +257,10 @@ def throughput(args, work: Path) -> bool:
             t, _ = timed(np.save, work / "naive.npy", v)
             times["save"].append(t)
             remove(work / "naive.npy")
+            progress(f"{name}: naive zarr pyramid")
+            t, _ = timed(naive_zarr, v, work / "naive.zarr", pyramid_levels(v.shape, 128, None))
+            times["nzarr"].append(t)
+            remove(work / "naive.zarr")
             progress(f"{name}: naive marching cubes + trimesh STL (load {load_avg()})")
             t, tri = timed(naive_mesh, v, box, n, work / "naive.stl")
             times["mc"].append(t)
@@ -245,6 +272,7 @@ def throughput(args, work: Path) -> bool:
             t, s = timed(sdfc, command("voxelize", name, n, work / "ours.zarr"))
             times["zarr"].append(t)
             info["zarr_bytes"] = s["bytes"]
+            assert s["pyramid"] == pyramid_levels((n, n, n), 128, None), "the naive pyramid has other levels"
             remove(work / "ours.zarr")
             progress(f"{name}: sdfc mesh .stl at {n}^3 (load {load_avg()})")
             t, s = timed(sdfc, command("mesh", name, n, work / "ours.stl"))
@@ -252,10 +280,11 @@ def throughput(args, work: Path) -> bool:
             info["tri"], info["stl_bytes"] = s["triangles"], s["bytes"]
             remove(work / "ours.stl")
         naive_vox = [e + s for e, s in zip(times["eval"], times["save"])]
+        naive_zarr_t = [e + s for e, s in zip(times["eval"], times["nzarr"])]
         naive_mesh_t = [e + m for e, m in zip(times["eval"], times["mc"])]
         for label, ours, naive, what in (
                 ("voxelize .npy", times["npy"], naive_vox, f"{size_text(info['npy_bytes'])}"),
-                ("voxelize .zarr", times["zarr"], naive_vox, f"{size_text(info['zarr_bytes'])} (with pyramid)"),
+                ("voxelize .zarr", times["zarr"], naive_zarr_t, f"{size_text(info['zarr_bytes'])} (with pyramid)"),
                 ("mesh .stl", times["mesh"], naive_mesh_t,
                  f"{count(info['tri'])} triangles, {size_text(info['stl_bytes'])} "
                  f"(naive: {count(info['naive_tri'])}, {size_text(info['naive_stl'])})")):
@@ -266,7 +295,7 @@ def throughput(args, work: Path) -> bool:
         detail = (f"{repeats} round{'s' * (repeats > 1)}; naive parts (median s): points + numpy evaluation "
                   f"{secs(statistics.median(times['eval']))}"
                   f"{' (extrapolated from ' + str(cap) + '^3)' if cap else ''}, np.save "
-                  f"{secs(statistics.median(times['save']))}, marching cubes + trimesh + STL "
+                  f"{secs(statistics.median(times['save']))}, zarr pyramid {secs(statistics.median(times['nzarr']))}, marching cubes + trimesh + STL "
                   f"{secs(statistics.median(times['mc']))}")
         rows.append((name, None, detail, f"load average (1 min) {load0} at the start, {load_avg()} at the end"))
         progress(f"{name}: done")

@@ -172,6 +172,22 @@ def test_every_format_reads_back_as_the_dense_evaluation(hello, tmp_path, capsys
     np.testing.assert_allclose(group["2"][:], downsample_truth(level1, "sdf"), rtol=1e-6, atol=1e-7)
 
 
+@pytest.mark.parametrize("shape", [(1, 1, 1), (2, 3, 5), (7, 4, 9), (33, 18, 17), (16, 16, 16)])
+def test_pyramid_levels_are_the_reduceat_means_to_the_bit(shape):
+    """The C downsampler sums each group in the order of numpy's reduction along z, y, x and rounds
+    once: the same float32 bits as reduceat; the occupancy is the max, in the input's dtype."""
+    from sdflang.geometry.downsample import downsample
+
+    rng = np.random.default_rng(sum(shape))
+    a = (rng.standard_normal(shape) * rng.choice([1e-3, 1.0, 1e6], size=shape)).astype(np.float32)
+    got = downsample(a, "sdf")
+    assert got.dtype == np.float32
+    assert np.array_equal(got.view(np.uint32), downsample_truth(a, "sdf").view(np.uint32))
+    for occ in (a <= 0, (a <= 0).astype(np.uint8)):
+        got = downsample(occ, "occupancy")
+        assert got.dtype == occ.dtype and np.array_equal(got, downsample_truth(occ, "occupancy"))
+
+
 def test_ome_zarr_metadata_reads_back_with_ome_zarr(hello, tmp_path):
     from ome_zarr.io import parse_url
     from ome_zarr.reader import Reader

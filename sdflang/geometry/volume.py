@@ -177,30 +177,11 @@ def convert(v: np.ndarray, kind: str, dtype: str) -> np.ndarray:
         return v.astype(dtype, copy=False)
 
 
-def downsample(a: np.ndarray, kind: str) -> np.ndarray:
-    """One 2x level: the mean (sdf: float32 values summed in float64) or the max (occupancy: solid
-    where any voxel is) of each 2x2x2 group; a last odd row makes groups of its own."""
-    out = a  # (sdf: each sum takes float64, the first from the float32 values, without a float64 copy)
-    count = np.ones(1)
-    for axis in range(3):
-        n = out.shape[axis]
-        lo = [slice(None)] * 3
-        hi = [slice(None)] * 3
-        lo[axis], hi[axis] = slice(0, n - 1, 2), slice(1, n, 2)
-        pairs = (np.maximum(out[tuple(lo)], out[tuple(hi)]) if kind == "occupancy"
-                 else np.add(out[tuple(lo)], out[tuple(hi)], dtype=np.float64))
-        if n % 2:
-            lo[axis] = slice(n - 1, n)
-            pairs = np.concatenate([pairs, out[tuple(lo)].astype(pairs.dtype)], axis=axis)
-        out = pairs
-        shape = [1, 1, 1]
-        shape[axis] = -1
-        count = count * np.where(np.arange(-(-n // 2)) < n // 2, 2.0, 1.0).reshape(shape)
-    return out if kind == "occupancy" else (out / count).astype(np.float32)
-
-
 def pyramid(base: np.ndarray, kind: str, levels: int) -> list[np.ndarray]:
-    """Level 0 (the float32 samples, or the occupancy as bool) and ``levels`` 2x downsamples."""
+    """Level 0 (the float32 samples, or the occupancy as bool) and ``levels`` 2x downsamples
+    (downsample.py: the mean of each 2x2x2 group for a field, the max for an occupancy)."""
+    from .downsample import downsample
+
     out = [base]
     for _ in range(levels):
         out.append(downsample(out[-1], kind))
