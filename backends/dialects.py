@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sdflang.ir import Op, Ty
+from sdflang.tables import DEFAULT_MATH, MATH_MODES  # noqa: F401 (re-exported)
 
 HERE = Path(__file__).resolve().parent
 
@@ -28,8 +29,6 @@ _INFIX = {
 }
 
 
-MATH_MODES = ("precise", "fast", "native")
-DEFAULT_MATH = "fast"
 # The float functions that `--math` chooses an implementation for (spec/abi.md, "Math modes").
 MATH_OPS = (Op.SIN, Op.COS, Op.TAN, Op.ASIN, Op.ACOS, Op.ATAN, Op.ATAN2, Op.EXP, Op.LOG, Op.POW)
 _FAST = {op: f"sdf_fast_{op.value}({{0}})" for op in MATH_OPS}

@@ -23,12 +23,11 @@ from sdflang.checker import ParamInfo
 from sdflang.diagnostics import error
 from sdflang.ir import Node, Op, Ty
 from sdflang.program import Program
+from sdflang.tables import GLSL_VERSIONS, TARGETS  # noqa: F401 (re-exported)
 from sdflang.types import Type
 
 from .dialects import DEFAULT_MATH, DIALECTS, MATH_MODES, Dialect
 
-TARGETS = ("c", "opencl", "glsl")
-GLSL_VERSIONS = ("450", "300es")
 _PREFIX_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _REDUCE_OP = {"min": Op.MIN, "max": Op.MAX}
 UNROLL_NODES = 2400  # cells x body nodes up to which C and OpenCL unroll a cell reduction

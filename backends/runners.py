@@ -22,12 +22,13 @@ import numpy as np
 
 from sdflang.diagnostics import SdfError, error
 from sdflang.program import Program
+from sdflang.tables import EVAL_BACKENDS as BACKENDS
+from sdflang.tables import FUNCTIONS  # noqa: F401 (re-exported)
 from sdflang.types import Type
 
 from .dialects import DEFAULT_MATH, MATH_MODES
 from .emitter import GRIDV_RUN, Options, default_prefix, emit, param_layout, symbol
 
-BACKENDS = ("numpy", "c", "opencl", "glsl")
 # -O1: these libraries check values (sdfc eval --backend c, the tests), and the generated code gives
 # the same bits at every optimization level (no contraction, no fast-math); -O1 compiles the
 # conformance library a third faster than -O2. Speed is measured with the flags of spec/abi.md.
@@ -60,7 +61,6 @@ def flat_params(program: Program, values: dict, dtype) -> np.ndarray:
     return np.array(flat if flat else [0.0], dtype=dtype)
 
 
-FUNCTIONS = ("eval", "normalized", "lipschitz")
 
 
 def check_math(math: str) -> str:

@@ -21,8 +21,9 @@ sys.path.insert(0, str(ROOT))
 
 import sdflang  # noqa: E402
 from sdflang import render as R  # noqa: E402
+from sdflang.tables import strategy_names  # noqa: E402
 
-STRATEGIES = ["fixed", "bisection", "adaptive", "every-10", "every-100", "every-500", "gated-fmod", "gated-level"]
+STRATEGIES = strategy_names()  # every strategy but the reference (sdflang/tables.py), every-N at 10, 100, 500
 STRATEGIES += [s + " (central differences)" for s in ("every-100", "gated-fmod", "gated-level")]
 STRATEGIES += [s + " (no overlap check)" for s in ("bisection", "every-100", "gated-fmod", "gated-level")]
 

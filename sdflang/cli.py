@@ -1,4 +1,4 @@
-"""The `sdfc` command line: check and evaluate .sdf programs.
+"""The `sdfc` command line: every command (check, eval, compile, render, sample, fit, and the geometry commands).
 
 Usage errors (the argument parser's: an unknown command or option, a missing argument) exit 2
 with `sdfc COMMAND: error:`; every other user error ends in located diagnostics on stderr and
@@ -26,6 +26,17 @@ from .diagnostics import Diagnostic, SdfError, error
 from .fit import load_npy
 from .parser import decode_source, read_source
 from .program import Program, load_source, param_json
+from .tables import (
+    DEFAULT_MATH,
+    EVAL_BACKENDS,
+    FIT_LOSSES,
+    FIT_METHODS,
+    FUNCTIONS,
+    GLSL_VERSIONS,
+    MATH_MODES,
+    TARGETS,
+    strategy_choices,
+)
 
 
 def _read(path: str):
@@ -292,7 +303,7 @@ def _nonfinite_points_note(pts: np.ndarray, cast: np.ndarray, values: np.ndarray
 
 
 def _math_option(parser, text: str) -> None:
-    parser.add_argument("--math", choices=["precise", "fast", "native"], default="fast", help=text)
+    parser.add_argument("--math", choices=MATH_MODES, default=DEFAULT_MATH, help=text)
 
 
 def cmd_compile(args) -> int:
@@ -614,13 +625,13 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--points", required=True, metavar="IN.npy", help="(N, 3) float32 or float64 points")
     ev.add_argument("-o", "--output", required=True, metavar="OUT.npy", help="(N,) values, float32 (float64 with --double)")
     ev.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
-    ev.add_argument("--backend", choices=["numpy", "c", "opencl", "glsl"], default="numpy",
+    ev.add_argument("--backend", choices=EVAL_BACKENDS, default=EVAL_BACKENDS[0],
                     help="the evaluator: the numpy reference (default) or generated code run through the system C "
                     "compiler, OpenCL (SDFLANG_CL_DEVICE picks the device) or a GLSL compute shader")
     ev.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="set a param: one number, or comma-separated numbers for vec3 (3) and mat3 (9, row-major)")
     ev.add_argument("--double", action="store_true", help="evaluate in float64")
-    ev.add_argument("--function", choices=["eval", "normalized", "lipschitz"], default="eval",
+    ev.add_argument("--function", choices=FUNCTIONS, default=FUNCTIONS[0],
                     help="the generated function: the entry (default), the normalized entry f / L, or the runtime "
                     "Lipschitz bound L(params) (repeated for every point)")
     _math_option(ev, "the float functions of the generated code (numpy models 'fast' exactly and evaluates "
@@ -629,12 +640,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     comp = sub.add_parser("compile", help="generate OpenCL C, GLSL or C for an entry")
     comp.add_argument("file", metavar="FILE")
-    comp.add_argument("--target", required=True, choices=["opencl", "glsl", "c"], help="the target language")
+    comp.add_argument("--target", required=True, choices=TARGETS, help="the target language")
     comp.add_argument("-o", "--output", metavar="OUT", help="the output file (default: standard output)")
     comp.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
     comp.add_argument("--prefix", metavar="PREFIX", help="the prefix of every generated symbol (default: the entry name)")
     comp.add_argument("--double", action="store_true", help="double precision (C and OpenCL)")
-    comp.add_argument("--glsl-version", choices=["450", "300es"], default="450",
+    comp.add_argument("--glsl-version", choices=GLSL_VERSIONS, default=GLSL_VERSIONS[0],
                       help="GLSL: '#version 450 core' (default) or '#version 300 es' (WebGL2)")
     comp.add_argument("--bound-leaves", type=int, default=16, metavar="N",
                       help="boxes of the param-range table of the runtime Lipschitz bound, for entries that "
@@ -650,8 +661,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
     rd.add_argument("--size", default="512x512", metavar="WxH", help="image size (default 512x512)")
     rd.add_argument("--strategy", default="fixed", metavar="S",
-                    help="fixed (default), bisection, adaptive, every-N (e.g. every-10), gated-fmod, gated-level, "
-                    "reference")
+                    help=strategy_choices().replace("fixed", "fixed (default)", 1))
     rd.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a param (as for eval)")
     rd.add_argument("--camera", metavar="EX,EY,EZ,TX,TY,TZ[,FOV]",
                     help="eye, target and vertical field of view in degrees (default 2.2,1.7,2.6,0,0,0,40)")
@@ -707,9 +717,9 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--target", required=True, metavar="TARGET",
                     help="a volume (.npy with its .json sidecar, as sdfc sample writes) or an image (.png)")
     ft.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
-    ft.add_argument("--method", choices=["cmaes", "powell", "basinhopping", "shgo"], default="cmaes",
+    ft.add_argument("--method", choices=FIT_METHODS, default=FIT_METHODS[0],
                     help="the optimizer (default cmaes)")
-    ft.add_argument("--loss", choices=["fourier", "l2"], default="fourier",
+    ft.add_argument("--loss", choices=FIT_LOSSES, default=FIT_LOSSES[0],
                     help="volume targets: log-MSE of DFT amplitudes and phases (default) or relative L2")
     ft.add_argument("--free", nargs="+", metavar="NAME", help="the params to fit (default: all)")
     ft.add_argument("--init", action="append", default=[], metavar="NAME=VALUE",

@@ -23,10 +23,10 @@ import numpy as np
 from .diagnostics import SdfError, error
 from .ir import COMPARISONS, Op
 from .program import Program
+from .tables import FIT_METHODS as METHODS
 
 VOLUME_FORMAT = "sdflang-volume"
-METHODS = ("cmaes", "powell", "basinhopping", "shgo")
-LOSSES = ("fourier", "l2")
+
 GRADIENT_METHODS = ("basinhopping", "shgo")   # local steps by L-BFGS-B with finite-difference gradients
 VALIDATION_POINTS = 32768                      # held-out points drawn for the validation error
 VALIDATION_SEED = 20250101                     # fixed, so every fit of one target uses the same points

@@ -14,9 +14,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .diagnostics import error
+from .tables import STRATEGIES as _TABLE
+from .tables import strategy_choices
 
-STRATEGIES = {"fixed": 0, "bisection": 1, "adaptive": 2, "every": 3, "gated-fmod": 4, "gated-level": 5, "reference": 6}
-STRATEGY_NAMES = ["fixed", "bisection", "adaptive", "every-N", "gated-fmod", "gated-level", "reference"]
+STRATEGIES = {name: code for name, (code, _) in _TABLE.items()}  # the kernel's code of each strategy
+STRATEGY_NAMES = list(_TABLE)
 
 
 def unit(v: np.ndarray, message: str) -> np.ndarray:
@@ -90,7 +92,7 @@ class RenderOptions:
     def strategy_code(self) -> int:
         s = self.strategy
         if s.startswith("every-"):
-            return STRATEGIES["every"]
+            return STRATEGIES["every-N"]
         return STRATEGIES[s]
 
 
@@ -98,14 +100,13 @@ GATE_BANDS = {"gated-fmod": 0.25, "gated-level": 0.02}
 
 
 def parse_strategy(text: str) -> tuple[str, int]:
-    if text in STRATEGIES and text != "every":
+    if text in STRATEGIES and text != "every-N":
         return text, 10
     if text.startswith("every-"):
         n = text[len("every-"):]
         if n.isdigit() and 1 <= int(n) <= 1_000_000_000:
             return text, int(n)
-    raise error(f"--strategy '{text}': choose one of fixed, bisection, adaptive, every-N (e.g. every-10), "
-                "gated-fmod, gated-level, reference")
+    raise error(f"--strategy '{text}': choose one of {strategy_choices()}")
 
 
 @dataclass

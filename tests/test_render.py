@@ -15,9 +15,10 @@ import sdflang
 from sdflang import render as R
 from sdflang.backends import runners
 from sdflang.cli import main
+from sdflang.tables import strategy_names
 
 ROOT = Path(__file__).resolve().parent.parent
-ALL = ["fixed", "bisection", "adaptive", "every-10", "every-100", "every-500", "gated-fmod", "gated-level"]
+ALL = strategy_names()  # every strategy but the reference, every-N at N = 10, 100, 500
 # The TPMS examples, each with a view that shows a few cells: (file, entry, box half-size).
 TPMS = [("examples/dataset/gyroid_1d.sdf", None, 0.1), ("examples/dataset/gyroid_3d.sdf", None, 0.2),
         ("examples/dataset/gyroid_5d.sdf", None, 0.3), ("examples/hello.sdf", "shell", 1.0),

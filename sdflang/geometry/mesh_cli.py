@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from ..diagnostics import error
+from ..tables import MESH_FORMATS
 from . import options
-
-MESH_FORMATS = {".stl": "stl", ".obj": "obj", ".ply": "ply", ".glb": "glb", ".3mf": "3mf"}
 
 
 def mesh_bytes(verts: np.ndarray, faces: np.ndarray, file_type: str) -> bytes:

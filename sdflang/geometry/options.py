@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..diagnostics import error
+from ..tables import DEFAULT_MATH, MATH_MODES
 from .lattice import parse_box, voxel_edge
 from .sampler import BACKENDS, Sampler
 
@@ -36,7 +37,7 @@ def add_common(p: argparse.ArgumentParser, voxel: bool = True, entries: bool = F
                    help="what samples the field: auto (default: the C grid function, or the OpenCL grid kernel where "
                    "it is faster on this entry, for jobs of 256^3 nodes or more under --math fast, where both give the "
                    "same bits), c, opencl (SDFLANG_CL_DEVICE picks the device) or the numpy reference")
-    p.add_argument("--math", choices=["fast", "precise", "native"], default="fast",
+    p.add_argument("--math", choices=MATH_MODES, default=DEFAULT_MATH,
                    help="the float functions of the generated code (default fast; spec/abi.md)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, metavar="N", help="run the blocks on a local Dask cluster of N processes")

@@ -21,9 +21,9 @@ import numpy as np
 
 from ..diagnostics import error
 from ..program import Program, _keep_freed_memory, set_allocator
+from ..tables import GEOMETRY_BACKENDS as BACKENDS
 from .lattice import Lattice
 
-BACKENDS = ("auto", "c", "opencl", "numpy")
 AUTO_NODES = 1 << 24  # auto considers OpenCL for jobs of at least this many nodes (256^3)
 PROBE = 48  # auto times each backend on a PROBE^3 grid spanning the job's box
 CHEAP_NODE_SECONDS = 1e-7  # auto takes C without trying OpenCL where C samples a node faster than this

@@ -29,13 +29,13 @@ from pathlib import Path
 import numpy as np
 
 from ..diagnostics import error
+from ..tables import VOLUME_DTYPES as DTYPES
+from ..tables import VOLUME_FORMATS as FORMATS
+from ..tables import VOLUME_KINDS as KINDS
 from . import executor
 from .lattice import Lattice, check_box, make_lattice, node_blocks, voxel_edge
 from .options import Job
 
-KINDS = ("sdf", "occupancy")
-DTYPES = ("float32", "float16", "uint8")
-FORMATS = {".npy": "npy", ".zarr": "zarr", ".vti": "vti", ".tif": "tif", ".tiff": "tif"}
 # VTK has no half floats, and neither OME-TIFF nor ImageJ reads them
 FORMAT_DTYPES = {"npy": DTYPES, "zarr": DTYPES, "vti": ("float32", "uint8"), "tif": ("float32", "uint8")}
 VTK_TYPES = {"float32": "Float32", "uint8": "UInt8"}
