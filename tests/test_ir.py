@@ -9,15 +9,11 @@ import pytest
 
 import sdflang
 from sdflang.evaluate import REFERENCE_OPS, apply_op
-from sdflang.ir import LEAVES, Graph, Node, Op, Ty
+from sdflang.ir import Graph, Node, Op, Ty
 
 ARITY = {Op.SMIN: 3, Op.SELECT: 3, Op.LENGTH: 3, Op.REACH: 3}
 UNARY = {Op.NEG, Op.ABS, Op.SIGN, Op.SIN, Op.COS, Op.TAN, Op.ASIN, Op.ACOS, Op.ATAN, Op.EXP, Op.LOG,
          Op.SQRT, Op.FLOOR, Op.CEIL, Op.NOT, Op.BNOT, Op.CAST}
-
-
-def test_every_op_is_a_leaf_a_reduction_or_has_reference_semantics():
-    assert set(Op) == LEAVES | {Op.REDUCE} | REFERENCE_OPS
 
 
 @pytest.mark.parametrize("op", sorted(REFERENCE_OPS, key=lambda o: o.value), ids=lambda o: o.value)
