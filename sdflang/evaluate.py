@@ -257,7 +257,7 @@ class _Compiled:
     written into a buffer of the chunk's size, reused once the node is dead (the working set stays in
     cache, no allocation per node), and the nodes constant in p are computed once per call, as
     (1,)-arrays. The same ufuncs on the same operands as apply_op, so the same values, bit for bit
-    (tests/test_evaluate.py)."""
+    (tests/test_semantics.py)."""
 
     def __init__(self, graph: Graph, roots: list[int]):
         ids = graph.reachable(roots)
