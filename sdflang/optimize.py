@@ -1,0 +1,304 @@
+"""The optimizers of `sdfc fit`: a tracker over a problem's batched loss (evaluations, the best
+point of each stage and of the final loss, the time and evaluation limits, progress), and the
+drivers of CMA-ES (the ``cma`` package), Powell, basin-hopping and SHGO (SciPy), each with the
+coarse stages of spec/fit.md before the final loss. The problems, losses and volumes are in
+:mod:`sdflang.fit`, which re-exports this module's API.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .diagnostics import error
+from .tables import FIT_METHODS as METHODS
+
+if TYPE_CHECKING:
+    from .fit import Problem
+
+COARSE_GENERATIONS = (50, 25)                  # CMA-ES generations per coarse stage: at most 50 + 25 d
+SHGO_MAX_DIM = 10                              # SHGO triangulates its samples: not beyond this
+
+
+# --- the optimizers --------------------------------------------------------------------------------
+class _TimeUp(Exception):
+    pass
+
+
+class _StageEnd(Exception):
+    pass
+
+
+class _Converged(Exception):
+    pass
+
+
+@dataclass
+class FitSettings:
+    method: str = "cmaes"
+    time_limit: float = 120.0
+    seed: int = 0
+    popsize: int | None = None      # CMA-ES: default 4 + floor(3 ln d)
+    sigma0: float = 0.25            # CMA-ES: initial step, in units of each param's range
+    max_evals: int | None = None
+    tol: float | None = None        # stop when the loss reaches this (default: per loss, spec/fit.md)
+    blur: tuple[float, ...] = (4.0, 2.0, 1.0)   # coarse stages of Fourier losses, in frequency bins
+    coarse_share: float = 0.5       # the coarse stages of one pass take at most this share of the time left
+
+
+@dataclass
+class FitResult:
+    u: np.ndarray
+    loss: float
+    evaluations: int
+    iterations: int
+    seconds: float
+    stopped: str                    # converged | finished | time-limit | max-evals | interrupted
+    curve: list = field(default_factory=list)
+    restarts: int = 0
+
+
+class Tracker:
+    """Counts evaluations, keeps the best point of the current stage and of the final (sharp)
+    loss, enforces the limits, reports progress."""
+
+    def __init__(self, problem: Problem, settings: FitSettings, tol: float, on_progress=None):
+        self.problem, self.settings, self.tol = problem, settings, tol
+        self.on_progress = on_progress
+        self.final_u = problem.space.u(problem.space.base)
+        self.final = math.inf
+        self.best_u, self.best = self.final_u.copy(), math.inf
+        self.pending: list[np.ndarray] = []   # coarse-stage optima not yet scored by the final loss
+        self.evals = 0
+        self.iterations = 0
+        self.curve: list = []
+        self.stage_end = math.inf
+        self.restarts = 0
+        self.t0 = time.perf_counter()
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def stage(self, blur: float, seconds: float = math.inf) -> None:
+        """Start a stage: the loss with this blur (0: the final loss) for at most `seconds`."""
+        if self.problem.blur > 0 and self.best < math.inf:
+            self.pending.append(self.best_u.copy())
+        self.problem.blur = blur
+        self.stage_end = self.elapsed() + seconds if blur > 0 else math.inf
+        if blur > 0:
+            self.best, self.best_u = math.inf, self.final_u.copy()
+        else:
+            self.best, self.best_u = self.final, self.final_u.copy()
+
+    def batch(self, U) -> np.ndarray:
+        if self.elapsed() > self.settings.time_limit:
+            raise _TimeUp
+        if self.settings.max_evals is not None and self.evals >= self.settings.max_evals:
+            raise _TimeUp("max-evals")
+        if self.elapsed() > self.stage_end:
+            raise _StageEnd
+        U = np.clip(np.atleast_2d(np.asarray(U, dtype=np.float64)), 0.0, 1.0)
+        losses = self.problem.batch(U)
+        self.evals += len(U)
+        self.iterations += 1
+        i = int(np.argmin(losses))
+        if losses[i] < self.best:
+            self.best, self.best_u = float(losses[i]), U[i].copy()
+            self.curve.append([self.evals, round(self.elapsed(), 4), self.best, self.problem.blur])
+            if self.problem.blur == 0:
+                self.final, self.final_u = self.best, self.best_u.copy()
+        if self.on_progress is not None:
+            self.on_progress(self)
+        if self.problem.blur == 0 and self.final <= self.tol:
+            raise _Converged
+        return losses
+
+    def one(self, u) -> float:
+        return float(self.batch([u])[0])
+
+    def value_and_grad(self, u, h: float = 1e-7):
+        """The loss and its central-difference gradient (one-sided at the bounds), as one batch."""
+        u = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
+        d = len(u)
+        plus = np.minimum(u + h, 1.0)
+        minus = np.maximum(u - h, 0.0)
+        U = np.repeat(u[None], 2 * d + 1, axis=0)
+        U[1:d + 1][np.arange(d), np.arange(d)] = plus
+        U[d + 1:][np.arange(d), np.arange(d)] = minus
+        L = self.batch(U)
+        grad = (L[1:d + 1] - L[d + 1:]) / np.where(plus - minus > 0, plus - minus, 1.0)
+        return float(L[0]), grad
+
+    def settle(self) -> None:
+        """Score the coarse stages' optima that the final loss has not seen (after a stop)."""
+        if self.problem.blur > 0 and self.best < math.inf:
+            self.pending.append(self.best_u.copy())
+        self.problem.blur = 0.0
+        if self.pending:
+            U = np.array(self.pending)
+            self.pending = []
+            losses = self.problem.batch(U)
+            self.evals += len(U)
+            i = int(np.argmin(losses))
+            if losses[i] < self.final:
+                self.final, self.final_u = float(losses[i]), U[i].copy()
+                self.curve.append([self.evals, round(self.elapsed(), 4), self.final, 0.0])
+
+
+def default_tol(problem: Problem) -> float:
+    """The loss at which a fit counts as exact: relative squared error 1e-20 (l2), log10 -20 (fourier;
+    rounding in the float64 DFTs leaves about -22), -12 for images."""
+    if problem.kind == "image":
+        return -12.0
+    return 1e-20 if problem.loss == "l2" else -20.0
+
+
+def run_fit(problem: Problem, settings: FitSettings, on_progress=None) -> FitResult:
+    """Minimize the problem's loss from its space's init values. A KeyboardInterrupt (Ctrl-C)
+    stops the search: the result holds the best point so far, with stopped="interrupted"."""
+    if settings.method not in METHODS:
+        raise error(f"--method '{settings.method}': choose one of {', '.join(METHODS)}")
+    tol = settings.tol if settings.tol is not None else default_tol(problem)
+    stages = tuple(b for b in settings.blur if b > 0) if problem.loss == "fourier" else ()
+    tr = Tracker(problem, settings, tol, on_progress)
+    stopped = "finished"
+    x0 = tr.final_u.copy()
+    try:
+        tr.stage(0.0)
+        tr.batch([x0])
+        driver = {"cmaes": _cmaes, "powell": _powell, "basinhopping": _basinhopping, "shgo": _shgo}[settings.method]
+        driver(tr, x0, settings, stages)
+    except _TimeUp as exc:
+        stopped = "max-evals" if exc.args else "time-limit"
+    except _Converged:
+        stopped = "converged"
+    except KeyboardInterrupt:
+        stopped = "interrupted"
+    try:
+        tr.settle()
+    except KeyboardInterrupt:
+        stopped = "interrupted"
+    return FitResult(tr.final_u, tr.final, tr.evals, tr.iterations, tr.elapsed(), stopped, tr.curve, tr.restarts)
+
+
+def _coarse(tr: Tracker, s: FitSettings, stages, x, run_stage) -> np.ndarray:
+    """The coarse stages: each blur in turn from the last one's best, sharing coarse_share of the
+    time left; returns the best point of the last stage (the start of the final stage)."""
+    if not stages:
+        return x
+    share = s.coarse_share * max(0.0, s.time_limit - tr.elapsed()) / len(stages)
+    for i, blur in enumerate(stages):
+        tr.stage(blur, share)
+        tr.batch([x])
+        try:
+            run_stage(x, i)
+        except _StageEnd:
+            pass
+        x = tr.best_u.copy()
+    tr.stage(0.0)
+    return x
+
+
+def _cma_run(tr: Tracker, x0, sigma: float, popsize: int, seed: int, coarse: bool = False) -> None:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # cma warns that matplotlib (for its plots) is missing
+        import cma
+
+        d = len(x0)
+        tol = (1e-4, 1e-4) if coarse else (1e-14, 1e-13)  # a coarse stage only needs the basin
+        opts = {"bounds": [0.0, 1.0], "popsize": popsize, "seed": seed, "verbose": -9, "tolfun": tol[0],
+                "tolx": tol[1], "tolfunhist": tol[0], "maxiter": COARSE_GENERATIONS[0] + COARSE_GENERATIONS[1] * d if coarse else 10 ** 9}
+        # cma needs two dimensions: a 1-D problem gets a dummy second one that the loss ignores
+        start = list(x0) + ([0.5] if d == 1 else [])
+        es = cma.CMAEvolutionStrategy(start, sigma, opts)
+        while not es.stop():
+            X = np.array(es.ask())
+            L = tr.batch(X[:, :d])
+            es.tell(list(X), list(L))
+
+
+def _cmaes(tr: Tracker, x0, s: FitSettings, stages) -> None:
+    """CMA-ES in the unit cube, every population one batch. A pass runs the coarse stages and then
+    the final loss, each from the last one's best with half the step size; restarts double the
+    population (IPOP) and start from a uniformly random point (default_rng(seed))."""
+    d = len(x0)
+    rng = np.random.default_rng(s.seed)
+    base_pop = s.popsize or 4 + int(3 * math.log(max(d, 1)))
+    x = np.asarray(x0, dtype=np.float64)
+    for restart in range(13):
+        tr.restarts = restart
+        pop = base_pop * 2 ** restart
+        seed = s.seed * 1000 + restart * 10 + 1
+        x = _coarse(tr, s, stages, x, lambda xs, i, p=pop, sd=seed: _cma_run(tr, xs, s.sigma0 * 0.5 ** i, p, sd + i, True))
+        _cma_run(tr, x, s.sigma0 * 0.5 ** len(stages), pop, seed + 9)
+        x = rng.uniform(0.0, 1.0, d)
+
+
+def _powell(tr: Tracker, x0, s: FitSettings, stages) -> None:
+    """Powell's method through the coarse stages, then on the final loss, restarted from its best
+    point while that still improves."""
+    from scipy.optimize import minimize
+
+    d = len(x0)
+    opts = {"xtol": 1e-12, "ftol": 1e-15, "maxiter": 10 ** 6, "maxfev": 10 ** 9}
+
+    def run(x, i=0):
+        minimize(tr.one, x, method="Powell", bounds=[(0.0, 1.0)] * d, options=opts)
+
+    x = _coarse(tr, s, stages, np.asarray(x0, dtype=np.float64), run)
+    best = math.inf
+    while True:
+        run(x)
+        if not tr.final < best - 1e-12 * max(1.0, abs(best)):
+            return
+        best, x = tr.final, tr.final_u.copy()
+        tr.restarts += 1
+
+
+def _lbfgsb(d: int) -> dict:
+    return {"method": "L-BFGS-B", "jac": True, "bounds": [(0.0, 1.0)] * d,
+            "options": {"ftol": 1e-15, "gtol": 1e-14, "maxiter": 500}}
+
+
+def _basinhopping(tr: Tracker, x0, s: FitSettings, stages) -> None:
+    """Basin-hopping: L-BFGS-B local minima (gradients by central differences, one batch each),
+    random steps of up to 0.1 of each range (clipped to the ranges), temperature 1; 10 hops per
+    coarse stage, then hops on the final loss until the limits."""
+    from scipy.optimize import basinhopping
+
+    d = len(x0)
+    rng = np.random.default_rng(s.seed)
+
+    def step(x):
+        return np.clip(x + rng.uniform(-0.1, 0.1, size=len(x)), 0.0, 1.0)
+
+    def run(x, i=None):
+        basinhopping(tr.value_and_grad, x, niter=10 if i is not None else 10 ** 6, T=1.0, take_step=step,
+                     minimizer_kwargs=_lbfgsb(d), seed=s.seed)
+
+    x = _coarse(tr, s, stages, np.asarray(x0, dtype=np.float64), run)
+    run(x)
+
+
+def _shgo(tr: Tracker, x0, s: FitSettings, stages) -> None:
+    """SHGO over the whole box on the final loss (it takes no start point, and samples globally
+    itself): Sobol sampling, 128 points per iteration, L-BFGS-B local searches, until the limits."""
+    from scipy.optimize import shgo
+
+    d = len(x0)
+    if d > SHGO_MAX_DIM:
+        raise error(f"--method shgo: {d} free components; SHGO triangulates its samples, which is impractical "
+                    f"beyond {SHGO_MAX_DIM} dimensions: use --method cmaes, or fewer --free params")
+
+    def jac(x):
+        return tr.value_and_grad(x)[1]
+
+    shgo(tr.one, [(0.0, 1.0)] * d, n=128, iters=10 ** 6, sampling_method="sobol",
+         minimizer_kwargs={"method": "L-BFGS-B", "jac": jac, "options": _lbfgsb(d)["options"]},
+         options={"maxtime": s.time_limit})
