@@ -246,6 +246,3 @@ def glsl_dialect() -> Dialect:
         ops=ops, float_suffix="", infinity="uintBitsToFloat(0x7F800000u)", nan="uintBitsToFloat(0x7FC00000u)",
         keywords=KEYWORDS,
     )
-
-
-DIALECTS = {"c": c_dialect, "opencl": opencl_dialect, "glsl": glsl_dialect}

@@ -1,11 +1,16 @@
 """The C-like emitter shared by every target: IR graph -> source text, via a Dialect table.
 
+Each target is a small subclass of :class:`CLikeRenderer` in its own file (target_c.py,
+target_opencl.py, target_glsl.py): class attributes and a few hooks for its declarations,
+pragmas and file assembly, as tinygrad's C-style renderers are built. A new C-like target is one
+such file, a Dialect in dialects.py, a prelude, and its name in sdflang/tables.py.
+
 The emitter walks the nodes an entry needs in id order (a topological order), giving each
 non-leaf node one `const` variable `vN`; constants become literals, params become struct
 field accesses, the point is the function's arguments. A ``REDUCE`` node becomes a loop over
 its cells whose body holds exactly the nodes that depend on the loop's cell (see
 :meth:`sdflang.ir.Graph.reductions_of`). The C grid function walks the same nodes split by
-whether they depend on the x coordinate (:meth:`_Emitter.grid_body`). Output is a pure
+whether they depend on the x coordinate (:meth:`CLikeRenderer.grid_body`). Output is a pure
 function of the program text and the options, so it is byte-identical on every run and machine.
 """
 
@@ -26,7 +31,7 @@ from sdflang.program import Program
 from sdflang.tables import GLSL_VERSIONS, TARGETS  # noqa: F401 (re-exported)
 from sdflang.types import Type
 
-from .dialects import DEFAULT_MATH, DIALECTS, MATH_MODES, Dialect
+from .dialects import DEFAULT_MATH, MATH_MODES, Dialect
 
 _PREFIX_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _REDUCE_OP = {"min": Op.MIN, "max": Op.MAX}
@@ -116,32 +121,70 @@ def int_literal(value: int, ty: Ty) -> str:
     return f"({value})" if value < 0 else str(value)
 
 
-class _Emitter:
+class CLikeRenderer:
+    """What every target shares: the walk of the graph, the loops of cell reductions, the grid
+    split, the spelling of ops through the target's Dialect. A target is a subclass
+    (backends/target_*.py) that sets the class attributes below and overrides the hooks of its
+    declarations (params, variables, comments), pragmas and file assembly (``render_file``)."""
+
+    target = ""  # the name in sdflang.tables.TARGETS
+    dialect: staticmethod  # the factory of the target's Dialect (dialects.py)
+    glsl = False  # GLSL spellings where C and OpenCL share theirs (also read by bound.BoundEmitter)
+    function_qualifier = ""  # what the bound's functions are declared with (C: static inline)
+    sincos_ref = "&"  # how sdf_fast_sincos takes its outputs (GLSL: out parameters)
+    reciprocal_division = True  # --math native divides by a param as a multiplication by its reciprocal
+    unit_name = ""  # what two files of one prefix would collide in (the include guard's #error)
+
     def __init__(self, program: Program, entry: str | None, opts: Options):
-        if opts.target not in DIALECTS:
-            raise error(f"unknown target '{opts.target}'; choose one of {', '.join(TARGETS)}")
-        if opts.target == "glsl" and opts.double:
-            raise error("--double is not available for GLSL: its output is float only (GLSL ES has no double)")
-        if opts.target == "glsl" and opts.glsl_version not in GLSL_VERSIONS:
-            raise error(f"--glsl-version '{opts.glsl_version}': choose 450 or 300es")
+        self.check_options(opts)
         if opts.math not in MATH_MODES:
             raise error(f"--math '{opts.math}': choose precise, fast or native")
         self.p = program
         self.entry = program.entry(entry)
         self.opts = opts
-        self.d = DIALECTS[opts.target]()
+        self.d = type(self).dialect()
         self.prefix = check_prefix(opts.prefix) if opts.prefix else default_prefix(self.entry.name)
         self.fields = field_names(program.params)
         self.g = program.graph
         self.lines: list[str] = []
         self.expr: dict[int, str] = {}
-        self.glsl = opts.target == "glsl"
         self._param_base = "params->"  # C and OpenCL: how params are read (P_grid reads its local copy)
         self._loops: dict[int, frozenset[int]] = {}  # reduction id -> the loops open in its body
         self._squared: set[int] = set()  # LENGTH nodes emitted as their squared sum (see grid_body)
         self._uses: dict[int, int] | None = None  # users per node, where min/max reductions may defer sqrt
         self._vary: set[int] | None = None  # P_gridv: the nodes that hold 16 lanes (they depend on px)
         self._fixed: set[int] | None = None  # the nodes of params and constants only (_invariant_divisor)
+
+    # --- the target's hooks -----------------------------------------------------------------------
+    def check_options(self, opts: Options) -> None:
+        """A target refuses the options it cannot honour (a located error)."""
+
+    def point(self, axis: int) -> str:
+        return f"p{'xyz'[axis]}"
+
+    def var_qualifier(self, ty: Ty) -> str:
+        """What a float variable of a sincos pair or a reduction's accumulator is declared with."""
+        return ""
+
+    def const_qualifier(self, ty: Ty) -> str:
+        """What every other variable is declared with."""
+        return "const "
+
+    def unroll_pragma(self, cells: int) -> list[str]:
+        """The lines before an unrolled cell loop."""
+        return []
+
+    def _comment(self, text: str) -> str:
+        return f"/* {text} */"
+
+    def header_kind(self) -> str:
+        raise NotImplementedError
+
+    def header_lines(self, text: list[str]) -> list[str]:
+        return ["/* " + text[0]] + [" * " + t for t in text[1:]] + [" */"]
+
+    def render_file(self, body: list[str]) -> str:
+        raise NotImplementedError
 
     # --- names and types -------------------------------------------------------------------------
     def tname(self, ty: Ty) -> str:
@@ -161,12 +204,6 @@ class _Emitter:
     def param_access(self, name: str, k: int) -> str:
         info = self.p.param(name)
         f = self.fields[name]
-        if self.glsl:
-            if info.type is Type.FLOAT:
-                return f"params.{f}"
-            if info.type is Type.MAT3:
-                return f"params.{f}[{k % 3}][{k // 3}]"  # GLSL matrices are indexed [column][row]
-            return f"params.{f}.{'xyz'[k]}"
         if info.type is Type.FLOAT:
             return f"{self._param_base}{f}"
         return f"{self._param_base}{f}[{k}]"
@@ -179,7 +216,7 @@ class _Emitter:
                 return "true" if node.attr else "false"
             return int_literal(node.attr, node.ty)
         if node.op is Op.POINT:
-            return f"p.{'xyz'[node.attr]}" if self.glsl else f"p{'xyz'[node.attr]}"
+            return self.point(node.attr)
         if node.op is Op.PARAM:
             return self.param_access(*node.attr)
         raise AssertionError(node.op)
@@ -364,9 +401,9 @@ class _Emitter:
     def _sincos(self, pair: tuple[int, int], out: list[str], pad: str) -> None:
         s, c = pair
         arg = self.expr[self.g.nodes[s].args[0]]
-        ref = "" if self.glsl else "&"
+        ref = self.sincos_ref
         lanes = self._lanes(s)
-        precise = self._glsl_precise(Ty.F) if self.glsl else ""
+        precise = self.var_qualifier(Ty.F)
         out.append(f"{pad}{precise}{_VEC[Ty.F] if lanes else self.real} v{s}, v{c};")
         out.append(f"{pad}{'sdfv' if lanes else 'sdf'}_fast_sincos({arg}, {ref}v{s}, {ref}v{c});")
         self.expr[s], self.expr[c] = f"v{s}", f"v{c}"
@@ -407,7 +444,7 @@ class _Emitter:
         divisor depends on params only (no point, no cell; a constant divisor is left to the
         compiler) and its dividend does not, so the compiler computes the reciprocal once outside a
         loop over points (spec/abi.md, "Math modes"). C and OpenCL: GLSL's native is its precise."""
-        if node.op is not Op.DIV or node.ty is not Ty.F or not self.contracts() or self.glsl:
+        if node.op is not Op.DIV or node.ty is not Ty.F or not self.contracts() or not self.reciprocal_division:
             return False
         if self._fixed is None:
             fixed: set[int] = set()
@@ -425,15 +462,9 @@ class _Emitter:
 
     def _define(self, nid: int, ty: Ty, text: str, out: list[str], pad: str) -> None:
         name = f"v{nid}"
-        const = self._glsl_precise(ty) if self.glsl else "const "
+        const = self.const_qualifier(ty)
         out.append(f"{pad}{const}{_VEC[ty] if self._lanes(nid) else self.tname(ty)} {name} = {text};")
         self.expr[nid] = name
-
-    def _glsl_precise(self, ty: Ty) -> str:
-        """GLSL: float variables are `precise` where the version has it (SDF_PRECISE, from the
-        prelude: 4.00 and later), so drivers compute them as written, without fusing multiplies and
-        adds (spec/abi.md, "Math modes")."""
-        return "SDF_PRECISE " if ty is Ty.F else ""
 
     def _reduce(self, nid: int, node: Node, ids: list[int], active, out: list[str], depth: int) -> None:
         kind, rid, size = node.attr
@@ -443,16 +474,13 @@ class _Emitter:
         int_t = self.tname(Ty.I)
         lanes, cond_lanes = self._lanes(nid), self._lanes(cond)  # P_gridv: 16-lane accumulator, mask
         zero = float_literal(0.0, self.d, self.opts.double)
-        precise = self._glsl_precise(Ty.F) if self.glsl else ""
+        precise = self.var_qualifier(Ty.F)
         out.append(f"{pad}{precise}{_VEC[Ty.F] if lanes else self.real} {acc} = {self._broadcast(zero, Ty.F) if lanes else zero};")
         out.append(f"{pad}{'sdfv_int' if cond_lanes else 'bool'} {hit} = {self._broadcast('false', Ty.B) if cond_lanes else 'false'};")
         body_ids = [m for m in ids if rid in self._nest(m)]
         if size ** 3 * len(body_ids) <= UNROLL_NODES:
             # unrolled, the loop over points around it can vectorize (compilers vectorize innermost loops)
-            if self.opts.target == "c":
-                out += ["#if defined(__GNUC__)", f"#pragma GCC unroll {size ** 3}", "#endif"]
-            elif self.opts.target == "opencl":
-                out.append("#pragma unroll")
+            out += self.unroll_pragma(size ** 3)
         out.append(f"{pad}for ({int_t} {k} = 0; {k} < {size ** 3}; ++{k}) {{")
         inner = active | {rid}
         # min and max of lengths: of the squared sums, one sqrt after the loop (sqrt is correctly
@@ -486,41 +514,34 @@ class _Emitter:
             f = self.fields[p.name]
             rng = "" if p.lo is None else f", range [{_fmt_range(p, 'lo')}, {_fmt_range(p, 'hi')}]"
             note = f"{p.type} param '{p.name}', default {_fmt_default(p)}{rng}"
-            if self.glsl:
-                decl = f"{p.type} {f};"
-            elif p.type is Type.FLOAT:
-                decl = f"{self.real} {f};"
-            else:
-                layout = " (row-major)" if p.type is Type.MAT3 else ""
-                decl = f"{self.real} {f}[{p.type.size}];"
-                note += layout
+            decl, more = self.field_decl(p, f)
+            note += more
             lines.append(f"    {decl:<24} {self._comment(note)}")
         if not lines:
             lines.append(f"    {self.tname(Ty.I)} sdf_unused_;  {self._comment('this entry has no params')}")
         return lines
 
-    def _comment(self, text: str) -> str:
-        return f"// {text}" if self.glsl else f"/* {text} */"
+    def field_decl(self, p: ParamInfo, f: str) -> tuple[str, str]:
+        """A param's field in the params struct, and what its comment adds (C and OpenCL: one
+        float per component, a mat3 row-major)."""
+        if p.type is Type.FLOAT:
+            return f"{self.real} {f};", ""
+        return f"{self.real} {f}[{p.type.size}];", " (row-major)" if p.type is Type.MAT3 else ""
 
     def defaults_initializer(self) -> str:
         parts = []
         for p in self.p.params:
             lits = [float_literal(x, self.d, self.opts.double) for x in p.default]
-            if self.glsl:
-                if p.type is Type.FLOAT:
-                    parts.append(lits[0])
-                elif p.type is Type.MAT3:  # the GLSL constructor takes columns
-                    cols = [lits[r * 3 + c] for c in range(3) for r in range(3)]
-                    parts.append(f"mat3({', '.join(cols)})")
-                else:
-                    parts.append(f"{p.type}({', '.join(lits)})")
-            else:
-                parts.append(lits[0] if p.type is Type.FLOAT else "{ " + ", ".join(lits) + " }")
+            parts.append(self.default_value(p, lits))
         return ", ".join(parts) if parts else "0"
+
+    def default_value(self, p: ParamInfo, lits: list[str]) -> str:
+        """A param's default in the defaults' initializer, from its components' literals."""
+        return lits[0] if p.type is Type.FLOAT else "{ " + ", ".join(lits) + " }"
 
     def header(self) -> list[str]:
         src = Path(self.p.path).name
-        kind = {"c": "C99 header", "opencl": "OpenCL C 1.2", "glsl": f"GLSL {self.opts.glsl_version}"}[self.opts.target]
+        kind = self.header_kind()
         prec = "double" if self.opts.double else "float"
         if not self.opts.double:
             prec += f" precision, --math {self.opts.math}"
@@ -532,9 +553,7 @@ class _Emitter:
             "Interface (spec/abi.md): {params}, {defaults}(), {eval}().".format(**self.names()),
             "Do not edit: regenerate with sdfc compile.",
         ]
-        if self.glsl:
-            return ["// " + t for t in text]
-        return ["/* " + text[0]] + [" * " + t for t in text[1:]] + [" */"]
+        return self.header_lines(text)
 
     def names(self) -> dict[str, str]:
         return {k: symbol(self.prefix, k) for k in ("params", "defaults", "eval", "kernel", "u", "sdf", "lipschitz",
@@ -548,21 +567,19 @@ class _Emitter:
         fn = bounds.build(self.p, self.entry.name, self.opts.bound_leaves)
         return BoundEmitter(self, fn).body()
 
+    def bound_docs(self) -> tuple[list[str], list[str]]:
+        """The comments above P_lipschitz and P_normalized."""
+        N = self.names()
+        doc = [f"{self._comment('A Lipschitz bound of ' + N['eval'] + ' at these params (spec/lipschitz.md); +inf: none known.')}"]
+        norm_doc = [self._comment(f"{N['eval']} / {N['lipschitz']}: a field with Lipschitz bound 1 (unchanged where the bound is 0).")]
+        return doc, norm_doc
+
     def bound_functions(self) -> list[str]:
         """P_lipschitz(params) and the normalized entry f / L (spec/abi.md)."""
         R, N, zero = self.real, self.names(), float_literal(0.0, self.d, self.opts.double)
-        doc = [f"{self._comment('A Lipschitz bound of ' + N['eval'] + ' at these params (spec/lipschitz.md); +inf: none known.')}"]
-        norm_doc = [self._comment(f"{N['eval']} / {N['lipschitz']}: a field with Lipschitz bound 1 (unchanged where the bound is 0).")]
+        doc, norm_doc = self.bound_docs()
         body = self.bound_body()
-        if self.glsl:
-            sig = f"float {N['lipschitz']}({N['params']} params)"
-            out = doc + [sig + " {"] + body + ["}", ""]
-            out += norm_doc + [f"float {N['normalized']}(vec3 p, {N['params']} params) {{",
-                               f"    float L = {N['lipschitz']}(params);",
-                               f"    float d = {N['eval']}(p, params);",
-                               f"    return L > {zero} ? d / L : d;", "}", ""]
-            return out
-        static = "static inline " if self.opts.target == "c" else ""
+        static = self.function_qualifier
         out = doc + [f"{static}{R} {N['lipschitz']}(const {N['params']} *params) {{", "    (void)params;"] + body + ["}", ""]
         out += norm_doc + [f"{static}{R} {N['normalized']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{",
                            f"    const {R} L = {N['lipschitz']}(params);",
@@ -571,56 +588,7 @@ class _Emitter:
         return out
 
     def render(self) -> str:
-        body = self.emit_body()
-        return {"c": self._render_c, "opencl": self._render_opencl, "glsl": self._render_glsl}[self.opts.target](body)
-
-    def _render_c(self, body: list[str]) -> str:
-        R, N = self.real, self.names()
-        out = self._c_contract_push()
-        out += [self.d.prelude.rstrip(), ""]
-        out += [f"typedef struct {N['params']} {{"] + self.struct_fields() + [f"}} {N['params']};", ""]
-        out += [f"static inline {N['params']} {N['defaults']}(void) {{",
-                f"    {N['params']} params = {{ {self.defaults_initializer()} }};", "    return params;", "}", ""]
-        out += [f"static inline {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{",
-                "    (void)px; (void)py; (void)pz; (void)params;"] + body + ["}", ""]
-        out += self.bound_functions()
-        out += ["/* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points",
-                " * array, an inner loop over i that compilers vectorize, rows in parallel under OpenMP (spec/abi.md). */",
-                "#if defined(__GNUC__) && !defined(__clang__) && !defined(__INTEL_COMPILER)",
-                "/* GCC's partial redundancy elimination would specialize the loop on the constant arms of selects",
-                " * (saturating conversions, clamps) and so keep it from vectorizing. */",
-                "__attribute__((optimize(\"no-tree-pre\")))",
-                "#endif",
-                f"static inline void {N['grid']}({R} *values, const {N['params']} *params, {R} ox, {R} oy, {R} oz,",
-                f"                               {R} sx, {R} sy, {R} sz, long nx, long ny, long nz) {{",
-                f"    const {N['params']} local = *params;  /* no aliasing with values: invariants leave the loop */",
-                "#ifdef _OPENMP",
-                "#pragma omp parallel for collapse(2) schedule(static)",
-                "#endif",
-                "    for (long k = 0; k < nz; ++k) {",
-                "        for (long j = 0; j < ny; ++j) {",
-                f"            {R} *row = values + (k * ny + j) * nx;",
-                f"            const {R} py = oy + sy * ({R})j, pz = oz + sz * ({R})k;"]
-        prefix, point, result = self.grid_body(3)
-        leaves = [self.g.nodes[n] for n in self.g.reachable([self.entry.root])]
-        used = {n.attr for n in leaves if n.op is Op.POINT}
-        unused = [f"(void)p{'xyz'[a]};" for a in (1, 2) if a not in used]
-        if not any(n.op is Op.PARAM for n in leaves):
-            unused.insert(0, "(void)local;")
-        out += (["            " + " ".join(unused)] if unused else [])
-        out += ["            /* the row prefix: what does not depend on px, once per row */"] if prefix else []
-        out += prefix
-        out += ["            /* an int index (int to float converts in one vector instruction); rows of 2^31 points",
-                "             * or more end in the loop after it */",
-                "            const int32_t n32 = nx < 2147483647L ? (int32_t)nx : 2147483647;",
-                "            for (int32_t i = 0; i < n32; ++i) {", f"                const {R} px = ox + sx * ({R})i;"]
-        out += [] if 0 in used else ["                (void)px;"]
-        out += point + [f"                row[i] = {result};", "            }",
-                        "            for (long i = n32; i < nx; ++i) {",
-                        f"                row[i] = {N['eval']}(ox + sx * ({R})i, py, pz, &local);",
-                        "            }", "        }", "    }", "}", ""]
-        out += ["#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(pop)", "#endif"]
-        return self._guarded(out, "H")
+        return self.render_file(self.emit_body())
 
     def _guarded(self, code: list[str], kind: str) -> str:
         """The file: its header comment, then the code under an include guard unique to the code's
@@ -629,7 +597,7 @@ class _Emitter:
         not a silently skipped definition (spec/abi.md, "Several files in one program")."""
         digest = hashlib.sha256("\n".join(code).encode("utf-8")).hexdigest()[:16].upper()
         guard, mark = f"SDFLANG_{self.prefix}_{kind}_{digest}", f"SDFLANG_{self.prefix}_DEFINED"
-        target = "C translation unit" if self.opts.target == "c" else "OpenCL program"
+        target = self.unit_name
         out = self.header() + [f"#ifndef {guard}", f"#define {guard}", f"#ifdef {mark}",
                                f'#error "sdflang: a different generated file already defines the prefix \'{self.prefix}\' '
                                f'in this {target}: regenerate one of them with sdfc compile --prefix NAME"',
@@ -640,105 +608,6 @@ class _Emitter:
         """Whether the float code may contract into fused multiply-adds: `--math native` in float
         (spec/abi.md, "Math modes"); every other mode is evaluated as written."""
         return self.opts.math == "native" and not self.opts.double
-
-    def _c_contract_push(self) -> list[str]:
-        """The C header's floating-point contraction setting under Clang, for the header's own code
-        (popped at its end): Clang fuses multiplies and adds within statements by default, which
-        would change `fast`'s bits. GCC does not contract in ISO modes (-std=c99) and gets no
-        pragma: a function under `#pragma GCC optimize` is not inlined into callers without it, so
-        a user's loop around the entry would no longer vectorize (spec/abi.md, "Math modes")."""
-        if self.contracts():
-            return ["/* --math native: fused multiplies and adds allowed (Clang here; GCC with -ffp-contract=fast) */",
-                    "#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(push)",
-                    "#pragma clang fp contract(fast)", "#endif", ""]
-        return ["/* evaluated as written: no fused multiplies and adds (Clang here; GCC in ISO modes, -std=c99) */",
-                "#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(push)",
-                "#pragma STDC FP_CONTRACT OFF", "#endif", ""]
-
-    def _render_opencl(self, body: list[str]) -> str:
-        from .dialects import opencl_real_prelude
-
-        R, N = self.real, self.names()
-        out = ["#pragma OPENCL EXTENSION cl_khr_fp64 : enable"] if self.opts.double else []
-        out += [f"#pragma OPENCL FP_CONTRACT {'ON' if self.contracts() else 'OFF'}", "", self.d.prelude.rstrip(), "",
-                opencl_real_prelude(self.opts.double).rstrip(), ""]
-        out += ["typedef struct {"] + self.struct_fields() + [f"}} {N['params']};", ""]
-        out += [f"{N['params']} {N['defaults']}(void) {{", f"    {N['params']} params = {{ {self.defaults_initializer()} }};",
-                "    return params;", "}", ""]
-        out += [f"SDF_INLINE {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{"] + body + ["}", ""]
-        out += self.bound_functions()
-        out += ["/* Evaluates n points (x, y, z interleaved) into n values. */",
-                f"__kernel void {N['kernel']}(__global const {R} *points, __global {R} *values,",
-                f"                         const {N['params']} params, const uint n) {{",
-                "    const uint i = (uint)get_global_id(0);",
-                "    if (i >= n) {", "        return;", "    }",
-                f"    values[i] = {N['eval']}(points[3 * i], points[3 * i + 1], points[3 * i + 2], &params);", "}", ""]
-        out += ["/* Evaluates the grid origin + spacing * (i, j, k), one work-item each (global size nx, ny, nz),",
-                " * into values[(k * ny + j) * nx + i]: no points buffer. */",
-                f"__kernel void {N['grid']}(__global {R} *values, const {N['params']} params, const {R} ox, const {R} oy,",
-                f"                          const {R} oz, const {R} sx, const {R} sy, const {R} sz, const uint nx,",
-                "                          const uint ny, const uint nz) {",
-                "    const uint i = (uint)get_global_id(0), j = (uint)get_global_id(1), k = (uint)get_global_id(2);",
-                "    if (i >= nx || j >= ny || k >= nz) {", "        return;", "    }",
-                f"    values[((size_t)k * ny + j) * nx + i] = {N['eval']}(ox + sx * ({R})i, oy + sy * ({R})j, oz + sz * ({R})k, &params);",
-                "}", ""]
-        if not self.opts.double:
-            out += self._render_gridv()
-        return self._guarded(out[:-1] if out[-1] == "" else out, "CL")
-
-    def _render_gridv(self) -> list[str]:
-        """The OpenCL P_gridv kernel: P_grid's grid with GRIDV_RUN consecutive points along x per
-        work-item, the row prefix once and the rest in 16-lane values (float only; spec/abi.md,
-        "Grids")."""
-        from .dialects import read_prelude
-
-        N, W, run = self.names(), VECTOR_WIDTH, GRIDV_RUN
-        prefix, point, result = self.grid_body(1, lanes=True)
-        used = {self.g.nodes[n].attr for n in self.g.reachable([self.entry.root]) if self.g.nodes[n].op is Op.POINT}
-        unused = " ".join(f"(void)p{'xyz'[a]};" for a in (1, 2) if a not in used)
-        lane_ids = ", ".join(f"{i}u" for i in range(W))
-        # Clang warns that 16-lane arguments "change the ABI" on CPUs without AVX-512 (-Wpsabi): a
-        # concern for calls between separately compiled files, which one OpenCL program never makes.
-        out = ["#if defined(__clang__)", "#pragma clang diagnostic push", '#pragma clang diagnostic ignored "-Wpsabi"',
-               "#endif", read_prelude("opencl/prelude_vec.cl").rstrip(), "",
-               f"/* The grid of {N['grid']}, {run} consecutive points along x per work-item (global size",
-               f" * (ceil(nx / {run}), ny, nz)): what does not depend on x once, the rest {W} points at a time in",
-               f" * {W}-lane values, vectorized by construction (CPU compilers do not always vectorize",
-               f" * across work-items). The values are {N['grid']}'s bit for bit. */",
-               f"__kernel void {N['grid']}v(__global float *values, const {N['params']} params, const float ox, const float oy,",
-               "                           const float oz, const float sx, const float sy, const float sz, const uint nx,",
-               "                           const uint ny, const uint nz) {",
-               f"    const uint start = (uint)get_global_id(0) * {run}u, j = (uint)get_global_id(1), k = (uint)get_global_id(2);",
-               "    if (start >= nx || j >= ny || k >= nz) {", "        return;", "    }",
-               "    const float py = oy + sy * (float)j, pz = oz + sz * (float)k;",
-               "    (void)params;" + (" " + unused if unused else "")]
-        out += ["    /* what does not depend on px */"] if prefix else []
-        out += prefix
-        out += [f"    const uint end = nx - start > {run}u ? start + {run}u : nx;",
-                "    __global float *row = values + ((size_t)k * ny + j) * nx;",
-                f"    for (uint i0 = start; i0 < end; i0 += {W}u) {{",
-                f"        const sdfv_float px = ox + sx * convert_float{W}((uint{W})(i0) + (uint{W})({lane_ids}));"]
-        out += [] if 0 in used else ["        (void)px;"]
-        out += point
-        out += [f"        const sdfv_float v = {result};",
-                f"        if (end - i0 >= {W}u) {{", "            vstore16(v, 0, row + i0);", "        } else {",
-                f"            float tail[{W}];", "            vstore16(v, 0, tail);",
-                "            for (uint l = 0; l < end - i0; ++l) {", "                row[i0 + l] = tail[l];", "            }",
-                "        }", "    }", "}", "#if defined(__clang__)", "#pragma clang diagnostic pop", "#endif", ""]
-        return out
-
-    def _render_glsl(self, body: list[str]) -> str:
-        N = self.names()
-        version = ["#version 450 core"] if self.opts.glsl_version == "450" else [
-            "#version 300 es", "precision highp float;", "precision highp int;"]
-        out = version + self.header() + ["", self.d.prelude.rstrip(), ""]
-        out += [f"struct {N['params']} {{"] + self.struct_fields() + ["};", ""]
-        out += [f"{N['params']} {N['defaults']}() {{", f"    return {N['params']}({self.defaults_initializer()});", "}", ""]
-        out += [f"uniform {N['params']} {N['u']};", ""]
-        out += [f"float {N['eval']}(vec3 p, {N['params']} params) {{"] + body + ["}", ""]
-        out += self.bound_functions()
-        out += [f"float {N['sdf']}(vec3 p) {{", f"    return {N['eval']}(p, {N['u']});", "}", ""]
-        return "\n".join(out)
 
 
 def _fmt_default(p: ParamInfo) -> str:
@@ -757,9 +626,23 @@ def _g(x: float) -> str:
     return repr(float(x)) if not float(x).is_integer() else str(int(x))
 
 
+def renderers() -> dict[str, type[CLikeRenderer]]:
+    """Each target's renderer class, by name (sdflang.tables.TARGETS, in that order)."""
+    from .target_c import CRenderer
+    from .target_glsl import GLSLRenderer
+    from .target_opencl import OpenCLRenderer
+
+    classes = {cls.target: cls for cls in (CRenderer, OpenCLRenderer, GLSLRenderer)}
+    return {name: classes[name] for name in TARGETS}
+
+
 def emit(program: Program, entry: str | None = None, opts: Options | None = None) -> str:
     """Generate the source text of one entry for a target."""
-    return _Emitter(program, entry, opts or Options()).render()
+    opts = opts or Options()
+    cls = renderers().get(opts.target)
+    if cls is None:
+        raise error(f"unknown target '{opts.target}'; choose one of {', '.join(TARGETS)}")
+    return cls(program, entry, opts).render()
 
 
 def param_layout(program: Program) -> list[tuple[str, ParamInfo]]:

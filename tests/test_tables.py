@@ -56,3 +56,13 @@ def test_a_bad_strategy_names_every_choice():
     message = exc.value.diagnostics[0].message
     for name in tables.STRATEGIES:
         assert name in message
+
+
+def test_every_target_has_its_renderer_class():
+    from sdflang.backends.emitter import CLikeRenderer, renderers
+
+    classes = renderers()
+    assert list(classes) == list(tables.TARGETS)
+    for name, cls in classes.items():
+        assert issubclass(cls, CLikeRenderer) and cls.target == name
+        assert (ROOT / "backends" / f"target_{name}.py").exists()

@@ -1,0 +1,90 @@
+"""The C target: a header-only C99 file (``static inline``), float or double (spec/abi.md).
+
+The C-like walk is backends/emitter.py's; this file says how C declares and assembles: the
+unroll pragma of cell loops, the floating-point contraction pragma around the header's own code,
+and the file (prelude, params struct, defaults, the entry, the bound, the grid function
+``P_grid``) under an include guard.
+"""
+
+from __future__ import annotations
+
+from sdflang.ir import Op
+
+from .dialects import c_dialect
+from .emitter import CLikeRenderer
+
+
+class CRenderer(CLikeRenderer):
+    target = "c"
+    dialect = staticmethod(c_dialect)
+    function_qualifier = "static inline "
+    unit_name = "C translation unit"
+
+    def header_kind(self) -> str:
+        return "C99 header"
+
+    def unroll_pragma(self, cells: int) -> list[str]:
+        return ["#if defined(__GNUC__)", f"#pragma GCC unroll {cells}", "#endif"]
+
+    def render_file(self, body: list[str]) -> str:
+        R, N = self.real, self.names()
+        out = self._c_contract_push()
+        out += [self.d.prelude.rstrip(), ""]
+        out += [f"typedef struct {N['params']} {{"] + self.struct_fields() + [f"}} {N['params']};", ""]
+        out += [f"static inline {N['params']} {N['defaults']}(void) {{",
+                f"    {N['params']} params = {{ {self.defaults_initializer()} }};", "    return params;", "}", ""]
+        out += [f"static inline {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{",
+                "    (void)px; (void)py; (void)pz; (void)params;"] + body + ["}", ""]
+        out += self.bound_functions()
+        out += ["/* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points",
+                " * array, an inner loop over i that compilers vectorize, rows in parallel under OpenMP (spec/abi.md). */",
+                "#if defined(__GNUC__) && !defined(__clang__) && !defined(__INTEL_COMPILER)",
+                "/* GCC's partial redundancy elimination would specialize the loop on the constant arms of selects",
+                " * (saturating conversions, clamps) and so keep it from vectorizing. */",
+                "__attribute__((optimize(\"no-tree-pre\")))",
+                "#endif",
+                f"static inline void {N['grid']}({R} *values, const {N['params']} *params, {R} ox, {R} oy, {R} oz,",
+                f"                               {R} sx, {R} sy, {R} sz, long nx, long ny, long nz) {{",
+                f"    const {N['params']} local = *params;  /* no aliasing with values: invariants leave the loop */",
+                "#ifdef _OPENMP",
+                "#pragma omp parallel for collapse(2) schedule(static)",
+                "#endif",
+                "    for (long k = 0; k < nz; ++k) {",
+                "        for (long j = 0; j < ny; ++j) {",
+                f"            {R} *row = values + (k * ny + j) * nx;",
+                f"            const {R} py = oy + sy * ({R})j, pz = oz + sz * ({R})k;"]
+        prefix, point, result = self.grid_body(3)
+        leaves = [self.g.nodes[n] for n in self.g.reachable([self.entry.root])]
+        used = {n.attr for n in leaves if n.op is Op.POINT}
+        unused = [f"(void)p{'xyz'[a]};" for a in (1, 2) if a not in used]
+        if not any(n.op is Op.PARAM for n in leaves):
+            unused.insert(0, "(void)local;")
+        out += (["            " + " ".join(unused)] if unused else [])
+        out += ["            /* the row prefix: what does not depend on px, once per row */"] if prefix else []
+        out += prefix
+        out += ["            /* an int index (int to float converts in one vector instruction); rows of 2^31 points",
+                "             * or more end in the loop after it */",
+                "            const int32_t n32 = nx < 2147483647L ? (int32_t)nx : 2147483647;",
+                "            for (int32_t i = 0; i < n32; ++i) {", f"                const {R} px = ox + sx * ({R})i;"]
+        out += [] if 0 in used else ["                (void)px;"]
+        out += point + [f"                row[i] = {result};", "            }",
+                        "            for (long i = n32; i < nx; ++i) {",
+                        f"                row[i] = {N['eval']}(ox + sx * ({R})i, py, pz, &local);",
+                        "            }", "        }", "    }", "}", ""]
+        out += ["#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(pop)", "#endif"]
+        return self._guarded(out, "H")
+
+    def _c_contract_push(self) -> list[str]:
+        """The C header's floating-point contraction setting under Clang, for the header's own code
+        (popped at its end): Clang fuses multiplies and adds within statements by default, which
+        would change `fast`'s bits. GCC does not contract in ISO modes (-std=c99) and gets no
+        pragma: a function under `#pragma GCC optimize` is not inlined into callers without it, so
+        a user's loop around the entry would no longer vectorize (spec/abi.md, "Math modes")."""
+        if self.contracts():
+            return ["/* --math native: fused multiplies and adds allowed (Clang here; GCC with -ffp-contract=fast) */",
+                    "#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(push)",
+                    "#pragma clang fp contract(fast)", "#endif", ""]
+        return ["/* evaluated as written: no fused multiplies and adds (Clang here; GCC in ISO modes, -std=c99) */",
+                "#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(push)",
+                "#pragma STDC FP_CONTRACT OFF", "#endif", ""]
+

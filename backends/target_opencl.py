@@ -1,0 +1,98 @@
+"""The OpenCL C 1.2 target: the entry, its params struct, a points kernel, the grid kernel
+``P_grid`` (one point per work-item) and, in float, ``P_gridv`` (128 points of a row per
+work-item in 16-lane values) (spec/abi.md, "Grids").
+
+The C-like walk is backends/emitter.py's; this file says how OpenCL declares and assembles: the
+unroll pragma, the contraction pragma, the double-precision extension, the kernels.
+"""
+
+from __future__ import annotations
+
+from sdflang.ir import Op
+
+from .dialects import opencl_dialect
+from .emitter import GRIDV_RUN, VECTOR_WIDTH, CLikeRenderer
+
+
+class OpenCLRenderer(CLikeRenderer):
+    target = "opencl"
+    dialect = staticmethod(opencl_dialect)
+    unit_name = "OpenCL program"
+
+    def header_kind(self) -> str:
+        return "OpenCL C 1.2"
+
+    def unroll_pragma(self, cells: int) -> list[str]:
+        return ["#pragma unroll"]
+
+    def render_file(self, body: list[str]) -> str:
+        from .dialects import opencl_real_prelude
+
+        R, N = self.real, self.names()
+        out = ["#pragma OPENCL EXTENSION cl_khr_fp64 : enable"] if self.opts.double else []
+        out += [f"#pragma OPENCL FP_CONTRACT {'ON' if self.contracts() else 'OFF'}", "", self.d.prelude.rstrip(), "",
+                opencl_real_prelude(self.opts.double).rstrip(), ""]
+        out += ["typedef struct {"] + self.struct_fields() + [f"}} {N['params']};", ""]
+        out += [f"{N['params']} {N['defaults']}(void) {{", f"    {N['params']} params = {{ {self.defaults_initializer()} }};",
+                "    return params;", "}", ""]
+        out += [f"SDF_INLINE {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{"] + body + ["}", ""]
+        out += self.bound_functions()
+        out += ["/* Evaluates n points (x, y, z interleaved) into n values. */",
+                f"__kernel void {N['kernel']}(__global const {R} *points, __global {R} *values,",
+                f"                         const {N['params']} params, const uint n) {{",
+                "    const uint i = (uint)get_global_id(0);",
+                "    if (i >= n) {", "        return;", "    }",
+                f"    values[i] = {N['eval']}(points[3 * i], points[3 * i + 1], points[3 * i + 2], &params);", "}", ""]
+        out += ["/* Evaluates the grid origin + spacing * (i, j, k), one work-item each (global size nx, ny, nz),",
+                " * into values[(k * ny + j) * nx + i]: no points buffer. */",
+                f"__kernel void {N['grid']}(__global {R} *values, const {N['params']} params, const {R} ox, const {R} oy,",
+                f"                          const {R} oz, const {R} sx, const {R} sy, const {R} sz, const uint nx,",
+                "                          const uint ny, const uint nz) {",
+                "    const uint i = (uint)get_global_id(0), j = (uint)get_global_id(1), k = (uint)get_global_id(2);",
+                "    if (i >= nx || j >= ny || k >= nz) {", "        return;", "    }",
+                f"    values[((size_t)k * ny + j) * nx + i] = {N['eval']}(ox + sx * ({R})i, oy + sy * ({R})j, oz + sz * ({R})k, &params);",
+                "}", ""]
+        if not self.opts.double:
+            out += self._render_gridv()
+        return self._guarded(out[:-1] if out[-1] == "" else out, "CL")
+
+    def _render_gridv(self) -> list[str]:
+        """The OpenCL P_gridv kernel: P_grid's grid with GRIDV_RUN consecutive points along x per
+        work-item, the row prefix once and the rest in 16-lane values (float only; spec/abi.md,
+        "Grids")."""
+        from .dialects import read_prelude
+
+        N, W, run = self.names(), VECTOR_WIDTH, GRIDV_RUN
+        prefix, point, result = self.grid_body(1, lanes=True)
+        used = {self.g.nodes[n].attr for n in self.g.reachable([self.entry.root]) if self.g.nodes[n].op is Op.POINT}
+        unused = " ".join(f"(void)p{'xyz'[a]};" for a in (1, 2) if a not in used)
+        lane_ids = ", ".join(f"{i}u" for i in range(W))
+        # Clang warns that 16-lane arguments "change the ABI" on CPUs without AVX-512 (-Wpsabi): a
+        # concern for calls between separately compiled files, which one OpenCL program never makes.
+        out = ["#if defined(__clang__)", "#pragma clang diagnostic push", '#pragma clang diagnostic ignored "-Wpsabi"',
+               "#endif", read_prelude("opencl/prelude_vec.cl").rstrip(), "",
+               f"/* The grid of {N['grid']}, {run} consecutive points along x per work-item (global size",
+               f" * (ceil(nx / {run}), ny, nz)): what does not depend on x once, the rest {W} points at a time in",
+               f" * {W}-lane values, vectorized by construction (CPU compilers do not always vectorize",
+               f" * across work-items). The values are {N['grid']}'s bit for bit. */",
+               f"__kernel void {N['grid']}v(__global float *values, const {N['params']} params, const float ox, const float oy,",
+               "                           const float oz, const float sx, const float sy, const float sz, const uint nx,",
+               "                           const uint ny, const uint nz) {",
+               f"    const uint start = (uint)get_global_id(0) * {run}u, j = (uint)get_global_id(1), k = (uint)get_global_id(2);",
+               "    if (start >= nx || j >= ny || k >= nz) {", "        return;", "    }",
+               "    const float py = oy + sy * (float)j, pz = oz + sz * (float)k;",
+               "    (void)params;" + (" " + unused if unused else "")]
+        out += ["    /* what does not depend on px */"] if prefix else []
+        out += prefix
+        out += [f"    const uint end = nx - start > {run}u ? start + {run}u : nx;",
+                "    __global float *row = values + ((size_t)k * ny + j) * nx;",
+                f"    for (uint i0 = start; i0 < end; i0 += {W}u) {{",
+                f"        const sdfv_float px = ox + sx * convert_float{W}((uint{W})(i0) + (uint{W})({lane_ids}));"]
+        out += [] if 0 in used else ["        (void)px;"]
+        out += point
+        out += [f"        const sdfv_float v = {result};",
+                f"        if (end - i0 >= {W}u) {{", "            vstore16(v, 0, row + i0);", "        } else {",
+                f"            float tail[{W}];", "            vstore16(v, 0, tail);",
+                "            for (uint l = 0; l < end - i0; ++l) {", "                row[i0 + l] = tail[l];", "            }",
+                "        }", "    }", "}", "#if defined(__clang__)", "#pragma clang diagnostic pop", "#endif", ""]
+        return out
