@@ -14,8 +14,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .diagnostics import error
+from .tables import MATH_MODES, strategy_choices
 from .tables import STRATEGIES as _TABLE
-from .tables import strategy_choices
 
 STRATEGIES = {name: code for name, (code, _) in _TABLE.items()}  # the kernel's code of each strategy
 STRATEGY_NAMES = list(_TABLE)
@@ -137,37 +137,30 @@ def _program_source(program, entry: str, math: str = "fast") -> str:
     return emit(program, entry, Options("opencl", prefix="scene", math=math)) + "\n" + tracer_source()
 
 
-def render(program, entry: str | None = None, params: dict | None = None, opts: RenderOptions | None = None,
-           progress: bool | None = None) -> RenderResult:
-    """Trace one image; raises SdfError for bad options, BackendUnavailable without OpenCL."""
-    from .backends import runners
-    from .bounds import at_point
-
-    opts = opts or RenderOptions()
-    e = program.entry(entry)
+def _check(opts: RenderOptions) -> None:
+    """The options' ranges (located errors)."""
     if opts.width < 1 or opts.height < 1 or opts.width * opts.height > 64 * 1024 * 1024:
         raise error(f"--size {opts.width}x{opts.height}: width and height must be at least 1, at most 64M pixels")
-    lo, hi = np.array(opts.box[:3]), np.array(opts.box[3:])
     if not 1 <= opts.max_steps <= 10_000_000:
         raise error("--max-steps: must be from 1 to 10000000")
     if not (math.isfinite(opts.t_min) and opts.t_min >= 0 and opts.t_max > opts.t_min):
         raise error("--t-min, --t-max: need 0 <= t_min < t_max")
     if opts.gradient not in ("central", "forward"):
         raise error(f"--gradient '{opts.gradient}': choose central or forward")
-    if opts.math not in ("precise", "fast", "native"):
+    if opts.math not in MATH_MODES:
         raise error(f"--math '{opts.math}': choose precise, fast or native")
-    if not np.all(hi > lo):
+    if not np.all(np.array(opts.box[3:]) > np.array(opts.box[:3])):
         raise error("--box: each max must exceed its min")
-    values = program.param_values(params)
-    L = at_point(program, e.name, values)  # the static analysis at exactly these values
-    if not math.isfinite(L):
-        raise error(f"entry '{e.name}' has no Lipschitz bound at these params, which sphere tracing needs "
-                    "(sdfc check --explain says why)")
-    inv_l = 1.0 / L if L > 0 else 1.0
-    ctx, queue = runners.opencl_context()  # BackendUnavailable without pyopencl or a device
+
+
+def _kernel(ctx, program, entry: str, opts: RenderOptions):
+    """The tracer built for this entry and these options (cached per context, source and
+    defines), and its cache key."""
     import pyopencl as cl
 
-    source = _program_source(program, e.name, opts.math)
+    from .backends import runners
+
+    source = _program_source(program, entry, opts.math)
     defines = [f"-DSDF_STRATEGY={opts.strategy_code()}", f"-DSDF_SHADOWS={int(opts.shadows)}",
                f"-DSDF_AO={int(opts.ao)}", f"-DSDF_CUT={int(opts.cut)}",
                f"-DSDF_OVERLAP={int(opts.overlap_check)}", f"-DSDF_FORWARD={int(opts.gradient == 'forward')}"]
@@ -177,14 +170,16 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
             _BUILT[key] = runners.build_cl_program(ctx, source, ["-cl-std=CL1.2", *defines])
         except cl.RuntimeError as exc:  # a generated-code bug, not a user error
             raise AssertionError(f"the tracer does not build: {exc}") from None
-    prog = _BUILT[key]
-    kernel = cl.Kernel(prog, "sdf_trace")
+    return cl.Kernel(_BUILT[key], "sdf_trace"), key
 
+
+def _constants(opts: RenderOptions, inv_l: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The kernel's option and shading vectors, the gate band and the normals' step."""
+    lo, hi = np.array(opts.box[:3]), np.array(opts.box[3:])
     diag = float(np.linalg.norm(hi - lo))
     normal_eps = opts.normal_eps if opts.normal_eps is not None else 1e-3 * diag
     band = opts.band if opts.band is not None else GATE_BANDS.get(opts.strategy, 0.0)
     factor = opts.relax if opts.strategy == "bisection" else opts.reference_factor
-    max_steps = opts.max_steps * (8 if opts.strategy == "reference" else 1)
     opt = np.zeros(16, dtype=np.float32)
     opt[0:3], opt[3:6] = lo, hi
     opt[6:16] = [inv_l, opts.precision, opts.t_min, opts.t_max, opts.eps, opts.delta_min, opts.gain, band,
@@ -193,12 +188,27 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     shade = np.zeros(16, dtype=np.float32)
     shade[0:3], shade[3], shade[4:7], shade[7] = light, opts.ambient, opts.albedo, normal_eps
     shade[8], shade[9] = 8.0, 0.02 * diag
-    cam = opts.camera.basis(opts.width / opts.height)
-    struct = runners.flat_params(program, values, np.float32)
-    if not program.params:
-        struct = np.zeros(1, dtype=np.int32)
+    return opt, shade, band, normal_eps
+
+
+def _progress_bar(opts: RenderOptions, progress: bool | None):
+    show = sys.stderr.isatty() if progress is None else progress
+    if not show:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # no progress bar without tqdm
+        return None
+    return tqdm(total=opts.height, unit="row", desc=f"render {opts.strategy}", leave=False, file=sys.stderr)
+
+
+def _trace(ctx, queue, kernel, key, args, opts: RenderOptions, progress: bool | None):
+    """Every tile of rows through the kernel: (colour, normal and depth, counts, kernel seconds,
+    wall seconds). ``args`` are the kernel's arguments before the image size."""
+    import pyopencl as cl
 
     W, H = opts.width, opts.height
+    max_steps = opts.max_steps * (8 if opts.strategy == "reference" else 1)
     color = np.empty((H, W, 4), dtype=np.float32)
     nd = np.empty((H, W, 4), dtype=np.float32)
     counts = np.empty((H, W, 4), dtype=np.uint32)
@@ -207,17 +217,9 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     cbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     nbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     kbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
-    show = sys.stderr.isatty() if progress is None else progress
-    bar = None
-    if show:
-        try:
-            from tqdm import tqdm
-        except ImportError:  # no progress bar without tqdm
-            show = False
-    if show:
-        bar = tqdm(total=H, unit="row", desc=f"render {opts.strategy}", leave=False, file=sys.stderr)
+    bar = _progress_bar(opts, progress)
     if key not in _WARM:  # PoCL compiles the kernel for its launch shape at the first launch
-        kernel.set_args(struct.tobytes(), cam, opt, shade, np.int32(W), np.int32(H), np.int32(0),
+        kernel.set_args(*args, np.int32(W), np.int32(H), np.int32(0),
                         np.int32(1), np.int32(opts.every_n), cbuf, nbuf, kbuf)
         cl.enqueue_nd_range_kernel(queue, kernel, (W, rows), None)
         queue.finish()
@@ -226,7 +228,7 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     wall0 = time.perf_counter()
     for row0 in range(0, H, rows):
         n = min(rows, H - row0)
-        kernel.set_args(struct.tobytes(), cam, opt, shade, np.int32(W), np.int32(H), np.int32(row0),
+        kernel.set_args(*args, np.int32(W), np.int32(H), np.int32(row0),
                         np.int32(max_steps), np.int32(opts.every_n), cbuf, nbuf, kbuf)
         t0 = time.perf_counter()
         cl.enqueue_nd_range_kernel(queue, kernel, (W, n), None)
@@ -240,8 +242,34 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
             bar.update(n)
     if bar is not None:
         bar.close()
-    wall = time.perf_counter() - wall0
+    return color, nd, counts, kernel_s, time.perf_counter() - wall0
 
+
+def render(program, entry: str | None = None, params: dict | None = None, opts: RenderOptions | None = None,
+           progress: bool | None = None) -> RenderResult:
+    """Trace one image; raises SdfError for bad options, BackendUnavailable without OpenCL."""
+    from .backends import runners
+    from .bounds import at_point
+
+    opts = opts or RenderOptions()
+    e = program.entry(entry)
+    _check(opts)
+    values = program.param_values(params)
+    L = at_point(program, e.name, values)  # the static analysis at exactly these values
+    if not math.isfinite(L):
+        raise error(f"entry '{e.name}' has no Lipschitz bound at these params, which sphere tracing needs "
+                    "(sdfc check --explain says why)")
+    inv_l = 1.0 / L if L > 0 else 1.0
+    ctx, queue = runners.opencl_context()  # BackendUnavailable without pyopencl or a device
+    kernel, key = _kernel(ctx, program, e.name, opts)
+    opt, shade, band, normal_eps = _constants(opts, inv_l)
+    cam = opts.camera.basis(opts.width / opts.height)
+    struct = runners.flat_params(program, values, np.float32)
+    if not program.params:
+        struct = np.zeros(1, dtype=np.int32)
+    color, nd, counts, kernel_s, wall = _trace(ctx, queue, kernel, key, (struct.tobytes(), cam, opt, shade), opts,
+                                               progress)
+    W, H = opts.width, opts.height
     hit = color[..., 3].astype(np.uint8)
     rgb = np.where(hit[..., None] > 0, color[..., :3], np.array(opts.background, dtype=np.float32))
     per_check = 3 if opts.gradient == "forward" else 6
