@@ -203,8 +203,8 @@ def timed(fn, *args):
     return time.perf_counter() - t0, result
 
 
-def throughput(args, work: Path) -> bool:
-    n = args.size
+def naive_caps(args) -> dict[str, int]:
+    """--naive-cap NAME=M (or the defaults; none with --naive-full)."""
     caps = {} if args.naive_full else dict(NAIVE_CAP)
     if args.naive_cap and not args.naive_full:
         caps = {}
@@ -213,6 +213,12 @@ def throughput(args, work: Path) -> bool:
             if key not in EXAMPLES or not m.isdigit():
                 raise SystemExit(f"error: --naive-cap {item}: expected NAME=M with NAME one of {', '.join(EXAMPLES)}")
             caps[key] = int(m)
+    return caps
+
+
+def throughput(args, work: Path) -> bool:
+    n = args.size
+    caps = naive_caps(args)
     vox = n**3
     met = True
     rows = []
