@@ -127,6 +127,14 @@ def resolve_params(program: Program, items: list[str]) -> dict[str, list[float]]
     return values
 
 
+def load_entry(args):
+    """FILE's program (its warnings printed), --entry and the --set params: what most commands
+    start from."""
+    program = load_source(_read(args.file))
+    _print_diagnostics(program.warnings)
+    return program, program.entry(args.entry), resolve_params(program, args.set)
+
+
 def _check_float32(program: Program, values: dict, what: str) -> None:
     """Float code holds params as float32: values beyond its range would become infinite."""
     limit = float(np.finfo(np.float32).max)
@@ -256,10 +264,7 @@ def npy_bytes(array: np.ndarray) -> bytes:
 def cmd_eval(args) -> int:
     from .backends import runners
 
-    program = load_source(_read(args.file))
-    _print_diagnostics(program.warnings)
-    entry = program.entry(args.entry)
-    params = resolve_params(program, args.set)
+    program, entry, params = load_entry(args)
     pts = _load_points(args.points)
     if not args.double:
         _check_float32(program, params, "eval")
@@ -343,10 +348,7 @@ def _size(text: str, option: str = "--size") -> tuple[int, int]:
 def cmd_render(args) -> int:
     from . import render as R
 
-    program = load_source(_read(args.file))
-    _print_diagnostics(program.warnings)
-    entry = program.entry(args.entry)
-    params = resolve_params(program, args.set)
+    program, entry, params = load_entry(args)
     strategy, every_n = R.parse_strategy(args.strategy)
     w, h = _size(args.size)
     cam = R.Camera()

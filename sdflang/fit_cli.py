@@ -18,10 +18,10 @@ from .cli import (
     _read,
     _size,
     _warn_without_progress_bar,
+    load_entry,
     npy_bytes,
     parse_set,
     require,
-    resolve_params,
     write_all_atomically,
     write_atomically,
 )
@@ -86,10 +86,7 @@ def _grid_size(text: str) -> tuple[int, int, int]:
 def cmd_sample(args) -> int:
     from . import fit as F
 
-    program = load_source(_read(args.file))
-    _print_diagnostics(program.warnings)
-    entry = program.entry(args.entry)
-    params = resolve_params(program, args.set)
+    program, entry, params = load_entry(args)
     shape = _grid_size(args.size)
     box = F.check_bounds(_floats(args.box, (6,), "--box"), "--box") if args.box else (-1.0, -1.0, -1.0, 1.0, 1.0, 1.0)
     out = Path(args.output)
