@@ -18,6 +18,7 @@ from test_fuzz import fuzz_settings, param_overrides, programs
 import sdflang
 from sdflang import lipschitz
 from sdflang.cli import main
+from sdflang.ir import Op
 from sdflang.lipschitz import analyze
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -1004,7 +1005,7 @@ def test_range_search_stops_where_a_quarter_point_reaches_the_plain_range(monkey
         a.run(root)
         angles = lipschitz.select_angles(prog.graph, root, a.nodes)
         searched = []
-        monkeypatch.setattr(lipschitz, "angle_symmetries",
+        monkeypatch.setattr(lipschitz.analysis, "angle_symmetries",
                             lambda *args, searched=searched, **kw: searched.append(1) or real(*args, **kw))
         m = lipschitz.refine_range(prog.graph, root, a.nodes, angles)
         assert bool(searched) == (want is None)
@@ -1069,7 +1070,7 @@ def test_a_rotated_copy_of_a_searched_function_takes_its_bound(phi, monkeypatch)
     assert sum(how.startswith("as the same function of its angles") for _, _, how in b.refinements) == 1
     rng = np.random.default_rng(6)
     _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 3000))
-    monkeypatch.setattr(lipschitz, "gram_ratio", lambda *args: None)
+    monkeypatch.setattr(lipschitz.analysis, "gram_ratio", lambda *args: None)
     both = analyze(prog)
     assert not any(how.startswith("as the same function of its angles") for _, _, how in both.refinements)
     assert 0.9 * both.lipschitz <= b.lipschitz <= both.lipschitz * (1 + 1e-6)
@@ -1085,14 +1086,14 @@ def test_arithmetic_of_cell_constants_takes_the_rules_result(spec, monkeypatch):
     prog = sdflang.load(Path(__file__).resolve().parents[1] / path)
     quick = analyze(prog, entry)
     lipschitz.clear_caches()
-    monkeypatch.setattr(lipschitz, "_SLOPE_FREE", {})
+    monkeypatch.setattr(lipschitz.analysis, "_SLOPE_FREE", {})
     slow = analyze(prog, entry)
     assert quick.lipschitz == slow.lipschitz and quick.nodes.keys() == slow.nodes.keys()
     hits = 0
     for i, nb in quick.nodes.items():
         ref = slow.nodes[i]
         assert (nb.range, nb.grad, nb.struct, nb.rule, nb.jumps) == (ref.range, ref.grad, ref.struct, ref.rule, ref.jumps), i
-        hits += nb.grad is lipschitz.NO_GRAD and prog.graph.nodes[i].op in (lipschitz.Op.ADD, lipschitz.Op.MUL)
+        hits += nb.grad is lipschitz.NO_GRAD and prog.graph.nodes[i].op in (Op.ADD, Op.MUL)
     assert hits > 0
 
 

@@ -31,9 +31,9 @@ from fractions import Fraction
 
 import numpy as np
 
-from .diagnostics import Span
-from .intervals import FULL, INF, ZERO, Interval, apply_rule, cos_range, sin_range, square
-from .ir import Graph, Node, Op, Ty
+from ..diagnostics import Span
+from ..intervals import FULL, INF, ZERO, Interval, apply_rule, cos_range, sin_range, square
+from ..ir import Graph, Node, Op, Ty
 
 Grad = tuple[Interval, Interval, Interval]
 NO_GRAD: Grad = (ZERO, ZERO, ZERO)
@@ -1787,7 +1787,7 @@ def _fold_point(n: Node, values: list[float], arg_types: list[Ty]) -> float | No
     """The value of an integer or bool node whose operands each hold one value, by the reference
     evaluator's own op (so wrapping, shifts and casts are the language's); None where it does not
     give one number."""
-    from .evaluate import apply_op
+    from ..evaluate import apply_op
 
     try:
         a = [np.array([v], dtype=_FOLD_DTYPE[t]) for v, t in zip(values, arg_types)]
