@@ -25,7 +25,7 @@ import re
 from sdflang.bounds import BoundFunction, Boxed, Combine, Conditioned, Leaf, RuntimePlan, Split
 from sdflang.chain import CHAIN_INFLATE, CW_FLOOR, CW_STEPS, Jacobian, TableChain
 from sdflang.ir import Op, Ty
-from sdflang.lipschitz import _COND_PIECES, _COND_RATIO, _SUM_PIECES, angle_box, multiple_of
+from sdflang.lipschitz import COND_PIECES, COND_RATIO, SUM_PIECES, angle_box, multiple_of
 
 # Relative inflation of the runtime result for the rounding of the interval code itself.
 RUNTIME_INFLATE = {False: 1e-4, True: 1e-9}
@@ -331,10 +331,10 @@ class BoundEmitter:
         def has0(a) -> str:
             return f"({a[0]} <= {zero} && {a[1]} >= {zero})"
 
-        def prod(m: str, L: str) -> str:  # lipschitz._prod: 0 times anything is 0
+        def prod(m: str, L: str) -> str:  # lipschitz.values._prod: 0 times anything is 0
             return var(f"({m} == {zero} || {L} == {zero}) ? {zero} : {m} * {L}")
 
-        def total(a: str, b: str) -> str:  # lipschitz._sum_bound: NaN (inf - inf) is inf
+        def total(a: str, b: str) -> str:  # lipschitz.values._sum_bound: NaN (inf - inf) is inf
             s = var(f"{a} + {b}")
             return var(f"{s} != {s} ? {inf} : {s}")
 
@@ -365,7 +365,7 @@ class BoundEmitter:
         plain = {y: norm(y) for y in order}
 
         def sweep(tgt: dict, feas: str) -> tuple[dict, str]:
-            """lipschitz._narrow: the targets (pairs of names) and a feasibility flag (1 or 0)."""
+            """lipschitz.conditioned._narrow: the targets (pairs of names) and a feasibility flag (1 or 0)."""
             tgt = dict(tgt)
 
             def cur(a: int):
@@ -459,11 +459,11 @@ class BoundEmitter:
             self.n += 1
             base = first.get(st.split, R[st.split])
             split_ok = var(f"({base[0]} >= {zero} && {base[1]} >= {zero} && {base[1]} < {inf}) ? {one} : {zero}")
-            K = _COND_PIECES
+            K = COND_PIECES
             self.lines.append(f"{indent}{em.real} {best} = {zero};")
             cast = loop("j", K, indent)
             # the edges of lipschitz.cond_pieces: 0, hi r^-(K-1), ..., hi r^-1, hi
-            ratio = self.lit(_COND_RATIO)
+            ratio = self.lit(COND_RATIO)
             lo = var(f"j == 0 ? {zero} : {base[1]} * {self.f(Op.POW, ratio, f'{cast} - {self.lit(float(K))}')}")
             hi = var(f"j == {K - 1} ? {base[1]} : {base[1]} * {self.f(Op.POW, ratio, f'{cast} + {self.lit(1.0 - K)}')}")
             piece, feas = sweep({**first, st.split: meet(base, (lo, hi))}, feas0)
@@ -481,7 +481,7 @@ class BoundEmitter:
         sum_ok = var(f"({base[0]} >= {zero} && {base[1]} < {inf}) ? {one} : {zero}")
         best = f"best{self.n}"
         self.n += 1
-        K = _SUM_PIECES
+        K = SUM_PIECES
         self.lines.append(f"{pad}{em.real} {best} = {zero};")
         cast = loop("i", K, pad)
         inner = self._q

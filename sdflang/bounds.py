@@ -36,14 +36,14 @@ from .lipschitz import (
     COND_HOW,
     INFLATE,
     SPLIT_HOW,
+    Analysis,
     CondStructure,
-    _Analysis,
-    _most_used,
     analyze_box,
     box_side,
     conditioned_eval,
     conditioned_structure,
     grid_range,
+    most_used,
     natural_nodes,
     param_intervals,
     refine_over_angles,
@@ -558,7 +558,7 @@ def runtime_plan(program, entry: str | None = None) -> RuntimePlan | None:
     g = program.graph
     if len(g.reachable([e.root])) > RUNTIME_MAX_NODES:
         return None
-    a = _Analysis(g, param_intervals(program, None, use_ranges=False))
+    a = Analysis(g, param_intervals(program, None, use_ranges=False))
     a.run(e.root)
     if select_angles(g, e.root, a.nodes) is None:
         return None
@@ -592,7 +592,7 @@ def runtime_plan(program, entry: str | None = None) -> RuntimePlan | None:
             return Combine("div", (plan(n.args[0], boxes),), n.args[1])
         if nid in split:
             return Combine("sum", (plan(n.args[0], RUNTIME_PART_BOXES), plan(n.args[1], RUNTIME_PART_BOXES)))
-        angles = _most_used(g, nid, select_angles(g, nid, a.nodes))  # boxing any subset is sound
+        angles = most_used(g, nid, select_angles(g, nid, a.nodes))  # boxing any subset is sound
         return Boxed(nid, tuple(angles), box_side(len(angles), boxes))
 
     return plan(e.root)
@@ -604,7 +604,7 @@ def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -
 
     e = program.entry(entry)
     ivs = {n: tuple(Interval.point(x) for x in v) for n, v in values.items()}
-    a = _Analysis(program.graph, ivs)
+    a = Analysis(program.graph, ivs)
     a.run(e.root)
 
     def go(p: RuntimePlan) -> float:

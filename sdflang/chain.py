@@ -31,7 +31,7 @@ from .bounds import (
     runtime_bound,
     runtime_plan,
 )
-from .lipschitz import INFLATE, TWO_PI_, _grid_indices, analyze_box, box_grad, param_intervals
+from .lipschitz import INFLATE, TWO_PI_, analyze_box, box_grad, grid_indices, param_intervals
 
 CHAIN_LEAVES = 3  # the B_t tables share 3 tables' leaves
 CHAIN_INFLATE = 1e-5  # of the product below, for its rounding (the code inflates by 2e-5)
@@ -81,7 +81,7 @@ def jacobian_bound(graph, plan: Jacobian, nodes: dict) -> float:
     in the interval code's arithmetic (lipschitz.box_grad, exact)."""
     m = len(plan.angles)
     edges = np.linspace(0.0, TWO_PI_, plan.side + 1)
-    grid = _grid_indices(plan.side, m)
+    grid = grid_indices(plan.side, m)
     lows, highs = [edges[g] for g in grid], [edges[g + 1] for g in grid]
     rows = [[np.maximum(abs(lo), abs(hi)) for lo, hi in box_grad(graph, y, nodes, list(plan.angles), lows, highs, exact=True)]
             for y in plan.ys]

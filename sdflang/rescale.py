@@ -110,7 +110,7 @@ class Rescaled:
     def bound(self, intervals: dict[str, tuple[Interval, ...]]) -> tuple[float, int]:
         """The larger of the parts' bounds over the box (each its analysis times its factor, and for
         a composition h(sigma Y(p)) times a bound of Y's Jacobian), and the nodes evaluated."""
-        from .lipschitz import _spectral
+        from .lipschitz import spectral
 
         out, work = 0.0, 0
         for part in self.parts:
@@ -122,7 +122,7 @@ class Rescaled:
                 # |Y| (every rule for a length bounds the norm of its argument's Jacobian)
                 # (a Y that may jump, or has no bound, makes h(sigma Y) no better: no bound here)
                 mags = np.array([[g.mag for g in j.nodes[y].grad] for y in part.ys])
-                jac = math.inf if j.lipschitz is None or not np.all(np.isfinite(mags)) else min(_spectral(mags), j.lipschitz)
+                jac = math.inf if j.lipschitz is None or not np.all(np.isfinite(mags)) else min(spectral(mags), j.lipschitz)
                 k *= jac
             if k == 0.0:
                 continue
@@ -475,13 +475,13 @@ def rescaled(program, entry: str | None = None) -> Rescaled | None:
 def jacobian(rs: Rescaled, sub: _Sub, ys: tuple, intervals: dict) -> tuple[float, int]:
     """A bound of |J_Y| over the box for Y's components ys in sub's graph (sub's root bounds
     their length), and the nodes evaluated: as in Rescaled.bound."""
-    from .lipschitz import _spectral
+    from .lipschitz import spectral
 
     j, w = rs._analyse(sub, intervals)
     mags = np.array([[g.mag for g in j.nodes[y].grad] for y in ys])
     if j.lipschitz is None or not np.all(np.isfinite(mags)):
         return math.inf, w
-    return min(_spectral(mags), j.lipschitz), w
+    return min(spectral(mags), j.lipschitz), w
 
 
 def _jac_sub(out: Graph, ys: list[int], name: str) -> tuple[_Sub, tuple]:

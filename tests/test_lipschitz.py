@@ -430,7 +430,7 @@ def _angle_setup(prog, params=None, over_ranges=False):
     """The analysis' view of an entry whose angles are the point's coordinates: the graph, the root,
     the nodes' bounds, the boxed angles and, for each, the axis it reads (from its gradient)."""
     e = prog.entries[0]
-    a = lipschitz._Analysis(prog.graph, lipschitz.param_intervals(prog, params, over_ranges))
+    a = lipschitz.Analysis(prog.graph, lipschitz.param_intervals(prog, params, over_ranges))
     a.run(e.root)
     angles = lipschitz.select_angles(prog.graph, e.root, a.nodes)
     axes = [[g.lo for g in a.nodes[x].grad].index(1.0) for x in angles]
@@ -562,8 +562,8 @@ def test_a_sine_over_a_search_box_is_bounded_by_its_ends(s):
     quarter point."""
     lo, hi = _search_boxes(s, 3000, s)
     lo, hi = np.concatenate([lo, lo[:50]]), np.concatenate([hi, lo[:50]])  # and some points
-    quick = lipschitz._v_sincos_quarter(lo, hi)
-    full = lipschitz._v_sincos(lo, hi)
+    quick = lipschitz.v_sincos_quarter(lo, hi)
+    full = lipschitz.v_sincos(lo, hi)
     for q, f in zip(quick, full):
         assert np.array_equal(q[0], f[0]) and np.array_equal(q[1], f[1])
     t = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, 65)[None, :]
@@ -572,7 +572,7 @@ def test_a_sine_over_a_search_box_is_bounded_by_its_ends(s):
     assert np.all(c_lo[:, None] <= np.cos(t)) and np.all(np.cos(t) <= c_hi[:, None])
     edges = np.linspace(0.0, 2.0 * math.pi, s + 1)
     q = s // 4
-    (s_lo, s_hi), (c_lo, c_hi) = lipschitz._v_sincos_quarter(edges[:-1], edges[1:])
+    (s_lo, s_hi), (c_lo, c_hi) = lipschitz.v_sincos_quarter(edges[:-1], edges[1:])
     assert s_hi[q - 1] == 1.0 and s_hi[q] == 1.0 and s_lo[3 * q - 1] == -1.0 and s_lo[3 * q] == -1.0
     assert c_hi[0] == 1.0 and c_hi[-1] == 1.0 and c_lo[2 * q - 1] == -1.0 and c_lo[2 * q] == -1.0
 
@@ -588,7 +588,7 @@ def test_box_gradients_skip_only_the_ranges_no_rule_reads(source):
     evaluating every node's range, to the bit; with quarters, those of the full classification."""
     prog = sdflang.loads(source)
     e = prog.entries[0]
-    a = lipschitz._Analysis(prog.graph, lipschitz.param_intervals(prog, None, False))
+    a = lipschitz.Analysis(prog.graph, lipschitz.param_intervals(prog, None, False))
     a.run(e.root)
     g, root, nodes = prog.graph, e.root, a.nodes
     angles = lipschitz.select_angles(g, root, nodes)
@@ -715,16 +715,16 @@ def test_a_long_chain_of_min_does_not_hit_the_recursion_limit():
 
 
 def test_spectral_norm_of_small_matrices():
-    """_spectral (the analysis's spectral norm) is the largest singular value: the square root of
+    """spectral (the analysis's spectral norm) is the largest singular value: the square root of
     the largest eigenvalue of M^T M, for the row counts the analysis uses (1 to 3 components)."""
-    from sdflang.lipschitz import _spectral
+    from sdflang.lipschitz import spectral
 
     rng = np.random.default_rng(5)
     for shape in [(1, 3), (2, 3), (3, 3), (3, 1)]:
         for _ in range(50):
             M = rng.normal(size=shape) * rng.uniform(1e-3, 1e3)
             want = math.sqrt(float(np.max(np.linalg.eigvalsh(M.T @ M))))
-            assert _spectral(M) == pytest.approx(want, rel=1e-12)
+            assert spectral(M) == pytest.approx(want, rel=1e-12)
 
 
 # --- sums split into operands refined apart -----------------------------------------------------
@@ -935,7 +935,7 @@ def test_product_under_a_min_is_split_into_cases_of_one_factor():
     true = float(np.max(slope[u * u * v * v < 0.05]))
     assert true <= b.lipschitz <= 2.0 * true
     assert b.lipschitz < 0.5 * 2.0
-    assert f"over {lipschitz._COND_PIECES} cases" in b.explain()
+    assert f"over {lipschitz.COND_PIECES} cases" in b.explain()
 
 
 @pytest.mark.parametrize("c", [0.04, 0.2])
@@ -951,7 +951,7 @@ def test_sum_under_a_min_is_split_into_cases_of_one_summand(c):
     true = float(np.max(np.hypot(np.sin(2 * x), np.sin(2 * y))[u * u + v * v < c]))
     assert true <= b.lipschitz <= 1.05 * 2.0 * math.sqrt(2.0 * c)
     assert b.lipschitz < 0.75 * 4.0 * math.sqrt(c)
-    assert f"over {lipschitz._SUM_PIECES} cases" in b.explain()
+    assert f"over {lipschitz.SUM_PIECES} cases" in b.explain()
 
 
 def test_porous_28d_is_bounded_where_its_sum_is_below_epsilon():
@@ -1000,12 +1000,12 @@ def test_range_search_stops_where_a_quarter_point_reaches_the_plain_range(monkey
     for src, want in (("sin(a) * sin(b) + sin(b) * sin(c) + sin(c) * sin(a)", 3.0),
                       ("sin(a) * cos(b) + sin(b) * cos(c) + sin(c) * cos(a)", None)):
         prog = sdflang.loads("sdf s(p) { let a = 2.0 * p.x; let b = 3.0 * p.y; let c = 5.0 * p.z;\n  " + src + " }")
-        a = lipschitz._Analysis(prog.graph, lipschitz.param_intervals(prog, None, False))
+        a = lipschitz.Analysis(prog.graph, lipschitz.param_intervals(prog, None, False))
         root = prog.entry(None).root
         a.run(root)
         angles = lipschitz.select_angles(prog.graph, root, a.nodes)
         searched = []
-        monkeypatch.setattr(lipschitz.analysis, "angle_symmetries",
+        monkeypatch.setattr(lipschitz.symmetry, "angle_symmetries",
                             lambda *args, searched=searched, **kw: searched.append(1) or real(*args, **kw))
         m = lipschitz.refine_range(prog.graph, root, a.nodes, angles)
         assert bool(searched) == (want is None)
@@ -1022,7 +1022,7 @@ def test_range_of_a_trigonometric_sum_by_its_value_symmetries():
     boxes bounds |s| from above: by at least every sampled value, and within 6% with 4096 boxes."""
     prog = sdflang.loads("sdf s(p) { let a = 2.0 * p.x; let b = 3.0 * p.y; let c = 5.0 * p.z;\n"
                          "  sin(a) * cos(b) + sin(b) * cos(c) + sin(c) * cos(a) }")
-    a = lipschitz._Analysis(prog.graph, lipschitz.param_intervals(prog, None, False))
+    a = lipschitz.Analysis(prog.graph, lipschitz.param_intervals(prog, None, False))
     root = prog.entry(None).root
     a.run(root)
     assert a.nodes[root].range.hi == pytest.approx(3.0)
@@ -1070,7 +1070,7 @@ def test_a_rotated_copy_of_a_searched_function_takes_its_bound(phi, monkeypatch)
     assert sum(how.startswith("as the same function of its angles") for _, _, how in b.refinements) == 1
     rng = np.random.default_rng(6)
     _check_pairs(prog, None, b.lipschitz, *_pairs(rng, 3000))
-    monkeypatch.setattr(lipschitz.analysis, "gram_ratio", lambda *args: None)
+    monkeypatch.setattr(lipschitz.tree, "gram_ratio", lambda *args: None)
     both = analyze(prog)
     assert not any(how.startswith("as the same function of its angles") for _, _, how in both.refinements)
     assert 0.9 * both.lipschitz <= b.lipschitz <= both.lipschitz * (1 + 1e-6)
@@ -1102,7 +1102,7 @@ def test_symmetry_tables_map_each_grid_point_as_defined(M, m):
     """The check grid's tables, point by point from their definitions: T0^-1 i has coordinate P(k)
     equal to s_k i_k mod M, and i + q has coordinate k equal to i_k + q_k M / 4 mod M (flat
     indices in C order)."""
-    maps, shifts, inv, shifted_at = lipschitz._symmetry_tables(M, m)
+    maps, shifts, inv, shifted_at = lipschitz.symmetry_tables(M, m)
     assert len(maps) == math.factorial(m) * 2**m and len(shifts) == 4**m
     rng = np.random.default_rng(M + m)
     for flat in rng.integers(0, M**m, 40):

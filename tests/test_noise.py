@@ -337,7 +337,7 @@ def test_shared_projections_give_the_bound_of_every_box_evaluated(path, entry, m
     prog = sdflang.load(path) if path is not None else load_source(Source("<twins>", TWINS))
     lipschitz.clear_caches()
     shared = analyze(prog, entry)
-    monkeypatch.setattr(lipschitz.analysis, "_SUBWIN_SHARE", False)
+    monkeypatch.setattr(lipschitz.pieces, "SUBWIN_SHARE", False)
     lipschitz.clear_caches()
     every = analyze(prog, entry)
     assert shared.lipschitz == every.lipschitz
@@ -355,21 +355,21 @@ def test_pieces_in_arrays_match_the_scalar_subdivision(path, entry, monkeypatch)
 
     prog = sdflang.load(path)
     used = []
-    arrays = lipschitz._Analysis._subdivide_arrays
+    arrays = lipschitz.Analysis._subdivide_arrays
 
     def counted(self, *args):
         out = arrays(self, *args)
         used.append(out is not None)
         return out
 
-    monkeypatch.setattr(lipschitz._Analysis, "_subdivide_arrays", counted)
-    lipschitz._SUBDIVIDED.clear()
+    monkeypatch.setattr(lipschitz.Analysis, "_subdivide_arrays", counted)
+    lipschitz.SUBDIVIDED.clear()
     fast = analyze(prog, entry)
     assert any(used)
-    monkeypatch.setattr(lipschitz.analysis, "_VECTOR_PIECES", False)
-    lipschitz._SUBDIVIDED.clear()
+    monkeypatch.setattr(lipschitz.subdivide, "VECTOR_PIECES", False)
+    lipschitz.SUBDIVIDED.clear()
     slow = analyze(prog, entry)
-    lipschitz._SUBDIVIDED.clear()
+    lipschitz.SUBDIVIDED.clear()
     assert fast.gradient_bound == pytest.approx(slow.gradient_bound, rel=1e-12)
     assert fast.structural_bound == pytest.approx(slow.structural_bound, rel=1e-12)
     assert fast.lipschitz == pytest.approx(slow.lipschitz, rel=1e-12)
