@@ -23,12 +23,48 @@ class CRenderer(CLikeRenderer):
     def header_kind(self) -> str:
         return "C99 header"
 
+    def interface(self, more: str = ".") -> list[str]:
+        return super().interface(", {grid}(); link with -lm.".format(**self.names()))
+
+    def _warnings_push(self) -> list[str]:
+        """The header's own code is C99 that strict C++ builds warn about (C-style casts, float
+        to double promotions, implicit conversions): those warnings are off for the header only,
+        so a host's -Wall -Wextra -Wpedantic -Wold-style-cast -Wdouble-promotion -Wconversion
+        (C or C++17/20, GCC or Clang) stays clean (spec/abi.md, "C")."""
+        return ["/* the header's own code is quiet under a strict host's warnings (C++: -Wold-style-cast, ...) */",
+                "#if defined(__GNUC__)", "#pragma GCC diagnostic push",
+                '#pragma GCC diagnostic ignored "-Wconversion"', '#pragma GCC diagnostic ignored "-Wsign-conversion"',
+                '#pragma GCC diagnostic ignored "-Wdouble-promotion"', '#pragma GCC diagnostic ignored "-Wfloat-equal"',
+                "#if defined(__cplusplus)", '#pragma GCC diagnostic ignored "-Wold-style-cast"',
+                "#if !defined(__clang__)", '#pragma GCC diagnostic ignored "-Wuseless-cast"', "#endif", "#endif",
+                "#endif", ""]
+
+    def _bits_check(self) -> list[str]:
+        """A note at compile time where the compiler's mode breaks the values' stated bits: GCC
+        fuses multiplies and adds in GNU modes (gnu99, g++'s default gnu++17) on CPUs with FMA,
+        and -ffast-math reassociates. Nothing under --math native, which allows both."""
+        if self.contracts():
+            return []
+        e = self.names()["eval"]
+        return ["/* the values are the other targets' bits only when evaluated as written (spec/abi.md, \"Math modes\"):",
+                " * a note where the compiler's mode breaks that; define SDFLANG_NO_BITS_CHECK to silence it (say,",
+                " * after passing GCC -ffp-contract=off in a GNU mode) */",
+                "#if !defined(SDFLANG_NO_BITS_CHECK)",
+                "#if defined(__FAST_MATH__)",
+                f'#pragma message("sdflang: -ffast-math changes the values of {e}: they are no longer the bits of '
+                'the other targets")',
+                "#elif defined(__GNUC__) && !defined(__clang__) && !defined(__STRICT_ANSI__) && "
+                "(defined(__FP_FAST_FMAF) || defined(__FP_FAST_FMA))",
+                f'#pragma message("sdflang: GCC in a GNU mode fuses multiplies and adds, which changes the values of '
+                f'{e} in the last bits: compile with -std=c99, -std=c++17 (ISO modes) or -ffp-contract=off")',
+                "#endif", "#endif", ""]
+
     def unroll_pragma(self, cells: int) -> list[str]:
         return ["#if defined(__GNUC__)", f"#pragma GCC unroll {cells}", "#endif"]
 
     def render_file(self, body: list[str]) -> str:
         R, N = self.real, self.names()
-        out = self._c_contract_push()
+        out = self._warnings_push() + self._bits_check() + self._c_contract_push()
         out += [self.d.prelude.rstrip(), ""]
         out += [f"typedef struct {N['params']} {{"] + self.struct_fields() + [f"}} {N['params']};", ""]
         out += [f"static inline {N['params']} {N['defaults']}(void) {{",
@@ -72,6 +108,7 @@ class CRenderer(CLikeRenderer):
                         f"                row[i] = {N['eval']}(ox + sx * ({R})i, py, pz, &local);",
                         "            }", "        }", "    }", "}", ""]
         out += ["#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(pop)", "#endif"]
+        out += ["#if defined(__GNUC__)", "#pragma GCC diagnostic pop", "#endif"]
         return self._guarded(out, "H")
 
     def _c_contract_push(self) -> list[str]:

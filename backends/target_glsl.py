@@ -35,6 +35,9 @@ class GLSLRenderer(CLikeRenderer):
     def header_kind(self) -> str:
         return f"GLSL {self.opts.glsl_version}"
 
+    def interface(self, more: str = ".") -> list[str]:
+        return super().interface("; the uniform {u} and {sdf}(p), the entry at it.".format(**self.names()))
+
     def header_lines(self, text: list[str]) -> list[str]:
         return ["// " + t for t in text]
 

@@ -22,6 +22,10 @@ class OpenCLRenderer(CLikeRenderer):
     def header_kind(self) -> str:
         return "OpenCL C 1.2"
 
+    def interface(self, more: str = ".") -> list[str]:
+        kernels = "{kernel}, {grid}".format(**self.names()) + ("" if self.opts.double else ", {grid}v".format(**self.names()))
+        return super().interface(f"; kernels {kernels}.")
+
     def unroll_pragma(self, cells: int) -> list[str]:
         return ["#pragma unroll"]
 

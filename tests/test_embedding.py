@@ -225,3 +225,93 @@ def test_sdfc_verbose_shows_the_opencl_build_log(tmp_path, monkeypatch):
     assert cli.main(["eval", str(tmp_path / "v.sdf"), "--points", str(tmp_path / "pts.npy"), "-o",
                      str(tmp_path / "out.npy"), "--backend", "opencl", "--verbose"]) == 0
     assert runners.VERBOSE is True
+
+
+# --- C and C++ hosts with strict warnings ---------------------------------------------------------------
+STRICT = ["-Wall", "-Wextra", "-Wpedantic", "-Wold-style-cast", "-Wdouble-promotion", "-Wconversion", "-Werror"]
+HOST_POINTS = [(0.1, 0.2, 0.3), (-0.35, 0.05, 0.7), (0.0, 0.0, 0.0)]
+HOST_EXAMPLES = ["dataset/spheres_2d.sdf", "dataset/porous_28d.sdf", "mesoscale.sdf", "figures/rock_pile.sdf"]
+
+
+def _cxx(name: str) -> str:
+    import glob
+    import shutil
+
+    found = shutil.which(name) or next(iter(sorted(glob.glob(f"/usr/bin/{name}-[0-9]*"), reverse=True)), None)
+    if found is None:
+        pytest.skip(f"{name} unavailable: install Debian's {'clang' if 'clang' in name else 'g++'} "
+                    "(scripts/system-deps.sh does)")
+    return found
+
+
+def _host_source(prefix: str, real: str) -> str:
+    calls = "\n".join(f"    std::printf(\"%a\\n\", static_cast<double>({prefix}_eval({x}{'f' * (real == 'float')}, "
+                      f"{y}{'f' * (real == 'float')}, {z}{'f' * (real == 'float')}, &p)));" for x, y, z in HOST_POINTS)
+    return (f'#include <cstdio>\n#include "sdf.h"\nint main() {{\n    const {prefix}_params p = {prefix}_defaults();\n'
+            f"{calls}\n    std::printf(\"%a\\n\", static_cast<double>({prefix}_lipschitz(&p)));\n    return 0;\n}}\n")
+
+
+@pytest.mark.parametrize("compiler", ["g++", "clang++"])
+@pytest.mark.parametrize("std", ["c++17", "c++20"])
+@pytest.mark.parametrize("double", [False, True], ids=["float", "double"])
+def test_strict_cxx_hosts_build_quietly_and_compute_the_references_bits(tmp_path, compiler, std, double):
+    """A C++ host built with -Wall -Wextra -Wpedantic -Wold-style-cast -Wdouble-promotion
+    -Wconversion -Werror takes every header unchanged, and in ISO mode computes the reference's
+    values bit for bit (float: the fast-math model; double: the library's math, to 1e-15)."""
+    import sdflang
+    from sdflang import bounds
+
+    cxx = _cxx(compiler)
+    real = "double" if double else "float"
+    for rel in HOST_EXAMPLES:
+        prog = sdflang.load(ROOT / "examples" / rel)
+        (tmp_path / "sdf.h").write_text(emit(prog, None, Options("c", prefix="h", double=double)))
+        (tmp_path / "host.cpp").write_text(_host_source("h", real))
+        proc = subprocess.run([cxx, f"-std={std}", *STRICT, "-O1", "-I", str(tmp_path), "-o", str(tmp_path / "host"),
+                               str(tmp_path / "host.cpp"), "-lm"], capture_output=True, text=True)
+        assert proc.returncode == 0 and not proc.stderr, f"{rel}: {proc.stderr}"
+        out = subprocess.run([str(tmp_path / "host")], capture_output=True, text=True, check=True).stdout.split()
+        got = np.array([float.fromhex(v) for v in out])
+        want = prog.evaluate(np.array(HOST_POINTS, dtype=np.float64 if double else np.float32), double=double,
+                             math="precise" if double else "fast")
+        if double:
+            np.testing.assert_allclose(got[:-1], want, rtol=1e-15, atol=1e-15, err_msg=rel)
+        else:
+            assert np.array_equal(got[:-1].astype(np.float32), np.asarray(want, dtype=np.float32)), rel
+        bound = bounds.build(prog)(prog.param_values({}))
+        assert got[-1] == pytest.approx(bound, rel=1e-6), rel
+
+
+def _notes(tmp_path: Path, flags: list[str], math: str = "fast") -> str:
+    import sdflang
+
+    prog = sdflang.load(ROOT / "examples/dataset/gyroid_3d.sdf")
+    (tmp_path / "sdf.h").write_text(emit(prog, None, Options("c", prefix="h", math=math)))
+    (tmp_path / "host.cpp").write_text(_host_source("h", "float"))
+    proc = subprocess.run([_cxx("g++"), *flags, "-I", str(tmp_path), "-c", "-o", str(tmp_path / "host.o"),
+                           str(tmp_path / "host.cpp")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stderr
+
+
+def test_a_mode_that_breaks_the_bits_is_noted_at_compile_time(tmp_path):
+    import platform
+
+    if platform.machine() not in ("x86_64", "AMD64"):
+        pytest.skip("the check uses GCC's -mfma, an x86 option")
+    fused = "fuses multiplies and adds"
+    assert fused in _notes(tmp_path, ["-std=gnu++17", "-mfma"])  # g++'s default mode, a CPU with FMA
+    assert "-ffast-math changes the values" in _notes(tmp_path, ["-std=c++17", "-ffast-math"])
+    assert _notes(tmp_path, ["-std=c++17", "-mfma"]) == ""  # ISO mode: evaluated as written
+    assert _notes(tmp_path, ["-std=gnu++17", "-mfma", "-ffp-contract=off", "-DSDFLANG_NO_BITS_CHECK"]) == ""
+    assert _notes(tmp_path, ["-std=gnu++17", "-mfma"], math="native") == ""  # native allows the fusing
+
+
+def test_the_header_names_its_whole_interface_and_libm():
+    import sdflang
+
+    text = emit(sdflang.load(ROOT / "examples/dataset/spheres_2d.sdf"), None, Options("c"))
+    head = " ".join(text[:text.index("*/")].split())
+    for name in ("spheres_2d_params", "spheres_2d_defaults()", "spheres_2d_eval()", "spheres_2d_lipschitz()",
+                 "spheres_2d_normalized()", "spheres_2d_grid()", "-lm"):
+        assert name in head

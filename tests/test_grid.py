@@ -188,7 +188,7 @@ def test_c_grid_hoists_what_does_not_depend_on_x():
     # the min of the cells' distances: of their squares, with one sqrt after the cell loop
     assert re.findall(r"sqrtf\(", loop) == ["sqrtf("] and re.search(r"h\d+ \? sqrtf\(a\d+\) :", loop)
     # the entry itself is unchanged: one sqrt per cell
-    assert re.search(r"const float v\d+ = sqrtf\(\(v\d+ \* v\d+ \+", spheres[:spheres.index("_grid(")])
+    assert re.search(r"const float v\d+ = sqrtf\(\(v\d+ \* v\d+ \+", spheres[:spheres.index("void spheres_2d_grid(")])
 
 
 def test_gcc_vectorizes_the_grid_loop(tmp_path):

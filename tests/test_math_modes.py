@@ -76,6 +76,21 @@ def _contract_block(code: str) -> list[str]:
     return lines[i:lines.index("#endif", i) + 1]
 
 
+def _bits_block(code: str) -> list[str]:
+    """The compile-time note where a mode breaks the bits (fast and precise only), with the blank
+    line after it."""
+    lines = code.splitlines()
+    i = next((i for i, line in enumerate(lines) if "only when evaluated as written" in line), None)
+    if i is None:
+        return []
+    j = lines.index("#if !defined(SDFLANG_NO_BITS_CHECK)", i)
+    return lines[i:lines.index("#endif", lines.index("#endif", j) + 1) + 2]
+
+
+def _without(code: str, block: list[str]) -> str:
+    return code.replace("\n".join(block) + "\n", "", 1) if block else code
+
+
 def test_native_c_is_fast_with_contraction_allowed():
     """C has no hardware approximations of its own: native is sdflang's own math with fused
     multiply-adds allowed (Clang: a pragma in the header; GCC: -ffp-contract=fast), a division
@@ -97,6 +112,8 @@ def test_native_c_is_fast_with_contraction_allowed():
     def unguarded(lines):  # the include guard names a hash of the code, which differs
         return [re.sub(r"SDFLANG_(\w+)_H_[0-9A-F]{16}", r"SDFLANG_\1_H_hash", line) for line in lines]
 
+    assert _bits_block(native) == [] and len(_bits_block(fast)) == 11  # native allows what the note is about
+    fast = _without(fast, _bits_block(fast))
     assert unguarded(strip) == unguarded(line for line in fast.splitlines() if line not in _contract_block(fast))
     # the float_control state is popped at the end, so code after the header is unaffected
     assert native.count("#pragma float_control(pop)") == fast.count("#pragma float_control(pop)") == 1
