@@ -23,7 +23,7 @@ class OpenCLRenderer(CLikeRenderer):
         return "OpenCL C 1.2"
 
     def interface(self, more: str = ".") -> list[str]:
-        kernels = "{kernel}, {grid}".format(**self.names()) + ("" if self.opts.double else ", {grid}v".format(**self.names()))
+        kernels = "{kernel}, {kernel}_soa, {kernel}4, {grid}".format(**self.names()) + ("" if self.opts.double else ", {grid}v".format(**self.names()))
         return super().interface(f"; kernels {kernels}.")
 
     def unroll_pragma(self, cells: int) -> list[str]:
@@ -41,12 +41,7 @@ class OpenCLRenderer(CLikeRenderer):
                 "    return params;", "}", ""]
         out += [f"SDF_INLINE {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{"] + body + ["}", ""]
         out += self.bound_functions()
-        out += ["/* Evaluates n points (x, y, z interleaved) into n values. */",
-                f"__kernel void {N['kernel']}(__global const {R} *points, __global {R} *values,",
-                f"                         const {N['params']} params, const uint n) {{",
-                "    const uint i = (uint)get_global_id(0);",
-                "    if (i >= n) {", "        return;", "    }",
-                f"    values[i] = {N['eval']}(points[3 * i], points[3 * i + 1], points[3 * i + 2], &params);", "}", ""]
+        out += self._points_kernels()
         out += ["/* Evaluates the grid origin + spacing * (i, j, k), one work-item each (global size nx, ny, nz),",
                 " * into values[(k * ny + j) * nx + i]: no points buffer. */",
                 f"__kernel void {N['grid']}(__global {R} *values, const {N['params']} params, const {R} ox, const {R} oy,",
@@ -59,6 +54,28 @@ class OpenCLRenderer(CLikeRenderer):
         if not self.opts.double:
             out += self._render_gridv()
         return self._guarded(out[:-1] if out[-1] == "" else out, "CL")
+
+    def _points_kernels(self) -> list[str]:
+        """The points kernels, one point per work-item, each returning where i >= n (so a global
+        size rounded up to a work-group multiple is safe): points interleaved x, y, z (stride
+        3), as three arrays (x[], y[], z[]: the fastest on CPUs, coalesced on GPUs), or as
+        4-vectors (w ignored)."""
+        R, N = self.real, self.names()
+        tail = f"__global {R} *values, const {N['params']} params, const uint n) {{"
+        guard = ["    const uint i = (uint)get_global_id(0);", "    if (i >= n) {", "        return;", "    }"]
+        return (["/* Evaluates n points (x, y, z interleaved: points[3 i], points[3 i + 1], points[3 i + 2]) into n values. */",
+                 f"__kernel void {N['kernel']}(__global const {R} *points, __global {R} *values,",
+                 f"                         const {N['params']} params, const uint n) {{", *guard,
+                 f"    values[i] = {N['eval']}(points[3 * i], points[3 * i + 1], points[3 * i + 2], &params);", "}", "",
+                 "/* Evaluates n points given as three arrays (x[i], y[i], z[i]) into n values. */",
+                 f"__kernel void {N['kernel']}_soa(__global const {R} *x, __global const {R} *y, __global const {R} *z,",
+                 f"                             {tail}", *guard,
+                 f"    values[i] = {N['eval']}(x[i], y[i], z[i], &params);", "}", "",
+                 f"/* Evaluates n points given as {R}4 (x, y, z; w ignored) into n values. */",
+                 f"__kernel void {N['kernel']}4(__global const {R}4 *points,",
+                 f"                          {tail}", *guard,
+                 f"    const {R}4 q = points[i];",
+                 f"    values[i] = {N['eval']}(q.x, q.y, q.z, &params);", "}", ""])
 
     def _render_gridv(self) -> list[str]:
         """The OpenCL P_gridv kernel: P_grid's grid with GRIDV_RUN consecutive points along x per

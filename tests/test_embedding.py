@@ -315,3 +315,76 @@ def test_the_header_names_its_whole_interface_and_libm():
     for name in ("spheres_2d_params", "spheres_2d_defaults()", "spheres_2d_eval()", "spheres_2d_lipschitz()",
                  "spheres_2d_normalized()", "spheres_2d_grid()", "-lm"):
         assert name in head
+
+
+# --- OpenCL hosts: every points kernel, and the defaults from the C header ---------------------------------
+@pytest.mark.parametrize("double", [False, True], ids=["float", "double"])
+@pytest.mark.parametrize("rel", ["dataset/spheres_2d.sdf", "dataset/porous_28d.sdf", "hello.sdf"])
+def test_opencl_points_kernels_agree_on_a_rounded_up_global_size(rel, double):
+    """P_kernel (interleaved), P_kernel_soa (three arrays) and P_kernel4 (4-vectors) give the
+    same values, bit for bit, with a global size rounded up past n (the kernels return there),
+    and those are the reference's within the conformance tolerance."""
+    import pyopencl as cl
+
+    import sdflang
+
+    ctx, queue = _cl_or_skip()
+    prog = sdflang.load(ROOT / "examples" / rel)
+    dtype = np.float64 if double else np.float32
+    built = cl.Program(ctx, emit(prog, None, Options("opencl", prefix="k", double=double))).build(
+        options=["-cl-std=CL1.2"])
+    n, size = len(POINTS), 64 * -(-len(POINTS) // 64)
+    pts = np.ascontiguousarray(POINTS, dtype=dtype)
+    params = runners.flat_params(prog, prog.param_values(None), dtype).tobytes()
+    mf = cl.mem_flags
+
+    def buf(a):
+        return cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
+
+    def run(name, *inputs):
+        out = np.full(size, np.nan, dtype=dtype)  # the tail past n must stay untouched
+        obuf = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=out)
+        kernel = cl.Kernel(built, name)
+        kernel.set_args(*inputs, obuf, params, np.uint32(n))
+        cl.enqueue_nd_range_kernel(queue, kernel, (size,), (64,))
+        cl.enqueue_copy(queue, out, obuf)
+        queue.finish()
+        assert np.isnan(out[n:]).all(), f"{name} wrote past n"
+        return out[:n]
+
+    four = np.zeros((n, 4), dtype=dtype)
+    four[:, :3] = pts
+    a = run("k_kernel", buf(pts))
+    b = run("k_kernel_soa", buf(pts[:, 0]), buf(pts[:, 1]), buf(pts[:, 2]))
+    c = run("k_kernel4", buf(four))
+    bits = np.uint64 if double else np.uint32
+    assert np.array_equal(a.view(bits), b.view(bits)) and np.array_equal(a.view(bits), c.view(bits))
+    want = prog.evaluate(pts, double=double, math="precise" if double else "fast")
+    np.testing.assert_allclose(a, want, rtol=1e-9 if double else 1e-4, atol=1e-12 if double else 2e-6)
+
+
+@pytest.mark.parametrize("double", [False, True], ids=["float", "double"])
+def test_the_c_headers_defaults_are_the_opencl_structs_bytes(tmp_path, double):
+    """A host that builds only OpenCL can take its params from the C header of the same entry:
+    P_defaults() there has the OpenCL struct's layout (floats or doubles in declaration order, no
+    padding), byte for byte."""
+    import ctypes
+
+    import sdflang
+
+    prog = sdflang.load(ROOT / "examples/dataset/porous_28d.sdf")
+    header = emit(prog, None, Options("c", prefix="k", double=double))
+    source = header + ("\n#include <string.h>\nlong k_size(void);\nlong k_size(void) { return (long)sizeof(k_params); }\n"
+                       "void k_bytes(unsigned char *out);\n"
+                       "void k_bytes(unsigned char *out) { k_params p = k_defaults(); memcpy(out, &p, sizeof p); }\n")
+    (tmp_path / "tu.c").write_text(source)
+    proc = subprocess.run([runners.c_compiler(), *runners.C_FLAGS, "-o", str(tmp_path / "tu.so"), str(tmp_path / "tu.c"),
+                           "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    lib = ctypes.CDLL(str(tmp_path / "tu.so"))
+    lib.k_size.restype = ctypes.c_long
+    out = np.zeros(lib.k_size(), dtype=np.uint8)
+    lib.k_bytes.argtypes = [ctypes.c_void_p]
+    lib.k_bytes(out.ctypes.data)
+    want = runners.flat_params(prog, prog.param_values(None), np.float64 if double else np.float32).tobytes()
+    assert out.tobytes() == want
