@@ -535,6 +535,28 @@ class CLikeRenderer:
             parts.append(self.default_value(p, lits))
         return ", ".join(parts) if parts else "0"
 
+    def param_rows(self, offsets: bool = True) -> list[dict]:
+        """The params as a host's UI reads them: `sdfc check --json`'s description (name, type,
+        default, min, max, field), the number of components and, where the struct is flat floats
+        (C, OpenCL), the field's byte offset."""
+        from sdflang.program import param_json
+
+        size, at, rows = (8 if self.opts.double else 4), 0, []
+        for p in self.p.params:
+            row = {**param_json(p, self.fields[p.name]), "components": p.type.size}
+            if offsets:
+                row["offset"] = at * size
+            at += p.type.size
+            rows.append(row)
+        return rows
+
+    def param_table_comment(self, offsets: bool = True) -> list[str]:
+        """One comment line holding the params' rows as JSON (spec/abi.md, "The params table")."""
+        import json
+
+        what = "JSON; offset: bytes into the struct" if offsets else "JSON"
+        return [self._comment(f"sdflang params ({what}): {json.dumps(self.param_rows(offsets))}"), ""]
+
     def default_value(self, p: ParamInfo, lits: list[str]) -> str:
         """A param's default in the defaults' initializer, from its components' literals."""
         return lits[0] if p.type is Type.FLOAT else "{ " + ", ".join(lits) + " }"

@@ -8,10 +8,12 @@ and the file (prelude, params struct, defaults, the entry, the bound, the grid f
 
 from __future__ import annotations
 
+import math
+
 from sdflang.ir import Op
 
 from .dialects import c_dialect
-from .emitter import CLikeRenderer
+from .emitter import CLikeRenderer, float_literal, symbol
 
 
 class CRenderer(CLikeRenderer):
@@ -25,6 +27,43 @@ class CRenderer(CLikeRenderer):
 
     def interface(self, more: str = ".") -> list[str]:
         return super().interface(", {grid}(); link with -lm.".format(**self.names()))
+
+    def _param_table(self) -> list[str]:
+        """P_param_table(&count): a row per param for a host's UI (sliders, file formats): its
+        name, field, type, components, offset and per component the default, min and max (NAN
+        where it has no range); the same rows as `sdfc check --json` (spec/abi.md)."""
+        R, N = self.real, self.names()
+        info, table = symbol(self.prefix, "param_info"), symbol(self.prefix, "param_table")
+
+        def lits(values) -> str:
+            return "{" + ", ".join(float_literal(v, self.d, self.opts.double) for v in values) + "}"
+
+        rows = []
+        for p in self.p.params:
+            k = p.type.size
+            lo = hi = [math.nan] * k
+            if p.lo is not None:
+                lo, hi = (list(b) * k if len(b) == 1 else list(b) for b in (p.lo, p.hi))
+            f = self.fields[p.name]
+            rows.append(f'        {{"{p.name}", "{f}", "{p.type}", {k}, offsetof({N["params"]}, {f}), '
+                        f"{lits(p.default)}, {lits(lo)}, {lits(hi)}}},")
+        out = ["/* The params, for a host's UI: one row each, in declaration order (spec/abi.md, \"The params table\"). */",
+               f"typedef struct {info} {{",
+               "    const char *name;        /* as declared in the .sdf file */",
+               f"    const char *field;       /* its field in {N['params']} */",
+               "    const char *type;        /* float, vec2, vec3 or mat3 */",
+               "    int components;          /* 1, 2, 3 or 9 (a mat3 row-major) */",
+               f"    size_t offset;           /* offsetof({N['params']}, field), in bytes */",
+               f"    {R} defaults[9];       /* per component (the first `components`) */",
+               f"    {R} min[9], max[9];    /* per component; NAN where the param has no range */",
+               f"}} {info};", "",
+               f"static inline const {info} *{table}(int *count) {{"]
+        if rows:
+            out += [f"    static const {info} table[] = {{", *rows, "    };",
+                    f"    *count = {len(rows)};", "    return table;", "}", ""]
+        else:
+            out += ["    *count = 0;", f"    return (const {info} *)0;", "}", ""]
+        return out
 
     def _warnings_push(self) -> list[str]:
         """The header's own code is C99 that strict C++ builds warn about (C-style casts, float
@@ -69,6 +108,7 @@ class CRenderer(CLikeRenderer):
         out += [f"typedef struct {N['params']} {{"] + self.struct_fields() + [f"}} {N['params']};", ""]
         out += [f"static inline {N['params']} {N['defaults']}(void) {{",
                 f"    {N['params']} params = {{ {self.defaults_initializer()} }};", "    return params;", "}", ""]
+        out += self._param_table()
         out += [f"static inline {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{",
                 "    (void)px; (void)py; (void)pz; (void)params;"] + body + ["}", ""]
         out += self.bound_functions()

@@ -93,6 +93,7 @@ class GLSLRenderer(CLikeRenderer):
             "#version 300 es", "precision highp float;", "precision highp int;"]
         out = version + self.header() + ["", self.d.prelude.rstrip(), ""]
         out += [f"struct {N['params']} {{"] + self.struct_fields() + ["};", ""]
+        out += self.param_table_comment(offsets=False)
         out += [f"{N['params']} {N['defaults']}() {{", f"    return {N['params']}({self.defaults_initializer()});", "}", ""]
         out += [f"uniform {N['params']} {N['u']};", ""]
         out += [f"float {N['eval']}(vec3 p, {N['params']} params) {{"] + body + ["}", ""]

@@ -37,6 +37,7 @@ class OpenCLRenderer(CLikeRenderer):
         out += [f"#pragma OPENCL FP_CONTRACT {'ON' if self.contracts() else 'OFF'}", "", self.d.prelude.rstrip(), "",
                 opencl_real_prelude(self.opts.double).rstrip(), ""]
         out += ["typedef struct {"] + self.struct_fields() + [f"}} {N['params']};", ""]
+        out += self.param_table_comment()
         out += [f"{N['params']} {N['defaults']}(void) {{", f"    {N['params']} params = {{ {self.defaults_initializer()} }};",
                 "    return params;", "}", ""]
         out += [f"SDF_INLINE {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{"] + body + ["}", ""]

@@ -178,8 +178,16 @@ def cmd_check(args) -> int:
     notes = [Diagnostic("note", f"entry '{name}' has no Lipschitz bound: {b.reason}", b.reason_span)
              for name, b in bounds.items() if b.lipschitz is None]
     if args.json:
+        from .backends.emitter import field_names
+
+        try:
+            fields = field_names(program.params)
+        except SdfError as exc:  # two params that would share a struct field: no target can take the program
+            print(json.dumps({"file": shown, "entries": [],
+                              "diagnostics": [d.to_json() for d in program.warnings + exc.diagnostics]}, indent=2))
+            return 1
         entries = [{"name": e.name, "lipschitz": bounds[e.name].lipschitz,
-                    "params": [param_json(p) for p in program.params]} for e in program.entries]
+                    "params": [param_json(p, fields[p.name]) for p in program.params]} for e in program.entries]
         print(json.dumps({"file": shown, "entries": entries,
                           "diagnostics": [d.to_json() for d in program.warnings + notes]}, indent=2))
         return 0

@@ -268,15 +268,19 @@ def loads(text: str, path: str = "<input>") -> Program:
     return load_source(decode_source(path, text.encode("utf-8")))
 
 
-def param_json(p: ParamInfo) -> dict:
-    """The `sdfc check --json` description of a param."""
+def param_json(p: ParamInfo, field: str | None = None) -> dict:
+    """The `sdfc check --json` description of a param (with ``field``, the name of its field in
+    the generated params struct, the same in every target)."""
     lo = hi = None
     if p.lo is not None:
         if p.scalar_range:
             lo, hi = p.lo[0], p.hi[0]
         else:
             lo, hi = p.shaped(p.lo), p.shaped(p.hi)
-    return {"name": p.name, "type": str(p.type), "default": p.shaped(p.default), "min": lo, "max": hi}
+    out = {"name": p.name, "type": str(p.type), "default": p.shaped(p.default), "min": lo, "max": hi}
+    if field is not None:
+        out["field"] = field
+    return out
 
 
 __all__ = ["Program", "load", "loads", "load_source", "param_json", "stdlib_dirs", "Type"]

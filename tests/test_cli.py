@@ -249,7 +249,7 @@ def test_check_json_schema_for_every_example(capsys):
             assert entry["lipschitz"] == bound and (bound is None or bound > 0)
             assert [p["name"] for p in entry["params"]] == [p.name for p in prog.params]
             for p, info in zip(entry["params"], prog.params):
-                assert set(p) == {"name", "type", "default", "min", "max"}
+                assert set(p) == {"name", "type", "default", "min", "max", "field"}
                 assert p["type"] == str(info.type)
                 shape = {"float": (), "vec2": (2,), "vec3": (3,), "mat3": (3, 3)}[p["type"]]
                 assert np.shape(p["default"]) == shape
@@ -264,7 +264,7 @@ def test_check_json_porous_28d_mat3_is_row_major(capsys):
     assert entry["name"] == "porous_28d" and entry["lipschitz"] > 0
     params = {p["name"]: p for p in entry["params"]}
     assert list(params) == ["eta", "T1", "T2", "T3"]
-    assert params["eta"] == {"name": "eta", "type": "float", "default": 30.0, "min": 1.0, "max": 100.0}
+    assert params["eta"] == {"name": "eta", "type": "float", "default": 30.0, "min": 1.0, "max": 100.0, "field": "eta"}
     for name in ("T1", "T2", "T3"):
         p = params[name]
         assert p["type"] == "mat3"
@@ -282,9 +282,9 @@ def test_check_json_vec3_default_is_a_list(capsys):
     assert report == {
         "file": str(GYROID_5D),
         "entries": [{"name": "gyroid_5d", "lipschitz": None, "params": [
-            {"name": "eta", "type": "float", "default": 100.0, "min": 1.0, "max": 500.0},
-            {"name": "a", "type": "vec3", "default": [7.0, 10.0, 15.0], "min": 1.0, "max": 20.0},
-            {"name": "t", "type": "float", "default": 1.2, "min": -10.0, "max": 10.0},
+            {"name": "eta", "type": "float", "default": 100.0, "min": 1.0, "max": 500.0, "field": "eta"},
+            {"name": "a", "type": "vec3", "default": [7.0, 10.0, 15.0], "min": 1.0, "max": 20.0, "field": "a"},
+            {"name": "t", "type": "float", "default": 1.2, "min": -10.0, "max": 10.0, "field": "t"},
         ]}],
         "diagnostics": [],
     }
@@ -308,12 +308,12 @@ def test_check_json_params_without_range_and_warnings(capsys, tmp_path):
     assert [e["name"] for e in report["entries"]] == ["s", "t"]
     params = report["entries"][0]["params"]
     assert report["entries"][1]["params"] == params  # every entry lists the program's params
-    assert params[0] == {"name": "r", "type": "float", "default": 1.5, "min": None, "max": None}
-    assert params[1] == {"name": "v", "type": "vec3", "default": [1.0, 2.0, 3.0], "min": None, "max": None}
+    assert params[0] == {"name": "r", "type": "float", "default": 1.5, "min": None, "max": None, "field": "r"}
+    assert params[1] == {"name": "v", "type": "vec3", "default": [1.0, 2.0, 3.0], "min": None, "max": None, "field": "v"}
     assert params[2] == {"name": "M", "type": "mat3", "default": [[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 2.0]],
-                         "min": None, "max": None}
+                         "min": None, "max": None, "field": "M"}
     assert params[3] == {"name": "b", "type": "vec3", "default": [0.5, 0.5, 0.5], "min": [0.0, 0.0, 0.0],
-                         "max": [1.0, 2.0, 3.0]}
+                         "max": [1.0, 2.0, 3.0], "field": "b"}
     (warning,) = report["diagnostics"]
     assert warning["severity"] == "warning"
     assert warning["message"] == "param 'unused' does not affect any sdf entry"
@@ -384,7 +384,8 @@ def test_installed_console_script(tmp_path):
     report = json.loads(proc.stdout)
     assert report["file"] == "examples/dataset/gyroid_1d.sdf"
     assert report["entries"] == [{"name": "gyroid_1d", "lipschitz": analyze(sdflang.load(ROOT / "examples/dataset/gyroid_1d.sdf")).lipschitz,
-                                  "params": [{"name": "eta", "type": "float", "default": 100.0, "min": 1.0, "max": 500.0}]}]
+                                  "params": [{"name": "eta", "type": "float", "default": 100.0, "min": 1.0, "max": 500.0,
+                                              "field": "eta"}]}]
     proc = subprocess.run([exe, "check", str(tmp_path / "missing.sdf")], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1
     assert proc.stderr.startswith("sdfc: error: cannot read") and "Traceback" not in proc.stderr

@@ -388,3 +388,93 @@ def test_the_c_headers_defaults_are_the_opencl_structs_bytes(tmp_path, double):
     lib.k_bytes(out.ctypes.data)
     want = runners.flat_params(prog, prog.param_values(None), np.float64 if double else np.float32).tobytes()
     assert out.tobytes() == want
+
+
+# --- the params table -----------------------------------------------------------------------------------
+TABLE_PROGRAM = """param k: float = 2.0;
+param sample: vec3 = vec3(1, 2, 3) in [0, 5];
+param eta: float = 30 in [1, 500];
+param T: mat3 = mat3(1, 0, 0, 0, 2, 0, 0, 0, 3) in [mat3(-1, -1, -1, -1, 0, -1, -1, -1, -1), mat3(2, 1, 1, 1, 3, 1, 1, 1, 4)];
+sdf s(p) = length(T * p) - k * sample.x / eta;
+"""
+
+
+def _check_json(capsys, path: Path) -> list[dict]:
+    import json
+
+    from sdflang.cli import main
+
+    assert main(["check", str(path), "--json"]) == 0
+    return json.loads(capsys.readouterr().out)["entries"][0]["params"]
+
+
+def test_check_json_names_each_params_field(tmp_path, capsys):
+    path = tmp_path / "t.sdf"
+    path.write_text(TABLE_PROGRAM)
+    params = _check_json(capsys, path)
+    assert [(p["name"], p["field"]) for p in params] == [("k", "k"), ("sample", "sample_"), ("eta", "eta"), ("T", "T")]
+
+
+@pytest.mark.parametrize("double", [False, True], ids=["float", "double"])
+def test_the_c_param_table_is_what_check_reports(tmp_path, capsys, double):
+    """P_param_table(&count) lists each param's name, field, type, components, offset (the
+    struct's own offsetof, checked against the flat layout), defaults and per-component ranges
+    (NAN without one): the values of `sdfc check --json`."""
+    import math
+
+    from sdflang import loads
+
+    path = tmp_path / "t.sdf"
+    path.write_text(TABLE_PROGRAM)
+    params = _check_json(capsys, path)
+    header = emit(loads(TABLE_PROGRAM, str(path)), None, Options("c", prefix="t", double=double))
+    main = ("\n#include <stdio.h>\nint main(void) {\n    int n = 0, i, c;\n    const t_param_info *rows = t_param_table(&n);\n"
+            "    printf(\"%d\\n\", n);\n    for (i = 0; i < n; ++i) {\n"
+            "        printf(\"%s %s %s %d %lu\", rows[i].name, rows[i].field, rows[i].type, rows[i].components,"
+            " (unsigned long)rows[i].offset);\n"
+            "        for (c = 0; c < rows[i].components; ++c) printf(\" %a %a %a\", (double)rows[i].defaults[c],"
+            " (double)rows[i].min[c], (double)rows[i].max[c]);\n        printf(\"\\n\");\n    }\n    return 0;\n}\n")
+    (tmp_path / "t.c").write_text(header + main)
+    proc = subprocess.run([runners.c_compiler(), "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-o",
+                           str(tmp_path / "t"), str(tmp_path / "t.c"), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    lines = subprocess.run([str(tmp_path / "t")], capture_output=True, text=True, check=True).stdout.splitlines()
+    assert int(lines[0]) == len(params)
+    size, at = (8 if double else 4), 0
+    for line, p in zip(lines[1:], params):
+        name, field, ty, k, offset, *nums = line.split()
+        assert (name, field, ty) == (p["name"], p["field"], p["type"]) and int(offset) == at * size
+        k = int(k)
+        values = np.array([float.fromhex(v) for v in nums]).reshape(k, 3)
+        flat = np.ravel(p["default"])
+        assert np.array_equal(values[:, 0], flat.astype(np.float64 if double else np.float32))
+        for j, key in ((1, "min"), (2, "max")):
+            if p[key] is None:
+                assert np.isnan(values[:, j]).all()
+            else:
+                assert np.array_equal(values[:, j], np.broadcast_to(np.ravel(p[key]), (k,)).astype(
+                    np.float64 if double else np.float32))
+        at += k
+        assert math.prod(np.shape(p["default"])) == k or k == 1
+
+
+@pytest.mark.parametrize("target", ["opencl", "glsl"])
+def test_the_opencl_and_glsl_param_tables_are_what_check_reports(tmp_path, capsys, target):
+    import json
+
+    from sdflang import loads
+
+    path = tmp_path / "t.sdf"
+    path.write_text(TABLE_PROGRAM)
+    params = _check_json(capsys, path)
+    text = emit(loads(TABLE_PROGRAM, str(path)), None, Options(target))
+    line = next(ln for ln in text.splitlines() if "sdflang params (JSON" in ln)
+    rows = json.loads(line[line.index("): ") + 3:].removesuffix(" */"))
+    at = 0
+    for row, p in zip(rows, params, strict=True):
+        k = row.pop("components")
+        assert k == int(np.prod(np.shape(p["default"]))) or k == 1
+        if target == "opencl":
+            assert row.pop("offset") == 4 * at
+        assert row == p
+        at += k

@@ -8,6 +8,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdbool.h>
+#include <stddef.h>
 #include <string.h>
 
 /* C's fmin / fmax written as selects, which GCC vectorizes (calls to fminf do not): the other

@@ -3,8 +3,8 @@
  * gyroid_1d_lipschitz(), gyroid_1d_normalized(); kernels gyroid_1d_kernel, gyroid_1d_kernel_soa, gyroid_1d_kernel4, gyroid_1d_grid, gyroid_1d_gridv.
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_gyroid_1d_CL_5178E546E8DD84CD
-#define SDFLANG_gyroid_1d_CL_5178E546E8DD84CD
+#ifndef SDFLANG_gyroid_1d_CL_AD92F18893691514
+#define SDFLANG_gyroid_1d_CL_AD92F18893691514
 #ifdef SDFLANG_gyroid_1d_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'gyroid_1d' in this OpenCL program: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -240,6 +240,8 @@ SDF_INLINE float sdf_ivsinlo(float lo, float hi) {
 typedef struct {
     float eta;               /* float param 'eta', default 100, range [1, 500] */
 } gyroid_1d_params;
+
+/* sdflang params (JSON; offset: bytes into the struct): [{"name": "eta", "type": "float", "default": 100.0, "min": 1.0, "max": 500.0, "field": "eta", "components": 1, "offset": 0}] */
 
 gyroid_1d_params gyroid_1d_defaults(void) {
     gyroid_1d_params params = { 100.0f };
@@ -634,4 +636,4 @@ __kernel void gyroid_1d_gridv(__global float *values, const gyroid_1d_params par
 #pragma clang diagnostic pop
 #endif
 
-#endif /* SDFLANG_gyroid_1d_CL_5178E546E8DD84CD */
+#endif /* SDFLANG_gyroid_1d_CL_AD92F18893691514 */

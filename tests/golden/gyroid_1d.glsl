@@ -324,6 +324,8 @@ struct gyroid_1d_params {
     float eta;               // float param 'eta', default 100, range [1, 500]
 };
 
+// sdflang params (JSON): [{"name": "eta", "type": "float", "default": 100.0, "min": 1.0, "max": 500.0, "field": "eta", "components": 1}]
+
 gyroid_1d_params gyroid_1d_defaults() {
     return gyroid_1d_params(100.0);
 }

@@ -3,8 +3,8 @@
  * gyroid_1d_lipschitz(), gyroid_1d_normalized(), gyroid_1d_grid(); link with -lm.
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_gyroid_1d_H_D34C07AE7959C536
-#define SDFLANG_gyroid_1d_H_D34C07AE7959C536
+#ifndef SDFLANG_gyroid_1d_H_7D6C2D3C8EB21EB5
+#define SDFLANG_gyroid_1d_H_7D6C2D3C8EB21EB5
 #ifdef SDFLANG_gyroid_1d_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'gyroid_1d' in this C translation unit: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -52,6 +52,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdbool.h>
+#include <stddef.h>
 #include <string.h>
 
 /* C's fmin / fmax written as selects, which GCC vectorizes (calls to fminf do not): the other
@@ -325,6 +326,25 @@ static inline gyroid_1d_params gyroid_1d_defaults(void) {
     return params;
 }
 
+/* The params, for a host's UI: one row each, in declaration order (spec/abi.md, "The params table"). */
+typedef struct gyroid_1d_param_info {
+    const char *name;        /* as declared in the .sdf file */
+    const char *field;       /* its field in gyroid_1d_params */
+    const char *type;        /* float, vec2, vec3 or mat3 */
+    int components;          /* 1, 2, 3 or 9 (a mat3 row-major) */
+    size_t offset;           /* offsetof(gyroid_1d_params, field), in bytes */
+    float defaults[9];       /* per component (the first `components`) */
+    float min[9], max[9];    /* per component; NAN where the param has no range */
+} gyroid_1d_param_info;
+
+static inline const gyroid_1d_param_info *gyroid_1d_param_table(int *count) {
+    static const gyroid_1d_param_info table[] = {
+        {"eta", "eta", "float", 1, offsetof(gyroid_1d_params, eta), {100.0f}, {1.0f}, {500.0f}},
+    };
+    *count = 1;
+    return table;
+}
+
 static inline float gyroid_1d_eval(float px, float py, float pz, const gyroid_1d_params *params) {
     (void)px; (void)py; (void)pz; (void)params;
     const float v7 = (px * params->eta);
@@ -469,4 +489,4 @@ static inline void gyroid_1d_grid(float *values, const gyroid_1d_params *params,
 #pragma GCC diagnostic pop
 #endif
 
-#endif /* SDFLANG_gyroid_1d_H_D34C07AE7959C536 */
+#endif /* SDFLANG_gyroid_1d_H_7D6C2D3C8EB21EB5 */

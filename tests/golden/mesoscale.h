@@ -3,8 +3,8 @@
  * mesoscale_lipschitz(), mesoscale_normalized(), mesoscale_grid(); link with -lm.
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_mesoscale_H_55E3A6472E9BD702
-#define SDFLANG_mesoscale_H_55E3A6472E9BD702
+#ifndef SDFLANG_mesoscale_H_3D0F919298B5F0D4
+#define SDFLANG_mesoscale_H_3D0F919298B5F0D4
 #ifdef SDFLANG_mesoscale_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'mesoscale' in this C translation unit: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -52,6 +52,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdbool.h>
+#include <stddef.h>
 #include <string.h>
 
 /* C's fmin / fmax written as selects, which GCC vectorizes (calls to fminf do not): the other
@@ -326,6 +327,28 @@ typedef struct mesoscale_params {
 static inline mesoscale_params mesoscale_defaults(void) {
     mesoscale_params params = { 0.1f, (-2.0f), 2.0f, 0.2f };
     return params;
+}
+
+/* The params, for a host's UI: one row each, in declaration order (spec/abi.md, "The params table"). */
+typedef struct mesoscale_param_info {
+    const char *name;        /* as declared in the .sdf file */
+    const char *field;       /* its field in mesoscale_params */
+    const char *type;        /* float, vec2, vec3 or mat3 */
+    int components;          /* 1, 2, 3 or 9 (a mat3 row-major) */
+    size_t offset;           /* offsetof(mesoscale_params, field), in bytes */
+    float defaults[9];       /* per component (the first `components`) */
+    float min[9], max[9];    /* per component; NAN where the param has no range */
+} mesoscale_param_info;
+
+static inline const mesoscale_param_info *mesoscale_param_table(int *count) {
+    static const mesoscale_param_info table[] = {
+        {"w", "w", "float", 1, offsetof(mesoscale_params, w), {0.1f}, {0.01f}, {1.0f}},
+        {"lo", "lo", "float", 1, offsetof(mesoscale_params, lo), {(-2.0f)}, {(-50.0f)}, {50.0f}},
+        {"hi", "hi", "float", 1, offsetof(mesoscale_params, hi), {2.0f}, {(-50.0f)}, {50.0f}},
+        {"size", "size", "float", 1, offsetof(mesoscale_params, size), {0.2f}, {0.05f}, {0.3f}},
+    };
+    *count = 4;
+    return table;
 }
 
 static inline float mesoscale_eval(float px, float py, float pz, const mesoscale_params *params) {
@@ -717,4 +740,4 @@ static inline void mesoscale_grid(float *values, const mesoscale_params *params,
 #pragma GCC diagnostic pop
 #endif
 
-#endif /* SDFLANG_mesoscale_H_55E3A6472E9BD702 */
+#endif /* SDFLANG_mesoscale_H_3D0F919298B5F0D4 */

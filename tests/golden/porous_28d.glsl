@@ -327,6 +327,8 @@ struct porous_28d_params {
     mat3 T3;                 // mat3 param 'T3', default [[-1.5, 0, 2], [4, -3, 1], [2.5, 0.5, -1]], range [-4, 7]
 };
 
+// sdflang params (JSON): [{"name": "eta", "type": "float", "default": 30.0, "min": 1.0, "max": 100.0, "field": "eta", "components": 1}, {"name": "T1", "type": "mat3", "default": [[1.0, 2.0, -1.0], [0.5, 3.0, 1.5], [-2.0, 1.0, 4.0]], "min": -4.0, "max": 7.0, "field": "T1", "components": 9}, {"name": "T2", "type": "mat3", "default": [[3.0, -1.0, 0.0], [1.0, 2.0, -2.0], [0.0, 1.5, 5.0]], "min": -4.0, "max": 7.0, "field": "T2", "components": 9}, {"name": "T3", "type": "mat3", "default": [[-1.5, 0.0, 2.0], [4.0, -3.0, 1.0], [2.5, 0.5, -1.0]], "min": -4.0, "max": 7.0, "field": "T3", "components": 9}]
+
 porous_28d_params porous_28d_defaults() {
     return porous_28d_params(30.0, mat3(1.0, 0.5, (-2.0), 2.0, 3.0, 1.0, (-1.0), 1.5, 4.0), mat3(3.0, 1.0, 0.0, (-1.0), 2.0, 1.5, 0.0, (-2.0), 5.0), mat3((-1.5), 4.0, 2.5, 0.0, (-3.0), 0.5, 2.0, 1.0, (-1.0)));
 }

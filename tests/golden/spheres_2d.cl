@@ -3,8 +3,8 @@
  * spheres_2d_lipschitz(), spheres_2d_normalized(); kernels spheres_2d_kernel, spheres_2d_kernel_soa, spheres_2d_kernel4, spheres_2d_grid, spheres_2d_gridv.
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_spheres_2d_CL_4C9815303A00B858
-#define SDFLANG_spheres_2d_CL_4C9815303A00B858
+#ifndef SDFLANG_spheres_2d_CL_8F9289FDD2428F1B
+#define SDFLANG_spheres_2d_CL_8F9289FDD2428F1B
 #ifdef SDFLANG_spheres_2d_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'spheres_2d' in this OpenCL program: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -241,6 +241,8 @@ typedef struct {
     float eta;               /* float param 'eta', default 30, range [1, 500] */
     float r;                 /* float param 'r', default 0.08, range [0, 0.5] */
 } spheres_2d_params;
+
+/* sdflang params (JSON; offset: bytes into the struct): [{"name": "eta", "type": "float", "default": 30.0, "min": 1.0, "max": 500.0, "field": "eta", "components": 1, "offset": 0}, {"name": "r", "type": "float", "default": 0.08, "min": 0.0, "max": 0.5, "field": "r", "components": 1, "offset": 4}] */
 
 spheres_2d_params spheres_2d_defaults(void) {
     spheres_2d_params params = { 30.0f, 0.08f };
@@ -772,4 +774,4 @@ __kernel void spheres_2d_gridv(__global float *values, const spheres_2d_params p
 #pragma clang diagnostic pop
 #endif
 
-#endif /* SDFLANG_spheres_2d_CL_4C9815303A00B858 */
+#endif /* SDFLANG_spheres_2d_CL_8F9289FDD2428F1B */

@@ -325,6 +325,8 @@ struct spheres_2d_params {
     float r;                 // float param 'r', default 0.08, range [0, 0.5]
 };
 
+// sdflang params (JSON): [{"name": "eta", "type": "float", "default": 30.0, "min": 1.0, "max": 500.0, "field": "eta", "components": 1}, {"name": "r", "type": "float", "default": 0.08, "min": 0.0, "max": 0.5, "field": "r", "components": 1}]
+
 spheres_2d_params spheres_2d_defaults() {
     return spheres_2d_params(30.0, 0.08);
 }

@@ -3,8 +3,8 @@
  * spheres_2d_lipschitz(), spheres_2d_normalized(), spheres_2d_grid(); link with -lm.
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_spheres_2d_H_DDE9520965D654C5
-#define SDFLANG_spheres_2d_H_DDE9520965D654C5
+#ifndef SDFLANG_spheres_2d_H_59B2EFA0E8BE3445
+#define SDFLANG_spheres_2d_H_59B2EFA0E8BE3445
 #ifdef SDFLANG_spheres_2d_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'spheres_2d' in this C translation unit: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -52,6 +52,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdbool.h>
+#include <stddef.h>
 #include <string.h>
 
 /* C's fmin / fmax written as selects, which GCC vectorizes (calls to fminf do not): the other
@@ -324,6 +325,26 @@ typedef struct spheres_2d_params {
 static inline spheres_2d_params spheres_2d_defaults(void) {
     spheres_2d_params params = { 30.0f, 0.08f };
     return params;
+}
+
+/* The params, for a host's UI: one row each, in declaration order (spec/abi.md, "The params table"). */
+typedef struct spheres_2d_param_info {
+    const char *name;        /* as declared in the .sdf file */
+    const char *field;       /* its field in spheres_2d_params */
+    const char *type;        /* float, vec2, vec3 or mat3 */
+    int components;          /* 1, 2, 3 or 9 (a mat3 row-major) */
+    size_t offset;           /* offsetof(spheres_2d_params, field), in bytes */
+    float defaults[9];       /* per component (the first `components`) */
+    float min[9], max[9];    /* per component; NAN where the param has no range */
+} spheres_2d_param_info;
+
+static inline const spheres_2d_param_info *spheres_2d_param_table(int *count) {
+    static const spheres_2d_param_info table[] = {
+        {"eta", "eta", "float", 1, offsetof(spheres_2d_params, eta), {30.0f}, {1.0f}, {500.0f}},
+        {"r", "r", "float", 1, offsetof(spheres_2d_params, r), {0.08f}, {0.0f}, {0.5f}},
+    };
+    *count = 2;
+    return table;
 }
 
 static inline float spheres_2d_eval(float px, float py, float pz, const spheres_2d_params *params) {
@@ -611,4 +632,4 @@ static inline void spheres_2d_grid(float *values, const spheres_2d_params *param
 #pragma GCC diagnostic pop
 #endif
 
-#endif /* SDFLANG_spheres_2d_H_DDE9520965D654C5 */
+#endif /* SDFLANG_spheres_2d_H_59B2EFA0E8BE3445 */
