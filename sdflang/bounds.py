@@ -309,91 +309,93 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES,
     dims = [(n, k) for n, k in comps if info[n].lo is not None]
     fixed = [(n, k, d) for n, k, d in defaults if info[n].lo is None]
     domain = [(_f32_down(info[n].lo[k]), _f32_up(info[n].hi[k])) for n, k in dims]
-
     flat = program.param_values(None)
     at_defaults = at_point(program, entry, flat) if analysis is None else math.nan  # (lookup only)
-    # the unranged params sit at their defaults: float64 and, where it differs, float32
-    variants = [{n: [float(x) for x in v] for n, v in flat.items()}]
-    rounded = {n: [float(np.float32(x)) for x in v] for n, v in flat.items()}
-    if rounded != variants[0]:
-        variants.append(rounded)
+    t = _TableBuilder(program, entry, dims, domain, flat, budget, analysis)
+    t.grow(leaves, at_defaults)
+    return BoundTable(dims, domain, fixed, defaults, at_defaults, t.tree(()))
 
-    spent = [0]
-    memo: dict[tuple, float] = {}
-    scaled = rescale.rescaled(program, entry) if dims and analysis is None else None
 
-    def analyse(box: list[tuple[float, float]], parts: bool | None = None) -> float:
+class _TableBuilder:
+    """The k-d tree of build_table: the bound over boxes of the ranged components (memoized),
+    how loose a box is, and the splits that make the loosest leaf least loose."""
+
+    def __init__(self, program, entry, dims, domain, flat, budget, analysis):
+        self.program, self.entry, self.dims, self.domain = program, entry, dims, domain
+        self.budget, self.analysis = budget, analysis
+        # the unranged params sit at their defaults: float64 and, where it differs, float32
+        self.variants = [{n: [float(x) for x in v] for n, v in flat.items()}]
+        rounded = {n: [float(np.float32(x)) for x in v] for n, v in flat.items()}
+        if rounded != self.variants[0]:
+            self.variants.append(rounded)
+        self.spent = 0
+        self.memo: dict[tuple, float] = {}
+        self.scaled = rescale.rescaled(program, entry) if dims and analysis is None else None
+        # The rescaled parts (sdflang.rescale) where they beat the entry as a whole over the domain.
+        self.use_parts, self.inner = False, None
+        if self.scaled is not None:
+            whole, by_parts = self.analyse(domain, False), self.analyse(domain, True)
+            self.use_parts = by_parts <= whole
+        self.inner = _inner_component(domain, self.analyse_whole)
+        self.boxes: dict[tuple, tuple[float, float, list]] = {}
+        self.splits: dict[tuple, tuple[int, float]] = {}
+
+    def analyse(self, box: list[tuple[float, float]], parts: bool | None = None) -> float:
         """The bound over the box: the larger of the bounds over INNER_PIECES pieces of the inner
-        component's side (see below), or the bound over the box as it is."""
-        if inner[0] is None or not box[inner[0]][0] < box[inner[0]][1]:
-            return analyse_whole(box, parts)
-        d = inner[0]
+        component's side (see _inner_component), or the bound over the box as it is."""
+        if self.inner is None or not box[self.inner][0] < box[self.inner][1]:
+            return self.analyse_whole(box, parts)
+        d = self.inner
         cuts = _pieces(*box[d], INNER_PIECES)
-        return max(analyse_whole(with_side(box, d, a, b), parts) for a, b in zip(cuts, cuts[1:]))
+        return max(self.analyse_whole(_with_side(box, d, a, b), parts) for a, b in zip(cuts, cuts[1:]))
 
-    def analyse_whole(box: list[tuple[float, float]], parts: bool | None = None) -> float:
+    def analyse_whole(self, box: list[tuple[float, float]], parts: bool | None = None) -> float:
         """The bound over the box: of the entry, or (parts) the larger of its rescaled parts' (each
         times its factor over the box); parts=None: the choice made over the whole domain."""
-        use = use_parts[0] if parts is None else parts
+        use = self.use_parts if parts is None else parts
         key = (use, tuple(box))
-        if key in memo:  # (a box's lowest corner is its low half's)
-            return memo[key]
+        if key in self.memo:  # (a box's lowest corner is its low half's)
+            return self.memo[key]
         out = 0.0
-        for values in variants:
+        for values in self.variants:
             ivs = {n: [Interval.point(x) for x in v] for n, v in values.items()}
-            for (n, k), (lo, hi) in zip(dims, box):
+            for (n, k), (lo, hi) in zip(self.dims, box):
                 ivs[n][k] = Interval(lo, hi)
             ivs = {n: tuple(v) for n, v in ivs.items()}
             # (the leaves skip the cell-by-cell pieces of sum reductions: sound, looser, and cheap
             # enough for the many boxes; the bound at the defaults keeps them)
-            if analysis is not None:
-                b, work = analysis(ivs)
-                spent[0] += work
+            if self.analysis is not None:
+                b, work = self.analysis(ivs)
+                self.spent += work
                 out = max(out, b)
             elif use:
-                b, work = scaled.bound(ivs)
-                spent[0] += work
+                b, work = self.scaled.bound(ivs)
+                self.spent += work
                 out = max(out, b)
             else:
-                b = analyze_box(program, entry, ivs, sum_pieces=False)
-                spent[0] += b.work
+                b = analyze_box(self.program, self.entry, ivs, sum_pieces=False)
+                self.spent += b.work
                 out = max(out, _value(b))
-        memo[key] = out
+        self.memo[key] = out
         return out
 
-    # The rescaled parts (sdflang.rescale) where they beat the entry as a whole over the domain.
-    use_parts, inner = [False], [None]
-    if scaled is not None:
-        whole, by_parts = analyse(domain, False), analyse(domain, True)
-        use_parts[0] = by_parts <= whole
-    inner[0] = _inner_component(domain, analyse_whole)
-
-    def centre(box):
-        return [(c, c) for c in (_split_point(lo, hi) if lo < hi else lo for lo, hi in box)]
-
-    def corners(box):
-        return [[(lo, lo) for lo, _ in box], [(hi, hi) for _, hi in box]]
-
-    def leaf(box) -> tuple[float, float, list]:
+    def leaf(self, box) -> tuple[float, float, list]:
         """(bound over the box, its looseness, box). The looseness is the bound over the box over the
         smaller of the bounds at its centre and at its lowest corner (bounds that grow with a param,
         noise_pile's 1.22 (1 + level F): near level = 0 the centre hides how loose a box is). An
         unbounded box is infinitely loose where its centre or a corner is bounded (a part of it may be)."""
-        b = analyse(box)
-        c = analyse(centre(box))
+        b = self.analyse(box)
+        c = self.analyse(_centre(box))
         if b == c and math.isfinite(b):
             loose = 1.0
         elif not math.isfinite(b):
-            loose = math.inf if math.isfinite(c) or any(math.isfinite(analyse(x)) for x in corners(box)) else 1.0
+            loose = math.inf if math.isfinite(c) or any(math.isfinite(self.analyse(x)) for x in _corners(box)) else 1.0
         else:
-            c = min(c, analyse(corners(box)[0]))
+            c = min(c, self.analyse(_corners(box)[0]))
             loose = math.inf if c == 0 else b / c
         return b, loose, box
 
-    def with_side(box, d, lo, hi):
-        return [(lo, hi) if j == d else b for j, b in enumerate(box)]
-
-    def cut_unbounded(box, order):
+    def cut_unbounded(self, box, order):
         """For an unbounded box: the split that leaves the largest bounded part on one side, found by
         bisecting the split point (boxes shrink, so a bounded box's sub-boxes are bounded): rr in
         [0, 0.6] of a ball of radius rr at the cell's centre splits near 0.5. None where no side of
@@ -403,83 +405,98 @@ def build_table(program, entry: str | None = None, leaves: int = DEFAULT_LEAVES,
             lo, hi = box[d]
             for side in (0, 1):
                 face = (lo, lo) if side == 0 else (hi, hi)
-                if spent[0] >= budget or not math.isfinite(analyse(with_side(box, d, *face))):
+                if self.spent >= self.budget or not math.isfinite(self.analyse(_with_side(box, d, *face))):
                     continue
                 good, bad = (lo, hi) if side == 0 else (hi, lo)  # the split point: bounded up to good
                 for _ in range(CUT_STEPS):
                     at = _split_point(min(good, bad), max(good, bad))
                     if not min(good, bad) < at < max(good, bad):
                         break
-                    part = with_side(box, d, lo, at) if side == 0 else with_side(box, d, at, hi)
-                    if math.isfinite(analyse(part)):
+                    part = _with_side(box, d, lo, at) if side == 0 else _with_side(box, d, at, hi)
+                    if math.isfinite(self.analyse(part)):
                         good = at
                     else:
                         bad = at
-                share = _width((lo, good) if side == 0 else (good, hi), domain[d]) / max(_width((lo, hi), domain[d]), 1e-300)
+                share = (_width((lo, good) if side == 0 else (good, hi), self.domain[d])
+                         / max(_width((lo, hi), self.domain[d]), 1e-300))
                 if lo < good < hi and share >= 1.0 / 16 and (best is None or share > best[0]):
                     best = (share, d, good)
         if best is None:
             return None
         _, d, at = best
         lo, hi = box[d]
-        return None, d, at, leaf(with_side(box, d, lo, at)), leaf(with_side(box, d, at, hi))
+        return None, d, at, self.leaf(_with_side(box, d, lo, at)), self.leaf(_with_side(box, d, at, hi))
 
-    # Grow the tree: leaves by path (0 = left, 1 = right); the loosest leaf is split next, along
-    # the component that makes its loosest half least loose.
-    boxes: dict[tuple, tuple[float, float, list]] = {(): leaf(domain) if dims or analysis is not None else (at_defaults, 1.0, [])}
-    splits: dict[tuple, tuple[int, float]] = {}
-    final: set[tuple] = set()
-    while dims and len(boxes) < leaves and spent[0] < budget:
-        open_ = [p for p in boxes if p not in final and boxes[p][1] > 1.0 + 1e-6]
-        if not open_:
-            break
-        path = max(open_, key=lambda p: (boxes[p][1], -len(p), p))
-        bound, loose, box = boxes[path]
-        widths = [_width(b, dom) for b, dom in zip(box, domain)]
-        order = sorted((d for d in range(len(dims)) if widths[d] > 0 and d != inner[0]), key=lambda d: (-widths[d], d))
-        if len(order) > TRY_DIMS and math.isfinite(bound):
-            # more components than are tried: those whose width costs the most first (the bound
-            # with the component at its box's centre, one analysis each; the widest of equals first)
-            shrunk = {d: analyse(with_side(box, d, *centre([box[d]])[0])) for d in order}
-            order.sort(key=lambda d: shrunk[d])
-        if not math.isfinite(bound):
-            best = cut_unbounded(box, order)
+    def best_split(self, box, order, bound, loose):
+        """The split of a bounded box along one of the first TRY_DIMS components of order that
+        makes its looser half least loose (then its larger bound smallest), where it helps."""
+        best = None
+        for d in order[:TRY_DIMS]:
+            if self.spent >= self.budget and best is not None:
+                break
+            lo, hi = box[d]
+            at = _split_point(lo, hi)
+            if not lo < at < hi:
+                continue
+            lft = self.leaf(_with_side(box, d, lo, at))
+            rgt = self.leaf(_with_side(box, d, at, hi))  # closed: double code too
+            score = (max(lft[1], rgt[1]), max(lft[0], rgt[0]))
+            if best is None or score < best[0]:
+                best = (score, d, at, lft, rgt)
+        # a split helps when its looser half is less loose, its larger bound is smaller, or one
+        # half's bound is a tenth smaller (many components: no one split lowers the largest)
+        if best is None or not (best[0][0] < loose * (1 - 1e-3) or best[0][1] < bound * (1 - 1e-3)
+                                or min(best[3][0], best[4][0]) < 0.9 * bound):
+            return None
+        return best
+
+    def grow(self, leaves: int, at_defaults: float) -> None:
+        """Leaves by path (0 = left, 1 = right); the loosest leaf is split next, along the component
+        that makes its loosest half least loose."""
+        dims, boxes = self.dims, self.boxes
+        boxes[()] = self.leaf(self.domain) if dims or self.analysis is not None else (at_defaults, 1.0, [])
+        final: set[tuple] = set()
+        while dims and len(boxes) < leaves and self.spent < self.budget:
+            open_ = [p for p in boxes if p not in final and boxes[p][1] > 1.0 + 1e-6]
+            if not open_:
+                break
+            path = max(open_, key=lambda p: (boxes[p][1], -len(p), p))
+            bound, loose, box = boxes[path]
+            widths = [_width(b, dom) for b, dom in zip(box, self.domain)]
+            order = sorted((d for d in range(len(dims)) if widths[d] > 0 and d != self.inner),
+                           key=lambda d: (-widths[d], d))
+            if len(order) > TRY_DIMS and math.isfinite(bound):
+                # more components than are tried: those whose width costs the most first (the bound
+                # with the component at its box's centre, one analysis each; the widest of equals first)
+                shrunk = {d: self.analyse(_with_side(box, d, *_centre([box[d]])[0])) for d in order}
+                order.sort(key=lambda d: shrunk[d])
+            best = self.cut_unbounded(box, order) if not math.isfinite(bound) else self.best_split(box, order, bound, loose)
             if best is None:
                 final.add(path)
                 continue
-        else:
-            best = None
-            for d in order[:TRY_DIMS]:
-                if spent[0] >= budget and best is not None:
-                    break
-                lo, hi = box[d]
-                at = _split_point(lo, hi)
-                if not lo < at < hi:
-                    continue
-                lft = leaf(with_side(box, d, lo, at))
-                rgt = leaf(with_side(box, d, at, hi))  # closed: double code too
-                score = (max(lft[1], rgt[1]), max(lft[0], rgt[0]))
-                if best is None or score < best[0]:
-                    best = (score, d, at, lft, rgt)
-            # a split helps when its looser half is less loose, its larger bound is smaller, or one
-            # half's bound is a tenth smaller (many components: no one split lowers the largest)
-            if best is None or not (best[0][0] < loose * (1 - 1e-3) or best[0][1] < bound * (1 - 1e-3)
-                                    or min(best[3][0], best[4][0]) < 0.9 * bound):
-                final.add(path)
-                continue
-        _, d, at, lft, rgt = best
-        del boxes[path]
-        splits[path] = (d, at)
-        boxes[path + (0,)] = lft
-        boxes[path + (1,)] = rgt
+            _, d, at, lft, rgt = best
+            del boxes[path]
+            self.splits[path] = (d, at)
+            boxes[path + (0,)] = lft
+            boxes[path + (1,)] = rgt
 
-    def tree(path: tuple) -> Leaf | Split:
-        if path in boxes:
-            return Leaf(boxes[path][0])
-        d, at = splits[path]
-        return Split(d, at, tree(path + (0,)), tree(path + (1,)))
+    def tree(self, path: tuple) -> Leaf | Split:
+        if path in self.boxes:
+            return Leaf(self.boxes[path][0])
+        d, at = self.splits[path]
+        return Split(d, at, self.tree(path + (0,)), self.tree(path + (1,)))
 
-    return BoundTable(dims, domain, fixed, defaults, at_defaults, tree(()))
+
+def _centre(box):
+    return [(c, c) for c in (_split_point(lo, hi) if lo < hi else lo for lo, hi in box)]
+
+
+def _corners(box):
+    return [[(lo, lo) for lo, _ in box], [(hi, hi) for _, hi in box]]
+
+
+def _with_side(box, d, lo, hi):
+    return [(lo, hi) if j == d else b for j, b in enumerate(box)]
 
 
 @dataclass(frozen=True)
