@@ -184,7 +184,7 @@ def test_no_params_means_a_constant():
     prog = sdflang.loads("sdf s(p) = length(p) - 1.0;")
     text = emit(prog, None, Options("c"))
     # the static bound 1 (inflated by 1e-9 for rounding), rounded up to a float32: 1 + 2^-23
-    assert "s_lipschitz" in text and "return 1.0000001f;" in text.split("s_lipschitz")[1]
+    assert "s_lipschitz" in text and "return 1.0000001f;" in text.split("s_lipschitz(const")[1]
 
 
 def test_bound_code_is_deterministic():
