@@ -289,6 +289,9 @@ class BoundEmitter:
         """lipschitz.conditioned_eval at the params, in straight-line code with a loop over the cases
         of the split factor, inside one over those of the split summand (the same sweep, rules and
         pieces; ranges and gradients from emit_nodes)."""
+        # Over 120 lines on purpose: it is conditioned_eval's text, step for step, so that the two
+        # are read side by side; both go when the interval domain is written once for numpy and for
+        # emitted code (issue #24, the one interval/dual domain).
         em, g, st = self.em, self.g, plan.st
         zero, one = self.lit(0.0), self.lit(1.0)
         var, mn, mx = self.var, self.mn, self.mx
@@ -614,6 +617,9 @@ class BoundEmitter:
         return self.f(Op.MAX, self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1]))
 
     def emit_nodes(self, ids: list[int], rng: dict, grad: dict, box_of: dict, inf: str) -> None:
+        """The forward interval ranges and gradients of the nodes ids, as code."""
+        # Over 120 lines on purpose: one branch per op, the emitted copy of the analysis's forward
+        # rules, kept in their order until both are generated from one interval domain (issue #24).
         em, g = self.em, self.g
         zero = self.lit(0.0)
         P = self.helper("ivp")
