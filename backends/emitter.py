@@ -58,6 +58,7 @@ class Options:
     prefix: str | None = None
     double: bool = False
     glsl_version: str = "450"
+    glsl_mode: str = "standalone"  # standalone: #version and a uniform; include: neither (spec/abi.md)
     bound_leaves: int = 16  # boxes of the k-d tree of the runtime Lipschitz bound (sdflang.bounds)
     math: str = DEFAULT_MATH  # precise | fast | native (spec/abi.md, "Math modes")
 

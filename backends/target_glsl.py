@@ -12,7 +12,7 @@ from __future__ import annotations
 from sdflang.checker import ParamInfo
 from sdflang.diagnostics import error
 from sdflang.ir import Ty
-from sdflang.tables import GLSL_VERSIONS
+from sdflang.tables import GLSL_MODES, GLSL_VERSIONS
 from sdflang.types import Type
 
 from .dialects import glsl_dialect
@@ -31,11 +31,22 @@ class GLSLRenderer(CLikeRenderer):
             raise error("--double is not available for GLSL: its output is float only (GLSL ES has no double)")
         if opts.glsl_version not in GLSL_VERSIONS:
             raise error(f"--glsl-version '{opts.glsl_version}': choose 450 or 300es")
+        if opts.glsl_mode not in GLSL_MODES:
+            raise error(f"--glsl-mode '{opts.glsl_mode}': choose one of {', '.join(GLSL_MODES)}")
+
+    @property
+    def include(self) -> bool:
+        """--glsl-mode include: no #version, no precision and no uniform; the host has its own."""
+        return self.opts.glsl_mode == "include"
 
     def header_kind(self) -> str:
+        if self.include:
+            return "GLSL to include after a host's #version (4.50 or 3.00 es)"
         return f"GLSL {self.opts.glsl_version}"
 
     def interface(self, more: str = ".") -> list[str]:
+        if self.include:
+            return super().interface("; no uniform: pass your own {params} to them.".format(**self.names()))
         return super().interface("; the uniform {u} and {sdf}(p), the entry at it.".format(**self.names()))
 
     def header_lines(self, text: list[str]) -> list[str]:
@@ -89,14 +100,15 @@ class GLSLRenderer(CLikeRenderer):
 
     def render_file(self, body: list[str]) -> str:
         N = self.names()
-        version = ["#version 450 core"] if self.opts.glsl_version == "450" else [
+        version = [] if self.include else ["#version 450 core"] if self.opts.glsl_version == "450" else [
             "#version 300 es", "precision highp float;", "precision highp int;"]
         out = version + self.header() + ["", self.d.prelude.rstrip(), ""]
         out += [f"struct {N['params']} {{"] + self.struct_fields() + ["};", ""]
         out += self.param_table_comment(offsets=False)
         out += [f"{N['params']} {N['defaults']}() {{", f"    return {N['params']}({self.defaults_initializer()});", "}", ""]
-        out += [f"uniform {N['params']} {N['u']};", ""]
+        out += [] if self.include else [f"uniform {N['params']} {N['u']};", ""]
         out += [f"float {N['eval']}(vec3 p, {N['params']} params) {{"] + body + ["}", ""]
         out += self.bound_functions()
-        out += [f"float {N['sdf']}(vec3 p) {{", f"    return {N['eval']}(p, {N['u']});", "}", ""]
+        if not self.include:
+            out += [f"float {N['sdf']}(vec3 p) {{", f"    return {N['eval']}(p, {N['u']});", "}", ""]
         return "\n".join(out)

@@ -30,6 +30,7 @@ from .tables import (
     DEFAULT_MATH,
     EVAL_BACKENDS,
     FUNCTIONS,
+    GLSL_MODES,
     GLSL_VERSIONS,
     MATH_MODES,
     TARGETS,
@@ -324,7 +325,10 @@ def cmd_compile(args) -> int:
     _print_diagnostics(program.warnings)
     if not 1 <= args.bound_leaves <= 4096:
         raise error(f"--bound-leaves {args.bound_leaves}: choose from 1 to 4096")
+    if args.glsl_mode != GLSL_MODES[0] and args.target != "glsl":
+        raise error(f"--glsl-mode {args.glsl_mode}: only for --target glsl")
     opts = Options(args.target, prefix=args.prefix, double=args.double, glsl_version=args.glsl_version,
+                   glsl_mode=args.glsl_mode,
                    bound_leaves=args.bound_leaves, math=args.math)
     text = emit(program, args.entry, opts)
     if args.output in (None, "-"):
@@ -466,6 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
     comp.add_argument("--prefix", metavar="PREFIX", help="the prefix of every generated symbol (default: the entry name)")
     comp.add_argument("--double", action="store_true", help="double precision (C and OpenCL)")
+    comp.add_argument("--glsl-mode", choices=GLSL_MODES, default=GLSL_MODES[0],
+                      help="GLSL: 'standalone' (default) starts with #version and declares a uniform of the params; "
+                      "'include' has neither, to #include or paste after a host's own #version")
     comp.add_argument("--glsl-version", choices=GLSL_VERSIONS, default=GLSL_VERSIONS[0],
                       help="GLSL: '#version 450 core' (default) or '#version 300 es' (WebGL2)")
     comp.add_argument("--bound-leaves", type=int, default=16, metavar="N",

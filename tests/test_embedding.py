@@ -478,3 +478,63 @@ def test_the_opencl_and_glsl_param_tables_are_what_check_reports(tmp_path, capsy
             assert row.pop("offset") == 4 * at
         assert row == p
         at += k
+
+
+# --- GLSL hosts: --glsl-mode include ---------------------------------------------------------------------
+def test_glsl_include_mode_runs_after_a_hosts_own_version_and_uniform():
+    """The include output has no #version and no uniform: after the host's #version 450 and its
+    own uniform of the params struct, a compute shader gives the standalone output's values bit
+    for bit (moderngl on llvmpipe)."""
+    import sdflang
+
+    try:
+        ctx = runners.gl_context()
+    except runners.BackendUnavailable as exc:
+        pytest.skip(f"no OpenGL 4.5 context: {exc}")
+    prog = sdflang.load(ROOT / "examples/dataset/gyroid_5d.sdf")
+    text = emit(prog, None, Options("glsl", glsl_mode="include"))
+    lines = text.splitlines()
+    assert not any(ln.startswith(("#version", "uniform ", "precision ")) for ln in lines)
+    assert "gyroid_5d_sdf" not in text
+    pts = np.ascontiguousarray(POINTS[:64], dtype=np.float32)
+    values = prog.param_values({"a": [6.0, 9.0, 14.0]})
+    want = runners.run_glsl(prog, pts, None, values, False)
+    source = ("#version 450 core\n" + text + "\nuniform gyroid_5d_params host_params;\n"
+              + runners.COMPUTE_MAIN.format(call="gyroid_5d_eval(p, host_params)"))
+    shader = ctx.compute_shader(source)
+    shader["host_params.eta"].value = values["eta"][0]
+    shader["host_params.a"].value = tuple(values["a"])
+    shader["host_params.t"].value = values["t"][0]
+    shader["sdf_count"].value = len(pts)
+    pbuf, obuf = ctx.buffer(pts.tobytes()), ctx.buffer(reserve=4 * len(pts))
+    pbuf.bind_to_storage_buffer(0)
+    obuf.bind_to_storage_buffer(1)
+    shader.run(group_x=1)
+    ctx.finish()
+    got = np.frombuffer(obuf.read(), dtype=np.float32)
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+@pytest.mark.parametrize("version", ["450", "300es"])
+def test_two_included_entries_share_one_shader(version):
+    """Two entries' include outputs, one after the other behind a 4.50 or a 3.00 es #version,
+    pass glslangValidator (the prelude is guarded, each entry has its own prefix)."""
+    import sdflang
+
+    try:
+        runners.glslang_validator()
+    except runners.BackendUnavailable as exc:
+        pytest.skip(str(exc))
+    a = emit(sdflang.load(ROOT / "examples/dataset/gyroid_1d.sdf"), None, Options("glsl", glsl_mode="include"))
+    b = emit(sdflang.load(ROOT / "examples/dataset/spheres_2d.sdf"), None, Options("glsl", glsl_mode="include"))
+    head = "#version 450 core\n" if version == "450" else "#version 300 es\nprecision highp float;\nprecision highp int;\n"
+    uniforms = "uniform gyroid_1d_params ga;\nuniform spheres_2d_params sb;\n"
+    source = head + a + b + uniforms + "float both_sdf(vec3 p) { return min(gyroid_1d_eval(p, ga), spheres_2d_eval(p, sb)); }\n"
+    runners.validate_glsl(source, "both", version)
+
+
+def test_glsl_mode_is_refused_for_other_targets(tmp_path, capsys):
+    from sdflang.cli import main
+
+    rc = main(["compile", str(ROOT / "examples/hello.sdf"), "--target", "c", "--glsl-mode", "include"])
+    assert rc == 1 and "--glsl-mode include: only for --target glsl" in capsys.readouterr().err

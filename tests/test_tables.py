@@ -23,6 +23,7 @@ def _choices(argv: list[str], option: str) -> list[str] | None:
 
 @pytest.mark.parametrize("command, option, table", [
     (["compile"], "--target", tables.TARGETS), (["compile"], "--glsl-version", tables.GLSL_VERSIONS),
+    (["compile"], "--glsl-mode", tables.GLSL_MODES),
     (["compile"], "--math", tables.MATH_MODES), (["eval"], "--math", tables.MATH_MODES),
     (["eval"], "--backend", tables.EVAL_BACKENDS), (["eval"], "--function", tables.FUNCTIONS),
     (["fit"], "--method", tables.FIT_METHODS), (["fit"], "--loss", tables.FIT_LOSSES),
