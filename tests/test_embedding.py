@@ -244,11 +244,17 @@ def _cxx(name: str) -> str:
     return found
 
 
-def _host_source(prefix: str, real: str) -> str:
-    calls = "\n".join(f"    std::printf(\"%a\\n\", static_cast<double>({prefix}_eval({x}{'f' * (real == 'float')}, "
-                      f"{y}{'f' * (real == 'float')}, {z}{'f' * (real == 'float')}, &p)));" for x, y, z in HOST_POINTS)
-    return (f'#include <cstdio>\n#include "sdf.h"\nint main() {{\n    const {prefix}_params p = {prefix}_defaults();\n'
-            f"{calls}\n    std::printf(\"%a\\n\", static_cast<double>({prefix}_lipschitz(&p)));\n    return 0;\n}}\n")
+def _host_source(prefixes: list[str], real: str) -> str:
+    """A C++ host that includes one header per prefix and prints each entry at HOST_POINTS and
+    its bound, in hex."""
+    sfx = "f" if real == "float" else ""
+    lines = [f'#include "{p}.h"' for p in prefixes] + ["#include <cstdio>", "int main() {"]
+    for p in prefixes:
+        lines.append(f"    {{ const {p}_params q = {p}_defaults();")
+        lines += [f"      std::printf(\"%a\\n\", static_cast<double>({p}_eval({x}{sfx}, {y}{sfx}, {z}{sfx}, &q)));"
+                  for x, y, z in HOST_POINTS]
+        lines.append(f"      std::printf(\"%a\\n\", static_cast<double>({p}_lipschitz(&q))); }}")
+    return "\n".join(lines + ["    return 0;", "}", ""])
 
 
 @pytest.mark.parametrize("compiler", ["g++", "clang++"])
@@ -256,38 +262,40 @@ def _host_source(prefix: str, real: str) -> str:
 @pytest.mark.parametrize("double", [False, True], ids=["float", "double"])
 def test_strict_cxx_hosts_build_quietly_and_compute_the_references_bits(tmp_path, compiler, std, double):
     """A C++ host built with -Wall -Wextra -Wpedantic -Wold-style-cast -Wdouble-promotion
-    -Wconversion -Werror takes every header unchanged, and in ISO mode computes the reference's
-    values bit for bit (float: the fast-math model; double: the library's math, to 1e-15)."""
+    -Wconversion -Werror takes every header unchanged (four in one translation unit), and in ISO
+    mode computes the reference's values bit for bit (float: the fast-math model; double: the
+    library's math, to 1e-15)."""
     import sdflang
     from sdflang import bounds
 
     cxx = _cxx(compiler)
     real = "double" if double else "float"
-    for rel in HOST_EXAMPLES:
-        prog = sdflang.load(ROOT / "examples" / rel)
-        (tmp_path / "sdf.h").write_text(emit(prog, None, Options("c", prefix="h", double=double)))
-        (tmp_path / "host.cpp").write_text(_host_source("h", real))
-        proc = subprocess.run([cxx, f"-std={std}", *STRICT, "-O1", "-I", str(tmp_path), "-o", str(tmp_path / "host"),
-                               str(tmp_path / "host.cpp"), "-lm"], capture_output=True, text=True)
-        assert proc.returncode == 0 and not proc.stderr, f"{rel}: {proc.stderr}"
-        out = subprocess.run([str(tmp_path / "host")], capture_output=True, text=True, check=True).stdout.split()
-        got = np.array([float.fromhex(v) for v in out])
+    progs = [sdflang.load(ROOT / "examples" / rel) for rel in HOST_EXAMPLES]
+    prefixes = [f"h{i}" for i in range(len(progs))]
+    for prog, p in zip(progs, prefixes):
+        (tmp_path / f"{p}.h").write_text(emit(prog, None, Options("c", prefix=p, double=double)))
+    (tmp_path / "host.cpp").write_text(_host_source(prefixes, real))
+    proc = subprocess.run([cxx, f"-std={std}", *STRICT, "-O1", "-I", str(tmp_path), "-o", str(tmp_path / "host"),
+                           str(tmp_path / "host.cpp"), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0 and not proc.stderr, proc.stderr
+    out = subprocess.run([str(tmp_path / "host")], capture_output=True, text=True, check=True).stdout.split()
+    got = np.array([float.fromhex(v) for v in out]).reshape(len(progs), len(HOST_POINTS) + 1)
+    for rel, prog, row in zip(HOST_EXAMPLES, progs, got):
         want = prog.evaluate(np.array(HOST_POINTS, dtype=np.float64 if double else np.float32), double=double,
                              math="precise" if double else "fast")
         if double:
-            np.testing.assert_allclose(got[:-1], want, rtol=1e-15, atol=1e-15, err_msg=rel)
+            np.testing.assert_allclose(row[:-1], want, rtol=1e-15, atol=1e-15, err_msg=rel)
         else:
-            assert np.array_equal(got[:-1].astype(np.float32), np.asarray(want, dtype=np.float32)), rel
-        bound = bounds.build(prog)(prog.param_values({}))
-        assert got[-1] == pytest.approx(bound, rel=1e-6), rel
+            assert np.array_equal(row[:-1].astype(np.float32), np.asarray(want, dtype=np.float32)), rel
+        assert row[-1] == pytest.approx(bounds.build(prog)(prog.param_values({})), rel=1e-6), rel
 
 
 def _notes(tmp_path: Path, flags: list[str], math: str = "fast") -> str:
     import sdflang
 
     prog = sdflang.load(ROOT / "examples/dataset/gyroid_3d.sdf")
-    (tmp_path / "sdf.h").write_text(emit(prog, None, Options("c", prefix="h", math=math)))
-    (tmp_path / "host.cpp").write_text(_host_source("h", "float"))
+    (tmp_path / "h.h").write_text(emit(prog, None, Options("c", prefix="h", math=math)))
+    (tmp_path / "host.cpp").write_text(_host_source(["h"], "float"))
     proc = subprocess.run([_cxx("g++"), *flags, "-I", str(tmp_path), "-c", "-o", str(tmp_path / "host.o"),
                            str(tmp_path / "host.cpp")], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
