@@ -223,6 +223,17 @@ def write_atomically(path: str, data: bytes) -> None:
     write_all_atomically({path: data})
 
 
+def check_output_path(path: str, what: str) -> Path:
+    """An output path's directory, after refusing a directory as the path or a missing directory."""
+    target = Path(path)
+    if target.is_dir():
+        raise error(f"{what} '{path}': is a directory")
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise error(f"{what} '{path}': directory '{parent}' does not exist")
+    return parent
+
+
 def write_all_atomically(files: dict[str, bytes], what: str = "-o") -> None:
     """Write several files all or none: every one goes to a temp file beside its target first,
     and only when all are written are they renamed into place. New files get the usual mode
@@ -232,12 +243,7 @@ def write_all_atomically(files: dict[str, bytes], what: str = "-o") -> None:
     staged: list[tuple[str, Path]] = []
     try:
         for path, data in files.items():
-            target = Path(path)
-            if target.is_dir():
-                raise error(f"{what} '{path}': is a directory")
-            parent = target.parent if str(target.parent) else Path(".")
-            if not parent.is_dir():
-                raise error(f"{what} '{path}': directory '{parent}' does not exist")
+            target, parent = Path(path), check_output_path(path, what)
             try:
                 fd, tmp = tempfile.mkstemp(prefix=".sdfc-", dir=parent)
             except OSError as exc:

@@ -18,6 +18,7 @@ from .cli import (
     _read,
     _size,
     _warn_without_progress_bar,
+    check_output_path,
     load_entry,
     npy_bytes,
     parse_set,
@@ -108,17 +109,6 @@ def _parse_init(program: Program, items: list[str]) -> dict[str, list[float]]:
     return out
 
 
-def _check_output_path(path: str | None, what: str) -> None:
-    if path is None:
-        return
-    target = Path(path)
-    if target.is_dir():
-        raise error(f"{what} '{path}': is a directory")
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        raise error(f"{what} '{path}': directory '{parent}' does not exist")
-
-
 def cmd_fit(args) -> int:
     from . import fit as F
 
@@ -140,7 +130,8 @@ def cmd_fit(args) -> int:
         if why is not None:
             raise error(f"--method {args.method} follows gradients of the loss, but entry '{entry.name}' may jump as "
                         f"its params change: {why}; use --method cmaes or powell")
-    _check_output_path(args.json, "--json")
+    if args.json is not None:
+        check_output_path(args.json, "--json")
     problem, space, ropts, target_rgb, vol = _fit_problem(args, program, entry, space)
     print(f"sdfc fit: {space.dim} free component(s) of {', '.join(space.free)}; method {args.method}, loss "
           f"{problem.loss}, evaluating on {problem.device}", file=sys.stderr)
