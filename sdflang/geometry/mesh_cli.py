@@ -185,12 +185,9 @@ def _stream(args, job, suffix: str) -> dict:
 
 
 def _check_target(path: str) -> None:
-    target = Path(path)
-    if target.is_dir():
-        raise error(f"-o '{path}': is a directory")
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        raise error(f"-o '{path}': directory '{parent}' does not exist")
+    from ..cli import check_output_path
+
+    check_output_path(path, "-o")
 
 
 def cmd_measure(args) -> int:
