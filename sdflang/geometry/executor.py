@@ -110,17 +110,22 @@ def run_blocks(fn: Callable, sampler, blocks: Sequence, client=None, progress=No
     sampler.threads = 1
     # hash=False: a fresh key per run (content-hashed keys of consecutive runs collide with the
     # release of the previous run's copy: "lost dependencies")
-    remote = client.scatter(sampler, broadcast=True, hash=False)
+    state = {"remote": client.scatter(sampler, broadcast=True, hash=False), "copy": 0}
     run = uuid.uuid4().hex
-    pending = {}
+    pending: dict[str, tuple[int, int]] = {}  # task key -> (block, the copy of the sampler it reads)
+    lost: dict[int, int] = {}  # block -> how often its sampler copy was lost under it
     queue = distributed.as_completed()
     todo = iter(enumerate(blocks))
 
+    def submit(i: int, block) -> None:
+        key = f"sdf-block-{run}-{i}" + (f"-r{lost[i]}" if i in lost else "")
+        fut = client.submit(fn, state["remote"], block, pure=False, retries=RETRIES, key=key)
+        pending[fut.key] = (i, state["copy"])
+        queue.add(fut)
+
     def submit_next() -> bool:
         for i, block in todo:
-            fut = client.submit(fn, remote, block, pure=False, retries=RETRIES, key=f"sdf-block-{run}-{i}")
-            pending[fut.key] = i
-            queue.add(fut)
+            submit(i, block)
             return True
         return False
 
@@ -128,10 +133,19 @@ def run_blocks(fn: Callable, sampler, blocks: Sequence, client=None, progress=No
         if not submit_next():
             break
     for fut in queue:
-        i = pending.pop(fut.key)
+        i, copy_ = pending.pop(fut.key)
         try:
             result = fut.result()
         except Exception as exc:  # a task that failed RETRIES times: report it, stop the rest
+            if fut.status == "cancelled" and lost.get(i, 0) < RETRIES:
+                # a killed worker can take the scattered sampler with it (the scheduler then
+                # forgets the tasks that read it): scatter it again, once per loss, and resubmit
+                if copy_ == state["copy"]:
+                    state["remote"] = client.scatter(sampler, broadcast=True, hash=False)
+                    state["copy"] += 1
+                lost[i] = lost.get(i, 0) + 1
+                submit(i, blocks[i])
+                continue
             for other in list(queue.futures):
                 other.cancel()
             raise error(f"block {i} failed on the cluster: {type(exc).__name__}: {exc}") from None
