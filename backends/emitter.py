@@ -58,7 +58,10 @@ class Options:
     prefix: str | None = None
     double: bool = False
     glsl_version: str = "450"
-    glsl_mode: str = "standalone"  # standalone: #version and a uniform; include: neither (spec/abi.md)
+    glsl_mode: str = "standalone"  # standalone, include, shadertoy or vulkan (spec/abi.md, "GLSL hosts")
+    glsl_set: int = 0  # vulkan: the descriptor set and binding of the params' uniform block
+    glsl_binding: int = 0
+    glsl_push_constants: bool = False  # vulkan: the params as push constants instead of a uniform block
     bound_leaves: int = 16  # boxes of the k-d tree of the runtime Lipschitz bound (sdflang.bounds)
     math: str = DEFAULT_MATH  # precise | fast | native (spec/abi.md, "Math modes")
 

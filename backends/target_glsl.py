@@ -4,10 +4,16 @@ entry, a params struct and a uniform of it, the bound (spec/abi.md).
 The C-like walk is backends/emitter.py's; this file says how GLSL differs: vectors and
 matrices for params (a mat3 is indexed [column][row] and constructed from columns), `precise`
 float variables, out-parameters for sincos, `//` comments, no reciprocal divisions under
-``--math native`` (GLSL's native is its precise), and the file.
+``--math native`` (GLSL's native is its precise), and the file in each host mode (--glsl-mode):
+standalone, include (no #version, no uniform), shadertoy (params as constants and a mainImage
+sphere tracer, glsl/shadertoy.glsl) and vulkan (a std140 uniform block or push constants).
 """
 
 from __future__ import annotations
+
+import math
+
+import numpy as np
 
 from sdflang.checker import ParamInfo
 from sdflang.diagnostics import error
@@ -15,8 +21,23 @@ from sdflang.ir import Ty
 from sdflang.tables import GLSL_MODES, GLSL_VERSIONS
 from sdflang.types import Type
 
-from .dialects import glsl_dialect
-from .emitter import CLikeRenderer, Options, float_literal
+from .dialects import glsl_dialect, read_prelude
+from .emitter import CLikeRenderer, Options, float_literal, symbol
+
+_STD140 = {Type.FLOAT: (4, 4), Type.VEC2: (8, 8), Type.VEC3: (16, 12), Type.MAT3: (16, 48)}  # (align, size)
+
+
+def std140_offsets(params: list[ParamInfo]) -> tuple[list[int], int]:
+    """The byte offset of each param's field in a std140 block's struct, and the struct's size: a
+    float aligns to 4, a vec2 to 8, a vec3 to 16 (12 bytes), a mat3 is three columns of 16 bytes;
+    the struct's size rounds up to 16 (GLSL 4.50, 7.6.2.2)."""
+    at, out = 0, []
+    for p in params:
+        align, size = _STD140[p.type]
+        at = -(-at // align) * align
+        out.append(at)
+        at += size
+    return out, max(16, -(-at // 16) * 16)
 
 
 class GLSLRenderer(CLikeRenderer):
@@ -33,21 +54,59 @@ class GLSLRenderer(CLikeRenderer):
             raise error(f"--glsl-version '{opts.glsl_version}': choose 450 or 300es")
         if opts.glsl_mode not in GLSL_MODES:
             raise error(f"--glsl-mode '{opts.glsl_mode}': choose one of {', '.join(GLSL_MODES)}")
+        vk = (opts.glsl_set, opts.glsl_binding, opts.glsl_push_constants) != (0, 0, False)
+        if vk and opts.glsl_mode != "vulkan":
+            raise error("--glsl-set, --glsl-binding, --glsl-push-constants: only with --glsl-mode vulkan")
+        if opts.glsl_mode == "vulkan" and opts.glsl_version != "450":
+            raise error("--glsl-mode vulkan: Vulkan GLSL is #version 450 (leave out --glsl-version)")
+        if opts.glsl_push_constants and (opts.glsl_set, opts.glsl_binding) != (0, 0):
+            raise error("--glsl-push-constants: push constants have no set or binding")
+        for name, v in (("--glsl-set", opts.glsl_set), ("--glsl-binding", opts.glsl_binding)):
+            if not 0 <= v <= 65535:
+                raise error(f"{name} {v}: choose from 0 to 65535")
 
     @property
     def include(self) -> bool:
         """--glsl-mode include: no #version, no precision and no uniform; the host has its own."""
         return self.opts.glsl_mode == "include"
 
+    @property
+    def mode(self) -> str:
+        return self.opts.glsl_mode
+
     def header_kind(self) -> str:
         if self.include:
             return "GLSL to include after a host's #version (4.50 or 3.00 es)"
+        if self.mode == "shadertoy":
+            return "GLSL ES 3.00 for Shadertoy (paste into an Image tab)"
+        if self.mode == "vulkan":
+            return "Vulkan GLSL 450 (glslangValidator -V)"
         return f"GLSL {self.opts.glsl_version}"
 
     def interface(self, more: str = ".") -> list[str]:
+        N = self.names()
         if self.include:
-            return super().interface("; no uniform: pass your own {params} to them.".format(**self.names()))
-        return super().interface("; the uniform {u} and {sdf}(p), the entry at it.".format(**self.names()))
+            return super().interface("; no uniform: pass your own {params} to them.".format(**N))
+        if self.mode == "shadertoy":
+            return super().interface("; the constants {u} (the defaults) and {L}, {sdf}(p), mainImage.".format(**N))
+        if self.mode == "vulkan":
+            where = ("push constants" if self.opts.glsl_push_constants else
+                     f"a uniform block at set {self.opts.glsl_set}, binding {self.opts.glsl_binding}")
+            return super().interface(f"; {where}, std140: {N['u']}.params;".format(**N)) + [
+                "{sdf}(p), the entry at it.".format(**N)]
+        return super().interface("; the uniform {u} and {sdf}(p), the entry at it.".format(**N))
+
+    def names(self) -> dict[str, str]:
+        return {**super().names(), "L": symbol(self.prefix, "L"), "block": symbol(self.prefix, "block")}
+
+    def param_rows(self, offsets: bool = True) -> list[dict]:
+        """Vulkan: the rows give each field's std140 offset in the block (a mat3's three columns
+        take 16 bytes each); other modes have no byte layout (the host sets uniforms by name)."""
+        rows = super().param_rows(offsets=False)
+        if self.mode == "vulkan":
+            for row, at in zip(rows, std140_offsets(self.p.params)[0]):
+                row["offset"] = at
+        return rows
 
     def header_lines(self, text: list[str]) -> list[str]:
         return ["// " + t for t in text]
@@ -98,17 +157,70 @@ class GLSLRenderer(CLikeRenderer):
                            f"    return L > {zero} ? d / L : d;", "}", ""]
         return out
 
+    def _version(self) -> list[str]:
+        if self.include or self.mode == "shadertoy":
+            return []
+        if self.mode == "vulkan":
+            return ["#version 450"]
+        if self.opts.glsl_version == "450":
+            return ["#version 450 core"]
+        return ["#version 300 es", "precision highp float;", "precision highp int;"]
+
+    def _params_decl(self) -> list[str]:
+        """How the file holds its params: a uniform (standalone), constants at the defaults
+        (shadertoy), a std140 block or push constants (vulkan), nothing (include)."""
+        N, o = self.names(), self.opts
+        if self.mode == "shadertoy":
+            return [self._comment(f"The params: edit the defaults here (then define {symbol(self.prefix, 'BOUND_AT_RUNTIME')}, "
+                                  "see below)."),
+                    f"const {N['params']} {N['u']} = {N['params']}({self.defaults_initializer()});", ""]
+        if self.mode == "vulkan":
+            size = std140_offsets(self.p.params)[1]
+            layout = "push_constant, std140" if o.glsl_push_constants else f"std140, set = {o.glsl_set}, binding = {o.glsl_binding}"
+            return [self._comment(f"The params: the block's one member, {size} bytes at offset 0 (std140: the table's offsets)."),
+                    f"layout({layout}) uniform {N['block']} {{", f"    {N['params']} params;", f"}} {N['u']};", ""]
+        return [f"uniform {N['params']} {N['u']};", ""]
+
+    def _shadertoy_tracer(self) -> list[str]:
+        """glsl/shadertoy.glsl with the view and shading of `sdfc render`'s defaults and the bound
+        at the defaults (rounded up to float)."""
+        from sdflang import bounds
+        from sdflang.render import Camera, RenderOptions
+
+        ro, cam = RenderOptions(), Camera()
+        def lit(x: float) -> str:
+            return float_literal(x, self.d, False)
+
+        def vec(v) -> str:
+            return f"vec3({', '.join(lit(x) for x in v)})"
+
+        L = bounds.build(self.p, self.entry.name, self.opts.bound_leaves).at_defaults
+        with np.errstate(over="ignore"):
+            up = np.float32(L)
+        if math.isfinite(L) and float(up) < L:
+            up = np.nextafter(up, np.float32(np.inf))
+        fields = {"$EYE": vec(cam.eye), "$TARGET": vec(cam.target), "$UP": vec(cam.up), "$FOV": lit(cam.fov),
+                  "$BOX_LO": vec(ro.box[:3]), "$BOX_HI": vec(ro.box[3:]), "$PRECISION": lit(ro.precision),
+                  "$MAX_STEPS": str(ro.max_steps), "$LIGHT": vec(ro.light), "$AMBIENT": lit(ro.ambient),
+                  "$ALBEDO": vec(ro.albedo), "$BACKGROUND": vec(ro.background),
+                  "$BOUND": lit(float(up)) if math.isfinite(L) else "0.0"}
+        text = read_prelude("glsl/shadertoy.glsl").replace("$P_", symbol(self.prefix, ""))
+        for key, value in fields.items():
+            text = text.replace(key, value)
+        return text.rstrip().split("\n") + [""]
+
     def render_file(self, body: list[str]) -> str:
         N = self.names()
-        version = [] if self.include else ["#version 450 core"] if self.opts.glsl_version == "450" else [
-            "#version 300 es", "precision highp float;", "precision highp int;"]
-        out = version + self.header() + ["", self.d.prelude.rstrip(), ""]
+        out = self._version() + self.header() + ["", self.d.prelude.rstrip(), ""]
         out += [f"struct {N['params']} {{"] + self.struct_fields() + ["};", ""]
-        out += self.param_table_comment(offsets=False)
+        out += self.param_table_comment(offsets=self.mode == "vulkan")
         out += [f"{N['params']} {N['defaults']}() {{", f"    return {N['params']}({self.defaults_initializer()});", "}", ""]
-        out += [] if self.include else [f"uniform {N['params']} {N['u']};", ""]
+        out += [] if self.include else self._params_decl()
         out += [f"float {N['eval']}(vec3 p, {N['params']} params) {{"] + body + ["}", ""]
         out += self.bound_functions()
         if not self.include:
-            out += [f"float {N['sdf']}(vec3 p) {{", f"    return {N['eval']}(p, {N['u']});", "}", ""]
+            arg = f"{N['u']}.params" if self.mode == "vulkan" else N["u"]
+            out += [f"float {N['sdf']}(vec3 p) {{", f"    return {N['eval']}(p, {arg});", "}", ""]
+        if self.mode == "shadertoy":
+            out += self._shadertoy_tracer()
         return "\n".join(out)

@@ -334,7 +334,8 @@ def cmd_compile(args) -> int:
     if args.glsl_mode != GLSL_MODES[0] and args.target != "glsl":
         raise error(f"--glsl-mode {args.glsl_mode}: only for --target glsl")
     opts = Options(args.target, prefix=args.prefix, double=args.double, glsl_version=args.glsl_version,
-                   glsl_mode=args.glsl_mode,
+                   glsl_mode=args.glsl_mode, glsl_set=args.glsl_set, glsl_binding=args.glsl_binding,
+                   glsl_push_constants=args.glsl_push_constants,
                    bound_leaves=args.bound_leaves, math=args.math)
     text = emit(program, args.entry, opts)
     if args.output in (None, "-"):
@@ -478,7 +479,15 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--double", action="store_true", help="double precision (C and OpenCL)")
     comp.add_argument("--glsl-mode", choices=GLSL_MODES, default=GLSL_MODES[0],
                       help="GLSL: 'standalone' (default) starts with #version and declares a uniform of the params; "
-                      "'include' has neither, to #include or paste after a host's own #version")
+                      "'include' has neither, to #include or paste after a host's own #version; 'shadertoy' has the "
+                      "params as constants and a mainImage sphere tracer, to paste into Shadertoy; 'vulkan' a std140 "
+                      "uniform block (spec/abi.md, \"GLSL hosts\")")
+    comp.add_argument("--glsl-set", type=int, default=0, metavar="N",
+                      help="--glsl-mode vulkan: the descriptor set of the params' uniform block (default 0)")
+    comp.add_argument("--glsl-binding", type=int, default=0, metavar="N",
+                      help="--glsl-mode vulkan: the binding of the params' uniform block (default 0)")
+    comp.add_argument("--glsl-push-constants", action="store_true",
+                      help="--glsl-mode vulkan: the params as push constants instead of a uniform block")
     comp.add_argument("--glsl-version", choices=GLSL_VERSIONS, default=GLSL_VERSIONS[0],
                       help="GLSL: '#version 450 core' (default) or '#version 300 es' (WebGL2)")
     comp.add_argument("--bound-leaves", type=int, default=16, metavar="N",

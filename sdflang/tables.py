@@ -10,7 +10,7 @@ from __future__ import annotations
 # --- the generated code (backends/) ---------------------------------------------------------------
 TARGETS = ("c", "opencl", "glsl")  # sdfc compile --target
 GLSL_VERSIONS = ("450", "300es")  # sdfc compile --glsl-version
-GLSL_MODES = ("standalone", "include")  # sdfc compile --glsl-mode (spec/abi.md, "GLSL hosts")
+GLSL_MODES = ("standalone", "include", "shadertoy", "vulkan")  # sdfc compile --glsl-mode (spec/abi.md, "GLSL hosts")
 MATH_MODES = ("precise", "fast", "native")  # --math (spec/abi.md, "Math modes")
 DEFAULT_MATH = "fast"
 EVAL_BACKENDS = ("numpy", "c", "opencl", "glsl")  # sdfc eval --backend: the reference, then generated code
