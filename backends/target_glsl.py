@@ -179,7 +179,11 @@ class GLSLRenderer(CLikeRenderer):
             layout = "push_constant, std140" if o.glsl_push_constants else f"std140, set = {o.glsl_set}, binding = {o.glsl_binding}"
             return [self._comment(f"The params: the block's one member, {size} bytes at offset 0 (std140: the table's offsets)."),
                     f"layout({layout}) uniform {N['block']} {{", f"    {N['params']} params;", f"}} {N['u']};", ""]
-        return [f"uniform {N['params']} {N['u']};", ""]
+        if o.glsl_version == "450":  # desktop GLSL's uniforms take initializers: the defaults until set
+            return [self._comment("The params: the defaults until the host sets them."),
+                    f"uniform {N['params']} {N['u']} = {N['params']}({self.defaults_initializer()});", ""]
+        return [self._comment("The params: GLSL ES uniforms start at 0; set each (the table's defaults)."),
+                f"uniform {N['params']} {N['u']};", ""]
 
     def _shadertoy_tracer(self) -> list[str]:
         """glsl/shadertoy.glsl with the view and shading of `sdfc render`'s defaults and the bound

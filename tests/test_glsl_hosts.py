@@ -163,3 +163,26 @@ def test_vulkan_options_are_checked(tmp_path, capsys, args, message):
     rc = main(["compile", str(ROOT / "examples/hello.sdf"), "--target", "glsl", *args, "-o", str(out)])
     err = capsys.readouterr().err
     assert rc == 1 and message in err and "error:" in err and not out.exists()
+
+
+# --- standalone ------------------------------------------------------------------------------------
+def test_a_desktop_uniform_starts_at_the_defaults():
+    """GLSL 4.50's uniform has the defaults as its initializer: a shader whose host sets nothing
+    computes the entry at the defaults (moderngl on llvmpipe)."""
+    try:
+        ctx = runners.gl_context()
+    except runners.BackendUnavailable as exc:
+        pytest.skip(f"no OpenGL 4.5 context: {exc}")
+    prog = sdflang.loads(ALL_TYPES)
+    text = emit(prog, None, Options("glsl"))
+    assert "uniform mixed_params mixed_u = mixed_params(" in text
+    shader = ctx.compute_shader(text + runners.COMPUTE_MAIN.format(call="mixed_sdf(p)"))
+    pts = np.ascontiguousarray(POINTS, dtype=np.float32)
+    shader["sdf_count"].value = len(pts)
+    pbuf, obuf = ctx.buffer(pts.tobytes()), ctx.buffer(reserve=4 * len(pts))
+    pbuf.bind_to_storage_buffer(0)
+    obuf.bind_to_storage_buffer(1)
+    shader.run(group_x=-(-len(pts) // 64))
+    ctx.finish()
+    got = np.frombuffer(obuf.read(), dtype=np.float32)
+    np.testing.assert_allclose(got, runners.evaluate("numpy", prog, POINTS), rtol=1e-5, atol=1e-5)

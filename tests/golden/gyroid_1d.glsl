@@ -330,7 +330,8 @@ gyroid_1d_params gyroid_1d_defaults() {
     return gyroid_1d_params(100.0);
 }
 
-uniform gyroid_1d_params gyroid_1d_u;
+// The params: the defaults until the host sets them.
+uniform gyroid_1d_params gyroid_1d_u = gyroid_1d_params(100.0);
 
 float gyroid_1d_eval(vec3 p, gyroid_1d_params params) {
     SDF_PRECISE float v7 = (p.x * params.eta);

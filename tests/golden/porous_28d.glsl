@@ -333,7 +333,8 @@ porous_28d_params porous_28d_defaults() {
     return porous_28d_params(30.0, mat3(1.0, 0.5, (-2.0), 2.0, 3.0, 1.0, (-1.0), 1.5, 4.0), mat3(3.0, 1.0, 0.0, (-1.0), 2.0, 1.5, 0.0, (-2.0), 5.0), mat3((-1.5), 4.0, 2.5, 0.0, (-3.0), 0.5, 2.0, 1.0, (-1.0)));
 }
 
-uniform porous_28d_params porous_28d_u;
+// The params: the defaults until the host sets them.
+uniform porous_28d_params porous_28d_u = porous_28d_params(30.0, mat3(1.0, 0.5, (-2.0), 2.0, 3.0, 1.0, (-1.0), 1.5, 4.0), mat3(3.0, 1.0, 0.0, (-1.0), 2.0, 1.5, 0.0, (-2.0), 5.0), mat3((-1.5), 4.0, 2.5, 0.0, (-3.0), 0.5, 2.0, 1.0, (-1.0)));
 
 float porous_28d_eval(vec3 p, porous_28d_params params) {
     SDF_PRECISE float v31 = (params.eta * params.T1[0][0]);

@@ -331,7 +331,8 @@ spheres_2d_params spheres_2d_defaults() {
     return spheres_2d_params(30.0, 0.08);
 }
 
-uniform spheres_2d_params spheres_2d_u;
+// The params: the defaults until the host sets them.
+uniform spheres_2d_params spheres_2d_u = spheres_2d_params(30.0, 0.08);
 
 float spheres_2d_eval(vec3 p, spheres_2d_params params) {
     SDF_PRECISE float v10 = (params.eta * p.x);
