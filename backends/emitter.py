@@ -661,10 +661,11 @@ def _g(x: float) -> str:
 def renderers() -> dict[str, type[CLikeRenderer]]:
     """Each target's renderer class, by name (sdflang.tables.TARGETS, in that order)."""
     from .target_c import CRenderer
+    from .target_cuda import CUDARenderer
     from .target_glsl import GLSLRenderer
     from .target_opencl import OpenCLRenderer
 
-    classes = {cls.target: cls for cls in (CRenderer, OpenCLRenderer, GLSLRenderer)}
+    classes = {cls.target: cls for cls in (CRenderer, OpenCLRenderer, GLSLRenderer, CUDARenderer)}
     return {name: classes[name] for name in TARGETS}
 
 

@@ -472,6 +472,23 @@ def glslang_validator() -> str:
     return exe
 
 
+def nvcc() -> str:
+    """NVIDIA's nvcc: $NVCC, else on PATH, else the package index's (nvidia-cuda-nvcc, which
+    compiles CUDA to PTX without a GPU)."""
+    exe = os.environ.get("NVCC") or shutil.which("nvcc")
+    if exe is None:
+        try:
+            import nvidia
+        except ImportError:
+            nvidia = None
+        found = [Path(d) / sub / "bin" / "nvcc" for d in getattr(nvidia, "__path__", [])
+                 for sub in ("cu13", "cu12", "cuda_nvcc")]
+        exe = next((str(f) for f in found if f.exists()), None)
+    if exe is None:
+        raise BackendUnavailable("nvcc not found: install the CUDA toolkit or pip install nvidia-cuda-nvcc")
+    return exe
+
+
 def validate_glsl(source: str, prefix: str, version: str) -> str:
     """Run glslangValidator on generated GLSL wrapped in a fragment shader; returns its output."""
     main = ("\nlayout(location = 0) out vec4 sdf_color;\nvoid main() {\n"

@@ -98,18 +98,25 @@ class CRenderer(CLikeRenderer):
                 f'{e} in the last bits: compile with -std=c99, -std=c++17 (ISO modes) or -ffp-contract=off")',
                 "#endif", "#endif", ""]
 
+    def prelude(self) -> str:
+        return self.d.prelude
+
+    def kernels(self) -> list[str]:
+        """What a target adds after the grid function (CUDA: its __global__ kernels)."""
+        return []
+
     def unroll_pragma(self, cells: int) -> list[str]:
         return ["#if defined(__GNUC__)", f"#pragma GCC unroll {cells}", "#endif"]
 
     def render_file(self, body: list[str]) -> str:
         R, N = self.real, self.names()
         out = self._warnings_push() + self._bits_check() + self._c_contract_push()
-        out += [self.d.prelude.rstrip(), ""]
+        out += [self.prelude().rstrip(), ""]
         out += [f"typedef struct {N['params']} {{"] + self.struct_fields() + [f"}} {N['params']};", ""]
-        out += [f"static inline {N['params']} {N['defaults']}(void) {{",
+        out += [f"{self.function_qualifier}{N['params']} {N['defaults']}(void) {{",
                 f"    {N['params']} params = {{ {self.defaults_initializer()} }};", "    return params;", "}", ""]
         out += self._param_table()
-        out += [f"static inline {R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{",
+        out += [f"{self.function_qualifier}{R} {N['eval']}({R} px, {R} py, {R} pz, const {N['params']} *params) {{",
                 "    (void)px; (void)py; (void)pz; (void)params;"] + body + ["}", ""]
         out += self.bound_functions()
         out += ["/* Evaluates the grid origin + spacing * (i, j, k) into values[(k * ny + j) * nx + i]: no points",
@@ -147,6 +154,7 @@ class CRenderer(CLikeRenderer):
                         "            for (long i = n32; i < nx; ++i) {",
                         f"                row[i] = {N['eval']}(ox + sx * ({R})i, py, pz, &local);",
                         "            }", "        }", "    }", "}", ""]
+        out += self.kernels()
         out += ["#if defined(__clang__) && __clang_major__ >= 13", "#pragma float_control(pop)", "#endif"]
         out += ["#if defined(__GNUC__)", "#pragma GCC diagnostic pop", "#endif"]
         return self._guarded(out, "H")

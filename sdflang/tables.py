@@ -8,7 +8,7 @@ command line reads it before it loads anything else.
 from __future__ import annotations
 
 # --- the generated code (backends/) ---------------------------------------------------------------
-TARGETS = ("c", "opencl", "glsl")  # sdfc compile --target
+TARGETS = ("c", "opencl", "glsl", "cuda")  # sdfc compile --target
 GLSL_VERSIONS = ("450", "300es")  # sdfc compile --glsl-version
 GLSL_MODES = ("standalone", "include", "shadertoy", "vulkan")  # sdfc compile --glsl-mode (spec/abi.md, "GLSL hosts")
 MATH_MODES = ("precise", "fast", "native")  # --math (spec/abi.md, "Math modes")

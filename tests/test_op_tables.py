@@ -1,7 +1,7 @@
 """Every IR op has an entry in every table that handles it: reference semantics (both math
 modes, both precisions), interval rules and derivative rules (the Lipschitz analysis), and a
 spelling in every target, precision and math mode, with the prelude helpers the spelling calls
-(the generated file of every op at once compiles in C, OpenCL and GLSL).
+(the generated file of every op at once compiles in C, OpenCL, GLSL and CUDA).
 
 ``SIGNATURES`` lists, for every op, the scalar types it is built with; a test checks that it
 names every op (so a new op fails here first, naming itself) and every (op, types) that the
@@ -177,3 +177,22 @@ def test_every_op_at_once_validates_in_glsl(every_op, math, version):
     except runners.BackendUnavailable as exc:
         pytest.skip(str(exc))
     runners.validate_glsl(emit(every_op, "t", Options("glsl", math=math, glsl_version=version)), "t", version)
+
+
+@pytest.mark.parametrize("double", [False, True], ids=["float", "double"])
+def test_every_op_at_once_compiles_to_ptx(every_op, double, tmp_path):
+    """All math modes in one nvcc run (each file its prefix)."""
+    import subprocess
+
+    from sdflang.backends import runners
+    from sdflang.backends.emitter import Options, emit
+
+    try:
+        nvcc = runners.nvcc()
+    except runners.BackendUnavailable as exc:
+        pytest.skip(str(exc))
+    (tmp_path / "ops.cu").write_text("\n".join(emit(every_op, "t", Options("cuda", prefix=f"t_{m}", double=double, math=m))
+                                               for m in MATH_MODES))
+    proc = subprocess.run([nvcc, "-ptx", "-arch=compute_75", "-o", str(tmp_path / "ops.ptx"), str(tmp_path / "ops.cu")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout + proc.stderr == "", proc.stdout + proc.stderr
