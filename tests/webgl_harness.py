@@ -146,11 +146,19 @@ def page(fragment: str, points, param_sets) -> str:
 def run_page(html: str, timeout: float = 60.0, exe: str | None = None) -> tuple[dict, float]:
     """Load the page in headless Chromium; the script's JSON result and the wall time (s).
     Raises TimeoutError (after killing the browser's process group) past ``timeout``."""
-    exe = exe or chromium()
     with tempfile.TemporaryDirectory(prefix="sdflang-webgl-") as tmp:
         path = Path(tmp) / "page.html"
         path.write_text(html, encoding="utf-8")
-        cmd = [exe, *FLAGS, f"--user-data-dir={tmp}/profile", "--dump-dom", path.as_uri()]
+        return run_url(path.as_uri(), timeout, exe)
+
+
+def run_url(url: str, timeout: float = 60.0, exe: str | None = None, wait_ms: int | None = None) -> tuple[dict, float]:
+    """run_page for a page at a URL; wait_ms: Chromium's virtual time budget, which lets a page's
+    fetches and promises finish before the DOM is printed."""
+    exe = exe or chromium()
+    with tempfile.TemporaryDirectory(prefix="sdflang-webgl-") as tmp:
+        budget = [f"--virtual-time-budget={wait_ms}"] if wait_ms else []
+        cmd = [exe, *FLAGS, *budget, f"--user-data-dir={tmp}/profile", "--dump-dom", url]
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 start_new_session=True)
