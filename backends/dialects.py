@@ -132,7 +132,25 @@ external interface long short half fixed unsigned superp input output hvec2 hvec
 fvec4 sampler3DRect filter image1D image2D image3D imageCube iimage1D iimage2D iimage3D uimage1D uimage2D
 uimage3D sizeof cast namespace using texture main"""
 
-KEYWORDS = frozenset((_C_KEYWORDS + " " + _CL_KEYWORDS + " " + _GLSL_KEYWORDS).split())
+_WGSL_KEYWORDS = """alias break case const const_assert continue continuing default diagnostic discard else
+enable false fn for if let loop override requires return struct switch true var while f16 f32 i32 u32 bool
+vec2 vec3 vec4 mat2x2 mat2x3 mat2x4 mat3x2 mat3x3 mat3x4 mat4x2 mat4x3 mat4x4 array atomic ptr sampler
+NULL Self abstract active alignas alignof as asm asm_fragment async attribute auto await become
+binding_array cast catch class co_await co_return co_yield coherent column_major common compile
+compile_fragment concept const_cast consteval constexpr constinit crate debugger decltype delete demote
+demote_to_helper do dynamic_cast enum explicit export extends extern external fallthrough filter final
+finally friend from fxgroup get goto groupshared highp impl implements import inline instanceof interface
+layout lowp macro macro_rules match mediump meta mod module move mut mutable namespace new nil noexcept
+noinline nointerpolation noperspective null nullptr of operator package packoffset partition pass patch
+pixelfragment precise precision premerge priv protected pub public readonly ref regardless register
+reinterpret_cast require resource restrict self set shared sizeof smooth snorm static static_assert
+static_cast std subroutine super target template this thread_local throw trait try type typedef typeid
+typename typeof union unless unorm unsafe unsized use using varying virtual volatile wgsl where with
+writeonly yield"""
+WGSL_KEYWORDS = frozenset(_WGSL_KEYWORDS.split())
+
+# every target's reserved words: a param so named gets one struct field name in all of them
+KEYWORDS = frozenset((_C_KEYWORDS + " " + _CL_KEYWORDS + " " + _GLSL_KEYWORDS + " " + _WGSL_KEYWORDS).split())
 
 
 def _read(rel: str) -> str:
@@ -245,4 +263,38 @@ def glsl_dialect() -> Dialect:
         double_types={},
         ops=ops, float_suffix="", infinity="uintBitsToFloat(0x7F800000u)", nan="uintBitsToFloat(0x7FC00000u)",
         keywords=KEYWORDS,
+    )
+
+
+
+
+def wgsl_dialect() -> Dialect:
+    """WGSL: GLSL's functions, select() for ?:, bit tests for NaN, wrapping i32 arithmetic."""
+    ops = _common_ops("{name}({{0}})")
+    ops.update({
+        Op.SELECT: "select({2}, {1}, {0})",
+        (Op.MIN, Ty.F): "min({0}, {1})", (Op.MAX, Ty.F): "max({0}, {1})",
+        (Op.MIN, Ty.I): "min({0}, {1})", (Op.MAX, Ty.I): "max({0}, {1})",
+        (Op.MIN, Ty.U): "min({0}, {1})", (Op.MAX, Ty.U): "max({0}, {1})",
+        (Op.ABS, Ty.F): "abs({0})", (Op.SIGN, Ty.F): "sdf_sign({0})",
+        (Op.ABS, Ty.I): "sdf_iabs({0})", (Op.SIGN, Ty.I): "sdf_isign({0})",
+        (Op.NEG, Ty.I): "i32(0u - u32({0}))", (Op.NEG, Ty.U): "(0u - {0})",
+        (Op.DIV, Ty.I): "sdf_idiv({0}, {1})", (Op.DIV, Ty.U): "sdf_udiv({0}, {1})",
+        (Op.REM, Ty.I): "sdf_irem({0}, {1})", (Op.REM, Ty.U): "sdf_urem({0}, {1})",
+        (Op.SHL, Ty.I): "({0} << (u32({1}) & 31u))", (Op.SHL, Ty.U): "({0} << ({1} & 31u))",
+        (Op.SHR, Ty.I): "({0} >> (u32({1}) & 31u))", (Op.SHR, Ty.U): "({0} >> ({1} & 31u))",
+        Op.ATAN2: "sdf_atan2({0}, {1})", Op.ATAN: "sdf_atan({0})", Op.ASIN: "sdf_asin({0})",
+        Op.ACOS: "sdf_acos({0})", Op.POW: "sdf_pow({0}, {1})", Op.MOD: "sdf_mod({0}, {1})",
+        Op.FMOD: "sdf_fmod({0}, {1})", Op.SMIN: "sdf_smin({0}, {1}, {2})",
+        (Op.CAST, Ty.F, Ty.B): "select(0.0f, 1.0f, {0})", (Op.CAST, Ty.F): "f32({0})",
+        (Op.CAST, Ty.I, Ty.F): "sdf_f2i({0})", (Op.CAST, Ty.I, Ty.B): "select(0i, 1i, {0})", (Op.CAST, Ty.I): "i32({0})",
+        (Op.CAST, Ty.U, Ty.F): "sdf_f2u({0})", (Op.CAST, Ty.U, Ty.B): "select(0u, 1u, {0})", (Op.CAST, Ty.U): "u32({0})",
+        (Op.CAST, Ty.B, Ty.F): "({0} != 0.0f)", (Op.CAST, Ty.B, Ty.I): "({0} != 0i)",
+        (Op.CAST, Ty.B, Ty.U): "({0} != 0u)",
+    })
+    return Dialect(
+        name="wgsl", prelude=_read("wgsl/prelude.wgsl"),
+        types={Ty.F: "f32", Ty.I: "i32", Ty.U: "u32", Ty.B: "bool"},
+        double_types={},
+        ops=ops, float_suffix="f", infinity="sdf_inf()", nan="sdf_nan()", keywords=KEYWORDS,
     )

@@ -181,6 +181,18 @@ class CLikeRenderer:
     def _comment(self, text: str) -> str:
         return f"/* {text} */"
 
+    def declare(self, ty: Ty, type_name: str, name: str, init: str, mutable: bool = False) -> str:
+        """A local's declaration statement: a constant (each node's value) or a variable (an
+        accumulator)."""
+        qualifier = self.var_qualifier(ty) if mutable else self.const_qualifier(ty)
+        return f"{qualifier}{type_name} {name} = {init};"
+
+    def ternary(self, cond: str, a: str, b: str) -> str:
+        return f"{cond} ? {a} : {b}"
+
+    def loop_header(self, k: str, count: int) -> str:
+        return f"for ({self.tname(Ty.I)} {k} = 0; {k} < {count}; ++{k}) {{"
+
     def header_kind(self) -> str:
         raise NotImplementedError
 
@@ -466,8 +478,7 @@ class CLikeRenderer:
 
     def _define(self, nid: int, ty: Ty, text: str, out: list[str], pad: str) -> None:
         name = f"v{nid}"
-        const = self.const_qualifier(ty)
-        out.append(f"{pad}{const}{_VEC[ty] if self._lanes(nid) else self.tname(ty)} {name} = {text};")
+        out.append(pad + self.declare(ty, _VEC[ty] if self._lanes(nid) else self.tname(ty), name, text))
         self.expr[nid] = name
 
     def _reduce(self, nid: int, node: Node, ids: list[int], active, out: list[str], depth: int) -> None:
@@ -475,17 +486,17 @@ class CLikeRenderer:
         value, cond, fallback = node.args
         pad = "    " * depth
         acc, hit, k = f"a{nid}", f"h{nid}", f"k{rid}"
-        int_t = self.tname(Ty.I)
         lanes, cond_lanes = self._lanes(nid), self._lanes(cond)  # P_gridv: 16-lane accumulator, mask
         zero = float_literal(0.0, self.d, self.opts.double)
-        precise = self.var_qualifier(Ty.F)
-        out.append(f"{pad}{precise}{_VEC[Ty.F] if lanes else self.real} {acc} = {self._broadcast(zero, Ty.F) if lanes else zero};")
-        out.append(f"{pad}{'sdfv_int' if cond_lanes else 'bool'} {hit} = {self._broadcast('false', Ty.B) if cond_lanes else 'false'};")
+        out.append(pad + self.declare(Ty.F, _VEC[Ty.F] if lanes else self.real, acc,
+                                      self._broadcast(zero, Ty.F) if lanes else zero, mutable=True))
+        out.append(pad + self.declare(Ty.B, "sdfv_int" if cond_lanes else self.tname(Ty.B), hit,
+                                      self._broadcast("false", Ty.B) if cond_lanes else "false", mutable=True))
         body_ids = [m for m in ids if rid in self._nest(m)]
         if size ** 3 * len(body_ids) <= UNROLL_NODES:
             # unrolled, the loop over points around it can vectorize (compilers vectorize innermost loops)
             out += self.unroll_pragma(size ** 3)
-        out.append(f"{pad}for ({int_t} {k} = 0; {k} < {size ** 3}; ++{k}) {{")
+        out.append(pad + self.loop_header(k, size ** 3))
         inner = active | {rid}
         # min and max of lengths: of the squared sums, one sqrt after the loop (sqrt is correctly
         # rounded, so monotonic: the same value bit for bit); only where nothing else uses the length
@@ -497,18 +508,18 @@ class CLikeRenderer:
         v, c = (self._lane_arg(value) if lanes else self.expr[value]), self.expr[cond]
         combine = (self._apply(_REDUCE_OP[kind], Ty.F, [acc, v]) if kind in _REDUCE_OP else f"({acc} + {v})")
         if self.g.nodes[cond].op is Op.CONST and self.g.nodes[cond].attr:
-            out.append(f"{pad}    {acc} = {hit} ? {combine} : {v};")
+            out.append(f"{pad}    {acc} = {self.ternary(hit, combine, v)};")
             out.append(f"{pad}    {hit} = true;")
         elif cond_lanes:
             out.append(f"{pad}    {acc} = select({acc}, select({v}, {combine}, {hit}), {c});")
             out.append(f"{pad}    {hit} = {hit} || {c};")
         else:
-            out.append(f"{pad}    {acc} = {c} ? ({hit} ? {combine} : {v}) : {acc};")
+            out.append(f"{pad}    {acc} = {self.ternary(c, '(' + self.ternary(hit, combine, v) + ')', acc)};")
             out.append(f"{pad}    {hit} = {hit} || {c};")
         out.append(f"{pad}}}")
         result = self.d.template(Op.SQRT, Ty.F, None, self.opts.double).format(acc) if deferred else acc
         other = self._lane_arg(fallback) if lanes else self.expr[fallback]
-        chosen = f"select({other}, {result}, {hit})" if cond_lanes else f"{hit} ? {result} : {other}"
+        chosen = f"select({other}, {result}, {hit})" if cond_lanes else self.ternary(hit, result, other)
         self._define(nid, Ty.F, chosen, out, pad)
 
     # --- the whole file --------------------------------------------------------------------------
@@ -664,8 +675,9 @@ def renderers() -> dict[str, type[CLikeRenderer]]:
     from .target_cuda import CUDARenderer
     from .target_glsl import GLSLRenderer
     from .target_opencl import OpenCLRenderer
+    from .target_wgsl import WGSLRenderer
 
-    classes = {cls.target: cls for cls in (CRenderer, OpenCLRenderer, GLSLRenderer, CUDARenderer)}
+    classes = {cls.target: cls for cls in (CRenderer, OpenCLRenderer, GLSLRenderer, CUDARenderer, WGSLRenderer)}
     return {name: classes[name] for name in TARGETS}
 
 

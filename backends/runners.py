@@ -74,7 +74,7 @@ def check_math(math: str) -> str:
 def evaluate(backend: str, program: Program, points, entry: str | None = None,
              params: dict | None = None, double: bool = False, function: str = "eval",
              math: str = DEFAULT_MATH) -> np.ndarray:
-    """Evaluate an entry with the named backend (numpy, c, opencl or glsl) at each point.
+    """Evaluate an entry with the named backend (numpy, c, opencl, glsl or wgsl) at each point.
 
     ``function`` picks the generated function: the entry (``eval``), the normalized entry
     ``f / L`` or the runtime Lipschitz bound (the same value at every point); numpy models both
@@ -93,7 +93,9 @@ def evaluate(backend: str, program: Program, points, entry: str | None = None,
         if function == "lipschitz":
             return np.full(len(values), L, dtype=values.dtype)
         return values / values.dtype.type(L) if L > 0 else values
-    runner = {"c": run_c, "opencl": run_opencl, "glsl": run_glsl}.get(backend)
+    from .runner_wgsl import run_wgsl
+
+    runner = {"c": run_c, "opencl": run_opencl, "glsl": run_glsl, "wgsl": run_wgsl}.get(backend)
     if runner is None:
         raise error(f"unknown backend '{backend}'; choose one of {', '.join(BACKENDS)}")
     pts = np.asarray(points)

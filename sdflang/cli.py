@@ -54,6 +54,7 @@ def _print_diagnostics(diags: list[Diagnostic]) -> None:
 OPTIONAL_MODULES = {
     "pyopencl": ("pyopencl", "opencl"),
     "moderngl": ("moderngl", "glsl"),
+    "wgpu": ("wgpu", "wgsl"),
     "PIL": ("Pillow", "render"),
     "tqdm": ("tqdm", "render"),
     "scipy": ("SciPy", "fit"),
@@ -289,6 +290,8 @@ def cmd_eval(args) -> int:
         require("sdfc eval --backend opencl", "opencl", "pyopencl")
     elif args.backend == "glsl":
         require("sdfc eval --backend glsl", "glsl", "moderngl")
+    elif args.backend == "wgsl":
+        require("sdfc eval --backend wgsl", "wgsl", "wgpu")
     out = runners.evaluate(args.backend, program, cast, entry=entry.name, params=params, double=args.double,
                            function=args.function, math=args.math)
     note = _nonfinite_points_note(pts, cast, out)

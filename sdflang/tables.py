@@ -8,12 +8,12 @@ command line reads it before it loads anything else.
 from __future__ import annotations
 
 # --- the generated code (backends/) ---------------------------------------------------------------
-TARGETS = ("c", "opencl", "glsl", "cuda")  # sdfc compile --target
+TARGETS = ("c", "opencl", "glsl", "cuda", "wgsl")  # sdfc compile --target
 GLSL_VERSIONS = ("450", "300es")  # sdfc compile --glsl-version
 GLSL_MODES = ("standalone", "include", "shadertoy", "vulkan")  # sdfc compile --glsl-mode (spec/abi.md, "GLSL hosts")
 MATH_MODES = ("precise", "fast", "native")  # --math (spec/abi.md, "Math modes")
 DEFAULT_MATH = "fast"
-EVAL_BACKENDS = ("numpy", "c", "opencl", "glsl")  # sdfc eval --backend: the reference, then generated code
+EVAL_BACKENDS = ("numpy", "c", "opencl", "glsl", "wgsl")  # sdfc eval --backend: the reference, then generated code
 FUNCTIONS = ("eval", "normalized", "lipschitz")  # sdfc eval --function
 
 # --- the tracer (sdflang/render.py, backends/opencl/tracer.cl) ------------------------------------

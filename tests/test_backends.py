@@ -19,6 +19,7 @@ import pytest
 import sdflang
 from sdflang.backends import Options, emit, runners
 from sdflang.backends.emitter import default_prefix
+from sdflang.backends.runner_wgsl import wgpu_device
 from sdflang.diagnostics import SdfError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,7 +34,7 @@ def require(backend: str) -> None:
     """Skip (with the reason) when a backend's toolchain is absent."""
     try:
         {"c": runners.c_compiler, "opencl": runners.opencl_context, "glsl": runners.gl_context,
-         "glslang": runners.glslang_validator}[backend]()
+         "glslang": runners.glslang_validator, "wgsl": wgpu_device}[backend]()
     except runners.BackendUnavailable as exc:
         pytest.skip(f"{backend} unavailable: {exc.diagnostics[0].message}")
 

@@ -1,5 +1,5 @@
 """Every conformance vector (spec/conformance/vectors) and every conformance table case
-(tests/conformance.py) on every evaluator: the numpy reference, C, OpenCL and GLSL."""
+(tests/conformance.py) on every evaluator: the numpy reference, C, OpenCL, GLSL and WGSL."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from sdflang.backends import runners
 
 ROOT = Path(__file__).resolve().parent.parent
 VECTORS = sorted((ROOT / "spec/conformance/vectors").glob("*.json"))
-EVALUATORS = ["numpy", "c", "opencl", "glsl"]
+EVALUATORS = ["numpy", "c", "opencl", "glsl", "wgsl"]
 _PROGRAMS: dict[str, sdflang.Program] = {}
 _TABLE: dict[str, sdflang.Program] = {}
 _PREPARED: set[str] = set()
@@ -84,7 +84,7 @@ def test_vector(vector, evaluator):
         want32 = np.array(case["expected_float32"])
         scale = max(1.0, float(np.max(np.abs(want))))
         what = f"{doc['entry']} params={case['params']}"
-        if evaluator != "glsl":
+        if evaluator not in ("glsl", "wgsl"):  # float only
             got = runners.evaluate(evaluator, prog, pts, entry=doc["entry"], params=case["params"], double=True)
             _close(got, want, tol["float64"]["rtol"], tol["float64"]["atol"], what + " float64")
         got = runners.evaluate(evaluator, prog, pts, entry=doc["entry"], params=case["params"]).astype(np.float64)
@@ -96,7 +96,7 @@ def test_vector(vector, evaluator):
         _close(got[sel], want[sel], t["rtol"], t["atol_scale"] * scale, what + " float32 vs float64")
 
 
-@pytest.mark.parametrize("evaluator", ["c", "opencl", "glsl"])
+@pytest.mark.parametrize("evaluator", ["c", "opencl", "glsl", "wgsl"])
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c.name)
 def test_conformance_table_on_backends(case, evaluator):
     require(evaluator)

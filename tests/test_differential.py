@@ -1,7 +1,7 @@
-"""Differential test: random programs (the generator of test_fuzz) on all four evaluators.
+"""Differential test: random programs (the generator of test_fuzz) on all five evaluators.
 
 In float64, the numpy reference, C and OpenCL must agree at every point (up to the last bits
-that their math libraries may differ in). In float32, C, OpenCL and GLSL must agree with the
+that their math libraries may differ in). In float32, C, OpenCL, GLSL and WGSL must agree with the
 float32 reference at nearly every point: a random program may amplify a one-ulp difference of
 a math function (floor of a large value, a cast, a comparison, a cell choice), so a small
 fraction of points may legitimately differ; the test bounds that fraction.
@@ -26,7 +26,7 @@ FLOAT32_AGREEMENT = 0.9  # the fraction of points at which a float32 backend mus
 
 @pytest.fixture(scope="module")
 def backends_ready():
-    for backend in ("c", "opencl", "glsl"):
+    for backend in ("c", "opencl", "glsl", "wgsl"):
         require(backend)
 
 
@@ -70,10 +70,10 @@ def test_all_evaluators_agree_on_random_programs(backends_ready, gp, data):
             ok = _agree(got, ref64, 1e-6, 1e-9 * _scale(ref64))
             assert ok.all(), f"{backend} float64, entry {entry}: {np.flatnonzero(~ok)}: {got[~ok]} vs {ref64[~ok]}"
         ref32 = prog.evaluate(pts, entry=entry, params=params).astype(np.float64)
-        for backend in ("c", "opencl", "glsl"):
+        for backend in ("c", "opencl", "glsl", "wgsl"):
             got = runners.evaluate(backend, prog, pts, entry=entry, params=params).astype(np.float64)
             ok = _agree(got, ref32, 1e-3, 1e-4 * _scale(ref32))
-            if backend == "glsl":  # GLSL leaves NaN through min/max to the implementation
+            if backend in ("glsl", "wgsl"):  # shading languages leave NaN through min/max to the implementation
                 ok |= np.isnan(got) | np.isnan(ref32) | _nan_on_the_way(prog, entry, pts, params)
             assert ok.mean() >= FLOAT32_AGREEMENT, (
                 f"{backend} float32, entry {entry}: {np.flatnonzero(~ok)}: {got[~ok]} vs {ref32[~ok]}")

@@ -53,15 +53,8 @@ def _glslang() -> str:
 
 @pytest.fixture(scope="module")
 def lavapipe():
-    try:
-        import wgpu  # noqa: F401
-    except ImportError:
-        pytest.skip("wgpu is not installed (pip install wgpu; the test extra): it runs the Vulkan SPIR-V")
-    ad = vulkan_harness.adapter()
-    if ad is None:
-        pytest.skip("wgpu finds no Vulkan adapter: install Mesa's lavapipe (Debian mesa-vulkan-drivers; "
-                    "scripts/system-deps.sh)")
-    return ad
+    require("wgsl")  # wgpu and a Vulkan adapter: the WGSL backend's
+    return vulkan_harness.adapter()
 
 
 # --- Shadertoy -------------------------------------------------------------------------------------

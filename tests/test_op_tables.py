@@ -1,7 +1,7 @@
 """Every IR op has an entry in every table that handles it: reference semantics (both math
 modes, both precisions), interval rules and derivative rules (the Lipschitz analysis), and a
 spelling in every target, precision and math mode, with the prelude helpers the spelling calls
-(the generated file of every op at once compiles in C, OpenCL, GLSL and CUDA).
+(the generated file of every op at once compiles in C, OpenCL, GLSL, CUDA and WGSL).
 
 ``SIGNATURES`` lists, for every op, the scalar types it is built with; a test checks that it
 names every op (so a new op fails here first, naming itself) and every (op, types) that the
@@ -196,3 +196,17 @@ def test_every_op_at_once_compiles_to_ptx(every_op, double, tmp_path):
     proc = subprocess.run([nvcc, "-ptx", "-arch=compute_75", "-o", str(tmp_path / "ops.ptx"), str(tmp_path / "ops.cu")],
                           capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout + proc.stderr == "", proc.stdout + proc.stderr
+
+
+@pytest.mark.parametrize("math", MATH_MODES)
+def test_every_op_at_once_compiles_in_wgsl(every_op, math):
+    from sdflang.backends import runners
+    from sdflang.backends.emitter import Options, emit
+    from sdflang.backends.runner_wgsl import wgpu_device
+
+    try:
+        dev = wgpu_device()
+    except runners.BackendUnavailable as exc:
+        pytest.skip(str(exc))
+    module = dev.create_shader_module(code=emit(every_op, "t", Options("wgsl", math=math)))
+    dev.create_compute_pipeline(layout="auto", compute={"module": module, "entry_point": "t_kernel"})

@@ -8,7 +8,6 @@ the offsets of the file's own params table, so the table is exercised too.
 from __future__ import annotations
 
 import json
-import logging
 import re
 import subprocess
 import tempfile
@@ -59,11 +58,10 @@ def params_bytes(text: str, values: dict | None = None) -> bytes:
 
 
 def adapter():
-    """The first Vulkan adapter wgpu finds (lavapipe here), or None."""
-    import wgpu
+    """The first Vulkan adapter wgpu finds (lavapipe here): the WGSL backend's."""
+    from sdflang.backends.runner_wgsl import wgpu_adapter
 
-    logging.getLogger("wgpu").setLevel(logging.ERROR)  # naga notes each NoContraction it keeps out
-    return wgpu.gpu.request_adapter_sync(power_preference="low-power")
+    return wgpu_adapter()
 
 
 def run(code: bytes, points: np.ndarray, params: bytes, push: bool) -> np.ndarray:

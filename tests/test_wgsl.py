@@ -1,0 +1,67 @@
+"""The WGSL target on Mesa's lavapipe through wgpu (backends/runner_wgsl.py): the bound and the
+normalized entry agree with the C header's, params of every type reach the kernel at the table's
+offsets, and the options WGSL cannot honour are refused. The conformance vectors, the table cases
+and the differential test run WGSL as their fifth evaluator (tests/test_conformance.py,
+tests/test_differential.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_backends import require
+from test_glsl_hosts import ALL_TYPES, OTHER, POINTS
+
+import sdflang
+from sdflang.backends import runners
+from sdflang.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+DATASET = sorted((ROOT / "examples/dataset").glob("*.sdf"))
+
+
+def _ranged(prog, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    out = {}
+    for q in prog.params:
+        if q.lo is not None:
+            v = [float(np.float32(rng.uniform(lo, hi))) for lo, hi in zip(q.lo, q.hi)]
+            out[q.name] = v[0] if len(v) == 1 else v
+    return out
+
+
+@pytest.mark.parametrize("path", DATASET, ids=lambda p: p.stem)
+def test_the_bound_is_the_c_headers(path):
+    require("wgsl")
+    require("c")
+    prog = sdflang.load(path)
+    for params in (None, _ranged(prog, 4)):
+        want = runners.evaluate("c", prog, POINTS[:1], params=params, function="lipschitz")[0]
+        got = runners.evaluate("wgsl", prog, POINTS[:1], params=params, function="lipschitz")[0]
+        assert abs(got - want) <= 1e-3 * want, (params, got, want)  # GPU sin (spec/abi.md, "The bound in GLSL")
+
+
+def test_the_normalized_entry_is_the_c_headers():
+    """(Each point runs the bound: a large shader; one example.)"""
+    require("wgsl")
+    require("c")
+    prog = sdflang.load(ROOT / "examples/dataset/gyroid_3d.sdf")
+    for params in (None, _ranged(prog, 5)):
+        got = runners.evaluate("wgsl", prog, POINTS, params=params, function="normalized")
+        want = runners.evaluate("c", prog, POINTS, params=params, function="normalized")
+        np.testing.assert_allclose(got, want, rtol=2e-3, atol=1e-5)
+
+
+def test_params_of_every_type_reach_the_kernel():
+    require("wgsl")
+    prog = sdflang.loads(ALL_TYPES)
+    for values in (None, OTHER):
+        got = runners.evaluate("wgsl", prog, POINTS, params=values)
+        np.testing.assert_allclose(got, runners.evaluate("numpy", prog, POINTS, params=values), rtol=1e-5, atol=1e-5)
+
+
+def test_double_is_refused(tmp_path, capsys):
+    out = tmp_path / "o.wgsl"
+    rc = main(["compile", str(ROOT / "examples/hello.sdf"), "--target", "wgsl", "--double", "-o", str(out)])
+    assert rc == 1 and "--double is not available for WGSL" in capsys.readouterr().err and not out.exists()
