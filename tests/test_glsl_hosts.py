@@ -179,3 +179,16 @@ def test_a_desktop_uniform_starts_at_the_defaults():
     ctx.finish()
     got = np.frombuffer(obuf.read(), dtype=np.float32)
     np.testing.assert_allclose(got, runners.evaluate("numpy", prog, POINTS), rtol=1e-5, atol=1e-5)
+
+
+def test_opengl_spirv_hosts_take_the_vulkan_block_as_it_is(tmp_path):
+    """glslangValidator -G (OpenGL SPIR-V): the vulkan mode's block compiles as it is; the
+    standalone uniform needs --auto-map-locations (a plain uniform has no location)."""
+    glslang = _glslang()
+    prog = sdflang.load(DATASET / "gyroid_3d.sdf")
+    for mode, flags in (("vulkan", []), ("standalone", ["--auto-map-locations"])):
+        src = tmp_path / f"{mode}.comp"
+        src.write_text(vulkan_harness.compute_shader(emit(prog, None, Options("glsl", glsl_mode=mode)), "gyroid_3d"))
+        proc = subprocess.run([glslang, "-G", *flags, str(src), "-o", str(tmp_path / f"{mode}.spv")],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout
