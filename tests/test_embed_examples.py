@@ -4,7 +4,7 @@ The C++ OpenMP tracer and the plain C OpenCL host compute `sdfc eval`'s values b
 C and OpenCL backends); the tracer's image and the WebGL2 page's frame (headless Chromium, the page
 served over HTTP as a user would) have `sdfc render`'s hit / miss mask within 1% of pixels; the
 Shadertoy paste is what `sdfc compile --glsl-mode shadertoy` writes today (tests/test_glsl_hosts.py
-runs that text in a Shadertoy-like page).
+runs that text in a Shadertoy-like page); the WebGPU script runs the WGSL module (wgpu, lavapipe).
 """
 
 from __future__ import annotations
@@ -129,3 +129,19 @@ def test_the_shadertoy_paste_is_what_sdfc_writes():
     assert paste == emit(sdflang.load(SDF), None, Options("glsl", glsl_mode="shadertoy")), (
         "regenerate: sdfc compile examples/dataset/gyroid_3d.sdf --target glsl --glsl-mode shadertoy "
         "-o examples/embed/shadertoy/gyroid_3d.glsl")
+
+
+def test_the_webgpu_script_runs_the_wgsl_module(tmp_path):
+    require("wgsl")
+    _make(tmp_path, str(tmp_path / "scene.wgsl"))
+    pts = POINTS.astype(np.float64)
+    np.save(tmp_path / "pts.npy", pts)
+    prog = sdflang.load(SDF)
+    for sets, params in (([], None), (["a=9.5", "t=0.8"], {"a": 9.5, "t": 0.8})):
+        proc = subprocess.run([sys.executable, str(EMBED / "webgpu/run.py"), "scene.wgsl", "pts.npy", "vals.npy", *sets],
+                              cwd=tmp_path, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stdout.startswith(f"{len(pts)} values on ")
+        got = np.load(tmp_path / "vals.npy")
+        np.testing.assert_allclose(got, runners.evaluate("wgsl", prog, pts, params=params), rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(got, runners.evaluate("numpy", prog, pts, params=params), rtol=1e-5, atol=1e-6)

@@ -1,6 +1,7 @@
 # Builds the embedding examples for one .sdf file (spec/abi.md): each host uses the generated code
 # unchanged. `make` builds the C++ tracer and the OpenCL host; `make web` writes the WebGL2 page's
-# shader and the Shadertoy paste. The tests run it with BUILD set to a scratch folder.
+# shader, the Shadertoy paste and the WGSL module of webgpu/run.py. The tests set BUILD to a
+# scratch folder.
 SDF ?= ../dataset/gyroid_3d.sdf
 SDFC ?= sdfc
 BUILD ?= build
@@ -8,7 +9,7 @@ CXX ?= c++
 CC ?= cc
 
 all: $(BUILD)/tracer $(BUILD)/opencl_host
-web: $(BUILD)/webgl2/index.html $(BUILD)/webgl2/scene.glsl $(BUILD)/shadertoy.glsl
+web: $(BUILD)/webgl2/index.html $(BUILD)/webgl2/scene.glsl $(BUILD)/shadertoy.glsl $(BUILD)/scene.wgsl
 
 $(BUILD)/scene.h: $(SDF)
 	@mkdir -p $(BUILD)
@@ -35,5 +36,9 @@ $(BUILD)/webgl2/scene.glsl: $(SDF)
 $(BUILD)/shadertoy.glsl: $(SDF)
 	@mkdir -p $(BUILD)
 	$(SDFC) compile $(SDF) --target glsl --glsl-mode shadertoy -o $@
+
+$(BUILD)/scene.wgsl: $(SDF)
+	@mkdir -p $(BUILD)
+	$(SDFC) compile $(SDF) --target wgsl --prefix scene -o $@
 
 .PHONY: all web
