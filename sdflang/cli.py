@@ -473,13 +473,13 @@ def build_parser() -> argparse.ArgumentParser:
                  "'native' as 'precise')")
     ev.set_defaults(func=cmd_eval)
 
-    comp = sub.add_parser("compile", help="generate OpenCL C, GLSL or C for an entry")
+    comp = sub.add_parser("compile", help="generate C, OpenCL C, GLSL, CUDA or WGSL for an entry")
     comp.add_argument("file", metavar="FILE")
     comp.add_argument("--target", required=True, choices=TARGETS, help="the target language")
     comp.add_argument("-o", "--output", metavar="OUT", help="the output file (default: standard output)")
     comp.add_argument("--entry", metavar="NAME", help="the sdf entry (default: the first)")
     comp.add_argument("--prefix", metavar="PREFIX", help="the prefix of every generated symbol (default: the entry name)")
-    comp.add_argument("--double", action="store_true", help="double precision (C and OpenCL)")
+    comp.add_argument("--double", action="store_true", help="double precision (C, OpenCL and CUDA)")
     comp.add_argument("--glsl-mode", choices=GLSL_MODES, default=GLSL_MODES[0],
                       help="GLSL: 'standalone' (default) starts with #version and declares a uniform of the params; "
                       "'include' has neither, to #include or paste after a host's own #version; 'shadertoy' has the "

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 # --- the generated code (backends/) ---------------------------------------------------------------
 TARGETS = ("c", "opencl", "glsl", "cuda", "wgsl")  # sdfc compile --target
+FLOAT_ONLY_TARGETS = ("glsl", "wgsl")  # no --double
 GLSL_VERSIONS = ("450", "300es")  # sdfc compile --glsl-version
 GLSL_MODES = ("standalone", "include", "shadertoy", "vulkan")  # sdfc compile --glsl-mode (spec/abi.md, "GLSL hosts")
 MATH_MODES = ("precise", "fast", "native")  # --math (spec/abi.md, "Math modes")

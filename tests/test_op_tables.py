@@ -20,7 +20,7 @@ import pytest
 import sdflang
 from sdflang.checker import EntryInfo
 from sdflang.ir import LEAVES, Graph, Op, Ty
-from sdflang.tables import MATH_MODES, TARGETS
+from sdflang.tables import FLOAT_ONLY_TARGETS, MATH_MODES, TARGETS
 
 ROOT = Path(__file__).resolve().parent.parent
 F, I, U, B = Ty.F, Ty.I, Ty.U, Ty.B  # noqa: E741 - the IR's own one-letter type names
@@ -130,7 +130,7 @@ def test_reference_intervals_derivatives_and_spellings(case):
     except Exception as exc:  # noqa: BLE001
         pytest.fail(f"{_case_id(case)}: interval or derivative rule: {exc!r}")
     for target in TARGETS:
-        for double in ((False, True) if target != "glsl" else (False,)):
+        for double in ((False, True) if target not in FLOAT_ONLY_TARGETS else (False,)):
             for math in MATH_MODES:
                 try:
                     emit(program, "t", Options(target, double=double, math=math))
