@@ -43,7 +43,7 @@ def prepare(out: Path) -> int:
         for math in ("fast", "precise"):
             name = f"{path.stem}-{math}"
             (out / f"{name}.cu").write_text(emit(prog, None, Options("cuda", prefix="scene", math=math)))
-            subprocess.run([runners.nvcc(), "-ptx", "-arch=compute_70", "--fmad=false", "-o", str(out / f"{name}.ptx"),
+            subprocess.run([runners.nvcc(), "-ptx", "-arch=compute_75", "--fmad=false", "-o", str(out / f"{name}.ptx"),
                             str(out / f"{name}.cu")], check=True)
             runners.evaluate("c", prog, pts.astype(np.float64), math=math).astype(np.float32).tofile(out / f"{name}.f32")
             cases.append({"name": name, "exact": math == "fast", "params": runners.flat_params(
@@ -59,7 +59,12 @@ def _check(err: int, what: str) -> None:
 
 
 def run(src: Path) -> int:
-    cuda = ctypes.CDLL("libcuda.so.1")
+    try:
+        cuda = ctypes.CDLL("libcuda.so.1")
+    except OSError:
+        print("cuda_device_check: no CUDA driver (libcuda.so.1): run this on a machine with an NVIDIA GPU",
+              file=sys.stderr)
+        return 1
     _check(cuda.cuInit(0), "cuInit")
     dev, ctx = ctypes.c_int(), ctypes.c_void_p()
     _check(cuda.cuDeviceGet(ctypes.byref(dev), 0), "cuDeviceGet")
