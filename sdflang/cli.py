@@ -336,6 +336,8 @@ def cmd_compile(args) -> int:
         raise error(f"--bound-leaves {args.bound_leaves}: choose from 1 to 4096")
     if args.glsl_mode != GLSL_MODES[0] and args.target != "glsl":
         raise error(f"--glsl-mode {args.glsl_mode}: only for --target glsl")
+    if (args.glsl_set, args.glsl_binding, args.glsl_push_constants) != (0, 0, False) and args.target != "glsl":
+        raise error("--glsl-set, --glsl-binding, --glsl-push-constants: only for --target glsl --glsl-mode vulkan")
     opts = Options(args.target, prefix=args.prefix, double=args.double, glsl_version=args.glsl_version,
                    glsl_mode=args.glsl_mode, glsl_set=args.glsl_set, glsl_binding=args.glsl_binding,
                    glsl_push_constants=args.glsl_push_constants,

@@ -29,16 +29,17 @@ def table_program(source: str) -> sdflang.Program:
     return _TABLE[source]
 
 
-def prepare(evaluator: str, math: str = "fast") -> None:
-    """Compile every vector and table program for a backend in one go (one compiler run)."""
-    if (evaluator, math) in _PREPARED or evaluator not in ("c", "opencl"):
+def prepare(evaluator: str, math: str = "fast", cases: bool = True) -> None:
+    """Compile every vector (and, with cases, every table program) for a backend in one go (one
+    compiler run)."""
+    if (evaluator, math, cases) in _PREPARED or evaluator not in ("c", "opencl"):
         return
-    _PREPARED.add((evaluator, math))
+    _PREPARED.add((evaluator, math, cases))
     items = []
     for v in VECTORS:
         doc = json.loads(v.read_text())
         items += [(program(doc["program"]), doc["entry"], d) for d in (False, True)]
-    for case in CASES:
+    for case in CASES if cases else ():
         prog = table_program(case.source)
         for entry in case.entries or (prog.entries[0].name,):
             items += [(prog, entry, d) for d in ((False, True) if evaluator == "c" else (False,))]

@@ -30,7 +30,7 @@ MODE_RUNS = [("numpy", "precise"), ("c", "precise"), ("c", "native"), ("opencl",
 def test_vector_under_math_mode(vector, evaluator, math):
     if evaluator != "numpy":
         require(evaluator)
-        prepare(evaluator, math)
+        prepare(evaluator, math, cases=False)  # the vectors only: the table cases run under fast
     doc = json.loads(vector.read_text())
     prog = program(doc["program"])
     pts = np.array(doc["points"])

@@ -150,10 +150,14 @@ def test_a_dataset_example_runs_on_lavapipe(lavapipe):
     (["--glsl-mode", "vulkan", "--glsl-version", "300es"], "Vulkan GLSL is #version 450"),
     (["--glsl-mode", "vulkan", "--glsl-push-constants", "--glsl-binding", "2"], "push constants have no set"),
     (["--glsl-mode", "vulkan", "--glsl-set", "70000"], "--glsl-set 70000: choose from 0 to 65535"),
+    (["--target", "cuda", "--glsl-binding", "1"], "only for --target glsl --glsl-mode vulkan"),
 ])
 def test_vulkan_options_are_checked(tmp_path, capsys, args, message):
     out = tmp_path / "out.glsl"
-    rc = main(["compile", str(ROOT / "examples/hello.sdf"), "--target", "glsl", *args, "-o", str(out)])
+    target = "glsl"
+    if args[0] == "--target":
+        target, args = args[1], args[2:]
+    rc = main(["compile", str(ROOT / "examples/hello.sdf"), "--target", target, *args, "-o", str(out)])
     err = capsys.readouterr().err
     assert rc == 1 and message in err and "error:" in err and not out.exists()
 
