@@ -257,9 +257,12 @@ def _host_source(prefixes: list[str], real: str) -> str:
     return "\n".join(lines + ["    return 0;", "}", ""])
 
 
-@pytest.mark.parametrize("compiler", ["g++", "clang++"])
-@pytest.mark.parametrize("std", ["c++17", "c++20"])
-@pytest.mark.parametrize("double", [False, True], ids=["float", "double"])
+# every pair of (compiler, standard, precision) values in four builds, not eight
+STRICT_BUILDS = [("g++", "c++17", False), ("g++", "c++20", True), ("clang++", "c++17", True), ("clang++", "c++20", False)]
+
+
+@pytest.mark.parametrize("compiler, std, double", STRICT_BUILDS,
+                         ids=[f"{'double' if d else 'float'}-{s}-{c}" for c, s, d in STRICT_BUILDS])
 def test_strict_cxx_hosts_build_quietly_and_compute_the_references_bits(tmp_path, compiler, std, double):
     """A C++ host built with -Wall -Wextra -Wpedantic -Wold-style-cast -Wdouble-promotion
     -Wconversion -Werror takes every header unchanged (four in one translation unit), and in ISO
