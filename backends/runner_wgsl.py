@@ -68,6 +68,13 @@ def uniform_bytes(program: Program, values: dict) -> bytes:
     return buf.tobytes()
 
 
+def dispatch_size(n: int) -> tuple[int, int]:
+    """The workgroups for n points: along x up to WebGPU's 65535 per dimension, then rows of them
+    along y (the kernel's index is x + 64 y (workgroups along x))."""
+    groups = (n + LOCAL - 1) // LOCAL
+    return (groups, 1) if groups <= 65535 else (65535, (groups + 65534) // 65535)
+
+
 def run_wgsl(program: Program, pts, entry, values, double, function: str = "eval", math: str = "fast") -> np.ndarray:
     if double:
         raise error("the WGSL backend is float only (no --double)")
@@ -83,8 +90,9 @@ def run_wgsl(program: Program, pts, entry, values, double, function: str = "eval
                 else f"{symbol(prefix, 'normalized')}(q, {symbol(prefix, 'u')})")
         pts_name, vals_name = symbol(prefix, "points"), symbol(prefix, "values")
         entry_point = "sdf_run"
-        source += ("\n@compute @workgroup_size(64)\nfn sdf_run(@builtin(global_invocation_id) id: vec3<u32>) {\n"
-                   f"    let i = id.x;\n    if (i >= arrayLength(&{vals_name})) {{\n        return;\n    }}\n"
+        source += ("\n@compute @workgroup_size(64)\nfn sdf_run(@builtin(global_invocation_id) id: vec3<u32>, "
+                   "@builtin(num_workgroups) groups: vec3<u32>) {\n"
+                   f"    let i = id.x + id.y * groups.x * 64u;\n    if (i >= arrayLength(&{vals_name})) {{\n        return;\n    }}\n"
                    f"    let q = vec3<f32>({pts_name}[3u * i], {pts_name}[3u * i + 1u], {pts_name}[3u * i + 2u]);\n"
                    f"    {vals_name}[i] = {call};\n}}\n")
     p = np.ascontiguousarray(pts, dtype=np.float32)
@@ -118,7 +126,7 @@ def run_wgsl(program: Program, pts, entry, values, double, function: str = "eval
     cp = enc.begin_compute_pass()
     cp.set_pipeline(pipe)
     cp.set_bind_group(0, group)
-    cp.dispatch_workgroups((n + LOCAL - 1) // LOCAL)
+    cp.dispatch_workgroups(*dispatch_size(n))
     cp.end()
     dev.queue.submit([enc.finish()])
     return np.frombuffer(dev.queue.read_buffer(vbuf), dtype=np.float32).copy()

@@ -1,11 +1,10 @@
-"""The CUDA target: the C header's code for nvcc and NVRTC, float or double (spec/abi.md, "CUDA
-hosts").
+"""The CUDA target: the C header's code for nvcc, float or double (spec/abi.md, "CUDA hosts").
 
 Everything the C target emits, with its functions `__host__ __device__` (so a host computes the
 defaults and the bound with the same code that a kernel runs), the prelude under a guard of its
 own, and two `__global__` batch kernels: `P_kernel` over interleaved points (x, y, z at stride 3,
-as OpenCL's) and `P_kernel_soa` over separate x, y and z arrays, both `extern "C"` (NVRTC and
-CuPy find them by name) and grid-stride loops (any launch size is safe).
+as OpenCL's) and `P_kernel_soa` over separate x, y and z arrays, both `extern "C"` (module
+loaders find them by name) and grid-stride loops (any launch size is safe).
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ class CUDARenderer(CRenderer):
     unit_name = "CUDA translation unit"
 
     def header_kind(self) -> str:
-        return "CUDA C++ (nvcc, NVRTC)"
+        return "CUDA C++ (nvcc)"
 
     def interface(self, more: str = ".") -> list[str]:
         N = self.names()

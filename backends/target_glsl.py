@@ -177,7 +177,10 @@ class GLSLRenderer(CLikeRenderer):
         if self.mode == "vulkan":
             size = std140_offsets(self.p.params)[1]
             layout = "push_constant, std140" if o.glsl_push_constants else f"std140, set = {o.glsl_set}, binding = {o.glsl_binding}"
-            return [self._comment(f"The params: the block's one member, {size} bytes at offset 0 (std140: the table's offsets)."),
+            note = ([self._comment(f"{size} bytes of push constants: above the 128 that every Vulkan device offers "
+                                   "(maxPushConstantsSize); a uniform block has no such limit.")]
+                    if o.glsl_push_constants and size > 128 else [])
+            return note + [self._comment(f"The params: the block's one member, {size} bytes at offset 0 (std140: the table's offsets)."),
                     f"layout({layout}) uniform {N['block']} {{", f"    {N['params']} params;", f"}} {N['u']};", ""]
         if o.glsl_version == "450":  # desktop GLSL's uniforms take initializers: the defaults until set
             return [self._comment("The params: the defaults until the host sets them."),
@@ -199,6 +202,9 @@ class GLSLRenderer(CLikeRenderer):
             return f"vec3({', '.join(lit(x) for x in v)})"
 
         L = bounds.build(self.p, self.entry.name, self.opts.bound_leaves).at_defaults
+        if not math.isfinite(L):
+            raise error(f"--glsl-mode shadertoy: entry '{self.entry.name}' has no Lipschitz bound at its defaults, "
+                        "which the sphere tracer needs (sdfc check --explain says why)")
         with np.errstate(over="ignore"):
             up = np.float32(L)
         if math.isfinite(L) and float(up) < L:
@@ -207,7 +213,7 @@ class GLSLRenderer(CLikeRenderer):
                   "$BOX_LO": vec(ro.box[:3]), "$BOX_HI": vec(ro.box[3:]), "$PRECISION": lit(ro.precision),
                   "$MAX_STEPS": str(ro.max_steps), "$LIGHT": vec(ro.light), "$AMBIENT": lit(ro.ambient),
                   "$ALBEDO": vec(ro.albedo), "$BACKGROUND": vec(ro.background),
-                  "$BOUND": lit(float(up)) if math.isfinite(L) else "0.0"}
+                  "$BOUND": lit(float(up))}
         text = read_prelude("glsl/shadertoy.glsl").replace("$P_", symbol(self.prefix, ""))
         for key, value in fields.items():
             text = text.replace(key, value)

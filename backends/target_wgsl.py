@@ -146,10 +146,12 @@ class WGSLRenderer(CLikeRenderer):
                 f"@group(0) @binding(1) var<storage, read> {N['points']}: array<f32>;",
                 f"@group(0) @binding(2) var<storage, read_write> {N['values']}: array<f32>;", "",
                 f"fn {N['sdf']}(p: vec3<f32>) -> f32 {{", f"    return {N['eval']}(p, {N['u']});", "}", "",
-                self._comment(f"values[i] = {N['eval']}(point i) for i < arrayLength(values): a rounded-up dispatch is safe."),
+                self._comment(f"values[i] = {N['eval']}(point i) for i = x + 64 y (workgroups along x) below arrayLength(values):"),
+                self._comment("dispatch (ceil(n / 64), 1), or beyond 65535 workgroups (65535, ceil(n / (64 * 65535))); "
+                              "rounded up is safe."),
                 "@compute @workgroup_size(64)",
-                f"fn {N['kernel']}(@builtin(global_invocation_id) id: vec3<u32>) {{",
-                "    let i = id.x;",
+                f"fn {N['kernel']}(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {{",
+                "    let i = id.x + id.y * groups.x * 64u;",
                 f"    if (i >= arrayLength(&{N['values']})) {{", "        return;", "    }",
                 f"    let q = vec3<f32>({N['points']}[3u * i], {N['points']}[3u * i + 1u], {N['points']}[3u * i + 2u]);",
                 f"    {N['values']}[i] = {N['eval']}(q, {N['u']});", "}", ""]

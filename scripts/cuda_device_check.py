@@ -9,8 +9,8 @@ runs the file's host functions; this script is the device check for a machine th
 `run` loads each PTX through the CUDA driver API (libcuda, ctypes: no toolkit, no NVRTC, no CuPy),
 launches `P_kernel_soa` and `P_kernel` with a rounded-up grid, and compares their values with the C
 header's: bit for bit under `--math fast` (sdflang's own math, no fused multiply-adds), within
-1e-5 under `--math precise` (libdevice's functions). It prints one line per check and exits 1 on
-the first mismatch.
+1e-5 under `--math precise` (libdevice's functions). It prints one line per check and exits 1 when
+any differ.
 """
 
 from __future__ import annotations
@@ -104,7 +104,8 @@ def run(src: Path) -> int:
             _check(cuda.cuLaunchKernel(fn, grid, 1, 1, BLOCK, 1, 1, 0, None, argv, None), "cuLaunchKernel")
             _check(cuda.cuCtxSynchronize(), "cuCtxSynchronize")
             got = array.array("f", bytes(4 * n))
-            _check(cuda.cuMemcpyDtoH_v2(got.buffer_info()[0], bufs["values"], ctypes.c_size_t(4 * n)), "cuMemcpyDtoH")
+            _check(cuda.cuMemcpyDtoH_v2(ctypes.c_void_p(got.buffer_info()[0]), bufs["values"], ctypes.c_size_t(4 * n)),
+                   "cuMemcpyDtoH")
             if case["exact"]:
                 bad = sum(1 for i in range(n) if got.tobytes()[4 * i: 4 * i + 4] != want.tobytes()[4 * i: 4 * i + 4])
             else:

@@ -196,3 +196,18 @@ def test_opengl_spirv_hosts_take_the_vulkan_block_as_it_is(tmp_path):
         proc = subprocess.run([glslang, "-G", *flags, str(src), "-o", str(tmp_path / f"{mode}.spv")],
                               capture_output=True, text=True)
         assert proc.returncode == 0, proc.stdout
+
+
+def test_shadertoy_refuses_an_entry_without_a_bound(tmp_path, capsys):
+    src = tmp_path / "jump.sdf"
+    src.write_text("sdf jump(p) = floor(p.x * 3.0) + length(p) - 1.0;\n")
+    out = tmp_path / "jump.glsl"
+    rc = main(["compile", str(src), "--target", "glsl", "--glsl-mode", "shadertoy", "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 1 and "has no Lipschitz bound at its defaults" in err and not out.exists()
+
+
+def test_push_constants_beyond_128_bytes_say_so():
+    big = emit(sdflang.load(DATASET / "porous_28d.sdf"), None, Options("glsl", glsl_mode="vulkan", glsl_push_constants=True))
+    small = emit(sdflang.load(DATASET / "gyroid_3d.sdf"), None, Options("glsl", glsl_mode="vulkan", glsl_push_constants=True))
+    assert "160 bytes of push constants: above the 128" in big and "bytes of push constants" not in small

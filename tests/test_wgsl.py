@@ -65,3 +65,17 @@ def test_double_is_refused(tmp_path, capsys):
     out = tmp_path / "o.wgsl"
     rc = main(["compile", str(ROOT / "examples/hello.sdf"), "--target", "wgsl", "--double", "-o", str(out)])
     assert rc == 1 and "--double is not available for WGSL" in capsys.readouterr().err and not out.exists()
+
+
+def test_the_kernel_indexes_rows_of_workgroups(monkeypatch):
+    """Beyond 65535 workgroups the dispatch has rows along y (dispatch_size); forced here on a
+    small input: 2 x 3 workgroups for 300 points give the one-row dispatch's values."""
+    require("wgsl")
+    from sdflang.backends import runner_wgsl
+
+    assert runner_wgsl.dispatch_size(64 * 65535) == (65535, 1)
+    assert runner_wgsl.dispatch_size(64 * 65535 + 1) == (65535, 2)
+    prog = sdflang.load(ROOT / "examples/dataset/spheres_2d.sdf")
+    want = runners.evaluate("wgsl", prog, POINTS)
+    monkeypatch.setattr(runner_wgsl, "dispatch_size", lambda n: (2, 3))
+    np.testing.assert_array_equal(runners.evaluate("wgsl", prog, POINTS), want)

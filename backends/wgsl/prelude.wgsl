@@ -3,8 +3,12 @@
 // ?: (select(f, t, c) evaluates both), no isnan or isinf (bit tests here), no infinity literal
 // (bitcast) and no out parameters (pointers).
 
-fn sdf_inf() -> f32 { return bitcast<f32>(0x7F800000u); }
-fn sdf_nan() -> f32 { return bitcast<f32>(0x7FC00000u); }
+// Infinity and NaN from private variables: a const-expression that gives either is a shader-creation
+// error in WGSL (browsers' compilers reject it), a value read at run time is not.
+var<private> sdf_inf_bits: u32 = 0x7F800000u;
+var<private> sdf_nan_bits: u32 = 0x7FC00000u;
+fn sdf_inf() -> f32 { return bitcast<f32>(sdf_inf_bits); }
+fn sdf_nan() -> f32 { return bitcast<f32>(sdf_nan_bits); }
 fn sdf_isnan(x: f32) -> bool { return (bitcast<u32>(x) & 0x7FFFFFFFu) > 0x7F800000u; }
 fn sdf_isinf(x: f32) -> bool { return (bitcast<u32>(x) & 0x7FFFFFFFu) == 0x7F800000u; }
 fn sdf_signbit(x: f32) -> bool { return (bitcast<u32>(x) >> 31u) != 0u; }

@@ -7,7 +7,7 @@
  *
  * The params struct of the C header has the OpenCL struct's bytes (spec/abi.md, "OpenCL hosts"),
  * so scene_defaults() is what the kernel gets by value. The kernel returns where i >= n: the
- * global size is rounded up to a multiple of 64.
+ * global size is rounded up to a multiple of 64 (the work-group size is the driver's choice).
  */
 #define CL_TARGET_OPENCL_VERSION 120
 #include <CL/cl.h>
@@ -55,7 +55,11 @@ int main(int argc, char **argv) {
         return 1;
     }
     cl_uint n = (cl_uint)(pts_size / (3 * sizeof(float)));
-    float *xyz = malloc(3 * (size_t)n * sizeof(float)), *values = malloc((size_t)n * sizeof(float) + 1);
+    if (n == 0) {
+        fprintf(stderr, "host: %s holds no points\n", argv[2]);
+        return 1;
+    }
+    float *xyz = malloc(3 * (size_t)n * sizeof(float)), *values = malloc((size_t)n * sizeof(float));
     for (cl_uint i = 0; i < n; ++i) {
         xyz[i] = pts[3 * i];
         xyz[n + i] = pts[3 * i + 1];
@@ -83,7 +87,7 @@ int main(int argc, char **argv) {
     cl_kernel kernel = clCreateKernel(program, "scene_kernel_soa", &err);
     CHECK(err);
 
-    size_t bytes = (size_t)(n ? n : 1) * sizeof(float);
+    size_t bytes = (size_t)n * sizeof(float);
     cl_mem bx = clCreateBuffer(ctx, CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, bytes, xyz, &err);
     CHECK(err);
     cl_mem by = clCreateBuffer(ctx, CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, bytes, xyz + n, &err);
@@ -99,11 +103,9 @@ int main(int argc, char **argv) {
     CHECK(clSetKernelArg(kernel, 3, sizeof bv, &bv));
     CHECK(clSetKernelArg(kernel, 4, sizeof params, &params));
     CHECK(clSetKernelArg(kernel, 5, sizeof n, &n));
-    size_t global = ((size_t)n + 63) / 64 * 64, local = 64;
-    if (n > 0) {
-        CHECK(clEnqueueNDRangeKernel(queue, kernel, 1, NULL, &global, &local, 0, NULL, NULL));
-        CHECK(clEnqueueReadBuffer(queue, bv, CL_TRUE, 0, (size_t)n * sizeof(float), values, 0, NULL, NULL));
-    }
+    size_t global = ((size_t)n + 63) / 64 * 64;  /* rounded up: the kernel skips i >= n */
+    CHECK(clEnqueueNDRangeKernel(queue, kernel, 1, NULL, &global, NULL, 0, NULL, NULL));
+    CHECK(clEnqueueReadBuffer(queue, bv, CL_TRUE, 0, (size_t)n * sizeof(float), values, 0, NULL, NULL));
     FILE *out = fopen(argv[3], "wb");
     if (!out || fwrite(values, sizeof(float), n, out) != n || fclose(out) != 0) {
         fprintf(stderr, "host: cannot write %s\n", argv[3]);

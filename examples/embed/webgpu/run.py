@@ -55,7 +55,8 @@ def run(source: str, prefix: str, points: np.ndarray, values: dict | None = None
     compute = encoder.begin_compute_pass()
     compute.set_pipeline(pipeline)
     compute.set_bind_group(0, group)
-    compute.dispatch_workgroups((n + 63) // 64)  # the kernel skips i >= n
+    groups = (n + 63) // 64  # 64 points a workgroup; at most 65535 along x, then rows along y
+    compute.dispatch_workgroups(*((groups, 1) if groups <= 65535 else (65535, (groups + 65534) // 65535)))
     compute.end()
     device.queue.submit([encoder.finish()])
     return np.frombuffer(device.queue.read_buffer(value_buf), dtype=np.float32).copy(), adapter.info.get("device", "?")
