@@ -1,6 +1,7 @@
 """The WGSL target on Mesa's lavapipe through wgpu (backends/runner_wgsl.py): the bound and the
 normalized entry agree with the C header's, params of every type reach the kernel at the table's
-offsets, and the options WGSL cannot honour are refused. The conformance vectors, the table cases
+offsets, the options WGSL cannot honour are refused, and Chromium's WebGPU (Tint) compiles every
+example's module. The conformance vectors, the table cases
 and the differential test run WGSL as their fifth evaluator (tests/test_conformance.py,
 tests/test_differential.py)."""
 
@@ -79,3 +80,54 @@ def test_the_kernel_indexes_rows_of_workgroups(monkeypatch):
     want = runners.evaluate("wgsl", prog, POINTS)
     monkeypatch.setattr(runner_wgsl, "dispatch_size", lambda n: (2, 3))
     np.testing.assert_array_equal(runners.evaluate("wgsl", prog, POINTS), want)
+
+
+WEBGPU_PAGE = r"""<!DOCTYPE html><html><body><script type="application/json" id="job">JOB</script><script>
+(async () => {
+  let res;
+  try {
+    const job = JSON.parse(document.getElementById("job").textContent);
+    if (!navigator.gpu) throw new Error("no navigator.gpu");
+    const adapter = await navigator.gpu.requestAdapter();
+    if (!adapter) throw new Error("no WebGPU adapter");
+    const device = await adapter.requestDevice();
+    res = {ok: true, modules: {}};
+    for (const m of job.modules) {
+      const module = device.createShaderModule({code: m.code});
+      const info = await module.getCompilationInfo();
+      const errors = info.messages.filter(x => x.type === "error").map(x => x.lineNum + ": " + x.message);
+      if (!errors.length) {
+        await device.createComputePipelineAsync({layout: "auto", compute: {module, entryPoint: m.entry}})
+          .catch(e => errors.push("pipeline: " + e.message));
+      }
+      res.modules[m.name] = errors;
+    }
+  } catch (e) { res = {ok: false, error: String(e)}; }
+  await fetch("/result", {method: "POST", body: JSON.stringify(res)});
+})();
+</script></body></html>
+"""
+
+
+def test_a_browsers_wgsl_compiler_takes_every_example():
+    """Chromium's WebGPU (Dawn on SwiftShader, WGSL by Tint, stricter than naga: it rejects a
+    const-expression infinity, say) compiles every example's module and builds its kernel."""
+    import json
+
+    import webgl_harness
+
+    if webgl_harness.chromium() is None:
+        pytest.skip("no Chromium for WebGPU: install Debian's chromium (scripts/system-deps.sh)")
+    from sdflang.backends import Options, emit
+
+    modules = []
+    for path in DATASET + [ROOT / "examples/figures/rock_pile.sdf", ROOT / "examples/hello.sdf"]:
+        prog = sdflang.load(path)
+        for math in ("fast", "precise"):
+            modules.append({"name": f"{path.stem}-{math}", "code": emit(prog, None, Options("wgsl", math=math)),
+                            "entry": f"{prog.entries[0].name}_kernel"})
+    page = WEBGPU_PAGE.replace("JOB", json.dumps({"modules": modules}).replace("</", "<\\/"))
+    res = webgl_harness.run_posting_page(page, timeout=180, extra=webgl_harness.WEBGPU_FLAGS)
+    assert res.get("ok"), res.get("error")
+    assert len(res["modules"]) == len(modules)
+    assert {k: v for k, v in res["modules"].items() if v} == {}

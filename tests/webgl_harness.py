@@ -179,6 +179,57 @@ def run_url(url: str, timeout: float = 60.0, exe: str | None = None, wait_ms: in
         raise RuntimeError(f"the page did not finish: {text[:500]!r}\n{stderr[-4000:]}") from None
 
 
+# WebGPU in headless Chromium: Dawn on SwiftShader's Vulkan, WGSL compiled by Tint
+WEBGPU_FLAGS = ("--enable-unsafe-webgpu", "--enable-features=Vulkan", "--use-vulkan=swiftshader",
+                "--disable-vulkan-surface")
+
+
+def run_posting_page(html: str, timeout: float = 120.0, extra: tuple[str, ...] = (), exe: str | None = None) -> dict:
+    """Serve the page from a local HTTP server and wait until it POSTs its JSON result to /result
+    (for pages whose work outlives --dump-dom's virtual time, like WebGPU's asynchronous shader
+    compiles); the browser is killed then, or after ``timeout`` (TimeoutError)."""
+    import http.server
+    import threading
+
+    got: dict = {}
+    done = threading.Event()
+
+    class Handler(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - the http.server API
+            body = html.encode("utf-8")
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html; charset=utf-8")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def do_POST(self):  # noqa: N802
+            got["result"] = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+            self.send_response(204)
+            self.end_headers()
+            done.set()
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    exe = exe or chromium()
+    with tempfile.TemporaryDirectory(prefix="sdflang-webgpu-") as tmp:
+        url = f"http://127.0.0.1:{server.server_address[1]}/page.html"
+        proc = subprocess.Popen([exe, *FLAGS, *extra, f"--user-data-dir={tmp}/profile", url],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        try:
+            finished = done.wait(timeout)
+        finally:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            server.shutdown()
+    if not finished:
+        raise TimeoutError(f"the page posted no result in {timeout:.0f} s")
+    return got["result"]
+
+
 def webgl_job(program, entry: str | None, param_values: list[dict], points, source: str | None = None):
     """The fragment shader and the uniform values of an entry's GLSL ES 3.00 output."""
     from sdflang.backends import Options, emit
