@@ -18,7 +18,7 @@ from sdflang.types import Type
 
 from .dialects import wgsl_dialect
 from .emitter import CLikeRenderer, Options, float_literal, symbol
-from .target_glsl import std140_offsets
+from .target_glsl import GLSLRenderer, std140_offsets
 
 _TYPES = {Type.FLOAT: "f32", Type.VEC2: "vec2<f32>", Type.VEC3: "vec3<f32>", Type.MAT3: "mat3x3<f32>"}
 _DECL = re.compile(r"^(\s*)(?:float|f32|int|i32|bool) (\w+) = (.*);(\s*//.*)?$")
@@ -60,14 +60,11 @@ class WGSLRenderer(CLikeRenderer):
     def names(self) -> dict[str, str]:
         return {**super().names(), "points": symbol(self.prefix, "points"), "values": symbol(self.prefix, "values")}
 
-    def header_lines(self, text: list[str]) -> list[str]:
-        return ["// " + t for t in text]
-
-    def _comment(self, text: str) -> str:
-        return f"// {text}"
-
-    def point(self, axis: int) -> str:
-        return f"p.{'xyz'[axis]}"
+    # GLSL's: `//` comments, the point as p.x, params as params.f, params.v.x, params.m[col][row]
+    header_lines = GLSLRenderer.header_lines
+    _comment = GLSLRenderer._comment
+    point = GLSLRenderer.point
+    param_access = GLSLRenderer.param_access
 
     def declare(self, ty: Ty, type_name: str, name: str, init: str, mutable: bool = False) -> str:
         return f"{'var' if mutable else 'let'} {name}: {type_name} = {init};"
@@ -85,15 +82,6 @@ class WGSLRenderer(CLikeRenderer):
         out.append(f"{pad}var v{c}: f32;")
         out.append(f"{pad}sdf_fast_sincos({arg}, &v{s}, &v{c});")
         self.expr[s], self.expr[c] = f"v{s}", f"v{c}"
-
-    def param_access(self, name: str, k: int) -> str:
-        info = self.p.param(name)
-        f = self.fields[name]
-        if info.type is Type.FLOAT:
-            return f"params.{f}"
-        if info.type is Type.MAT3:
-            return f"params.{f}[{k % 3}][{k // 3}]"  # WGSL matrices are indexed [column][row]
-        return f"params.{f}.{'xyz'[k]}"
 
     def field_decl(self, p: ParamInfo, f: str) -> tuple[str, str]:
         return f"{f}: {_TYPES[p.type]},", ""
