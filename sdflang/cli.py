@@ -63,6 +63,8 @@ OPTIONAL_MODULES = {
     "skimage": ("scikit-image", "fit"),
     **{m: (d, "geometry") for m, d in (("trimesh", "trimesh"), ("zarr", "zarr"), ("ome_zarr", "ome-zarr"),
                                       ("tifffile", "tifffile"), ("distributed", "dask.distributed"))},
+    "aiohttp": ("aiohttp", "preview"),
+    "watchfiles": ("watchfiles", "preview"),
 }
 
 
@@ -550,9 +552,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .fit_cli import add_parsers as add_fit_parsers
     from .geometry.cli import add_parsers
+    from .preview.cli import add_parsers as add_preview_parsers
 
     add_fit_parsers(sub)
     add_parsers(sub)
+    add_preview_parsers(sub)
     for command in sub.choices.values():
         command.add_argument("--verbose", action="store_true", help="also show what compilers print (OpenCL build logs)")
     return parser

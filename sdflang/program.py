@@ -76,6 +76,7 @@ class Program:
     params: list[ParamInfo]
     entries: list[EntryInfo]
     warnings: list[Diagnostic] = field(default_factory=list)
+    files: list[str] = field(default_factory=list)  # the files read: the main one, then its imports (resolved paths)
 
     def entry(self, name: str | None = None) -> EntryInfo:
         """The named entry, or the first (default) one."""
@@ -255,7 +256,8 @@ def load_source(src: Source) -> Program:
         raise too_deep(src) from None
     params = [elab.params[name] for name in elab.param_decls]
     warnings = [d for d in elab.diags if d.severity == "warning"]
-    return Program(src.path, elab.g, params, elab.entries, warnings)
+    files = [key] + [k for k in loader.by_key if k != key]
+    return Program(src.path, elab.g, params, elab.entries, warnings, files)
 
 
 def load(path: str | Path) -> Program:
