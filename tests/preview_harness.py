@@ -116,6 +116,11 @@ def hits(page) -> list[int]:
     return page.evaluate("sdfPreview.hits()")
 
 
+def image(page) -> str:
+    """The canvas' pixels (a PNG data URL): the last frame, without the overlays drawn over it."""
+    return page.evaluate("document.getElementById('view').toDataURL()")
+
+
 def frame_times(page, n: int = 5) -> list[float]:
     """Redraw n times (the view unchanged); each frame's time in ms."""
     out = []

@@ -7,7 +7,9 @@ the token, Ctrl-C, and every example. Without Chromium or Playwright the tests s
 
 from __future__ import annotations
 
+import base64
 import io
+import json
 import re
 import socket
 import subprocess
@@ -101,7 +103,7 @@ def test_page_traces_what_sdfc_render_traces(page):
     mine, theirs = _page_hits(page), _render_hits(HELLO, "shell")
     assert 0.1 < mine.mean() < 0.9  # not blank: the shell and background both show
     assert np.mean(mine != theirs) <= 0.02, f"{np.mean(mine != theirs):.3%} of the pixels differ from sdfc render"
-    png = page.locator("#view").screenshot()  # the canvas as shown: shaded, not one colour
+    png = base64.b64decode(H.image(page).split(",", 1)[1])  # the canvas: shaded, not one colour
     from PIL import Image
 
     assert len(np.unique(np.asarray(Image.open(io.BytesIO(png)).convert("L")))) > 8
@@ -160,11 +162,11 @@ def test_entry_picker(page):
 
 
 def test_overlays_and_buttons(page, model, tmp_path):
-    shaded = page.locator("#view").screenshot()
+    shaded = H.image(page)
     before = H.state(page)["frames"]
     page.click("#heat")
     H.wait_frame(page, before)
-    assert page.locator("#view").screenshot() != shaded
+    assert H.image(page) != shaded
     page.wait_for_function("sdfPreview.stats !== null")
     overlay = page.locator("#overlay").inner_text()
     assert re.search(r"frame [\d.]+ ms", overlay) and "evaluations/pixel" in overlay and "L 1.74622" in overlay
@@ -333,3 +335,60 @@ def test_params_as_flags_and_as_a_defaults_patch_for_vectors_and_matrices():
         others = [p.name for p in prog.params if p.name != param]
         assert all(patched.param(n).default == prog.param(n).default for n in others)
     assert defaults_patch(prog, check_values(prog, {})) == "" and set_flags(prog, {}) == ""
+
+
+def test_camera_orbit_pan_zoom_and_reset(page):
+    first, shot = _page_hits(page), H.image(page)
+    box = page.locator("#view").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    views = []
+    for action in ("orbit", "pan", "zoom"):
+        before = H.state(page)["frames"]
+        if action == "zoom":
+            page.mouse.move(cx, cy)
+            page.mouse.wheel(0, 400)
+        else:
+            page.mouse.move(cx, cy)
+            if action == "pan":
+                page.keyboard.down("Shift")
+            page.mouse.down()
+            page.mouse.move(cx + 60, cy + 25, steps=4)
+            page.mouse.up()
+            if action == "pan":
+                page.keyboard.up("Shift")
+        H.wait_frame(page, before)
+        time.sleep(0.3)  # the last move's frame
+        views.append(page.evaluate("JSON.stringify(sdfPreview.view())"))
+        assert H.image(page) != shot, action
+    assert len(set(views)) == 3
+    orbit = json.loads(views[0])
+    assert abs(np.linalg.norm(np.subtract(orbit["eye"], orbit["target"])) - np.linalg.norm([2.2, 1.7, 2.6])) < 1e-9
+    before = H.state(page)["frames"]
+    page.mouse.dblclick(cx, cy)
+    H.wait_frame(page, before)
+    time.sleep(0.3)
+    assert np.array_equal(_page_hits(page), first) and H.image(page) == shot
+    assert json.loads(page.evaluate("JSON.stringify(sdfPreview.view())"))["eye"] == [2.2, 1.7, 2.6]
+
+
+def test_frames_drop_pixels_while_moving_and_return_to_full_size(browser, server):
+    """Without ?size: while a drag lasts, frames slower than the budget (?frame_ms=1 here) are
+    drawn with fewer pixels; 250 ms after the drag, at the full size again."""
+    p = browser.new_page(viewport={"width": 700, "height": 420})
+    p.goto(server.url + "&frame_ms=1")
+    H.wait_frame(p, 0)
+    time.sleep(0.3)
+    full = p.evaluate("[document.getElementById('view').width, document.getElementById('view').height]")
+    box = p.locator("#view").bounding_box()
+    p.mouse.move(box["x"] + 100, box["y"] + 100)
+    p.mouse.down()
+    sizes = []
+    for i in range(4):
+        before = H.state(p)["frames"]
+        p.mouse.move(box["x"] + 110 + 10 * i, box["y"] + 100)
+        H.wait_frame(p, before)
+        sizes.append(p.evaluate("document.getElementById('view').width"))
+    p.mouse.up()
+    assert max(sizes) < full[0]
+    p.wait_for_function(f"document.getElementById('view').width === {full[0]}", timeout=30_000)
+    p.close()

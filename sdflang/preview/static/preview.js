@@ -17,7 +17,7 @@ void main() {
 const S = window.sdfPreview = {
   status: "connecting", version: 0, drawnVersion: 0, frames: 0, frameMs: null, L: null, entry: null,
   entries: [], error: null, glError: null, stats: null, values: {}, applied: null, program: null,
-  hits: () => readStats().hits, lastBoundSeq: 0,
+  hits: () => readStats().hits, view: () => view(), lastBoundSeq: 0,
 };
 
 // --- WebGL ---------------------------------------------------------------------------------------
@@ -43,11 +43,26 @@ function compile(fragment) {
   return p;
 }
 
+// While the view or a param moves, frames are drawn with fewer pixels when a full frame takes longer
+// than FRAME_MS (SwiftShader on a CPU: 60 ms to 2 s at 512x384); the full resolution follows 250 ms
+// after the last change (?frame_ms=N sets the budget).
+const FRAME_MS = +(Q.get("frame_ms") || 40);
+let fullMs = null, moving = false, idle = null, reduced = 1;
+function touch(now = true) {
+  moving = true;
+  clearTimeout(idle);
+  idle = setTimeout(() => { moving = false; redraw(); }, 250);
+  if (now) redraw();
+}
+
 function size() {  // the drawing buffer: ?size=WxH, else the canvas' size on screen times the resolution
   const fixed = /^(\d+)x(\d+)$/.exec(Q.get("size") || "");
+  reduced = 1;
   if (fixed) return [+fixed[1], +fixed[2]];
   const s = +$("scale").value, r = window.devicePixelRatio || 1;
-  return [Math.max(1, Math.round(canvas.clientWidth * r * s)), Math.max(1, Math.round(canvas.clientHeight * r * s))];
+  if (moving && fullMs !== null && fullMs > FRAME_MS) reduced = Math.max(Math.sqrt(FRAME_MS / fullMs), 1 / 8);
+  const f = s * r * reduced;
+  return [Math.max(1, Math.round(canvas.clientWidth * f)), Math.max(1, Math.round(canvas.clientHeight * f))];
 }
 
 function targets(w, h) {  // the colour and the statistics (evaluations, hit, t) of each pixel
@@ -125,6 +140,7 @@ function draw() {
   const px = new Uint8Array(4);
   gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);  // waits for the frame: its time is the frame's
   S.frameMs = performance.now() - t0;
+  fullMs = S.frameMs / (reduced * reduced);  // (time goes with the pixels)
   S.frames += 1;
   S.drawnVersion = S.version;
   S.drawnL = S.applied.L;
@@ -217,12 +233,12 @@ canvas.addEventListener("pointermove", e => {
   const dx = e.clientX - drag.x, dy = e.clientY - drag.y;
   drag.x = e.clientX; drag.y = e.clientY;
   if (drag.pan) camera.pan(dx, dy); else camera.orbit(dx, dy);
-  redraw();
+  touch();
 });
 const endDrag = () => { drag = null; canvas.classList.remove("dragging"); };
 canvas.addEventListener("pointerup", endDrag);
 canvas.addEventListener("pointercancel", endDrag);
-canvas.addEventListener("wheel", e => { e.preventDefault(); camera.zoom(e.deltaY); redraw(); }, {passive: false});
+canvas.addEventListener("wheel", e => { e.preventDefault(); camera.zoom(e.deltaY); touch(); }, {passive: false});
 canvas.addEventListener("dblclick", () => { camera.reset(); redraw(); });
 canvas.addEventListener("contextmenu", e => e.preventDefault());
 window.addEventListener("resize", redraw);
@@ -255,6 +271,7 @@ function buildParams(rows, previous) {
       const update = v => {
         if (!Number.isFinite(v)) return;
         values[row.name][k] = v;
+        touch(false);  // drawn when its bound arrives
         requestBound();
       };
       if (lo !== null) {
