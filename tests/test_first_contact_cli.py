@@ -221,9 +221,10 @@ def test_quick_start_says_make_installs_the_checkout_editable():
     text = " ".join(quick_start().split())
     assert "from the package index, checks" not in text
     assert "installs sdflang from the package index" not in text
-    assert "editable install (`pip install -e '.[test,opencl,glsl,render,fit,geometry]'`" in text
     recipe = re.search(r"^\$\(STAMP\):.*?(?=^\S)", (ROOT / "Makefile").read_text(), re.S | re.M).group(0)
-    assert "pip install --quiet -e '.[test,opencl,glsl,render,fit,geometry]'" in recipe
+    extras = re.search(r"pip install --quiet -e '\.\[([a-z,]+)\]'", recipe).group(1)
+    assert {"test", "opencl", "glsl", "render", "fit", "geometry", "preview"} <= set(extras.split(","))
+    assert f"editable, into `.venv` (`pip install -e '.[{extras}]'`" in text
 
 
 # ==================================================================================================
@@ -421,8 +422,9 @@ def test_the_wheel_builds_without_warnings_and_holds_the_data_files(tmp_path):
     data |= {f"sdflang/stdlib/{p.name}" for p in (ROOT / "stdlib").glob("*.sdf")}
     for sub, pattern in (("c", "*.h"), ("opencl", "*.cl"), ("glsl", "*.glsl")):
         data |= {f"sdflang/backends/{sub}/{p.name}" for p in (ROOT / "backends" / sub).glob(pattern)}
+    data |= {f"sdflang/preview/static/{p.name}" for p in (ROOT / "sdflang/preview/static").iterdir()}
     assert {"sdflang/stdlib/shapes.sdf", "sdflang/backends/c/prelude.h", "sdflang/backends/opencl/tracer.cl",
-            "sdflang/backends/glsl/prelude.glsl"} <= data
+            "sdflang/backends/glsl/prelude.glsl", "sdflang/preview/static/preview.js"} <= data
     assert data <= names, sorted(data - names)
     assert "sdflang/__main__.py" in names and "sdflang/backends/runners.py" in names
     meta = zipfile.ZipFile(wheel).read("sdflang-0.1.0.dist-info/METADATA").decode()
