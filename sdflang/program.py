@@ -24,15 +24,20 @@ from .parser import decode_source, deep_recursion, parse_source, read_source, to
 from .types import Type
 
 
-def stdlib_dirs() -> list[Path]:
-    """Where `import NAME;` looks: SDFLANG_PATH entries, then the standard library."""
-    dirs = [Path(p) for p in os.environ.get("SDFLANG_PATH", "").split(os.pathsep) if p]
+def builtin_stdlib_dir() -> Path | None:
+    """The standard library's folder (installed beside the package, or in a checkout)."""
     here = Path(__file__).resolve().parent
     for candidate in (here / "stdlib", here.parent / "stdlib"):
         if candidate.is_dir():
-            dirs.append(candidate)
-            break
-    return dirs
+            return candidate
+    return None
+
+
+def stdlib_dirs() -> list[Path]:
+    """Where `import NAME;` looks: SDFLANG_PATH entries, then the standard library."""
+    dirs = [Path(p) for p in os.environ.get("SDFLANG_PATH", "").split(os.pathsep) if p]
+    lib = builtin_stdlib_dir()
+    return dirs + ([lib] if lib is not None else [])
 
 
 EVAL_CHUNK = 262144  # points per pass of the reference evaluator (gyroid_3d at 256^3: 94 -> 113 Mevals/s from 131072)

@@ -11,9 +11,11 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.error
 import urllib.request
@@ -29,18 +31,24 @@ BROWSER_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-
 
 
 class Server:
-    """`sdfc preview FILE --no-open --port 0 ...` in a process of its own; ``url`` is its first line."""
+    """`sdfc preview FILE --no-open --port 0 ...` in a process of its own; ``url`` is its first line.
+    Its stderr goes to a file (``stderr()``), so that it never blocks on a full pipe."""
 
     def __init__(self, path, *args: str, cwd=None, timeout: float = 60.0):
+        self.err = tempfile.TemporaryFile(mode="w+", encoding="utf-8")
         self.proc = subprocess.Popen([*SDFC, "preview", str(path), "--no-open", "--port", "0", *args], cwd=cwd,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                     start_new_session=True)
-        self.url = self.proc.stdout.readline().strip()
+                                     stdout=subprocess.PIPE, stderr=self.err, text=True, start_new_session=True)
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout)
+        self.url = self.proc.stdout.readline().strip() if ready else ""
         if not self.url.startswith("http://"):
-            err = self.proc.communicate(timeout=timeout)[1]
-            raise RuntimeError(f"sdfc preview did not start (status {self.proc.returncode}): {self.url}\n{err}")
+            self.stop()
+            raise RuntimeError(f"sdfc preview did not start (status {self.proc.returncode}): {self.url}\n{self.stderr()}")
         self.base, _, query = self.url.partition("/?")
         self.token = query.removeprefix("token=")
+
+    def stderr(self) -> str:
+        self.err.seek(0)
+        return self.err.read()
 
     def api(self, path: str, body: dict | None = None, token: str | None = None) -> tuple[int, bytes]:
         """GET (or POST a JSON body to) path; the status and the body."""
@@ -63,11 +71,12 @@ class Server:
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
         try:
-            _, err = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             os.killpg(self.proc.pid, signal.SIGKILL)
-            _, err = self.proc.communicate()
-        return self.proc.returncode, err
+            self.proc.wait()
+        self.proc.stdout.close()
+        return self.proc.returncode, self.stderr()
 
 
 @contextlib.contextmanager

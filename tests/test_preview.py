@@ -7,6 +7,7 @@ the token, Ctrl-C, and every example. Without Chromium or Playwright the tests s
 
 from __future__ import annotations
 
+import asyncio
 import base64
 import io
 import json
@@ -69,10 +70,13 @@ def page(browser, server):
 
 
 def _set_text(page, model: Path, text: str, timeout: float = 60.0) -> dict:
-    """Write the file; wait until the page has drawn the program compiled from it."""
-    before = H.state(page)
+    """Write the file; wait until the page has drawn the program compiled from it (or failed to)."""
+    before, errors = H.state(page), page.evaluate("sdfPreview.errors")
     H.write(model, text)
-    return H.wait_frame(page, before["frames"], version=before["version"] + 1, timeout=timeout)
+    v = before["version"] + 1
+    page.wait_for_function(f"(sdfPreview.frames > {before['frames']} && sdfPreview.drawnVersion >= {v}) || "
+                           f"sdfPreview.glErrorVersion >= {v} || sdfPreview.errors > {errors}", timeout=timeout * 1000)
+    return H.state(page)
 
 
 def _slider(page, name: str, value: float, k: int = 0) -> dict:
@@ -169,7 +173,9 @@ def test_overlays_and_buttons(page, model, tmp_path):
     assert H.image(page) != shaded
     page.wait_for_function("sdfPreview.stats !== null")
     overlay = page.locator("#overlay").inner_text()
-    assert re.search(r"frame [\d.]+ ms", overlay) and "evaluations/pixel" in overlay and "L 1.74622" in overlay
+    checked = json.loads(subprocess.run([*H.SDFC, "check", "--json", str(model)], capture_output=True, text=True).stdout)
+    L = checked["entries"][0]["lipschitz"]  # sdfc check's bound at the defaults
+    assert re.search(r"frame [\d.]+ ms", overlay) and "evaluations/pixel" in overlay and f"L {L:.6g}" in overlay
     page.click("#heat")
     # explain: check --explain's text
     page.click("#explain")
@@ -221,6 +227,9 @@ def _apply(text: str, diff: str) -> str:
 
 def test_every_request_needs_the_token(server):
     assert server.api("/api/state")[0] == 200
+    deadline = time.time() + 60
+    while server.state()["version"] == 0 and time.time() < deadline:  # (the first compile)
+        time.sleep(0.05)
     for path in ("/", "/api/state", "/ws", "/static/preview.js"):
         assert server.api(path, token="")[0] == 403, path
         assert server.api(path, token="x" + server.token)[0] == 403, path
@@ -247,7 +256,7 @@ def test_rapid_saves_coalesce_and_a_slow_compile_is_cancelled(model, server):
         H.write(model, HELLO + f"\n// save {i}\n")
         time.sleep(0.005)
     deadline = time.time() + 60
-    while time.time() < deadline and (server.state()["version"] == base["version"] or server.state()["compiles"] == 0):
+    while time.time() < deadline and server.state()["version"] == base["version"]:
         time.sleep(0.05)
     time.sleep(1.0)
     st = server.state()
@@ -310,13 +319,17 @@ def test_bad_command_lines_are_located_errors(tmp_path):
 
 def test_every_example_previews(page, model):
     """Each example, written into the watched file in turn, compiles, runs in WebGL2 and shows its
-    structure (a frame that hits something, as sdfc render of it does)."""
+    structure; for the dataset's, what sdfc render shows (the hit masks within 2% of the pixels)."""
     examples = sorted(p for p in (ROOT / "examples").rglob("*.sdf") if "embed" not in p.parts)
     assert len(examples) >= 16
     for path in examples:
         st = _set_text(page, model, path.read_text(), timeout=120)
         assert st["error"] is None and st["glError"] is None, (path.name, st)
-        assert any(H.hits(page)), path.name
+        mine = _page_hits(page)
+        assert mine.any(), path.name
+        if path.parent.name == "dataset":  # (an OpenCL build each: the dataset's six)
+            theirs = _render_hits(path.read_text(), st["entry"])
+            assert np.mean(mine != theirs) <= 0.02, (path.name, np.mean(mine != theirs))
     _set_text(page, model, HELLO)
 
 
@@ -392,3 +405,82 @@ def test_frames_drop_pixels_while_moving_and_return_to_full_size(browser, server
     assert max(sizes) < full[0]
     p.wait_for_function(f"document.getElementById('view').width === {full[0]}", timeout=30_000)
     p.close()
+
+
+def test_a_save_while_a_bound_is_asked_draws_the_new_program_with_its_own_bound(page, model):
+    """A slider moved and the file saved at once: the page ends on the new program, drawn at the
+    slider's value with the bound for that program and value (never the old program's bound)."""
+    st = H.state(page)
+    page.locator('input[type=range][data-param="radius"][data-k="0"]').evaluate(
+        "el => { el.value = 0.6; el.dispatchEvent(new Event('input')); }")
+    steeper = HELLO.replace("sdf ball(p) = sd_sphere(p, radius);", "sdf ball(p) = 3.0 * sd_sphere(p, radius);")
+    H.write(model, steeper.replace("max(sd_sphere(p, radius), lattice)", "2.0 * max(sd_sphere(p, radius), lattice)"))
+    v = st["version"] + 1
+    page.wait_for_function(f"sdfPreview.drawnVersion >= {v} && sdfPreview.applied.version === {v}", timeout=60_000)
+    applied = page.evaluate("sdfPreview.applied")
+    assert applied["values"]["radius"] == [0.6]
+    prog = loads(steeper.replace("max(sd_sphere(p, radius), lattice)", "2.0 * max(sd_sphere(p, radius), lattice)"))
+    rng = np.random.default_rng(5)
+    a = rng.uniform(-1, 1, (20000, 3))
+    b = a + rng.normal(size=a.shape) * 1e-3
+    fa, fb = (prog.evaluate(x, "shell", {"radius": 0.6}) for x in (a, b))
+    assert np.max(np.abs(fa - fb) / np.linalg.norm(a - b, axis=1)) <= applied["L"]
+    assert applied["L"] > 2.0 * 1.5  # twice the old bound or so: the new program's
+    _set_text(page, model, HELLO)
+    _slider(page, "radius", 1.0)
+
+
+def test_the_websocket_survives_hostile_messages(server):
+    """Malformed JSON, NaN, huge integers, unknown params, wrong sizes: each answered or ignored,
+    and the next good request still gets its bound; no token, no websocket."""
+    import aiohttp
+
+    async def go():
+        async with aiohttp.ClientSession() as s:
+            try:
+                await s.ws_connect(f"{server.base}/ws")
+                raise AssertionError("a websocket without the token")
+            except aiohttp.WSServerHandshakeError as exc:
+                assert exc.status == 403
+            async with s.ws_connect(f"{server.base}/ws?token={server.token}") as ws:
+                version = None
+                while version is None:
+                    msg = await ws.receive_json(timeout=60)
+                    version = msg.get("version") if msg["type"] == "program" else None
+                params = '{"type": "params", "seq": %s, "version": ' + str(version) + ', "values": %s}'
+                for bad in ("{", "[1, 2]", '"x"', params % (1, '{"radius": NaN}'), params % (2, '{"radius": ' + "9" * 400 + "}"),
+                            params % (3, '{"nope": 1}'), params % (4, '{"radius": [1, 2]}'), params % (5, "[1]"),
+                            '{"type": "entry", "name": 7}'):
+                    await ws.send_str(bad)
+                    await asyncio.sleep(0.05)
+                await ws.send_str(json.dumps({"type": "params", "seq": 9, "version": version, "values": {"radius": [0.5]}}))
+                replies = {}
+                while 9 not in replies:
+                    msg = await ws.receive_json(timeout=60)
+                    if msg["type"] == "bound":
+                        replies[msg["seq"]] = msg
+                assert replies[9]["L"] > 0
+                assert all("error" in r for k, r in replies.items() if k != 9), replies
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1) as pool:  # (Playwright's sync API holds this thread's event loop)
+        pool.submit(asyncio.run, go()).result()
+    assert server.proc.poll() is None and "Traceback" not in server.stderr()
+
+
+def test_the_browser_is_opened_without_the_token_on_its_command_line(tmp_path, monkeypatch):
+    """The browser gets a file of this user's only, which redirects to the URL with the token."""
+    import webbrowser
+
+    from sdflang.preview.cli import _open_browser
+
+    opened = []
+    monkeypatch.setattr(webbrowser, "open", opened.append)
+    url = "http://127.0.0.1:8765/?token=abc-DEF_123"
+    _open_browser(url, tmp_path)
+    (arg,) = opened
+    assert arg.startswith("file://") and "abc-DEF_123" not in arg
+    page = Path(arg.removeprefix("file://"))
+    assert page.stat().st_mode & 0o777 == 0o600
+    assert f'url={url}"' in page.read_text()

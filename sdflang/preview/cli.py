@@ -7,6 +7,8 @@ import asyncio
 import secrets
 import signal
 import sys
+import tempfile
+from pathlib import Path
 
 
 def add_parsers(sub) -> None:
@@ -78,18 +80,31 @@ async def _serve(preview, host: str, port: int, open_browser: bool) -> int:
         loop.add_signal_handler(sig, stop.set)
     watcher = asyncio.create_task(preview.watch())
     preview.recompile()
-    if open_browser:
-        import webbrowser
-
-        loop.run_in_executor(None, webbrowser.open, url)
-    await stop.wait()
-    for task in (watcher, preview.compiling, preview.rendering):
-        if task is not None:
+    with tempfile.TemporaryDirectory(prefix="sdfc-preview-") as tmp:
+        if open_browser:
+            loop.run_in_executor(None, _open_browser, url, Path(tmp))
+        await stop.wait()
+        await site.stop()  # no new connections while the open ones close
+        tasks = [t for t in (watcher, preview.compiling, preview.rendering) if t is not None]
+        for task in tasks:
             task.cancel()
-    await asyncio.gather(*(t for t in (watcher, preview.compiling, preview.rendering) if t is not None),
-                         return_exceptions=True)
-    for ws in list(preview.clients):
-        await ws.close()
-    await runner.cleanup()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        await asyncio.gather(*(asyncio.wait_for(ws.close(), 2.0) for ws in list(preview.clients)), return_exceptions=True)
+        await runner.cleanup()
     print("sdfc preview: stopped", file=sys.stderr)
     return 0
+
+
+def _open_browser(url: str, folder: Path) -> None:
+    """Open the URL through a file that redirects to it (readable by this user only), so that the
+    token is not on the browser's command line for other users to read."""
+    import html
+    import os
+    import webbrowser
+
+    page = folder / "open.html"
+    fd = os.open(page, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(f'<!DOCTYPE html><meta charset="utf-8"><meta http-equiv="refresh" content="0; url={html.escape(url)}">'
+                f'<a href="{html.escape(url)}">sdfc preview</a>\n')
+    webbrowser.open(page.as_uri())

@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import math
 import multiprocessing
-import os
 import pickle
 import time
 from pathlib import Path
@@ -21,7 +20,7 @@ from ..backends.target_glsl import GLSLRenderer
 from ..bounds import at_point
 from ..diagnostics import SdfError
 from ..parser import decode_source, read_source
-from ..program import Program, load_source, stdlib_dirs
+from ..program import Program, builtin_stdlib_dir, load_source
 
 PREFIX = "scene"  # the page's tracer (static/tracer.glsl) calls scene_sdf and sets scene_u
 
@@ -35,10 +34,15 @@ class FieldRenderer(GLSLRenderer):
         return []
 
 
+def in_stdlib(path: str) -> bool:
+    """Whether a file is one of the standard library's (SDFLANG_PATH folders are the user's)."""
+    lib = builtin_stdlib_dir()
+    return lib is not None and Path(path).resolve().is_relative_to(lib.resolve())
+
+
 def user_files(program_files: list[str]) -> list[str]:
     """The files worth watching: those read, less the standard library's."""
-    lib = [str(d.resolve()) for d in stdlib_dirs()]
-    return [f for f in program_files if f != "<input>" and not any(f.startswith(d + os.sep) for d in lib)]
+    return [f for f in program_files if f != "<input>" and not in_stdlib(f)]
 
 
 def bound_at(program: Program, entry: str, values: dict) -> float | None:
@@ -149,8 +153,18 @@ class Workers:
         loop = asyncio.get_running_loop()
         recv, send = self.ctx.Pipe(duplex=False)
         proc = self.ctx.Process(target=_child, args=(send, name, args), daemon=True)
-        # the fork server's first start imports sdflang (about a second): not on the event loop
-        await loop.run_in_executor(None, proc.start)
+        # the fork server's first start imports sdflang (about a second): not on the event loop;
+        # a cancel meanwhile waits for the start, then kills the process
+        starting = loop.run_in_executor(None, proc.start)
+        try:
+            await asyncio.shield(starting)
+        except asyncio.CancelledError:
+            await starting
+            proc.kill()
+            await loop.run_in_executor(None, proc.join)
+            send.close()
+            recv.close()
+            raise
         self.started += 1
         send.close()
         done = loop.create_future()

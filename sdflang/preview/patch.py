@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..diagnostics import error
 from ..parser import parse_source, read_source
-from ..program import Program, stdlib_dirs
+from ..program import Program
 
 
 def number(x: float) -> str:
@@ -27,7 +27,10 @@ def check_values(program: Program, values: dict) -> dict[str, tuple[float, ...]]
         flat = v if isinstance(v, list) else [v]
         if len(flat) != info.type.size or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in flat):
             raise error(f"param '{name}': expected {info.type.size} number{'s' * (info.type.size > 1)}")
-        flat = tuple(float(x) for x in flat)
+        try:
+            flat = tuple(float(x) for x in flat)
+        except OverflowError:
+            flat = (float("inf"),)
         if not all(abs(x) < float("inf") for x in flat):
             raise error(f"param '{name}': values must be finite")
         out[info.name] = flat
@@ -61,12 +64,17 @@ def defaults_patch(program: Program, values: dict[str, tuple[float, ...]]) -> st
         by_file.setdefault(path, []).append(name)
     out = []
     for path, names in by_file.items():
-        lib = any(Path(path).resolve().is_relative_to(d.resolve()) for d in stdlib_dirs())
+        from .jobs import in_stdlib
+
+        lib = in_stdlib(path)
         if lib or not Path(path).is_file():
             raise error(f"param {', '.join(names)}: declared in '{path}', "
                         + ("part of the standard library" if lib else "which is not a file that can be patched"))
         src = read_source(path)
         decls = {d.name: d for d in parse_source(src).params}
+        gone = [n for n in names if n not in decls]
+        if gone:
+            raise error(f"param {', '.join(gone)}: no longer declared in '{path}' (save a version that compiles first)")
         text = src.text
         for name in sorted(names, key=lambda n: -decls[n].default.span.start):  # from the end: offsets stay valid
             d = decls[name]

@@ -22,7 +22,9 @@ import asyncio
 import base64
 import hmac
 import json
+import math
 import os
+import sys
 from importlib import resources
 from pathlib import Path
 
@@ -53,6 +55,7 @@ class Preview:
         self.page = asset("index.html").replace(b"$TOKEN", token.encode())  # (URL-safe characters only)
         self.version = 0  # counts successful compiles
         self.program = None  # the last good Program (unpickled), for bounds and patches
+        self.program_entry: str | None = None  # ... the entry it was compiled for
         self.source: bytes | None = None  # ... its source, for the explain and render jobs
         self.message: dict | None = None  # ... the page's "program" message
         self.error: dict | None = None  # the "error" message while the file does not compile
@@ -66,10 +69,9 @@ class Preview:
 
     # --- compiling -----------------------------------------------------------------------------
     def recompile(self) -> asyncio.Task:
-        """Compile the file again; a compile still running is cancelled."""
+        """Compile the file again; a compile still running is cancelled (its process killed)."""
         if self.compiling is not None and not self.compiling.done():
             self.compiling.cancel()
-            self.counts["cancelled"] += 1
         self.compiling = asyncio.create_task(self._compile())
         return self.compiling
 
@@ -78,6 +80,9 @@ class Preview:
         await self.broadcast({"type": "compiling"})
         try:
             out = await self.workers.run("compile", self.path, self.entry)
+        except asyncio.CancelledError:
+            self.counts["cancelled"] += 1  # the job's process was killed
+            raise
         except JobError as exc:
             self.counts["failed"] += 1
             self.error = {"type": "error", "text": exc.text}
@@ -89,7 +94,7 @@ class Preview:
         if self.entry is not None and out["entry"] != self.entry:
             out["warnings"] = (f"sdfc: warning: entry '{self.entry}' is gone from {self.path}; showing "
                                f"'{out['entry']}'\n" + out["warnings"]).rstrip()
-        self.entry = out["entry"]
+        self.entry = self.program_entry = out["entry"]
         self.version += 1
         self.message = {"type": "program", "version": self.version, **out}
         self.error = None
@@ -105,17 +110,28 @@ class Preview:
             self.watch_stop.set()
 
     def _relevant(self, change, path: str) -> bool:
-        return os.path.realpath(path) in self.watched or str(Path(path).resolve()) in self.watched
+        """A watched file; while the file does not compile, any .sdf file in a watched folder too
+        (an import that was missing may just have been created)."""
+        real = os.path.realpath(path)
+        return real in self.watched or (self.error is not None and real.endswith(".sdf"))
 
     async def watch(self) -> None:
         """Recompile on every change of a watched file; folders, not files, are watched, so that
-        an editor that saves by renaming a new file over the old one is seen too."""
+        an editor that saves by renaming a new file over the old one is seen too. A folder that
+        disappears (a branch switch) is looked for again every second."""
         while True:
             self.watch_stop = asyncio.Event()
             folders = sorted({str(Path(f).parent) for f in self.watched if Path(f).parent.is_dir()})
-            async for _ in awatch(*folders, watch_filter=self._relevant, step=STEP_MS, debounce=400,
-                                  stop_event=self.watch_stop, recursive=False):
-                self.recompile()
+            if not folders:
+                await asyncio.sleep(1.0)
+                continue
+            try:
+                async for _ in awatch(*folders, watch_filter=self._relevant, step=STEP_MS, debounce=400,
+                                      stop_event=self.watch_stop, recursive=False):
+                    self.recompile()
+            except (OSError, RuntimeError) as exc:
+                print(f"sdfc preview: warning: watching {', '.join(folders)}: {exc}; trying again", file=sys.stderr)
+                await asyncio.sleep(1.0)
 
     # --- the websocket -------------------------------------------------------------------------
     async def broadcast(self, message: dict) -> None:
@@ -138,21 +154,22 @@ class Preview:
 
     async def websocket(self, request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(heartbeat=30, max_msg_size=1 << 20)
+        ws.headers.update(SECURITY_HEADERS)
         await ws.prepare(request)
         self.clients.add(ws)
-        await ws.send_str(json.dumps(self.hello()))
-        for message in (self.message, self.error):
-            if message is not None:
-                await ws.send_str(json.dumps(message))
-        if self.compiling is not None and not self.compiling.done():
-            await ws.send_str(json.dumps({"type": "compiling"}))
         bounds = BoundQueue(self, ws)
         try:
+            await ws.send_str(json.dumps(self.hello()))
+            for message in (self.message, self.error):
+                if message is not None:
+                    await ws.send_str(json.dumps(message))
+            if self.compiling is not None and not self.compiling.done():
+                await ws.send_str(json.dumps({"type": "compiling"}))
             async for msg in ws:
                 if msg.type != WSMsgType.TEXT:
                     continue
                 try:
-                    data = json.loads(msg.data)
+                    data = strict_json(msg.data)
                 except ValueError:
                     continue
                 if not isinstance(data, dict):
@@ -162,6 +179,8 @@ class Preview:
                 elif data.get("type") == "entry" and isinstance(data.get("name"), str):
                     self.entry = data["name"]
                     self.recompile()
+        except (ConnectionError, RuntimeError):
+            pass  # the page went away
         finally:
             self.clients.discard(ws)
             bounds.close()
@@ -170,7 +189,7 @@ class Preview:
     # --- the API -------------------------------------------------------------------------------
     async def _json(self, request: web.Request) -> dict:
         try:
-            data = await request.json()
+            data = strict_json(await request.text())
         except ValueError:
             raise web.HTTPBadRequest(text="expected a JSON body") from None
         if not isinstance(data, dict):
@@ -180,7 +199,7 @@ class Preview:
         return data
 
     def _entry(self, data: dict) -> str:
-        name = data.get("entry", self.entry)
+        name = data.get("entry", self.program_entry)
         if name not in [e.name for e in self.program.entries]:
             raise web.HTTPBadRequest(text=f"no entry {name!r}")
         return name
@@ -207,29 +226,30 @@ class Preview:
             raise web.HTTPBadRequest(text="expected a view")
         try:
             view = _check_view(view)
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise web.HTTPBadRequest(text=f"bad view: {exc}") from None
         if self.rendering is not None and not self.rendering.done():
             self.rendering.cancel()  # the newer view wins
-        self.rendering = asyncio.create_task(self.workers.run("render", self.path, self.source, entry, values, view))
+        job = self.rendering = asyncio.create_task(self.workers.run("render", self.path, self.source, entry, values, view))
         try:
-            out = await self.rendering
+            out = await asyncio.shield(job)  # (a request that goes away leaves the render to finish)
         except JobError as exc:
             return web.json_response({"error": exc.text})
         except asyncio.CancelledError:
-            if asyncio.current_task().cancelling():
-                raise
+            if not job.cancelled():
+                raise  # this request was cancelled, not its render
             return web.json_response({"error": "cancelled by a newer render"})
         return web.json_response({"png": base64.b64encode(out["png"]).decode(), "stats": out["stats"]})
 
     async def patch(self, request: web.Request) -> web.Response:
         data = await self._json(request)
         values = self._values(data)
+        out = {"set": set_flags(self.program, values)}
         try:
-            text = defaults_patch(self.program, values)
+            out["patch"] = defaults_patch(self.program, values)
         except SdfError as exc:
-            text = "\n".join(d.render() for d in exc.diagnostics)
-        return web.json_response({"set": set_flags(self.program, values), "patch": text})
+            out["error"] = "\n".join(d.render() for d in exc.diagnostics)
+        return web.json_response(out)
 
     async def state(self, request: web.Request) -> web.Response:
         return web.json_response({"version": self.version, "entry": self.entry, "file": self.path,
@@ -252,8 +272,18 @@ class Preview:
             if not hmac.compare_digest(given.encode(), self.token.encode()):
                 return web.Response(status=403, text="403: this server needs the token of the URL that sdfc preview printed\n",
                                     headers=SECURITY_HEADERS)
-            response = await handler(request)
-            response.headers.update(SECURITY_HEADERS)
+            try:
+                response = await handler(request)
+            except web.HTTPException as exc:
+                exc.headers.update(SECURITY_HEADERS)
+                raise
+            except (asyncio.CancelledError, ConnectionError):
+                raise
+            except Exception as exc:  # a bug: said in one line, and the server goes on
+                print(f"sdfc preview: error: {request.method} {request.path}: {type(exc).__name__}: {exc}", file=sys.stderr)
+                return web.Response(status=500, text=f"500: {type(exc).__name__}: {exc}\n", headers=SECURITY_HEADERS)
+            if not response.prepared:  # (a websocket has sent its headers)
+                response.headers.update(SECURITY_HEADERS)
             return response
 
         app = web.Application(middlewares=[guard], client_max_size=1 << 20)
@@ -264,23 +294,40 @@ class Preview:
         return app
 
 
+def strict_json(text: str):
+    """JSON as the standard defines it (no NaN or Infinity)."""
+    def refuse(name: str):
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def _number(x) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise ValueError(f"{x!r} is not a number")
+    x = float(x)  # (OverflowError for a huge integer)
+    if not math.isfinite(x):
+        raise ValueError("numbers must be finite")
+    return x
+
+
 def _check_view(view: dict) -> dict:
     """The render's view from the page: a camera, a size and a box of finite numbers."""
-    import math
-
     def vec(key: str, n: int) -> list[float]:
-        v = [float(x) for x in view[key]]
-        if len(v) != n or not all(math.isfinite(x) for x in v):
-            raise ValueError(f"{key}: expected {n} finite numbers")
-        return v
+        if not isinstance(view[key], list) or len(view[key]) != n:
+            raise ValueError(f"{key}: expected {n} numbers")
+        return [_number(x) for x in view[key]]
 
     out = {"eye": vec("eye", 3), "target": vec("target", 3), "up": vec("up", 3), "box": vec("box", 6),
-           "fov": float(view["fov"]), "width": int(view["width"]), "height": int(view["height"]),
-           "heatmap": bool(view.get("heatmap", False))}
+           "fov": _number(view["fov"]), "width": _number(view["width"]), "height": _number(view["height"]),
+           "heatmap": view.get("heatmap", False) is True}
     if not 0 < out["fov"] < 180:
         raise ValueError("fov: must lie in (0, 180) degrees")
-    if not (1 <= out["width"] <= 4096 and 1 <= out["height"] <= 4096):
-        raise ValueError("width, height: from 1 to 4096")
+    if not all(float(out[k]).is_integer() and 1 <= out[k] <= 4096 for k in ("width", "height")):
+        raise ValueError("width, height: whole numbers from 1 to 4096")
+    if not all(lo < hi for lo, hi in zip(out["box"][:3], out["box"][3:])):
+        raise ValueError("box: each low corner coordinate must be below the high one")
+    out["width"], out["height"] = int(out["width"]), int(out["height"])
     return out
 
 
@@ -312,13 +359,15 @@ class BoundQueue:
             if p.program is None or request.get("version") != p.version:
                 reply["stale"] = True  # asked of an older program: the page asks again when the new one arrives
             else:
-                program, entry = p.program, p.entry  # (a compile may replace them meanwhile)
+                program, entry = p.program, p.program_entry  # (a compile may replace them meanwhile)
                 try:
                     values = check_values(program, request.get("values", {}))
                     async with p.bound_lock:
                         reply["L"] = await loop.run_in_executor(None, bound_at, program, entry, values)
                 except SdfError as exc:
                     reply["error"] = exc.diagnostics[0].message
+                except Exception as exc:  # (the analysis runs in this process: a bug must not end the queue)
+                    reply["error"] = f"{type(exc).__name__}: {exc}"
             try:
                 await self.ws.send_str(json.dumps(reply))
             except (ConnectionError, RuntimeError):

@@ -16,14 +16,16 @@ void main() {
 
 const S = window.sdfPreview = {
   status: "connecting", version: 0, drawnVersion: 0, frames: 0, frameMs: null, L: null, entry: null,
-  entries: [], error: null, glError: null, stats: null, values: {}, applied: null, program: null,
+  entries: [], error: null, errors: 0, glError: null, stats: null, values: {}, applied: null, program: null,
   hits: () => readStats().hits, view: () => view(), lastBoundSeq: 0,
 };
 
 // --- WebGL ---------------------------------------------------------------------------------------
 const canvas = $("view");
 const gl = canvas.getContext("webgl2", {antialias: false, preserveDrawingBuffer: true, alpha: false});
-let tracerSource = null, prog = null, uniforms = {}, fbo = null, statsFbo = null, colorTex = null, statsTex = null;
+// active: the program drawn ({prog, uniforms, rows, version}), with S.applied ({values, L}) for it;
+// pending: a newer program waiting for the bound at the page's values (drawn once it arrives)
+let tracerSource = null, active = null, pending = null, fbo = null, statsFbo = null, colorTex = null, statsTex = null;
 let fboSize = [0, 0];
 const floatTargets = gl && !!gl.getExtension("EXT_color_buffer_float");
 
@@ -89,7 +91,7 @@ function targets(w, h) {  // the colour and the statistics (evaluations, hit, t)
   fboSize = [w, h];
 }
 
-function setParam(row, flat) {
+function setParam(uniforms, row, flat) {
   const loc = uniforms["scene_u." + row.field];
   if (loc === undefined || loc === null) return;  // optimized away
   if (row.type === "float") gl.uniform1f(loc, flat[0]);
@@ -105,14 +107,14 @@ function redraw() {
 
 function draw() {
   drawQueued = false;
-  if (!prog || !S.applied) return;
+  if (!active || !S.applied) return;
   const [w, h] = size();
   if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
   targets(w, h);
   const t0 = performance.now();
-  const u = name => uniforms[name];
-  gl.useProgram(prog);
-  for (const row of S.program.params) setParam(row, S.applied.values[row.name]);
+  const u = name => active.uniforms[name];
+  gl.useProgram(active.prog);
+  for (const row of active.rows) setParam(active.uniforms, row, S.applied.values[row.name]);
   const L = S.applied.L === null ? 1.0 : S.applied.L;
   const c = camera.basis(), R = S.render;
   gl.uniform1f(u("sdf_L"), L);
@@ -142,7 +144,7 @@ function draw() {
   S.frameMs = performance.now() - t0;
   fullMs = S.frameMs / (reduced * reduced);  // (time goes with the pixels)
   S.frames += 1;
-  S.drawnVersion = S.version;
+  S.drawnVersion = active.version;
   S.drawnL = S.applied.L;
   clearTimeout(draw.statsTimer);
   draw.statsTimer = setTimeout(updateStats, 150);
@@ -249,14 +251,16 @@ $("reset").addEventListener("click", () => { camera.reset(); redraw(); });
 const flat = v => (Array.isArray(v) ? v.flat() : [v]);
 const same = (a, b) => JSON.stringify(a) === JSON.stringify(b);
 
-function buildParams(rows, previous) {
+// A param keeps the page's value across a recompile where the user moved it and the new
+// declaration admits it (same size, inside the range); otherwise it takes the new default.
+function buildParams(rows, previous, previousRows) {
   const box = $("params");
   box.replaceChildren();
-  const values = {};
+  const values = {}, oldDefaults = Object.fromEntries((previousRows || []).map(r => [r.name, flat(r.default)]));
   for (const row of rows) {
     const def = flat(row.default), lo = row.min === null ? null : flat(row.min), hi = row.max === null ? null : flat(row.max);
-    const old = previous[row.name];
-    const ok = old && old.length === def.length &&
+    const old = previous[row.name], moved = old && !same(old, oldDefaults[row.name]);
+    const ok = moved && old.length === def.length &&
       old.every((x, k) => lo === null || (x >= lo[lo.length === 1 ? 0 : k] && x <= hi[hi.length === 1 ? 0 : k]));
     values[row.name] = ok ? old.slice() : def.slice();
     const set = document.createElement("fieldset");
@@ -287,7 +291,7 @@ function buildParams(rows, previous) {
         });
         line.append(slider, num);
       } else {
-        num.addEventListener("change", () => update(+num.value));
+        num.addEventListener("change", () => { if (num.value.trim() !== "") update(+num.value); });
         line.append(num);
       }
       set.append(line);
@@ -303,8 +307,8 @@ function buildParams(rows, previous) {
   return values;
 }
 
-// the bound for the values shown: asked of the server, one request at a time, the latest winning;
-// the image changes only with a bound computed for its values
+// the bound for the values shown: asked of the server, one request at a time, the latest values
+// winning; a program and its params are drawn only with a bound computed for them
 let seq = 0, inflight = null, wanted = false;
 function requestBound() {
   wanted = true;
@@ -317,15 +321,31 @@ function pump() {
   inflight = {seq, version: S.version, values: JSON.parse(JSON.stringify(S.values))};
   ws.send(JSON.stringify({type: "params", seq, version: S.version, values: inflight.values}));
 }
+function activate(candidate, values, L) {
+  if (active && active !== candidate) gl.deleteProgram(active.prog);
+  if (pending === candidate) pending = null;
+  active = candidate;
+  S.entry = candidate.entry;
+  S.applied = {values, L, version: candidate.version};
+  S.L = L;
+  redraw();
+}
 function onBound(msg) {
+  if (!inflight || msg.seq !== inflight.seq) return;  // (not the request in flight)
   const asked = inflight;
   inflight = null;
-  if (!asked || msg.seq !== asked.seq || msg.stale || msg.version !== S.version) { pump(); return; }
+  if (msg.stale || msg.version !== asked.version || asked.version !== S.version) {
+    if (asked.version !== S.version) wanted = true;  // asked of an older program: ask again
+    pump();
+    return;
+  }
   S.lastBoundSeq = msg.seq;
-  if (msg.error) { setStatus("params: " + msg.error, true); pump(); return; }
-  S.applied = {values: asked.values, L: msg.L === undefined ? null : msg.L};
-  S.L = S.applied.L;
-  redraw();
+  if (msg.error) {
+    setStatus("params: " + msg.error, true);
+  } else {
+    const target = pending && pending.version === asked.version ? pending : active && active.version === asked.version ? active : null;
+    if (target) activate(target, asked.values, msg.L === undefined ? null : msg.L);
+  }
   pump();
 }
 
@@ -342,33 +362,33 @@ function showDiagnostics() {
   $("diagnostics").textContent = text;
 }
 
-function onProgram(msg) {
-  let p;
-  try {
-    p = compile(msg.glsl + "\n" + tracerSource);
-  } catch (e) {
-    S.glError = String(e.message || e);
-    showDiagnostics();
-    setStatus("the generated GLSL did not compile in this browser", true);
-    return;
-  }
-  if (prog) gl.deleteProgram(prog);
-  prog = p;
-  uniforms = {};
+function build(msg) {  // the page's GL program of a program message
+  const prog = compile(msg.glsl + "\n" + tracerSource), uniforms = {};
   const n = gl.getProgramParameter(prog, gl.ACTIVE_UNIFORMS);
   for (let i = 0; i < n; i++) {
     const name = gl.getActiveUniform(prog, i).name;
     uniforms[name] = gl.getUniformLocation(prog, name);
   }
-  for (const name of ["sdf_L", "sdf_size", "sdf_eye", "sdf_fwd", "sdf_right", "sdf_up", "sdf_tan", "sdf_box_lo",
-    "sdf_box_hi", "sdf_precision", "sdf_max_steps", "sdf_cut", "sdf_mode", "sdf_heat_top", "sdf_light",
-    "sdf_albedo", "sdf_background", "sdf_ambient"]) {
-    if (!(name in uniforms)) uniforms[name] = gl.getUniformLocation(prog, name);
+  return {prog, uniforms, rows: msg.params, version: msg.version, entry: msg.entry};
+}
+
+function onProgram(msg) {
+  if (active && msg.version === active.version && !pending) return;  // (sent again on a reconnect)
+  let candidate;
+  try {
+    candidate = build(msg);
+  } catch (e) {
+    S.glError = String(e.message || e);
+    S.glErrorVersion = msg.version;
+    showDiagnostics();
+    setStatus("the generated GLSL did not compile in this browser", true);
+    return;
   }
+  if (pending) gl.deleteProgram(pending.prog);
+  pending = candidate;
   const oldRows = S.program ? S.program.params : null;
   S.program = msg;
   S.version = msg.version;
-  S.entry = msg.entry;
   S.entries = msg.entries;
   S.error = null;
   S.glError = null;
@@ -379,16 +399,13 @@ function onProgram(msg) {
     select.replaceChildren(...msg.entries.map(name => new Option(name, name)));
   }
   select.value = msg.entry;
-  if (!same(oldRows, msg.params)) S.values = buildParams(msg.params, S.values);
+  if (!same(oldRows, msg.params)) S.values = buildParams(msg.params, S.values, oldRows);
   setStatus(`compiled ${msg.entry} (${msg.ms.toFixed(0)} ms)` + (msg.warnings ? "; warnings below" : ""));
-  const atDefaults = msg.params.every(row => same(S.values[row.name], flat(row.default)));
-  if (atDefaults) {  // the program carries the bound at the defaults
-    S.applied = {values: JSON.parse(JSON.stringify(S.values)), L: msg.bound};
-    S.L = msg.bound;
-    redraw();
+  if (msg.params.every(row => same(S.values[row.name], flat(row.default)))) {
+    activate(candidate, JSON.parse(JSON.stringify(S.values)), msg.bound);  // the program carries the bound at the defaults
+  } else {
+    requestBound();  // the old program stays until the bound at the page's values arrives
   }
-  inflight = null;
-  if (!atDefaults) requestBound();
 }
 
 let ws = null;
@@ -410,15 +427,25 @@ function connect() {
       onProgram(msg);
     } else if (msg.type === "error") {
       S.error = msg.text;  // the last good image stays
+      S.errors += 1;
       showDiagnostics();
       setStatus("the file does not compile: the last good program is shown", true);
     } else if (msg.type === "bound") {
       onBound(msg);
     }
   };
-  ws.onclose = () => {
-    setStatus("disconnected from sdfc preview (stopped?); retrying", true);
+  ws.onclose = async () => {
     inflight = null;
+    wanted = true;
+    let status = 0;
+    try {
+      status = (await fetch(withToken("/api/state"))).status;
+    } catch (e) { /* not listening */ }
+    if (status === 403) {  // another server on this port: a restarted sdfc preview has a new token
+      setStatus("this page's sdfc preview has stopped: open the URL that the running one printed", true);
+      return;
+    }
+    setStatus("disconnected from sdfc preview (stopped?); retrying", true);
     setTimeout(connect, 1000);
   };
 }
@@ -427,8 +454,12 @@ function connect() {
 async function post(path, body) {
   const r = await fetch(withToken(path), {method: "POST", headers: {"Content-Type": "application/json"}, body: JSON.stringify(body)});
   if (!r.ok) throw new Error(`${path}: ${r.status} ${await r.text()}`);
-  return r.json();
+  const out = await r.json();
+  if (out.error) throw new Error(out.error);
+  return out;
 }
+const button = (id, action) => $(id).addEventListener("click", () =>
+  action().catch(e => setStatus(String(e.message || e), true)));
 
 function view() {
   return {eye: camera.eye, target: camera.target, up: camera.up, fov: camera.fov, width: canvas.width,
@@ -454,44 +485,41 @@ $("save").addEventListener("click", () => {
   }, "image/png");
 });
 
-$("render").addEventListener("click", async () => {
-  if (!S.applied) return;
+button("render", async () => {
+  if (!S.applied || !active) return;
   setStatus("sdfc render of this view…");
-  try {
-    const out = await post("/api/render", {entry: S.entry, params: S.applied.values, view: view()});
-    if (out.error) throw new Error(out.error);
-    $("render-image").src = "data:image/png;base64," + out.png;
-    $("render-stats").textContent = Object.entries(out.stats).map(([k, v]) => `${k} ${typeof v === "number" ? +v.toPrecision(5) : v}`).join(" · ");
-    $("rendered").hidden = false;
-    S.rendered = out.stats;
-    setStatus("rendered with sdfc render (OpenCL)");
-  } catch (e) {
-    setStatus(String(e.message || e), true);
-  }
+  const out = await post("/api/render", {entry: S.entry, params: S.applied.values, view: view()});
+  $("render-image").src = "data:image/png;base64," + out.png;
+  $("render-stats").textContent = Object.entries(out.stats).map(([k, v]) => `${k} ${typeof v === "number" ? +v.toPrecision(5) : v}`).join(" · ");
+  $("rendered").hidden = false;
+  S.rendered = out.stats;
+  setStatus("rendered with sdfc render (OpenCL)");
 });
 $("render-close").addEventListener("click", () => { $("rendered").hidden = true; });
 
-$("flags").addEventListener("click", async () => {
+button("flags", async () => {
   const out = await post("/api/patch", {params: S.values});
   const c = camera;
   const cam = [...c.eye, ...c.target, c.fov].map(num).join(",");
   const render = ["sdfc", "render", S.file || $("file").textContent, "--entry", S.entry, ...out.set.split(" ").filter(Boolean),
-                  "--camera", cam, "--up", c.up.map(num).join(","), "--size", `${canvas.width}x${canvas.height}`, "-o", `${S.entry}.png`];
+                  "--camera", cam, "--up", c.up.map(num).join(","), "--size", `${canvas.width}x${canvas.height}`,
+                  ...(same(S.render.box, [-1, -1, -1, 1, 1, 1]) ? [] : [`--box=${S.render.box.map(num).join(",")}`]),
+                  "-o", `${S.entry}.png`];
   S.copied = out.set;
   showCopied((out.set || "(every param is at its default)") + "\n\n" + render.map(shellWord).join(" "));
 });
 
-$("patch").addEventListener("click", async () => {
+button("patch", async () => {
   const out = await post("/api/patch", {params: S.values});
   S.copied = out.patch;
   showCopied(out.patch || "(every param is at its default: nothing to patch)");
 });
 
-$("explain").addEventListener("click", async () => {
+button("explain", async () => {
   const box = $("explanation");
   box.hidden = false;
   box.textContent = "explaining…";
-  const out = await post("/api/explain", {entry: S.entry});
+  const out = await post("/api/explain", {entry: S.entry}).catch(e => { box.hidden = true; throw e; });
   box.textContent = out.text;
   S.explanation = out.text;
 });
