@@ -681,6 +681,14 @@ def renderers() -> dict[str, type[CLikeRenderer]]:
     return {name: classes[name] for name in TARGETS}
 
 
+def entry_only_renderer(target: str) -> type[CLikeRenderer]:
+    """A target's renderer without P_lipschitz and P_normalized: the entry's code alone, for hosts
+    that take the bound from elsewhere (sdfc preview computes it for the params shown; the test
+    libraries evaluate the entry only) and so skip the bound's analysis."""
+    base = renderers()[target]
+    return type(base.__name__ + "EntryOnly", (base,), {"bound_functions": lambda self: []})
+
+
 def emit(program: Program, entry: str | None = None, opts: Options | None = None) -> str:
     """Generate the source text of one entry for a target."""
     opts = opts or Options()

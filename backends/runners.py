@@ -29,8 +29,6 @@ from sdflang.types import Type
 from .dialects import DEFAULT_MATH, MATH_MODES
 from .emitter import GRIDV_RUN, Options, default_prefix, emit, param_layout, symbol
 
-DEFAULT_LEAVES = Options().bound_leaves
-
 # -O1: these libraries check values (sdfc eval --backend c, the tests), and the generated code gives
 # the same bits at every optimization level (no contraction, no fast-math); -O1 compiles the
 # conformance library a third faster than -O2. Speed is measured with the flags of spec/abi.md.
@@ -159,16 +157,24 @@ def compile_c(header: str, prefix: str, double: bool) -> ctypes.CDLL:
 _C_PREPARED: dict = {}
 
 
-def prepare_c(items, math: str = DEFAULT_MATH, bound_leaves: int = DEFAULT_LEAVES) -> None:
+def entry_only(program: Program, entry: str | None, opts: Options) -> str:
+    """The target's file without P_lipschitz and P_normalized: what the libraries of prepare_c and
+    prepare_opencl call (the entry, whose code does not depend on the bound), without the bound's
+    analysis (a third of the time of preparing the conformance vectors)."""
+    from .emitter import entry_only_renderer
+
+    return entry_only_renderer(opts.target)(program, entry, opts).render()
+
+
+def prepare_c(items, math: str = DEFAULT_MATH) -> None:
     """Compile many (program, entry, double) at once into one library, so that later run_c calls
-    for them need no compiler run (each gets its own prefix inside the library). bound_leaves is
-    the emitted P_lipschitz's (the entry's code does not depend on it): few leaves analyse fast,
-    for callers that evaluate the entry only."""
+    of their entries (function "eval") need no compiler run (each gets its own prefix inside the
+    library)."""
     parts, names = [], []
     for i, (program, entry, double) in enumerate(items):
         prefix, fn = f"t{i}", f"sdf_batch_t{i}"
-        opts = Options("c", prefix=prefix, double=double, math=math, bound_leaves=bound_leaves)
-        parts.append(_c_wrapper(emit(program, entry, opts), prefix, double, fn))
+        opts = Options("c", prefix=prefix, double=double, math=math)
+        parts.append(_c_wrapper(entry_only(program, entry, opts), prefix, double, fn))
         names.append(((id(program), program.entry(entry).name, double, math), fn))
     if parts:
         lib = compile_c_source("".join(parts), c_flags(math))
@@ -313,15 +319,14 @@ def build_opencl(source: str):
 _CL_PREPARED: dict = {}
 
 
-def prepare_opencl(items, math: str = DEFAULT_MATH, bound_leaves: int = DEFAULT_LEAVES) -> None:
+def prepare_opencl(items, math: str = DEFAULT_MATH) -> None:
     """Build many (program, entry, double) as one OpenCL program per precision, so later
-    run_opencl calls for them need no build."""
+    run_opencl calls of their entries (function "eval") need no build."""
     for double in (False, True):
         chosen = [(i, prog, entry) for i, (prog, entry, d) in enumerate(items) if d == double]
         if not chosen:
             continue
-        source = "\n".join(emit(prog, entry, Options("opencl", prefix=f"t{i}", double=double, math=math,
-                                                  bound_leaves=bound_leaves))
+        source = "\n".join(entry_only(prog, entry, Options("opencl", prefix=f"t{i}", double=double, math=math))
                            for i, prog, entry in chosen)
         built = build_opencl(source)
         for i, prog, entry in chosen:

@@ -43,9 +43,9 @@ def prepare(evaluator: str, math: str = "fast", cases: bool = True) -> None:
         prog = table_program(case.source)
         for entry in case.entries or (prog.entries[0].name,):
             items += [(prog, entry, d) for d in ((False, True) if evaluator == "c" else (False,))]
-    # the vectors evaluate the entry only, whose code does not depend on the bound's leaves: one
-    # leaf keeps the bound's analysis short (tests/test_runtime_bounds.py checks P_lipschitz)
-    {"c": runners.prepare_c, "opencl": runners.prepare_opencl}[evaluator](items, math=math, bound_leaves=1)
+    # the vectors evaluate the entry only: its code without P_lipschitz (tests/test_runtime_bounds.py
+    # checks that)
+    {"c": runners.prepare_c, "opencl": runners.prepare_opencl}[evaluator](items, math=math)
 
 
 def program(rel: str) -> sdflang.Program:

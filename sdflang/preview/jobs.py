@@ -16,22 +16,12 @@ import pickle
 import time
 from pathlib import Path
 
-from ..backends.target_glsl import GLSLRenderer
 from ..bounds import at_point
 from ..diagnostics import SdfError
 from ..parser import decode_source, read_source
 from ..program import Program, builtin_stdlib_dir, load_source
 
 PREFIX = "scene"  # the page's tracer (static/tracer.glsl) calls scene_sdf and sets scene_u
-
-
-class FieldRenderer(GLSLRenderer):
-    """GLSL ES 3.00 (standalone: the params uniform, scene_sdf) without P_lipschitz and P_normalized:
-    the page takes its bound from the server, computed for the params it shows (a bound function
-    of the params would cost the emitter its k-d tree, seconds for the large examples)."""
-
-    def bound_functions(self) -> list[str]:
-        return []
 
 
 def in_stdlib(path: str) -> bool:
@@ -61,12 +51,15 @@ def compile_job(path: str, entry: str | None) -> dict:
     program = load_source(src)
     names = [e.name for e in program.entries]
     name = entry if entry in names else names[0]
-    from ..backends.emitter import Options
+    from ..backends.emitter import Options, entry_only_renderer
 
     # --math precise (the GLSL built-ins): SwiftShader, Chromium's CPU WebGL, takes minutes to compile
     # sdflang's fast-math sin and cos inside the tracer's loop (fibers_2d), and milliseconds these
     opts = Options("glsl", prefix=PREFIX, glsl_version="300es", math="precise")
-    renderer = FieldRenderer(program, name, opts)
+    # without P_lipschitz: the page takes its bound from the server, computed for the params it
+    # shows (a bound function of the params would cost the emitter its k-d tree: seconds for the
+    # large examples)
+    renderer = entry_only_renderer("glsl")(program, name, opts)
     glsl = renderer.render()
     rows = renderer.param_rows(offsets=False)
     L = bound_at(program, name, {})
