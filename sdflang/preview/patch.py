@@ -6,15 +6,10 @@ from __future__ import annotations
 import difflib
 from pathlib import Path
 
+from ..cli import _num as number  # integers without '.0', others in full precision: an .sdf literal and a --set value
 from ..diagnostics import error
 from ..parser import parse_source, read_source
 from ..program import Program
-
-
-def number(x: float) -> str:
-    """A number as an .sdf literal and a --set value: integers without '.0', others in full precision."""
-    x = float(x)
-    return str(int(x)) if x.is_integer() and abs(x) < 1e15 else repr(x)
 
 
 def check_values(program: Program, values: dict) -> dict[str, tuple[float, ...]]:
