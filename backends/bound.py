@@ -25,7 +25,7 @@ import re
 from sdflang.bounds import BoundFunction, Boxed, Combine, Conditioned, Leaf, RuntimePlan, Split
 from sdflang.chain import CHAIN_INFLATE, CW_FLOOR, CW_STEPS, Jacobian, TableChain
 from sdflang.ir import Op, Ty
-from sdflang.lipschitz import COND_PIECES, COND_RATIO, SUM_PIECES, angle_box, multiple_of
+from sdflang.lipschitz import COND_PIECES, COND_RATIO, SUM_PIECES, Domain, angle_box, multiple_of
 
 # Relative inflation of the runtime result for the rounding of the interval code itself.
 RUNTIME_INFLATE = {False: 1e-4, True: 1e-9}
@@ -106,6 +106,104 @@ def glsl_selects(line: str) -> str:
         assert m is not None or "?" not in line, f"a conditional outside a statement: {line!r}"
         return line
     return f"{m.group(1)}{m.group(2)}{_glsl_expr(m.group(3))};{m.group(4) or ''}"
+
+
+class TextDomain(Domain):
+    """sdflang.lipschitz.Domain's elementwise operations spelled as the target's expressions: an end
+    is a name or a literal (bind makes a named value), a point's two ends are one name."""
+
+    def __init__(self, b: BoundEmitter, inf: str):
+        self.b = b
+        self.zero = b.lit(0.0)
+        self.inf = inf
+        self.ninf = f"(-{self.inf})"
+        self.P = b.helper("ivp")
+        self.lo, self.hi = b.helper("ivlo"), b.helper("ivhi")
+
+    @staticmethod
+    def point(a) -> bool:
+        return a[0] == a[1]
+
+    def bind(self, x: str) -> str:
+        return self.b.var(x)
+
+    def num(self, x: float) -> str:
+        return self.b.lit(x)
+
+    def add(self, x: str, y: str) -> str:
+        return f"{x} + {y}"
+
+    def neg(self, x: str) -> str:
+        return f"-{x}"
+
+    def mul(self, x: str, y: str) -> str:
+        return f"{x} * {y}"
+
+    def div(self, x: str, y: str) -> str:
+        return f"{x} / {y}"
+
+    def prod(self, x: str, y: str) -> str:
+        return f"{self.P}({x}, {y})"
+
+    def sqrt(self, x: str) -> str:
+        return self.b.f(Op.SQRT, x)
+
+    def abs(self, x: str) -> str:
+        return self.b.f(Op.ABS, x)
+
+    def min(self, *xs: str) -> str:
+        return self.b.mn(*xs)
+
+    def max(self, *xs: str) -> str:
+        return self.b.mx(*xs)
+
+    def lo_end(self, x: str) -> str:
+        return f"{self.lo}({x})"
+
+    def hi_end(self, x: str) -> str:
+        return f"{self.hi}({x})"
+
+    def le0(self, x: str) -> str:
+        return f"{x} <= {self.zero}"
+
+    def ge0(self, x: str) -> str:
+        return f"{x} >= {self.zero}"
+
+    def has0(self, lo: str, hi: str) -> str:
+        return f"({lo} <= {self.zero} && {hi} >= {self.zero})"
+
+    def select(self, c: str, a: str, b: str) -> str:
+        return f"{c} ? {a} : {b}"
+
+    @staticmethod
+    def group(x: str) -> str:
+        return f"({x})"
+
+
+class _TextSinCos:
+    """The sin and cos ranges of [lo, hi] as code, each made where a rule first reads it (cos as
+    the sine a quarter turn on)."""
+
+    def __init__(self, b: BoundEmitter, lo: str, hi: str):
+        self.b, self.lo, self.hi = b, lo, hi
+        self._sin = self._cos = None
+
+    def _range(self, lo: str, hi: str) -> tuple[str, str]:
+        b = self.b
+        return b.var(f"{b.helper('ivsinlo')}({lo}, {hi})"), b.var(f"{b.helper('ivsinhi')}({lo}, {hi})")
+
+    @property
+    def sin(self) -> tuple[str, str]:
+        if self._sin is None:
+            self._sin = self._range(self.lo, self.hi)
+        return self._sin
+
+    @property
+    def cos(self) -> tuple[str, str]:
+        if self._cos is None:
+            q = self.b.lit(math.pi / 2)
+            self._cos = self._range(f"{self.lo} + {q}", f"{self.hi} + {q}")
+        return self._cos
 
 
 class BoundEmitter:
@@ -617,58 +715,15 @@ class BoundEmitter:
         return self.f(Op.MAX, self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1]))
 
     def emit_nodes(self, ids: list[int], rng: dict, grad: dict, box_of: dict, inf: str) -> None:
-        """The forward interval ranges and gradients of the nodes ids, as code."""
-        # Over 120 lines on purpose: one branch per op, the emitted copy of the analysis's forward
-        # rules, kept in their order until both are generated from one interval domain (issue #24).
+        """The forward interval ranges and gradients of the nodes ids, as code: the rules of
+        sdflang.lipschitz.Domain spelled in the target's text (TextDomain)."""
         em, g = self.em, self.g
-        zero = self.lit(0.0)
-        P = self.helper("ivp")
+        D = TextDomain(self, inf)
         var = self.var
-
-        def mul(a: tuple[str, str], b: tuple[str, str]) -> tuple[str, str]:
-            if a[0] == a[1] and b[0] == b[1]:
-                v = var(f"{P}({a[0]}, {b[0]})")
-                return v, v
-            ps = [var(f"{P}({x}, {y})") for x in dict.fromkeys(a) for y in dict.fromkeys(b)]
-            return var(self.mn(*ps)), var(self.mx(*ps))
-
-        def add(a, b):
-            if a is None:
-                return b
-            if b is None:
-                return a
-            if a[0] == a[1] and b[0] == b[1]:
-                v = var(f"{a[0]} + {b[0]}")
-                return v, v
-            return (var(f"{self.helper('ivlo')}({a[0]} + {b[0]})"), var(f"{self.helper('ivhi')}({a[1]} + {b[1]})"))
-
-        def neg(a):
-            if a is None:
-                return None
-            if a[0] == a[1]:
-                v = var(f"-{a[0]}")
-                return v, v
-            return var(f"-{a[1]}"), var(f"-{a[0]}")
-
-        mag = self.mag
-
-        def mig(a):
-            if a[0] == a[1]:
-                return self.f(Op.ABS, a[0])
-            return f"(({a[0]} <= {zero} && {a[1]} >= {zero}) ? {zero} : {self.f(Op.MIN, self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1]))})"
-
-        def sin_of(lo, hi):
-            return (var(f"{self.helper('ivsinlo')}({lo}, {hi})"), var(f"{self.helper('ivsinhi')}({lo}, {hi})"))
-
-        half_pi = self.lit(math.pi / 2)
         for i in ids:
             n = g.nodes[i]
-            if n.op is Op.CONST:
-                v = em.leaf(n)
-                rng[i], grad[i] = (v, v), [None] * 3
-                continue
-            if n.op is Op.PARAM:
-                v = em.param_access(*n.attr)
+            if n.op in (Op.CONST, Op.PARAM):
+                v = em.leaf(n) if n.op is Op.CONST else em.param_access(*n.attr)
                 rng[i], grad[i] = (v, v), [None] * 3
                 continue
             if n.op is Op.POINT:
@@ -676,34 +731,11 @@ class BoundEmitter:
                 rng[i] = (f"(-{inf})", inf)
                 grad[i] = [(one, one) if k == n.attr else None for k in range(3)]
                 continue
-            ar = [rng[a] for a in n.args]
-            ag = [grad[a] for a in n.args]
-            if n.op is Op.ADD:
-                rng[i] = add(ar[0], ar[1])
-                grad[i] = [add(x, y) for x, y in zip(ag[0], ag[1])]
-            elif n.op is Op.SUB:
-                rng[i] = add(ar[0], neg(ar[1]))
-                grad[i] = [add(x, neg(y)) for x, y in zip(ag[0], ag[1])]
-            elif n.op is Op.NEG:
-                rng[i] = neg(ar[0])
-                grad[i] = [neg(x) for x in ag[0]]
-            elif n.op is Op.MUL:
-                rng[i] = mul(ar[0], ar[1])
-                grad[i] = [add(None if gb is None else mul(ar[0], gb), None if ga is None else mul(ar[1], ga))
-                           for ga, gb in zip(ag[0], ag[1])]
-            elif n.op is Op.DIV:
-                lo, hi = ar[1]
-                has0 = f"({lo} <= {zero} && {hi} >= {zero})"
-                one = self.lit(1.0)
-                inv = (var(f"{has0} ? (-{inf}) : {one} / {hi}"), var(f"{has0} ? {inf} : {one} / {lo}"))
-                rng[i] = mul(ar[0], inv)
-                coef = mul(ar[0], mul(inv, inv))
-                grad[i] = [add(None if ga is None else mul(inv, ga), None if gb is None else neg(mul(coef, gb)))
-                           for ga, gb in zip(ag[0], ag[1])]
-            elif n.op in (Op.SIN, Op.COS):
+            sc = None
+            if n.op in (Op.SIN, Op.COS):
                 boxed = angle_box(g, n.args[0], box_of)
                 if boxed is None:
-                    lo, hi = ar[0]
+                    lo, hi = rng[n.args[0]]
                 elif n.args[0] in box_of:
                     lo, hi = boxed
                 else:  # an integer multiple k of a boxed angle: k times its box
@@ -711,47 +743,5 @@ class BoundEmitter:
                     blo, bhi = box_of[base]
                     lo, hi = (var(f"{self.lit(float(k))} * {blo}"), var(f"{self.lit(float(k))} * {bhi}")) if k > 0 else (
                         var(f"{self.lit(float(k))} * {bhi}"), var(f"{self.lit(float(k))} * {blo}"))
-                if n.op is Op.SIN:
-                    rng[i] = sin_of(lo, hi)
-                    d = sin_of(f"{lo} + {half_pi}", f"{hi} + {half_pi}")
-                else:
-                    rng[i] = sin_of(f"{lo} + {half_pi}", f"{hi} + {half_pi}")
-                    d = neg(sin_of(lo, hi))
-                grad[i] = [None if x is None else mul(d, x) for x in ag[0]]
-            elif n.op in (Op.MIN, Op.MAX):
-                f = self.mn if n.op is Op.MIN else self.mx
-                rng[i] = (var(f(ar[0][0], ar[1][0])), var(f(ar[0][1], ar[1][1])))
-                grad[i] = []
-                for x, y in zip(ag[0], ag[1]):
-                    if x is None and y is None:
-                        grad[i].append(None)
-                        continue
-                    x = x or (zero, zero)
-                    y = y or (zero, zero)
-                    grad[i].append((var(self.mn(x[0], y[0])), var(self.mx(x[1], y[1]))))
-            elif n.op is Op.ABS:
-                lo, hi = ar[0]
-                rng[i] = (var(mig(ar[0])), var(mag(ar[0])))
-                grad[i] = []
-                for x in ag[0]:
-                    if x is None:
-                        grad[i].append(None)
-                        continue
-                    m = var(mag(x))
-                    grad[i].append((var(f"{lo} >= {zero} ? {x[0]} : ({hi} <= {zero} ? -{x[1]} : -{m})"),
-                                    var(f"{lo} >= {zero} ? {x[1]} : ({hi} <= {zero} ? -{x[0]} : {m})")))
-            elif n.op is Op.LENGTH:
-                migs = [var(mig(r)) for r in ar]
-                mags = [var(mag(r)) for r in ar]
-                rng[i] = (var(self.f(Op.SQRT, " + ".join(f"{x} * {x}" for x in migs))),
-                          var(self.f(Op.SQRT, " + ".join(f"{x} * {x}" for x in mags))))
-                grad[i] = []
-                for j in range(3):
-                    parts = [mag(gr[j]) for gr in ag if gr[j] is not None]
-                    if not parts:
-                        grad[i].append(None)
-                        continue
-                    m = var(self.f(Op.SQRT, " + ".join(f"({x}) * ({x})" for x in parts)))
-                    grad[i].append((var(f"-{m}"), m))
-            else:
-                raise AssertionError(f"interval code for {n.op}")
+                sc = _TextSinCos(self, lo, hi)
+            rng[i], grad[i] = D.forward(n.op, [rng[a] for a in n.args], [grad[a] for a in n.args], sc)

@@ -12,7 +12,9 @@ The public API, re-exported from the package's files (one role each):
 - ``tree.py``: the refinement branch by branch (:func:`refine_tree`), with ``conditioned.py``
   (min(c, X)), ``angles.py`` and ``symmetry.py`` (the searches over angles), ``ridge.py`` (the
   directions of a sum's terms);
-- ``boxes.py`` and ``domain.py``: interval arithmetic over boxes of angles, in numpy arrays;
+- ``dual.py``: the interval/dual domain (:class:`Domain`), the forward rules every consumer runs
+  (numpy arrays here, C-like text in backends/bound.py); ``boxes.py`` and ``domain.py``: interval
+  arithmetic over boxes of angles, in numpy arrays;
 - ``constants.py``: the tuning constants; ``caches.py``: what analyses remember across programs.
 
 A test that replaces a name the analysis looks up (a function, a flag) patches it in the file that
@@ -28,6 +30,7 @@ from .caches import SUBDIVIDED, clear_caches
 from .conditioned import CondStructure, cond_pieces, conditioned_eval, conditioned_structure, sum_edges
 from .constants import COND_PIECES, COND_RATIO, INFLATE, RIDGE_GENERATORS, SUM_PIECES
 from .domain import TWO_PI_, grid_indices, spectral, v_sincos, v_sincos_quarter
+from .dual import ARRAYS, FORWARD_OPS, ArrayDomain, Domain, SinCos
 from .entry import analyze, analyze_box, param_intervals
 from .report import explain
 from .ridge import RIDGE_HOW
@@ -37,7 +40,7 @@ from .values import NO_GRAD, Bound, Grad, NodeBound
 
 __all__ = [
     "COND_HOW", "COND_PIECES", "COND_RATIO", "INFLATE", "NO_GRAD", "RIDGE_GENERATORS", "RIDGE_HOW", "SPLIT_HOW",
-    "SUBDIVIDED", "SUM_PIECES", "TWO_PI_", "Analysis", "Bound", "CondStructure", "Grad", "NodeBound", "analyze",
+    "ARRAYS", "FORWARD_OPS", "SUBDIVIDED", "SUM_PIECES", "TWO_PI_", "Analysis", "ArrayDomain", "Domain", "SinCos", "Bound", "CondStructure", "Grad", "NodeBound", "analyze",
     "analyze_box", "angle_box", "angle_symmetries", "box_fixed", "box_grad", "box_side", "clear_caches",
     "cond_pieces", "conditioned_eval", "conditioned_structure", "explain", "gram_ratio", "grid_indices",
     "grid_range", "most_used", "multiple_of", "natural_nodes", "orbit_representatives", "param_intervals",
