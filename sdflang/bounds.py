@@ -629,17 +629,17 @@ def runtime_bound(program, entry: str | None, plan: RuntimePlan, values: dict) -
             return jacobian_bound(program.graph, p, a.nodes)
         if isinstance(p, Conditioned):
             leaves = [go(x) for x in p.parts]
-            rng, norms = natural_nodes(program.graph, p.st.node, a.nodes, exact=True)
+            rng, norms = natural_nodes(program.graph, p.st.node, a.nodes)
             bounds = {x: min(b, norms[x]) for x, b in zip(p.st.leaves, leaves)}
             for x, part in zip(p.st.leaves, p.parts):
                 if isinstance(part, Boxed) and part.ranged:
-                    m = grid_range(program.graph, part.root, a.nodes, list(part.angles), part.side, exact=True)
+                    m = grid_range(program.graph, part.root, a.nodes, list(part.angles), part.side)
                     r = Interval(max(rng[x].lo, -m), min(rng[x].hi, m))
                     rng[x] = r if r.lo <= r.hi else rng[x]
             return conditioned_eval(program.graph, p.st, rng, bounds, norms)[0]
         if isinstance(p, Boxed):
             b = refine_over_angles(program.graph, p.root, a.nodes, angles=list(p.angles),
-                                   max_boxes=p.side ** len(p.angles), exact=True)
+                                   max_boxes=p.side ** len(p.angles))
             return math.inf if b is None else b
         parts = [go(x) for x in p.parts]
         if p.kind == "max":

@@ -78,12 +78,12 @@ def spectral_bound(rows: list) -> np.ndarray:
 
 def jacobian_bound(graph, plan: Jacobian, nodes: dict) -> float:
     """The Jacobian plan's bound with the params' ranges of ``nodes`` (an analysis at the values),
-    in the interval code's arithmetic (lipschitz.box_grad, exact)."""
+    in the interval code's arithmetic (lipschitz.box_grad)."""
     m = len(plan.angles)
     edges = np.linspace(0.0, TWO_PI_, plan.side + 1)
     grid = grid_indices(plan.side, m)
     lows, highs = [edges[g] for g in grid], [edges[g + 1] for g in grid]
-    rows = [[np.maximum(abs(lo), abs(hi)) for lo, hi in box_grad(graph, y, nodes, list(plan.angles), lows, highs, exact=True)]
+    rows = [[np.maximum(abs(lo), abs(hi)) for lo, hi in box_grad(graph, y, nodes, list(plan.angles), lows, highs)]
             for y in plan.ys]
     norms = spectral_bound(rows)
     best = float(np.max(np.where(np.isnan(norms), np.inf, norms)))

@@ -139,13 +139,13 @@ def box_side(m: int, max_boxes: int) -> int:
 
 
 def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], angles: list[int] | None = None,
-                       max_boxes: int = MAX_BOXES, exact: bool = False) -> float | None:
+                       max_boxes: int = MAX_BOXES) -> float | None:
     """A tighter gradient bound for a sum of trigonometric products, or None when not applicable:
     the largest bound over a uniform grid of boxes of the angles.
 
     With ``angles`` given (at most 4), those nodes are boxed whatever their count: the runtime
-    bound of the generated code (:mod:`backends.bound`) is this computation at the params' values,
-    with ``exact`` its products (see :func:`_box_grad`).
+    bound of the generated code (:mod:`backends.bound`) is this computation at the params' values
+    (the same rules: :mod:`sdflang.lipschitz.dual`).
     """
     if angles is None:
         angles = select_angles(graph, root, nodes)
@@ -155,6 +155,6 @@ def refine_over_angles(graph: Graph, root: int, nodes: dict[int, NodeBound], ang
     s = box_side(m, max_boxes)
     edges = np.linspace(0.0, TWO_PI_, s + 1)
     grid = grid_indices(s, m)
-    norms = box_norms(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid], exact=exact)
+    norms = box_norms(graph, root, nodes, angles, [edges[g] for g in grid], [edges[g + 1] for g in grid])
     best = float(np.max(norms))
     return best if math.isfinite(best) else None

@@ -79,29 +79,6 @@ def v_sincos_quarter(lo, hi):
             (np.maximum(-1.0, np.minimum(ca, cb) - 1e-15), np.minimum(1.0, np.maximum(ca, cb) + 1e-15)))
 
 
-def _fmul(a, b):
-    """Interval products of (lo, hi) pairs of arrays or floats; None is an exact zero. A NaN end
-    (0 * inf on both candidate ends) propagates, and the caller reads it as no bound."""
-    if a is None or b is None:
-        return None
-    alo, ahi = a
-    blo, bhi = b
-    if isinstance(alo, float) and alo == ahi:  # a constant factor (float or numpy scalar): a scaling
-        return (alo * blo, alo * bhi) if alo >= 0 else (alo * bhi, alo * blo)
-    if isinstance(blo, float) and blo == bhi:
-        return (blo * alo, blo * ahi) if blo >= 0 else (blo * ahi, blo * alo)
-    p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
-    lo = np.fmin(p1, p2)  # (then in place: the same values, with fewer arrays made)
-    hi = np.fmax(p1, p2)
-    if isinstance(lo, np.ndarray):
-        np.fmin(lo, p3, out=lo)
-        np.fmin(lo, p4, out=lo)
-        np.fmax(hi, p3, out=hi)
-        np.fmax(hi, p4, out=hi)
-        return lo, hi
-    return np.fmin(np.fmin(lo, p3), p4), np.fmax(np.fmax(hi, p3), p4)
-
-
 def _amul(a, b):
     """Interval products of (lo, hi) pairs of arrays or numbers, with 0 * inf = 0 (as
     :class:`Interval`: an infinite end stands for unboundedly large finite values)."""
@@ -148,29 +125,6 @@ def _fadd(a, b, sign: float = 1.0):
     if a is None:
         return b
     return a[0] + b[0], a[1] + b[1]
-
-
-def _ivmul(a, b):
-    """Interval products as the generated code's (sdf_ivp: a product with a zero operand is 0, then
-    fmin and fmax of the four); None is an exact zero."""
-    if a is None or b is None:
-        return None
-    ps = [np.where((x == 0) | (y == 0), 0.0, np.multiply(x, y)) for x in a for y in b]
-    lo, hi = np.fmin(np.fmin(ps[0], ps[1]), np.fmin(ps[2], ps[3])), np.fmax(np.fmax(ps[0], ps[1]), np.fmax(ps[2], ps[3]))
-    return (lo[()], hi[()]) if lo.ndim == 0 else (lo, hi)
-
-
-def _ivadd(a, b, sign: float = 1.0):
-    """_fadd with NaN ends (inf - inf) widened to the whole line, as the generated sdf_ivlo/sdf_ivhi."""
-    out = _fadd(a, b, sign)
-    return out if out is None or out is a or (b is not None and out is b) else (_nan_to(out[0], -np.inf), _nan_to(out[1], np.inf))
-
-
-def _nan_to(x, end: float):
-    """x with NaN replaced by the infinite end (fmax(NaN, -inf) is -inf, fmax(x, -inf) is x)."""
-    if type(x) is np.ndarray:
-        return (np.fmax if end < 0 else np.fmin)(x, end, out=x)
-    return (np.fmax if end < 0 else np.fmin)(x, end)
 
 
 def spectral(M: np.ndarray) -> float:

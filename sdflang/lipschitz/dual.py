@@ -192,6 +192,12 @@ def _finite(x) -> bool:
     return math.isfinite(x)
 
 
+def _finite_nonzero(xs) -> bool:
+    """Whether ends are numbers (not arrays), each finite and not 0: their products with anything
+    are never 0 * inf."""
+    return all(type(x) is not np.ndarray and x != 0 and math.isfinite(x) for x in xs)
+
+
 def _fmin(*xs):
     out = xs[0]
     for x in xs[1:]:
@@ -262,13 +268,13 @@ class ArrayDomain(Domain):
         return np.less_equal(lo, 0) & np.greater_equal(hi, 0)
 
     def imul(self, a, b):
-        # The same values as Domain.imul, faster: where no end is infinite (or NaN) a product of
-        # ends is 0 only through a zero factor, so the plain products serve (+ 0.0 makes a -0.0
-        # end +0.0, as prod's).
+        # The same values as Domain.imul, faster: where no product of ends is 0 * inf (one side's
+        # ends finite nonzero numbers, or no end infinite or NaN), a product is 0 only through a
+        # zero factor, so the plain products serve (+ 0.0 makes a -0.0 end +0.0, as prod's).
         if a is None or b is None:
             return None
         xs, ys = self.ends(a), self.ends(b)
-        if len(xs) + len(ys) == 2 or not all(_finite(x) for x in xs + ys):
+        if len(xs) + len(ys) == 2 or not (_finite_nonzero(xs) or _finite_nonzero(ys) or all(_finite(x) for x in xs + ys)):
             return Domain.imul(self, a, b)
         ps = [x * y for x in xs for y in ys]
         lo, hi = np.fmin(ps[0], ps[1]), np.fmax(ps[0], ps[1])
