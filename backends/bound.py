@@ -25,7 +25,17 @@ import re
 from sdflang.bounds import BoundFunction, Boxed, Combine, Conditioned, Leaf, RuntimePlan, Split
 from sdflang.chain import CHAIN_INFLATE, CW_FLOOR, CW_STEPS, Jacobian, TableChain
 from sdflang.ir import Op, Ty
-from sdflang.lipschitz import COND_PIECES, COND_RATIO, SUM_PIECES, Domain, angle_box, multiple_of
+from sdflang.lipschitz import (
+    COND_PIECES,
+    COND_RATIO,
+    SUM_PIECES,
+    Domain,
+    angle_box,
+    cond_bound,
+    multiple_of,
+    narrow,
+    part_ranges,
+)
 
 # Relative inflation of the runtime result for the rounding of the interval code itself.
 RUNTIME_INFLATE = {False: 1e-4, True: 1e-9}
@@ -112,7 +122,8 @@ class TextDomain(Domain):
     """sdflang.lipschitz.Domain's elementwise operations spelled as the target's expressions: an end
     is a name or a literal (bind makes a named value), a point's two ends are one name."""
 
-    def __init__(self, b: BoundEmitter, inf: str):
+    def __init__(self, b: BoundEmitter, inf: str, points: bool = True):
+        super().__init__(points)
         self.b = b
         self.zero = b.lit(0.0)
         self.inf = inf
@@ -135,6 +146,36 @@ class TextDomain(Domain):
 
     def neg(self, x: str) -> str:
         return f"-{x}"
+
+    def sub(self, x: str, y: str) -> str:
+        return f"{x} - {y}"
+
+    def le(self, x: str, y: str) -> str:
+        return f"{x} <= {y}"
+
+    def lt(self, x: str, y: str) -> str:
+        return f"{x} < {y}"
+
+    def gt0(self, x: str) -> str:
+        return f"{x} > {self.zero}"
+
+    def eq0(self, x: str) -> str:
+        return f"{x} == {self.zero}"
+
+    @staticmethod
+    def isnan(x: str) -> str:
+        return f"{x} != {x}"
+
+    @staticmethod
+    def both(*cs: str) -> str:
+        return f"({' && '.join(cs)})"
+
+    @staticmethod
+    def either(a: str, b: str) -> str:
+        return f"({a} || {b})"
+
+    def flag_and(self, flag: str, c: str) -> str:
+        return self.b.var(f"({flag} > {self.zero} && {c}) ? {self.b.lit(1.0)} : {self.zero}")
 
     def mul(self, x: str, y: str) -> str:
         return f"{x} * {y}"
@@ -387,21 +428,18 @@ class BoundEmitter:
         """lipschitz.conditioned_eval at the params, in straight-line code with a loop over the cases
         of the split factor, inside one over those of the split summand (the same sweep, rules and
         pieces; ranges and gradients from emit_nodes)."""
-        # Over 120 lines on purpose: it is conditioned_eval's text, step for step, so that the two
-        # are read side by side; both go when the interval domain is written once for numpy and for
-        # emitted code (issue #24, the one interval/dual domain).
         em, g, st = self.em, self.g, plan.st
         zero, one = self.lit(0.0), self.lit(1.0)
         var, mn, mx = self.var, self.mn, self.mx
         parts = [self.plan_value(p, pad, inf) for p in plan.parts]
         self._q = pad
         self.emit_nodes([i for i in g.reachable([st.node]) if i not in self._rng], self._rng, self._grad, {}, inf)
+        D = TextDomain(self, inf, points=False)  # (the cases' loops take every range by its two ends)
         R = dict(self._rng)
         for x, part in zip(st.leaves, plan.parts):  # a leaf's range from its boxes (bounds.Boxed.ranged)
             if isinstance(part, Boxed) and part.ranged:
                 m = self._ranges[part]
-                lo, hi = var(mx(R[x][0], f"-{m}")), var(mn(R[x][1], m))
-                R[x] = (var(f"{lo} <= {hi} ? {lo} : {R[x][0]}"), var(f"{lo} <= {hi} ? {hi} : {R[x][1]}"))
+                R[x] = D.meet_or(R[x], (f"-{m}", m))
 
         def norm(z: int) -> str:
             comps = [self.mag(x) for x in self._grad[z] if x is not None]
@@ -410,135 +448,18 @@ class BoundEmitter:
             v = var(self.f(Op.SQRT, " + ".join(f"({c}) * ({c})" for c in comps)))
             return var(f"{v} != {v} ? {inf} : {v}")
 
-        def mig(a):
-            return var(f"(({a[0]} <= {zero} && {a[1]} >= {zero}) ? {zero} : {mn(self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1]))})")
-
-        def mag(a):
-            return var(mx(self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1])))
-
-        def meet(a, b):
-            return var(mx(a[0], b[0])), var(mn(a[1], b[1]))
-
-        def add(a, b, sign=1.0):
-            if sign > 0:
-                return (var(f"{self.helper('ivlo')}({a[0]} + {b[0]})"), var(f"{self.helper('ivhi')}({a[1]} + {b[1]})"))
-            return (var(f"{self.helper('ivlo')}({a[0]} - {b[1]})"), var(f"{self.helper('ivhi')}({a[1]} - {b[0]})"))
-
-        def mul(a, b):
-            P = self.helper("ivp")
-            ps = [var(f"{P}({x}, {y})") for x in a for y in b]
-            return var(mn(*ps)), var(mx(*ps))
-
-        def has0(a) -> str:
-            return f"({a[0]} <= {zero} && {a[1]} >= {zero})"
-
-        def prod(m: str, L: str) -> str:  # lipschitz.values._prod: 0 times anything is 0
-            return var(f"({m} == {zero} || {L} == {zero}) ? {zero} : {m} * {L}")
-
-        def total(a: str, b: str) -> str:  # lipschitz.values._sum_bound: NaN (inf - inf) is inf
-            s = var(f"{a} + {b}")
-            return var(f"{s} != {s} ? {inf} : {s}")
-
+        meet = D.meet
         order = list(st.struct)
         inside = set(st.struct) | set(st.leaves)
-        for y in order:  # the parts' ranges from their operands' (a square is not a product of two)
-            n = g.nodes[y]
-            ra = [R[z] for z in n.args]
-            if n.op is Op.ADD:
-                v = add(ra[0], ra[1])
-            elif n.op is Op.SUB:
-                v = add(ra[0], ra[1], -1.0)
-            elif n.op is Op.NEG:
-                v = (var(f"-{ra[0][1]}"), var(f"-{ra[0][0]}"))
-            elif n.op is Op.MUL and n.args[0] == n.args[1]:
-                lo, hi = mig(ra[0]), mag(ra[0])
-                v = (var(f"{lo} * {lo}"), var(f"{hi} * {hi}"))
-            elif n.op is Op.MUL:
-                v = mul(ra[0], ra[1])
-            else:
-                d = ra[1]
-                inv = (var(f"{has0(d)} ? (-{inf}) : {one} / {d[1]}"), var(f"{has0(d)} ? {inf} : {one} / {d[0]}"))
-                v = mul(ra[0], inv)
-                v = (var(f"{has0(d)} ? (-{inf}) : {v[0]}"), var(f"{has0(d)} ? {inf} : {v[1]}"))
-            m = meet(R[y], v)
-            R[y] = (var(f"{m[0]} <= {m[1]} ? {m[0]} : {R[y][0]}"), var(f"{m[0]} <= {m[1]} ? {m[1]} : {R[y][1]}"))
+        part_ranges(D, g, R, order)
         leaf = {x: var(mn(b, norm(x))) for x, b in zip(st.leaves, parts)}
         plain = {y: norm(y) for y in order}
 
         def sweep(tgt: dict, feas: str) -> tuple[dict, str]:
-            """lipschitz.conditioned._narrow: the targets (pairs of names) and a feasibility flag (1 or 0)."""
-            tgt = dict(tgt)
-
-            def cur(a: int):
-                return tgt.get(a, R[a])
-
-            def put(a: int, r) -> None:
-                nonlocal feas
-                if a not in inside:
-                    return
-                m = meet(cur(a), r)
-                tgt[a] = m
-                feas = var(f"({feas} > {zero} && {m[0]} <= {m[1]}) ? {one} : {zero}")
-
-            for y in reversed(order):
-                t = meet(R[y], cur(y))
-                feas = var(f"({feas} > {zero} && {t[0]} <= {t[1]}) ? {one} : {zero}")
-                n = g.nodes[y]
-                a = n.args
-                if n.op is Op.ADD:
-                    put(a[0], add(t, cur(a[1]), -1.0))
-                    put(a[1], add(t, cur(a[0]), -1.0))
-                elif n.op is Op.SUB:
-                    put(a[0], add(t, cur(a[1])))
-                    put(a[1], add(cur(a[0]), t, -1.0))
-                elif n.op is Op.NEG:
-                    put(a[0], (var(f"-{t[1]}"), var(f"-{t[0]}")))
-                elif n.op is Op.MUL and a[0] == a[1]:
-                    feas = var(f"({feas} > {zero} && {t[1]} >= {zero}) ? {one} : {zero}")
-                    s = var(self.f(Op.SQRT, mx(t[1], zero)))
-                    put(a[0], (var(f"-{s}"), s))
-                elif n.op is Op.MUL:
-                    for i in (0, 1):
-                        k, o = cur(a[1 - i]), a[i]
-                        if a[1 - i] not in inside:
-                            inv = (var(f"{has0(k)} ? {zero} : {one} / {k[1]}"), var(f"{has0(k)} ? {zero} : {one} / {k[0]}"))
-                            q = mul(t, inv)
-                            put(o, (var(f"{has0(k)} ? (-{inf}) : {q[0]}"), var(f"{has0(k)} ? {inf} : {q[1]}")))
-                        else:
-                            ok = f"({k[0]} > {zero} && {cur(o)[0]} >= {zero} && {t[1]} < {inf})"
-                            put(o, (var(f"{ok} ? {zero} : (-{inf})"), var(f"{ok} ? {t[1]} / {k[0]} : {inf}")))
-                elif n.op is Op.DIV and a[1] not in inside:
-                    k = cur(a[1])
-                    q = mul(t, k)
-                    put(a[0], (var(f"{has0(k)} ? (-{inf}) : {q[0]}"), var(f"{has0(k)} ? {inf} : {q[1]}")))
-            return tgt, feas
+            return narrow(D, g, R, order, inside, tgt, feas)
 
         def bound(tgt: dict) -> str:
-            """The rules of sums and products over the parts with the narrowed ranges: L of x."""
-            L = dict(leaf)
-
-            def r(z: int):
-                return meet(R[z], tgt[z]) if z in tgt else R[z]
-
-            def lz(z: int) -> str:
-                return L[z] if z in inside else zero
-
-            for y in order:
-                n = g.nodes[y]
-                a = n.args
-                if n.op in (Op.ADD, Op.SUB):
-                    v = total(lz(a[0]), lz(a[1]))
-                elif n.op is Op.NEG:
-                    v = lz(a[0])
-                elif n.op is Op.MUL and a[0] == a[1]:
-                    v = prod(var(f"{self.lit(2.0)} * {mag(r(a[0]))}"), lz(a[0]))
-                elif n.op is Op.MUL:
-                    v = total(prod(mag(r(a[1])), lz(a[0])), prod(mag(r(a[0])), lz(a[1])))
-                else:
-                    m = mig(r(a[1]))
-                    v = var(f"{m} == {zero} ? {inf} : {lz(a[0])} / {m}")
-                L[y] = var(mn(v, plain[y]))
-            return L[st.x]
+            return cond_bound(D, g, R, order, inside, tgt, leaf, plain)
 
         c, xr = R[st.const], R[st.x]
         target = (xr[0], var(mn(xr[1], c[1]))) if g.nodes[st.node].op is Op.MIN else (var(mx(xr[0], c[0])), xr[1])

@@ -27,10 +27,19 @@ from .analysis import Analysis
 from .angles import box_side, gram_ratio, most_used, refine_over_angles, select_angles
 from .boxes import angle_box, box_fixed, box_grad, grid_range, multiple_of, natural_nodes
 from .caches import SUBDIVIDED, clear_caches
-from .conditioned import CondStructure, cond_pieces, conditioned_eval, conditioned_structure, sum_edges
+from .conditioned import (
+                          CondStructure,
+                          cond_bound,
+                          cond_pieces,
+                          conditioned_eval,
+                          conditioned_structure,
+                          narrow,
+                          part_ranges,
+                          sum_edges,
+)
 from .constants import COND_PIECES, COND_RATIO, INFLATE, RIDGE_GENERATORS, SUM_PIECES
 from .domain import TWO_PI_, grid_indices, spectral, v_sincos, v_sincos_quarter
-from .dual import ARRAYS, FORWARD_OPS, ArrayDomain, Domain, SinCos
+from .dual import ARRAYS, CASES, FLOATS, FORWARD_OPS, ArrayDomain, Domain, FloatDomain, SinCos
 from .entry import analyze, analyze_box, param_intervals
 from .report import explain
 from .ridge import RIDGE_HOW
@@ -40,10 +49,10 @@ from .values import NO_GRAD, Bound, Grad, NodeBound
 
 __all__ = [
     "COND_HOW", "COND_PIECES", "COND_RATIO", "INFLATE", "NO_GRAD", "RIDGE_GENERATORS", "RIDGE_HOW", "SPLIT_HOW",
-    "ARRAYS", "FORWARD_OPS", "SUBDIVIDED", "SUM_PIECES", "TWO_PI_", "Analysis", "ArrayDomain", "Domain", "SinCos", "Bound", "CondStructure", "Grad", "NodeBound", "analyze",
+    "ARRAYS", "CASES", "FLOATS", "FORWARD_OPS", "SUBDIVIDED", "SUM_PIECES", "TWO_PI_", "Analysis", "ArrayDomain", "Domain", "FloatDomain", "SinCos", "Bound", "CondStructure", "Grad", "NodeBound", "analyze",
     "analyze_box", "angle_box", "angle_symmetries", "box_fixed", "box_grad", "box_side", "clear_caches",
-    "cond_pieces", "conditioned_eval", "conditioned_structure", "explain", "gram_ratio", "grid_indices",
-    "grid_range", "most_used", "multiple_of", "natural_nodes", "orbit_representatives", "param_intervals",
+    "cond_bound", "cond_pieces", "conditioned_eval", "conditioned_structure", "explain", "gram_ratio", "grid_indices",
+    "grid_range", "most_used", "multiple_of", "narrow", "natural_nodes", "orbit_representatives", "param_intervals", "part_ranges",
     "refine_over_angles", "refine_range", "refine_tree", "select_angles", "spectral", "sum_edges",
     "symmetry_tables", "v_sincos", "v_sincos_quarter",
 ]

@@ -12,6 +12,7 @@ from ..ir import Graph, Op, Ty
 from .boxes import box_norms, multiple_of
 from .constants import MAX_BOXES
 from .domain import TWO_PI_, grid_indices
+from .dual import FORWARD_OPS
 from .values import NodeBound, _gradient_free
 
 # --- refinement over the angles of periodic terms -------------------------------------------------
@@ -22,8 +23,7 @@ from .values import NodeBound, _gradient_free
 # covering [0, 2 pi)^m with a grid of small boxes, evaluated all at once with numpy, bounds the
 # gradient over each box far more tightly; the maximum over the boxes is still a sound bound
 # (independence only enlarges the set of angle combinations considered).
-_REFINABLE = {Op.CONST, Op.PARAM, Op.POINT, Op.ADD, Op.SUB, Op.MUL, Op.NEG, Op.DIV, Op.SIN, Op.COS,
-              Op.MIN, Op.MAX, Op.ABS, Op.LENGTH}
+_REFINABLE = FORWARD_OPS | {Op.CONST, Op.PARAM, Op.POINT}  # the ops lipschitz.dual has rules for, and leaves
 
 
 def select_angles(graph: Graph, root: int, nodes: dict[int, NodeBound]) -> list[int] | None:

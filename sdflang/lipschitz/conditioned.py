@@ -8,11 +8,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..intervals import INF, Interval, square
+from ..intervals import INF, Interval
 from ..ir import Graph, Op, Ty
 from .angles import select_angles
 from .constants import COND_NODES, COND_PIECES, COND_RATIO, SUM_PIECES
-from .domain import _v_mul
+from .dual import CASES, FLOATS
 from .symmetry import refine_range
 from .values import NodeBound, _gradient_free, _is_zero, _meet
 
@@ -48,100 +48,142 @@ class CondStructure:
     sum_split: int | None = None
 
 
-def _float_mul(alo, ahi, blo, bhi):
-    r = Interval(alo, ahi) * Interval(blo, bhi)
-    return r.lo, r.hi
+# --- the rules, once for every domain (lipschitz.dual): numpy cases here, text in backends/bound.py ---
+def part_ranges(D, graph: Graph, R: dict, order) -> dict:
+    """The parts' ranges again from their operands' (a square is not a product of two), each met
+    with its own where the meet is not empty: R (node -> (lo, hi)) updated in place."""
+    for y in order:
+        n = graph.nodes[y]
+        ra = [R[z] for z in n.args]
+        if n.op is Op.ADD:
+            v = D.iadd(ra[0], ra[1])
+        elif n.op is Op.SUB:
+            v = D.isub(ra[0], ra[1])
+        elif n.op is Op.NEG:
+            v = D.ineg(ra[0])
+        elif n.op is Op.MUL and n.args[0] == n.args[1]:
+            lo, hi = D.bind(D.mig(ra[0])), D.bind(D.mag(ra[0]))
+            v = (D.bind(D.mul(lo, lo)), D.bind(D.mul(hi, hi)))
+        elif n.op is Op.MUL:
+            v = D.imul(ra[0], ra[1])
+        else:  # a quotient: the whole line where the divisor holds 0
+            q = D.imul(ra[0], D.iinv(ra[1]))
+            v = (D.bind(D.select(D.has0(*ra[1]), D.ninf, q[0])), D.bind(D.select(D.has0(*ra[1]), D.inf, q[1])))
+        R[y] = D.meet_or(R[y], v)
+    return R
 
 
-class _FloatEnds:
-    """The elementwise ops of _narrow_v on floats (one case: Python's floats are 10x faster than
-    numpy's scalars)."""
+def narrow(D, graph: Graph, R: dict, order, inside: set[int], tgt: dict, feas):
+    """One backward sweep over ``order`` (id order, swept from its end): the ranges the targets
+    (node -> (lo, hi)) imply for the nodes of ``inside`` below them, each within its range in R, and
+    the flag ``feas`` and-ed with whether every target met is non-empty (cases where it is not have
+    no point satisfying the condition)."""
+    tgt = dict(tgt)
 
-    maximum, minimum, sqrt, mul = max, min, math.sqrt, staticmethod(_float_mul)
+    def cur(a: int):
+        return tgt[a] if a in tgt else R[a]
 
-    @staticmethod
-    def where(c, a, b):
-        return a if c else b
+    def put(a: int, r) -> None:
+        nonlocal feas
+        if a not in inside:
+            return
+        m = D.meet(cur(a), r)
+        tgt[a] = m
+        feas = D.flag_and(feas, D.le(m[0], m[1]))
+
+    zero = D.num(0.0)
+    for y in reversed(order):
+        t = D.meet(R[y], cur(y))
+        feas = D.flag_and(feas, D.le(t[0], t[1]))
+        n = graph.nodes[y]
+        a = n.args
+        if n.op is Op.ADD:
+            put(a[0], D.isub(t, cur(a[1])))
+            put(a[1], D.isub(t, cur(a[0])))
+        elif n.op is Op.SUB:
+            put(a[0], D.iadd(t, cur(a[1])))
+            put(a[1], D.isub(cur(a[0]), t))
+        elif n.op is Op.NEG:
+            put(a[0], D.ineg(t))
+        elif n.op is Op.MUL and a[0] == a[1]:  # a square's root within +-sqrt of its bound
+            feas = D.flag_and(feas, D.ge0(t[1]))
+            s = D.bind(D.sqrt(D.max(t[1], zero)))
+            put(a[0], (D.bind(D.neg(s)), s))
+        elif n.op is Op.MUL:
+            for i in (0, 1):
+                k, o = cur(a[1 - i]), a[i]
+                if a[1 - i] not in inside:  # by a constant factor: t / k, unless k holds 0
+                    c = D.has0(*k)
+                    inv = (D.bind(D.select(c, zero, D.div(D.num(1.0), k[1]))), D.bind(D.select(c, zero, D.div(D.num(1.0), k[0]))))
+                    q = D.imul(t, inv)
+                    put(o, (D.bind(D.select(D.has0(*k), D.ninf, q[0])), D.bind(D.select(D.has0(*k), D.inf, q[1]))))
+                else:  # both factors >= 0, the other's least value k0 > 0: at most t1 / k0
+                    ok = D.both(D.gt0(k[0]), D.ge0(cur(o)[0]), D.lt(t[1], D.inf))
+                    put(o, (D.bind(D.select(ok, zero, D.ninf)), D.bind(D.select(ok, D.div(t[1], k[0]), D.inf))))
+        elif n.op is Op.DIV and a[1] not in inside:  # by a constant divisor k: t k
+            k = cur(a[1])
+            q = D.imul(t, k)
+            put(a[0], (D.bind(D.select(D.has0(*k), D.ninf, q[0])), D.bind(D.select(D.has0(*k), D.inf, q[1]))))
+    return tgt, feas
 
 
-class _ArrayEnds:
-    """The elementwise ops of _narrow_v on arrays of cases."""
+def cond_bound(D, graph: Graph, R: dict, order, inside: set[int], tgt: dict, leaf: dict, plain: dict):
+    """The rules of sums and products over the parts with the narrowed ranges (R met with the
+    targets), from the leaves' bounds ``leaf``; each part's bound at most its ``plain`` one (over
+    all points): x's (the last of order)."""
+    L = dict(leaf)
+    zero = D.num(0.0)
 
-    maximum, minimum, sqrt, where = np.maximum, np.minimum, np.sqrt, np.where
+    def r(z: int):
+        return D.meet(R[z], tgt[z]) if z in tgt else R[z]
 
-    @staticmethod
-    def mul(alo, ahi, blo, bhi):
-        return _v_mul(alo, ahi, blo, bhi)
+    def lz(z: int):
+        return L[z] if z in inside else zero
+
+    def mag(z: int):
+        return D.bind(D.mag(r(z)))
+
+    def prod(m, b):  # values._prod: 0 times anything is 0
+        return D.bind(D.select(D.either(D.eq0(m), D.eq0(b)), zero, D.mul(m, b)))
+
+    def total(a, b):  # values._sum_bound: NaN (inf - inf) is inf
+        s = D.bind(D.add(a, b))
+        return D.bind(D.select(D.isnan(s), D.inf, s))
+
+    for y in order:
+        n = graph.nodes[y]
+        a = n.args
+        if n.op in (Op.ADD, Op.SUB):
+            v = total(lz(a[0]), lz(a[1]))
+        elif n.op is Op.NEG:
+            v = lz(a[0])
+        elif n.op is Op.MUL and a[0] == a[1]:
+            v = prod(D.bind(D.mul(D.num(2.0), mag(a[0]))), lz(a[0]))
+        elif n.op is Op.MUL:
+            v = total(prod(mag(a[1]), lz(a[0])), prod(mag(a[0]), lz(a[1])))
+        else:  # a quotient by a constant
+            m = D.bind(D.mig(r(a[1])))
+            v = D.bind(D.select(D.eq0(m), D.inf, D.div(lz(a[0]), m)))
+        L[y] = D.bind(D.min(v, plain[y]))
+    return L[order[-1]]
 
 
-def _narrow_v(graph: Graph, rng: dict[int, Interval], order, inside: set[int], tgt: dict, n: int):
-    """:func:`_narrow` for ``n`` cases at once: ``tgt`` maps nodes to (lo, hi) arrays of n (or to
+def _pairs(rng: dict[int, Interval]) -> dict:
+    return {a: (r.lo, r.hi) for a, r in rng.items()}
+
+
+def _narrow_v(graph: Graph, rng: dict[int, Interval], order, inside: set[int], tgt: dict, n: int, R=None):
+    """:func:`narrow` for ``n`` cases at once: ``tgt`` maps nodes to (lo, hi) arrays of n (or to
     Intervals, the same in every case). Returns the targets as (lo, hi) pairs of arrays of n (or of
     floats, where the same in every case) and a mask of the cases whose targets can all be met (the
     other cases' values are left as they fell). n = 0: one case, in floats, and a bool."""
     tgt = {a: (r.lo, r.hi) if isinstance(r, Interval) else r for a, r in tgt.items()}
-    ok = np.ones(n, dtype=bool) if n else True
-    E = _ArrayEnds if n else _FloatEnds
-
-    def cur(a: int):  # (ends the same in every case stay floats: numpy broadcasts them)
-        if a in tgt:
-            return tgt[a]
-        r = rng[a]
-        return r.lo, r.hi
-
-    def put(a: int, lo, hi, where=None) -> None:
-        nonlocal ok
-        if a not in inside:
-            return
-        c = cur(a)
-        mlo, mhi = E.maximum(c[0], lo), E.minimum(c[1], hi)
-        if where is not None:
-            mlo, mhi = E.where(where, mlo, c[0]), E.where(where, mhi, c[1])
-        tgt[a] = (mlo, mhi)
-        ok &= mlo <= mhi
-
-    def add(alo, ahi, blo, bhi):
-        lo, hi = alo + blo, ahi + bhi
-        return E.where(lo != lo, -INF, lo), E.where(hi != hi, INF, hi)  # inf - inf: unbounded
-
+    R = _pairs(rng) if R is None else R
+    if not n:
+        return narrow(FLOATS, graph, R, order, inside, tgt, True)
     with np.errstate(all="ignore"):
-        for y in reversed(order):
-            c, r = cur(y), rng[y]
-            tlo, thi = E.maximum(c[0], r.lo), E.minimum(c[1], r.hi)
-            ok &= tlo <= thi
-            a = graph.nodes[y].args
-            op = graph.nodes[y].op
-            if op is Op.ADD:
-                b = cur(a[1])
-                put(a[0], *add(tlo, thi, -b[1], -b[0]))
-                b = cur(a[0])
-                put(a[1], *add(tlo, thi, -b[1], -b[0]))
-            elif op is Op.SUB:
-                b = cur(a[1])
-                put(a[0], *add(tlo, thi, b[0], b[1]))
-                b = cur(a[0])
-                put(a[1], *add(b[0], b[1], -thi, -tlo))
-            elif op is Op.NEG:
-                put(a[0], -thi, -tlo)
-            elif op is Op.MUL and a[0] == a[1]:
-                ok &= thi >= 0.0
-                s = E.sqrt(E.maximum(thi, 0.0))
-                put(a[0], -s, s)
-            elif op is Op.MUL:
-                for i in (0, 1):
-                    o = a[i]
-                    if a[1 - i] not in inside:
-                        k = rng[a[1 - i]]
-                        if not k.contains(0.0):
-                            put(o, *E.mul(tlo, thi, 1.0 / k.hi, 1.0 / k.lo))
-                    else:
-                        k = cur(a[1 - i])
-                        m = (k[0] > 0.0) & (cur(o)[0] >= 0.0) & (thi < INF)
-                        put(o, 0.0, thi / E.where(m, k[0], 1.0), where=m)
-            elif op is Op.DIV and a[1] not in inside and not rng[a[1]].contains(0.0):
-                k = rng[a[1]]
-                put(a[0], *E.mul(tlo, thi, k.lo, k.hi))
-    return tgt, ok
+        t, ok = narrow(CASES, graph, R, order, inside, tgt, np.ones(n, dtype=bool))
+    return t, np.broadcast_to(ok, (n,))
 
 
 def _narrow(graph: Graph, rng: dict[int, Interval], order, inside: set[int],
@@ -199,28 +241,14 @@ def conditioned_eval(graph: Graph, st: CondStructure, rng: dict[int, Interval], 
     (sum_edges), each cut into the pieces of the split factor (cond_pieces), all narrowed at once."""
     order = list(st.struct)
     inside = set(st.struct) | set(st.leaves)
-    rng = dict(rng)
-    for y in order:  # the parts' ranges again from their operands' (a square is not a product of two)
-        yn = graph.nodes[y]
-        ra = [rng[z] for z in yn.args]
-        if yn.op is Op.ADD:
-            v = ra[0] + ra[1]
-        elif yn.op is Op.SUB:
-            v = ra[0] - ra[1]
-        elif yn.op is Op.NEG:
-            v = -ra[0]
-        elif yn.op is Op.MUL:
-            v = square(ra[0]) if yn.args[0] == yn.args[1] else ra[0] * ra[1]
-        else:
-            v = ra[0] / ra[1]
-        m = _meet(rng[y], v)
-        rng[y] = m if m.lo <= m.hi else rng[y]
+    R = part_ranges(FLOATS, graph, _pairs(rng), order)
+    rng = {a: Interval(*r) for a, r in R.items()}
 
     def span(t: dict, a: int, n: int):
         lo, hi = t[a] if a in t else (rng[a].lo, rng[a].hi)
         return np.broadcast_to(lo, (n,)), np.broadcast_to(hi, (n,))
 
-    cases, ok = _narrow_v(graph, rng, order, inside, {st.x: cond_target(graph, st, rng)}, 1)
+    cases, ok = _narrow_v(graph, rng, order, inside, {st.x: cond_target(graph, st, rng)}, 1, R)
     n = 1
     if ok[0] and st.sum_split is not None:
         lo, hi = (float(v[0]) for v in span(cases, st.sum_split, 1))
@@ -229,7 +257,7 @@ def conditioned_eval(graph: Graph, st: CondStructure, rng: dict[int, Interval], 
             n = len(e) - 1
             start = _rows(cases, 1, np.zeros(n, dtype=np.intp))
             start[st.sum_split] = (np.maximum(lo, e[:-1]), np.minimum(hi, e[1:]))
-            cases, ok = _narrow_v(graph, rng, order, inside, start, n)
+            cases, ok = _narrow_v(graph, rng, order, inside, start, n, R)
     keep = np.flatnonzero(ok)
     cases, n = _rows(cases, n, keep), len(keep)
     if n and st.split is not None:
@@ -245,7 +273,7 @@ def conditioned_eval(graph: Graph, st: CondStructure, rng: dict[int, Interval], 
         if len(cut):
             last = np.arange(k - 1, k * len(cut), k)
             start[st.split][1][last] = h[last]  # (the last piece ends at hi itself)
-        pieces, ok = _narrow_v(graph, rng, order, inside, start, len(cut) * k)
+        pieces, ok = _narrow_v(graph, rng, order, inside, start, len(cut) * k, R)
         keep = np.flatnonzero(ok)
         rest = _rows(cases, n, whole)
         pieces = _rows(pieces, len(cut) * k, keep)
@@ -255,46 +283,10 @@ def conditioned_eval(graph: Graph, st: CondStructure, rng: dict[int, Interval], 
         n = len(whole) + len(keep)
     if n == 0:
         return 0.0, 0
-    L: dict = {a: np.full(n, leaf_bounds[a]) for a in st.leaves}
-    zero = np.zeros(n)
-
-    def r(z: int):
-        lo, hi = span(cases, z, n)
-        return np.maximum(lo, rng[z].lo), np.minimum(hi, rng[z].hi)
-
-    def lz(z: int):
-        return L[z] if z in inside else zero
-
-    def mag(z: int):
-        lo, hi = r(z)
-        return np.maximum(np.abs(lo), np.abs(hi))
-
-    def prod(m, b):  # _prod: 0 times anything is 0
-        with np.errstate(invalid="ignore", over="ignore"):
-            return np.where((m == 0.0) | (b == 0.0), 0.0, m * b)
-
-    def total(a, b):  # _sum_bound: inf - inf is inf
-        s = a + b
-        return np.where(s != s, INF, s)
-
-    for y in order:
-        yn = graph.nodes[y]
-        a = yn.args
-        if yn.op in (Op.ADD, Op.SUB):
-            v = total(lz(a[0]), lz(a[1]))
-        elif yn.op is Op.NEG:
-            v = lz(a[0])
-        elif yn.op is Op.MUL and a[0] == a[1]:
-            v = prod(2.0 * mag(a[0]), lz(a[0]))
-        elif yn.op is Op.MUL:
-            v = total(prod(mag(a[1]), lz(a[0])), prod(mag(a[0]), lz(a[1])))
-        else:  # a quotient by a constant
-            lo, hi = r(a[1])
-            mig = np.where((lo <= 0.0) & (hi >= 0.0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                v = np.where(mig == 0.0, INF, lz(a[0]) / np.where(mig == 0.0, 1.0, mig))
-        L[y] = np.minimum(v, plain[y])
-    return max(0.0, float(L[st.x].max())), n
+    with np.errstate(all="ignore"):
+        x = cond_bound(CASES, graph, R, order, inside, cases, {a: np.full(n, leaf_bounds[a]) for a in st.leaves},
+                       plain)
+    return max(0.0, float(np.max(x))), n
 
 
 def conditioned_operand(graph: Graph, nodes: dict[int, NodeBound], nid: int) -> tuple[int, int] | None:

@@ -1,6 +1,6 @@
-"""Interval arithmetic on numpy arrays, for the searches that evaluate every box at once: products,
-sums and hulls of (lo, hi) pairs, the ranges of sin and cos, the spectral norm of a small matrix,
-and the index grids of the boxes."""
+"""What the searches over boxes of angles need beside the rules of lipschitz.dual: the ranges of
+sin and cos over arrays of intervals, the spectral norm of a small matrix, and the index grids of
+the boxes."""
 
 from __future__ import annotations
 
@@ -12,38 +12,13 @@ import numpy as np
 from .caches import SPECTRAL
 from .constants import SUBDIVIDED_MAX
 
-
-def _v_mul(alo, ahi, blo, bhi):
-    """Interval products, elementwise; 0 * inf is 0 (the only NaN a product of ends can give)."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        p = np.stack(np.broadcast_arrays(alo * blo, alo * bhi, ahi * blo, ahi * bhi))
-    p[np.isnan(p)] = 0.0
-    return p.min(axis=0), p.max(axis=0)
-
-
-def _v_sin(lo, hi):
-    """The range of sin over [lo, hi] (widths below 2 pi), elementwise."""
-    with np.errstate(invalid="ignore"):
-        a, b = np.sin(lo), np.sin(hi)
-    out_lo, out_hi = np.minimum(a, b), np.maximum(a, b)
-    with np.errstate(invalid="ignore", over="ignore"):
-        has_max = np.floor((hi - math.pi / 2) / TWO_PI_) >= np.ceil((lo - math.pi / 2) / TWO_PI_)
-        has_min = np.floor((hi + math.pi / 2) / TWO_PI_) >= np.ceil((lo + math.pi / 2) / TWO_PI_)
-        wide = ~(hi - lo < TWO_PI_)  # also infinite or NaN ends
-    has_max, has_min = has_max | wide, has_min | wide
-    out_hi = np.where(has_max, 1.0, np.minimum(1.0, out_hi + 1e-15))
-    out_lo = np.where(has_min, -1.0, np.maximum(-1.0, out_lo - 1e-15))
-    return out_lo, out_hi
-
-
 TWO_PI_ = 2.0 * math.pi
 HALF_PI_ = 0.5 * math.pi
-
 
 def v_sincos(lo, hi):
     """The ranges of sin and of cos over [lo, hi], elementwise, from one classification of the
     quarter points j pi / 2 inside (sin peaks at j = 1 mod 4 and dips at 3, cos at 0 and 2),
-    widened by 1e-15 like :func:`_v_sin`; widths of 2 pi or more (or NaN) give [-1, 1]."""
+    widened by 1e-15 (the rounding of the ends' sines); widths of 2 pi or more (or NaN) give [-1, 1]."""
     if lo is hi:  # points: no classification (an extremum at a point is its value)
         x = np.asarray(lo, dtype=np.float64)
         sn, cs = np.sin(x), np.cos(x)
@@ -77,54 +52,6 @@ def v_sincos_quarter(lo, hi):
     sa, sb, ca, cb = np.sin(lo), np.sin(hi), np.cos(lo), np.cos(hi)
     return ((np.maximum(-1.0, np.minimum(sa, sb) - 1e-15), np.minimum(1.0, np.maximum(sa, sb) + 1e-15)),
             (np.maximum(-1.0, np.minimum(ca, cb) - 1e-15), np.minimum(1.0, np.maximum(ca, cb) + 1e-15)))
-
-
-def _amul(a, b):
-    """Interval products of (lo, hi) pairs of arrays or numbers, with 0 * inf = 0 (as
-    :class:`Interval`: an infinite end stands for unboundedly large finite values)."""
-    for x, k in ((a, b), (b, a)):
-        if type(k[0]) in _SCALARS and k[0] == k[1]:  # by a single number: its products with the two ends
-            z = k[0] == 0
-            lo, hi = (np.asarray(e, dtype=np.float64) for e in x)
-            lo, hi = np.where((lo == 0) | z, 0.0, lo * k[0]), np.where((hi == 0) | z, 0.0, hi * k[0])
-            return np.minimum(lo, hi), np.maximum(lo, hi)
-    prods = []
-    xs = [np.asarray(x, dtype=np.float64) for x in a]
-    zy = [np.asarray(y) == 0 for y in b]
-    for x in xs:
-        zx = x == 0
-        for y, z in zip(b, zy):
-            prods.append(np.where(zx | z, 0.0, x * y))
-    return (np.minimum(np.minimum(prods[0], prods[1]), np.minimum(prods[2], prods[3])),
-            np.maximum(np.maximum(prods[0], prods[1]), np.maximum(prods[2], prods[3])))
-
-
-_SCALARS = (float, np.float64)
-
-
-def _amul_opt(a, b):
-    """_amul with None an exact zero."""
-    return None if a is None or b is None else _amul(a, b)
-
-
-def _ahull(a, b):
-    """The hull of two (lo, hi) pairs; None (an exact zero) counts as [0, 0]."""
-    if a is None and b is None:
-        return None
-    a = (0.0, 0.0) if a is None else a
-    b = (0.0, 0.0) if b is None else b
-    return np.minimum(a[0], b[0]), np.maximum(a[1], b[1])
-
-
-def _fadd(a, b, sign: float = 1.0):
-    """a + sign * b for (lo, hi) pairs; None is an exact zero."""
-    if b is None:
-        return a
-    if sign < 0:
-        b = (-b[1], -b[0])
-    if a is None:
-        return b
-    return a[0] + b[0], a[1] + b[1]
 
 
 def spectral(M: np.ndarray) -> float:

@@ -18,6 +18,7 @@ object, or the same name in text) is a point: its products and sums take one ope
 from __future__ import annotations
 
 import math
+import operator
 from typing import NamedTuple
 
 import numpy as np
@@ -38,12 +39,19 @@ FORWARD_OPS = frozenset((Op.ADD, Op.SUB, Op.NEG, Op.MUL, Op.DIV, Op.SIN, Op.COS,
 class Domain:
     """The interval and dual rules, over the elementwise operations a subclass defines:
 
-    ``point(a)`` (whether interval a is known to be one value), ``bind(x)`` (an end kept, in text a
-    named value), ``num(x)`` (a constant), ``inf`` and ``ninf``, ``add``, ``neg``, ``mul`` (a plain
-    product), ``prod`` (a product that is 0 when either factor is), ``div``, ``sqrt``, ``abs``,
-    ``min`` and ``max`` of one or more ends (a NaN operand is ignored), ``lo_end`` and ``hi_end``
-    (NaN as -inf, +inf), the conditions ``le0``, ``ge0`` and ``has0(lo, hi)`` (lo <= 0 <= hi), ``select(c, a,
-    b)`` and ``group(x)`` (text: parenthesized; no value changes)."""
+    ``point(a)`` (whether interval a is known to be one value; a domain made with points=False
+    never says so, and takes every interval by its two ends), ``bind(x)`` (an end kept, in text a
+    named value), ``num(x)`` (a constant), ``inf`` and ``ninf``, ``add``, ``sub``, ``neg``, ``mul``
+    (a plain product), ``prod`` (a product that is 0 when either factor is), ``div``, ``sqrt``,
+    ``abs``, ``min`` and ``max`` of one or more ends (a NaN operand is ignored), ``lo_end`` and
+    ``hi_end`` (NaN as -inf, +inf), the conditions ``le0``, ``ge0``, ``gt0``, ``eq0``, ``isnan``,
+    ``le(x, y)``, ``lt(x, y)``, ``has0(lo, hi)`` (lo <= 0 <= hi), ``both(*conds)``, ``either(a,
+    b)``, ``flag_and(flag, cond)`` (a flag of cases kept, in text a 1-or-0 named value),
+    ``select(c, a, b)`` and ``group(x)`` (text: parenthesized; no value changes)."""
+
+    def __init__(self, points: bool = True):
+        if not points:
+            self.point = _never
 
     # --- intervals ---------------------------------------------------------------------------
     def ends(self, a) -> tuple:
@@ -85,6 +93,20 @@ class Domain:
         return (self.bind(self.select(c, self.ninf, self.div(one, a[1]))),
                 self.bind(self.select(c, self.inf, self.div(one, a[0]))))
 
+    def isub(self, a, b):
+        """a - b by the ends (lo - hi, hi - lo); a NaN end is unbounded."""
+        return self.bind(self.lo_end(self.sub(a[0], b[1]))), self.bind(self.hi_end(self.sub(a[1], b[0])))
+
+    def meet(self, a, b):
+        """The intersection (possibly empty: lo > hi)."""
+        return self.bind(self.max(a[0], b[0])), self.bind(self.min(a[1], b[1]))
+
+    def meet_or(self, a, b):
+        """a's meet with b where it is not empty, else a."""
+        m = self.meet(a, b)
+        c = self.le(m[0], m[1])
+        return self.bind(self.select(c, m[0], a[0])), self.bind(self.select(c, m[1], a[1]))
+
     def mig(self, a):
         """The least |x| over a (an unbound end)."""
         if self.point(a):
@@ -107,13 +129,20 @@ class Domain:
         return out
 
     # --- duals: the forward rule of each op ----------------------------------------------------
-    def forward(self, op: Op, ar, ag, sc: SinCos | None = None, want_range: bool = True, want_grad: bool = True):
+    def forward(self, op: Op, ar, ag, sc: SinCos | None = None, want_range: bool = True, want_grad: bool = True,
+                square: bool = False):
         """(range, gradient) of an op from its operands' ranges ``ar`` and gradients ``ag`` (lists,
         one per operand); ``sc``: the sin and cos ranges of a SIN or COS argument (the caller's, as it
-        may box the argument). ``want_range`` / ``want_grad`` False: that part is None (not made)."""
+        may box the argument). ``want_range`` / ``want_grad`` False: that part is None (not made).
+        ``square``: a MUL's two operands are one value, whose range is then [mig^2, mag^2] (the
+        subdivision's; the generated code takes the product of the two ranges, as its text is
+        fixed by the goldens)."""
         rng = grad = None
         if op is Op.MUL:
-            if want_range:
+            if want_range and square:
+                lo, hi = self.bind(self.mig(ar[0])), self.bind(self.mag(ar[0]))
+                rng = (self.bind(self.mul(lo, lo)), self.bind(self.mul(hi, hi)))
+            elif want_range:
                 rng = self.imul(ar[0], ar[1])
             if want_grad:
                 grad = [self.iadd(self.imul(ar[0], gb), self.imul(ar[1], ga)) for ga, gb in zip(ag[0], ag[1])]
@@ -186,6 +215,10 @@ class Domain:
                 self.bind(self.select(self.ge0(lo), x[1], self.group(self.select(self.le0(hi), self.neg(x[0]), m)))))
 
 
+def _never(a) -> bool:
+    return False
+
+
 def _finite(x) -> bool:
     if type(x) is np.ndarray:
         return bool(np.isfinite(x).all())
@@ -229,6 +262,9 @@ class ArrayDomain(Domain):
 
     num = staticmethod(np.float64)
     add = staticmethod(np.add)
+    sub = staticmethod(np.subtract)
+    le = staticmethod(np.less_equal)
+    lt = staticmethod(np.less)
     neg = staticmethod(np.negative)
     mul = staticmethod(np.multiply)
     div = staticmethod(np.divide)
@@ -264,8 +300,35 @@ class ArrayDomain(Domain):
         return np.greater_equal(x, 0)
 
     @staticmethod
+    def gt0(x):
+        return np.greater(x, 0)
+
+    @staticmethod
+    def eq0(x):
+        return np.equal(x, 0)
+
+    @staticmethod
+    def isnan(x):
+        return np.isnan(x)
+
+    @staticmethod
     def has0(lo, hi):
         return np.less_equal(lo, 0) & np.greater_equal(hi, 0)
+
+    @staticmethod
+    def both(*cs):
+        out = cs[0]
+        for c in cs[1:]:
+            out = out & c
+        return out
+
+    @staticmethod
+    def either(a, b):
+        return a | b
+
+    @staticmethod
+    def flag_and(flag, c):
+        return flag & c
 
     def imul(self, a, b):
         # The same values as Domain.imul, faster: where no product of ends is 0 * inf (one side's
@@ -283,4 +346,110 @@ class ArrayDomain(Domain):
         return lo + 0.0, hi + 0.0
 
 
-ARRAYS = ArrayDomain()
+def _ieee_div(x: float, y: float) -> float:
+    try:
+        return x / y
+    except ZeroDivisionError:  # IEEE 754's x / 0
+        return math.nan if x == 0.0 or x != x else math.copysign(math.inf, x) * math.copysign(1.0, y)
+
+
+def _min(*xs: float) -> float:
+    out = xs[0]
+    for x in xs[1:]:
+        out = x if out != out or x < out else out  # (a NaN operand is ignored)
+    return out
+
+
+def _max(*xs: float) -> float:
+    out = xs[0]
+    for x in xs[1:]:
+        out = x if out != out or x > out else out
+    return out
+
+
+class FloatDomain(Domain):
+    """Ends as Python floats (one case: 10x faster than numpy's scalars); never points."""
+
+    inf = math.inf
+    ninf = -math.inf
+
+    def __init__(self):
+        super().__init__(points=False)
+
+    @staticmethod
+    def bind(x):
+        return x
+
+    num = staticmethod(float)
+    add = staticmethod(operator.add)
+    sub = staticmethod(operator.sub)
+    neg = staticmethod(operator.neg)
+    mul = staticmethod(operator.mul)
+    div = staticmethod(_ieee_div)
+    sqrt = staticmethod(math.sqrt)
+    abs = staticmethod(abs)
+    min = staticmethod(_min)
+    max = staticmethod(_max)
+    le = staticmethod(operator.le)
+    lt = staticmethod(operator.lt)
+
+    @staticmethod
+    def group(x):
+        return x
+
+    @staticmethod
+    def prod(x, y):
+        return 0.0 if x == 0.0 or y == 0.0 else x * y
+
+    @staticmethod
+    def lo_end(x):
+        return -math.inf if x != x else x
+
+    @staticmethod
+    def hi_end(x):
+        return math.inf if x != x else x
+
+    @staticmethod
+    def le0(x):
+        return x <= 0.0
+
+    @staticmethod
+    def ge0(x):
+        return x >= 0.0
+
+    @staticmethod
+    def gt0(x):
+        return x > 0.0
+
+    @staticmethod
+    def eq0(x):
+        return x == 0.0
+
+    @staticmethod
+    def isnan(x):
+        return x != x
+
+    @staticmethod
+    def has0(lo, hi):
+        return lo <= 0.0 <= hi
+
+    @staticmethod
+    def both(*cs):
+        return all(cs)
+
+    @staticmethod
+    def either(a, b):
+        return a or b
+
+    @staticmethod
+    def flag_and(flag, c):
+        return flag and c
+
+    @staticmethod
+    def select(c, a, b):
+        return a if c else b
+
+
+ARRAYS = ArrayDomain()  # the searches' boxes, and the model of the generated code
+CASES = ArrayDomain(points=False)  # conditioned_eval's cases (as the generated code's loops take them)
+FLOATS = FloatDomain()

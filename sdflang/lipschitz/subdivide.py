@@ -13,7 +13,8 @@ from ..intervals import ZERO, Interval
 from ..ir import Node, Op, Ty
 from .caches import SUBDIVIDED
 from .constants import DOM_DEPTH, PERIOD_MULTIPLE, PERIOD_PIECES, PIECES, SUBDIVIDED_MAX, UNI_NODES, VECTOR_PIECES
-from .domain import TWO_PI_, _ahull, _amul, _amul_opt, _fadd, v_sincos
+from .domain import TWO_PI_, v_sincos
+from .dual import ARRAYS, SinCos
 from .values import ONE, NodeBound, _meet, _prod
 
 _ARRAY_OPS = {Op.NEG, Op.ADD, Op.SUB, Op.MUL, Op.DIV, Op.MIN, Op.MAX, Op.ABS, Op.SIN, Op.COS}
@@ -204,58 +205,27 @@ class SubdivideMixin:
         mid = 0.5 * (lo + hi)
         # the pieces, then their centres (points)
         val: dict[int, tuple] = {t: (np.concatenate([lo, mid]), np.concatenate([hi, mid]))}
-        der: dict[int, tuple | None] = {t: (1.0, 1.0)}
+        der: dict[int, tuple | None] = {}
+        one = np.float64(1.0)
+        der[t] = (one, one)
         with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            for x in sub:
+            for x in sub:  # the forward rules of lipschitz.dual, with d/dt as the one gradient component
                 xn = self.g.nodes[x]
                 for a in xn.args:
                     if a not in val:  # constant in p: its range, slope 0
                         ra = self.nodes[a].range
-                        val[a], der[a] = (np.float64(ra.lo), np.float64(ra.hi)), None
+                        lo_, hi_ = np.float64(ra.lo), np.float64(ra.hi)
+                        val[a], der[a] = ((lo_, lo_) if lo_ == hi_ else (lo_, hi_)), None
                 va = [val[a] for a in xn.args]
-                da = [der[a] for a in xn.args]
-                op = xn.op
-                if op in (Op.ADD, Op.SUB):
-                    sign = 1.0 if op is Op.ADD else -1.0
-                    v = _fadd(va[0], va[1], sign)
-                    d = _fadd(da[0], da[1], sign)
-                elif op is Op.NEG:
-                    v = (-va[0][1], -va[0][0])
-                    d = None if da[0] is None else (-da[0][1], -da[0][0])
-                elif op is Op.MUL:
-                    if xn.args[0] == xn.args[1]:  # a square: [mig^2, mag^2]
-                        mag = np.maximum(abs(va[0][0]), abs(va[0][1]))
-                        mig = np.where((va[0][0] <= 0) & (va[0][1] >= 0), 0.0, np.minimum(abs(va[0][0]), abs(va[0][1])))
-                        v = (mig * mig, mag * mag)
-                    else:
-                        v = _amul(va[0], va[1])
-                    d = _fadd(_amul_opt(va[0], da[1]), _amul_opt(va[1], da[0]))
-                elif op is Op.DIV:
-                    zero = (va[1][0] <= 0) & (va[1][1] >= 0)
-                    inv = (np.where(zero, -np.inf, 1.0 / va[1][1]), np.where(zero, np.inf, 1.0 / va[1][0]))
-                    v = _amul(va[0], inv)
+                sc = SinCos(*v_sincos(*va[0])) if xn.op in (Op.SIN, Op.COS) else None
+                v, d = ARRAYS.forward(xn.op, va, [[der[a]] for a in xn.args], sc,
+                                      square=xn.op is Op.MUL and xn.args[0] == xn.args[1])
+                d = d[0]
+                if xn.op is Op.DIV:  # the whole line where the divisor holds 0
+                    zero = ARRAYS.has0(*va[1])
                     v = (np.where(zero, -np.inf, v[0]), np.where(zero, np.inf, v[1]))
-                    d = _fadd(_amul_opt(inv, da[0]), _amul_opt(_amul(va[0], _amul(inv, inv)), da[1]), -1.0)
                     if d is not None:
                         d = (np.where(zero, -np.inf, d[0]), np.where(zero, np.inf, d[1]))
-                elif op in (Op.MIN, Op.MAX):
-                    f = np.minimum if op is Op.MIN else np.maximum
-                    v = (f(va[0][0], va[1][0]), f(va[0][1], va[1][1]))
-                    d = _ahull(da[0], da[1])
-                elif op is Op.ABS:
-                    alo, ahi = va[0]
-                    mag = np.maximum(abs(alo), abs(ahi))
-                    v = (np.where((alo <= 0) & (ahi >= 0), 0.0, np.minimum(abs(alo), abs(ahi))), mag)
-                    if da[0] is None:
-                        d = None
-                    else:
-                        gm = np.maximum(abs(da[0][0]), abs(da[0][1]))
-                        d = (np.where(alo >= 0, da[0][0], np.where(ahi <= 0, -da[0][1], -gm)),
-                             np.where(alo >= 0, da[0][1], np.where(ahi <= 0, -da[0][0], gm)))
-                else:  # SIN, COS: the ranges of both from one classification
-                    sn, cs = v_sincos(*va[0])
-                    v, dv = (sn, cs) if op is Op.SIN else (cs, (-sn[1], -sn[0]))
-                    d = _amul_opt(dv, da[0])
                 v = (np.fmax(v[0], -np.inf), np.fmin(v[1], np.inf))  # NaN: the infinite end
                 if d is not None:
                     d = (np.fmax(d[0], -np.inf), np.fmin(d[1], np.inf))
@@ -266,7 +236,7 @@ class SubdivideMixin:
                     (np.broadcast_to(np.asarray(e, dtype=np.float64), (2 * pieces,)) for e in der[top]))
         P = pieces
         # the mean value form: f(piece) within f(mid) + f'(piece) (piece - mid)
-        off = _amul((dlo[:P], dhi[:P]), (lo - mid, hi - mid))
+        off = ARRAYS.imul((dlo[:P], dhi[:P]), (lo - mid, hi - mid))
         with np.errstate(invalid="ignore"):
             mlo, mhi = vlo[P:] + off[0], vhi[P:] + off[1]
         plo, phi = np.maximum(vlo[:P], mlo), np.minimum(vhi[:P], mhi)
