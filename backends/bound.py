@@ -23,7 +23,7 @@ import math
 import re
 
 from sdflang.bounds import BoundFunction, Boxed, Combine, Conditioned, Leaf, RuntimePlan, Split
-from sdflang.chain import CHAIN_INFLATE, CW_FLOOR, CW_STEPS, Jacobian, TableChain
+from sdflang.chain import CHAIN_INFLATE, CW_STEPS, Jacobian, TableChain, spectral_rules
 from sdflang.ir import Op, Ty
 from sdflang.lipschitz import (
     COND_PIECES,
@@ -542,35 +542,26 @@ class BoundEmitter:
     def jacobian(self, plan: Jacobian, pad: str, inf: str) -> str:
         """chain.jacobian_bound: per box, the magnitudes M of the interval gradients of Y's
         components, S = M^T M, CW_STEPS normalized power iterations x <- S x / max(S x) from
-        (1, 1, 1), and sqrt(min(max_i (S x)_i / x_i, trace S)) (chain.spectral_bound); the largest."""
-        var, mx = self.var, self.mx
-        zero, one, floor = self.lit(0.0), self.lit(1.0), self.lit(CW_FLOOR)
+        (1, 1, 1), and sqrt(min(max_i (S x)_i / x_i, trace S)) (chain.spectral_rules, the arithmetic
+        chain.spectral_bound runs in numpy, here in text); the largest."""
+        zero, one = self.lit(0.0), self.lit(1.0)
 
         def per_box(rng: dict, grad: dict, q: str, acc: list[str]) -> None:
             best = acc[0]
-            M = [[zero if x is None else var(self.mag(x)) for x in grad[y]] for y in plan.ys]
-            S = {}
-            for j in range(3):
-                for k in range(j, 3):
-                    S[j, k] = S[k, j] = var(" + ".join(f"{M[i][j]} * {M[i][k]}" for i in range(len(M))))
-            tr = var(f"{S[0, 0]} + {S[1, 1]} + {S[2, 2]}")
-            x = [f"b{self.n + j}" for j in range(3)]
-            self.n += 3
-            self.lines += [f"{q}{self.em.real} {v} = {one};" for v in x]
+            M = [[zero if x is None else self.var(self.mag(x)) for x in grad[y]] for y in plan.ys]
 
-            def times() -> list[str]:
-                return [var(f"{S[j, 0]} * {x[0]} + {S[j, 1]} * {x[1]} + {S[j, 2]} * {x[2]}") for j in range(3)]
+            def iterate(step, tr: str) -> list[str]:
+                x = [f"b{self.n + j}" for j in range(3)]
+                self.n += 3
+                self.lines += [f"{q}{self.em.real} {v} = {one};" for v in x]
+                self.lines.append(f"{q}for (int cw = 0; cw < {CW_STEPS}; ++cw) {{")
+                self._q = q + "    "
+                self.lines += [f"{self._q}{v} = {w};" for v, w in zip(x, step(x))]
+                self.lines.append(f"{q}}}")
+                self._q = q
+                return x
 
-            self.lines.append(f"{q}for (int cw = 0; cw < {CW_STEPS}; ++cw) {{")
-            self._q = q + "    "
-            y = times()
-            m = var(mx(y[0], y[1], y[2], floor))
-            self.lines += [f"{self._q}{v} = {mx(f'{w} / {m}', floor)};" for v, w in zip(x, y)]
-            self.lines.append(f"{q}}}")
-            self._q = q
-            y = times()
-            lam = var(mx(*(f"{w} / {v}" for v, w in zip(x, y))))
-            norm = var(f"{tr} < {inf} ? {self.f(Op.SQRT, self.mn(lam, tr))} : {inf}")
+            norm = spectral_rules(TextDomain(self, inf), M, iterate)
             self.lines.append(f"{q}{best} = ({norm} >= {best}) ? {norm} : (({norm} != {norm}) ? {inf} : {best});")
 
         return self.box_loops(list(plan.ys), plan.angles, plan.side, pad, inf, 1, per_box)[0]

@@ -31,7 +31,7 @@ from .bounds import (
     runtime_bound,
     runtime_plan,
 )
-from .lipschitz import INFLATE, TWO_PI_, analyze_box, box_grad, grid_indices, param_intervals
+from .lipschitz import ARRAYS, INFLATE, TWO_PI_, analyze_box, box_grad, grid_indices, param_intervals
 
 CHAIN_LEAVES = 3  # the B_t tables share 3 tables' leaves
 CHAIN_INFLATE = 1e-5  # of the product below, for its rounding (the code inflates by 2e-5)
@@ -50,6 +50,35 @@ class Jacobian:
     side: int
 
 
+def spectral_rules(D, M: list, iterate):
+    """spectral_bound's arithmetic over a lipschitz.dual domain (numpy here, text in
+    backends/bound.py): M[i][j] the ends of the matrix, ``iterate(step)`` the power iterations from
+    (1, 1, 1) (``step(x)`` gives the next x; numpy unrolls them, the code loops)."""
+    floor = D.num(CW_FLOOR)
+    S = {}
+    for j in range(3):
+        for k in range(j, 3):
+            t = None
+            for row in M:
+                p = D.mul(row[j], row[k])
+                t = p if t is None else D.add(t, p)
+            S[j, k] = S[k, j] = D.bind(t)
+    tr = D.bind(D.add(D.add(S[0, 0], S[1, 1]), S[2, 2]))
+
+    def times(x: list) -> list:
+        return [D.bind(D.add(D.add(D.mul(S[j, 0], x[0]), D.mul(S[j, 1], x[1])), D.mul(S[j, 2], x[2]))) for j in range(3)]
+
+    def step(x: list) -> list:
+        y = times(x)
+        m = D.bind(D.max(y[0], y[1], y[2], floor))
+        return [D.max(D.div(w, m), floor) for w in y]
+
+    x = iterate(step, tr)
+    y = times(x)
+    lam = D.bind(D.max(*(D.div(w, v) for v, w in zip(x, y))))
+    return D.bind(D.select(D.lt(tr, D.inf), D.sqrt(D.min(lam, tr)), D.inf))
+
+
 def spectral_bound(rows: list) -> np.ndarray:
     """An upper bound of the spectral norm of the nonnegative matrices M (``rows[i][j]``: arrays of
     M_ij, one element per matrix), as the generated code computes it: with S = M^T M and the positive
@@ -59,21 +88,15 @@ def spectral_bound(rows: list) -> np.ndarray:
     |M|_2^2 = rho(S) <= trace S. All terms are sums of products of nonnegative numbers: no
     cancellation, a relative rounding error of a few units of the last place."""
     M = [[np.asarray(x, dtype=np.float64) for x in r] for r in rows]
-    with np.errstate(all="ignore"):
-        S = [[sum(M[i][j] * M[i][k] for i in range(len(M))) for k in range(3)] for j in range(3)]
-        tr = S[0][0] + S[1][1] + S[2][2]
+
+    def iterate(step, tr):
         x = [np.ones_like(tr)] * 3
-
-        def times(x):
-            return [S[j][0] * x[0] + S[j][1] * x[1] + S[j][2] * x[2] for j in range(3)]
-
         for _ in range(CW_STEPS):
-            y = times(x)
-            m = np.fmax(np.fmax(np.fmax(y[0], y[1]), y[2]), CW_FLOOR)
-            x = [np.fmax(v / m, CW_FLOOR) for v in y]
-        y = times(x)
-        lam = np.fmax(np.fmax(y[0] / x[0], y[1] / x[1]), y[2] / x[2])
-        return np.where(tr < np.inf, np.sqrt(np.fmin(lam, tr)), np.inf)
+            x = step(x)
+        return x
+
+    with np.errstate(all="ignore"):
+        return spectral_rules(ARRAYS, M, iterate)
 
 
 def jacobian_bound(graph, plan: Jacobian, nodes: dict) -> float:
