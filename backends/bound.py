@@ -616,15 +616,10 @@ class BoundEmitter:
         return acc
 
     def mig(self, a: tuple[str, str]) -> str:
-        zero = self.lit(0.0)
-        if a[0] == a[1]:
-            return self.f(Op.ABS, a[0])
-        return f"(({a[0]} <= {zero} && {a[1]} >= {zero}) ? {zero} : {self.f(Op.MIN, self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1]))})"
+        return TextDomain(self, "").mig(a)  # (neither reads the infinity)
 
     def mag(self, a: tuple[str, str]) -> str:
-        if a[0] == a[1]:
-            return self.f(Op.ABS, a[0])
-        return self.f(Op.MAX, self.f(Op.ABS, a[0]), self.f(Op.ABS, a[1]))
+        return TextDomain(self, "").mag(a)
 
     def emit_nodes(self, ids: list[int], rng: dict, grad: dict, box_of: dict, inf: str) -> None:
         """The forward interval ranges and gradients of the nodes ids, as code: the rules of

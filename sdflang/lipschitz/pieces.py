@@ -38,6 +38,9 @@ class PiecesMixin:
         and its slope and the positions of the cells relative to each other, which one interval over
         the whole window loses. Cells whose box misses the support add nothing. (grad, struct), or
         None when the body is too large or holds another reduction."""
+        # Over 120 lines on purpose: one pass that saves the analysis's nodes, narrows and evaluates
+        # each piece's cells with shared memos, and restores the nodes in its finally; split, the
+        # parts would pass that state back and forth.
         order, dep = [], set()
         for i in self.g.reachable([body]):
             n = self.g.nodes[i]

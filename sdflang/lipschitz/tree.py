@@ -31,6 +31,8 @@ def refine_tree(graph: Graph, root: int, nodes: dict[int, NodeBound], max_boxes:
     condition with one value is its branch, and a factor constant in p scales the bound; each branch then boxes its own (at most 4) angles, where the
     whole entry may have more. The smaller of this and the plain gradient bound of each node is
     kept. ``notes`` receives (node, bound, how) for each branch refined."""
+    # Over 120 lines on purpose: its nested functions share one refinement's budget, its memos
+    # (done, searched) and its notes; a class would hold the same lines behind self.
     def strip(nid: int) -> tuple[int, float]:
         """The node under the maps that keep or scale the slope, and the scale (a loop: sums of
         thousands of constants must not recurse)."""
