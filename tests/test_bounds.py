@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from hypothesis import given, note
 from hypothesis import strategies as st
-from test_fuzz import fuzz_settings, param_overrides, programs
-from test_lipschitz import _check_pairs, _pairs
+from lipschitz_helpers import _check_pairs, _pairs
+from program_gen import fuzz_settings, param_overrides, programs
 
 import sdflang
 from sdflang import bounds

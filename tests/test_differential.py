@@ -1,4 +1,4 @@
-"""Differential test: random programs (the generator of test_fuzz) on all five evaluators.
+"""Differential test: random programs (the generator in program_gen.py) on all five evaluators.
 
 In float64, the numpy reference, C and OpenCL must agree at every point (up to the last bits
 that their math libraries may differ in). In float32, C, OpenCL, GLSL and WGSL must agree with the
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from hypothesis import given, note
 from hypothesis import strategies as st
+from program_gen import fuzz_settings, param_overrides, programs
 from test_backends import require
-from test_fuzz import fuzz_settings, param_overrides, programs
 
 import sdflang
 from sdflang.backends import runners

@@ -178,3 +178,19 @@ def test_every_forward_op_has_a_rule_in_every_backend():
         assert all(isinstance(e, str) for e in tr) and len(tg) == 3, op
     with pytest.raises(AssertionError, match="no forward interval rule"):
         ARRAYS.forward(Op.EXP, [(a(0.0), a(1.0))], [[None, None, None]])
+
+
+def test_scalar_sine_ranges_are_the_numpy_domains():
+    """intervals.sin_range (the scalar analysis's) and v_sincos (the numpy domain's) classify the
+    extrema alike: bit-identical sine ranges on random intervals, quarter points among the ends.
+    (Cosines differ by the rounding of a quarter-turn shift: intervals.cos_range, like the generated
+    code, is the sine of x + pi / 2; v_sincos classifies the cosine itself.)"""
+    from sdflang.intervals import sin_range
+
+    rng = np.random.default_rng(3)
+    for _ in range(4000):
+        lo = rng.integers(-8, 8) * math.pi / 2 if rng.random() < 0.2 else rng.uniform(-50, 50)
+        hi = lo + rng.choice([0.0, rng.uniform(0, 0.1), rng.uniform(0, 3), rng.uniform(0, 7)])
+        s = sin_range(Interval(lo, hi))
+        (slo, shi), _ = v_sincos(np.float64(lo), np.float64(hi))
+        assert (s.lo, s.hi) == (float(slo), float(shi)), (lo, hi)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conformance import brute_force_spheres, np_hash3, np_reach, np_rnd, reduce_ref
-from test_lipschitz import _check_pairs, _pairs
+from lipschitz_helpers import _check_pairs, _pairs
 from test_warps import _grad_norms, _largest_slope
 
 import sdflang

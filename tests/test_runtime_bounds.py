@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conformance import CASES
+from lipschitz_helpers import _check_pairs, _pairs
 from test_backends import require
 from test_bounds import ONE, _largest_slope, _random_values
-from test_lipschitz import _check_pairs, _pairs
 
 import sdflang
 from sdflang import bounds, chain

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_lipschitz import _check_pairs, _finite_difference_max, _pairs
+from lipschitz_helpers import _check_pairs, _finite_difference_max, _pairs
 
 import sdflang
 from sdflang.cli import main

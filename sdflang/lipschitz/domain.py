@@ -48,7 +48,7 @@ def v_sincos_quarter(lo, hi):
     searches' boxes: halvings of a grid of 2 pi / s with s a multiple of 4): sin and cos are monotonic
     on each, so their ranges are those of the ends, widened alike. These are the full classification's
     values: a quarter point can only be an end, where the sine or cosine that peaks there evaluates to
-    exactly +-1 in floats (tests/test_lipschitz.py checks both)."""
+    exactly +-1 in floats (tests/test_lipschitz_angles.py checks both)."""
     sa, sb, ca, cb = np.sin(lo), np.sin(hi), np.cos(lo), np.cos(hi)
     return ((np.maximum(-1.0, np.minimum(sa, sb) - 1e-15), np.minimum(1.0, np.maximum(sa, sb) + 1e-15)),
             (np.maximum(-1.0, np.minimum(ca, cb) - 1e-15), np.minimum(1.0, np.maximum(ca, cb) + 1e-15)))
