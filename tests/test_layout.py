@@ -38,3 +38,23 @@ def test_no_function_is_over_120_lines_without_saying_why():
             if WHY not in head:
                 over.append(f"{p.relative_to(ROOT)}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1} lines)")
     assert not over, "functions over 120 lines without a comment saying why:\n" + "\n".join(over)
+
+
+def test_backends_readme_line_counts_are_the_files():
+    """backends/README.md's table and its 'Today's targets take ...' sentence give real line counts."""
+    import re
+
+    text = (ROOT / "backends" / "README.md").read_text(encoding="utf-8")
+
+    def count(name: str) -> int:
+        return len((ROOT / "backends" / name).read_text(encoding="utf-8").splitlines())
+
+    rows = re.findall(r"^\| `([\w/.]+)` \| (\d+) \|", text, flags=re.M)
+    assert len(rows) >= 12
+    for name, n in rows:
+        assert int(n) == count(name), f"backends/README.md says {name} has {n} lines; it has {count(name)}"
+    prose = re.search(r"Today's targets take (\d+) \(C\), (\d+) \(OpenCL\), (\d+) \(GLSL[^)]*\), (\d+) \(CUDA[^)]*\)\s+and (\d+) \(WGSL\)",
+                      text)
+    assert prose is not None
+    files = ["target_c.py", "target_opencl.py", "target_glsl.py", "target_cuda.py", "target_wgsl.py"]
+    assert [int(x) for x in prose.groups()] == [count(f) for f in files]
