@@ -621,11 +621,14 @@ class BoundEmitter:
     def mag(self, a: tuple[str, str]) -> str:
         return TextDomain(self, "").mag(a)
 
-    def emit_nodes(self, ids: list[int], rng: dict, grad: dict, box_of: dict, inf: str) -> None:
+    def emit_nodes(self, ids: list[int], rng: dict, grad: dict, box_of: dict, inf: str,
+                   domain: TextDomain | None = None, points: list | None = None) -> None:
         """The forward interval ranges and gradients of the nodes ids, as code: the rules of
-        sdflang.lipschitz.Domain spelled in the target's text (TextDomain)."""
+        sdflang.lipschitz.Domain spelled in the target's text (``domain``, TextDomain by default).
+        ``points``: the point's coordinates' ranges (a pair of expressions per axis; default the
+        whole line)."""
         em, g = self.em, self.g
-        D = TextDomain(self, inf)
+        D = domain or TextDomain(self, inf)
         var = self.var
         for i in ids:
             n = g.nodes[i]
@@ -635,7 +638,7 @@ class BoundEmitter:
                 continue
             if n.op is Op.POINT:
                 one = self.lit(1.0)
-                rng[i] = (f"(-{inf})", inf)
+                rng[i] = (f"(-{inf})", inf) if points is None else points[n.attr]
                 grad[i] = [(one, one) if k == n.attr else None for k in range(3)]
                 continue
             sc = None

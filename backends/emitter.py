@@ -595,12 +595,13 @@ class CLikeRenderer:
     def interface(self, more: str = ".") -> list[str]:
         """The header comment's lines naming what the file defines (spec/abi.md); ``more`` ends
         the second line."""
+        box = ", {box}()".format(**self.names()) if self.has_box() else ""
         return ["Interface (spec/abi.md): {params}, {defaults}(), {eval}(),".format(**self.names()),
-                "{lipschitz}(), {normalized}()".format(**self.names()) + more]
+                "{lipschitz}(), {normalized}()".format(**self.names()) + box + more]
 
     def names(self) -> dict[str, str]:
         return {k: symbol(self.prefix, k) for k in ("params", "defaults", "eval", "kernel", "u", "sdf", "lipschitz",
-                                                     "normalized", "grid")}
+                                                     "normalized", "grid", "box")}
 
     def bound_body(self) -> list[str]:
         from sdflang import bounds
@@ -617,8 +618,32 @@ class CLikeRenderer:
         norm_doc = [self._comment(f"{N['eval']} / {N['lipschitz']}: a field with Lipschitz bound 1 (unchanged where the bound is 0).")]
         return doc, norm_doc
 
+    def has_box(self) -> bool:
+        """Whether the entry gets P_box (backends/box.py: every node has a box rule)."""
+        from .box import box_supported
+
+        return box_supported(self.g, self.entry.root)
+
+    def box_doc(self) -> list[str]:
+        N = self.names()
+        return [self._comment(f"Over the box lo <= p <= hi: out[0] <= {N['eval']} <= out[1], |grad {N['eval']}| <= out[2] "
+                              "(spec/abi.md, \"The box bound\").")]
+
+    def box_function(self) -> list[str]:
+        """P_box(lo, hi, params, out): C, CUDA and OpenCL (out: three reals)."""
+        from .box import box_code, box_lines
+
+        R, N = self.real, self.names()
+        b, (fmin, fmax, L) = box_code(self, ["lox", "loy", "loz"], ["hix", "hiy", "hiz"])
+        body = box_lines(b, [f"    out[0] = {fmin};", f"    out[1] = {fmax};", f"    out[2] = {L};"])
+        sig = (f"{self.function_qualifier}void {N['box']}({R} lox, {R} loy, {R} loz, {R} hix, {R} hiy, {R} hiz, "
+               f"const {N['params']} *params, {R} *out) {{")
+        unused = "    (void)lox; (void)loy; (void)loz; (void)hix; (void)hiy; (void)hiz; (void)params;"
+        return self.box_doc() + [sig, unused] + body + ["}", ""]
+
     def bound_functions(self) -> list[str]:
-        """P_lipschitz(params) and the normalized entry f / L (spec/abi.md)."""
+        """P_lipschitz(params) and the normalized entry f / L (spec/abi.md), and P_box where the
+        entry has it."""
         R, N, zero = self.real, self.names(), float_literal(0.0, self.d, self.opts.double)
         doc, norm_doc = self.bound_docs()
         body = self.bound_body()
@@ -628,6 +653,8 @@ class CLikeRenderer:
                            f"    const {R} L = {N['lipschitz']}(params);",
                            f"    const {R} d = {N['eval']}(px, py, pz, params);",
                            f"    return L > {zero} ? d / L : d;", "}", ""]
+        if self.has_box():
+            out += self.box_function()
         return out
 
     def render(self) -> str:

@@ -440,17 +440,7 @@ def run_glsl(program: Program, pts, entry, values, double, function: str = "eval
     n = len(p)
     if n == 0:
         return np.empty(0, dtype=np.float32)
-    for info in program.params:
-        name = f"{symbol(prefix, 'u')}.{_glsl_field(program, info.name)}"
-        if name not in shader:
-            continue  # an unused uniform is optimized away
-        flat = values[info.name]
-        if info.type is Type.FLOAT:
-            shader[name].value = flat[0]
-        elif info.type is Type.MAT3:
-            shader[name].value = tuple(flat[r * 3 + c] for c in range(3) for r in range(3))  # column-major
-        else:
-            shader[name].value = tuple(flat)
+    set_uniforms(shader, program, prefix, values)
     if "sdf_count" in shader:
         shader["sdf_count"].value = n
     pbuf = ctx.buffer(p.tobytes())
@@ -463,6 +453,21 @@ def run_glsl(program: Program, pts, entry, values, double, function: str = "eval
     pbuf.release()
     obuf.release()
     return out
+
+
+def set_uniforms(shader, program: Program, prefix: str, values: dict) -> None:
+    """The params' values in a compute shader's uniform P_u."""
+    for info in program.params:
+        name = f"{symbol(prefix, 'u')}.{_glsl_field(program, info.name)}"
+        if name not in shader:
+            continue  # an unused uniform is optimized away
+        flat = values[info.name]
+        if info.type is Type.FLOAT:
+            shader[name].value = flat[0]
+        elif info.type is Type.MAT3:
+            shader[name].value = tuple(flat[r * 3 + c] for c in range(3) for r in range(3))  # column-major
+        else:
+            shader[name].value = tuple(flat)
 
 
 def _glsl_field(program: Program, name: str) -> str:

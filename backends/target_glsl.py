@@ -155,6 +155,12 @@ class GLSLRenderer(CLikeRenderer):
                            f"    float L = {N['lipschitz']}(params);",
                            f"    float d = {N['eval']}(p, params);",
                            f"    return L > {zero} ? d / L : d;", "}", ""]
+        if self.has_box():
+            from .box import box_code, box_lines
+
+            b, res = box_code(self, ["lo.x", "lo.y", "lo.z"], ["hi.x", "hi.y", "hi.z"])
+            out += self.box_doc() + [f"vec3 {N['box']}(vec3 lo, vec3 hi, {N['params']} params) {{"]
+            out += box_lines(b, [f"    return vec3({', '.join(res)});"]) + ["}", ""]
         return out
 
     def _version(self) -> list[str]:

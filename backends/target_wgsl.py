@@ -116,6 +116,13 @@ class WGSLRenderer(CLikeRenderer):
                            f"    let L = {N['lipschitz']}(params);",
                            f"    let d = {N['eval']}(p, params);",
                            f"    return select(d, d / L, L > {zero});", "}", ""]
+        if self.has_box():
+            from .box import box_code, box_lines
+
+            b, res = box_code(self, ["lo.x", "lo.y", "lo.z"], ["hi.x", "hi.y", "hi.z"])
+            out += self.box_doc() + [f"fn {N['box']}(lo: vec3<f32>, hi: vec3<f32>, params: {N['params']}) -> vec3<f32> {{"]
+            lines = box_lines(b, [f"    return vec3<f32>({', '.join(res)});"])
+            out += [wgsl_statement(line) for line in lines[:-1]] + lines[-1:] + ["}", ""]
         return out
 
     def render_file(self, body: list[str]) -> str:

@@ -154,6 +154,10 @@ uint sdf_urem(uint a, uint b) { return b == 0u ? 0u : a % b; }
 float sdf_ivp(float x, float y) { return mix(x * y, 0.0, any(equal(vec2(x, y), vec2(0.0)))); }
 float sdf_ivlo(float x) { return mix(x, -uintBitsToFloat(0x7F800000u), isnan(x)); }
 float sdf_ivhi(float x) { return mix(x, uintBitsToFloat(0x7F800000u), isnan(x)); }
+// Outward rounding of the box bound's ends (P_box): x widened below or above by 2^-20 of itself and
+// the least normal number, more than the rounding of one operation (branch-free).
+float sdf_boxdn(float x) { return x * mix(1.00000095367431640625, 0.99999904632568359375, x > 0.0) - 1.1754944e-38; }
+float sdf_boxup(float x) { return x * mix(0.99999904632568359375, 1.00000095367431640625, x > 0.0) + 1.1754944e-38; }
 float sdf_ivsinhi(float lo, float hi) {
     // beyond 2^20 the reduction loses more than the widening covers: no information
     float m = max(abs(lo), abs(hi));

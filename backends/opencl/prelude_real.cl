@@ -34,6 +34,14 @@ SDF_INLINE uint sdf_f2u(sdf_real x) { return isnan(x) ? 0u : convert_uint_sat_rt
 SDF_INLINE sdf_real sdf_ivp(sdf_real x, sdf_real y) { return (x == (sdf_real)0 || y == (sdf_real)0) ? (sdf_real)0 : x * y; }
 SDF_INLINE sdf_real sdf_ivlo(sdf_real x) { return isnan(x) ? -INFINITY : x; }
 SDF_INLINE sdf_real sdf_ivhi(sdf_real x) { return isnan(x) ? INFINITY : x; }
+/* Outward rounding of the box bound's ends (P_box): x widened below or above by 2^-20 of itself
+ * (2^-49 in double) and the least normal number, more than the rounding of one operation. */
+#define SDF_BOX_EPS ((sdf_real)(sizeof(sdf_real) == 4 ? 9.5367431640625e-07 : 1.7763568394002505e-15))
+#define SDF_BOX_TINY ((sdf_real)(sizeof(sdf_real) == 4 ? 1.1754944e-38 : 2.2250738585072014e-308))
+SDF_INLINE sdf_real sdf_boxdn(sdf_real x) { return (x > (sdf_real)0 ? x * ((sdf_real)1 - SDF_BOX_EPS) : x * ((sdf_real)1 + SDF_BOX_EPS)) - SDF_BOX_TINY; }
+SDF_INLINE sdf_real sdf_boxup(sdf_real x) { return (x > (sdf_real)0 ? x * ((sdf_real)1 + SDF_BOX_EPS) : x * ((sdf_real)1 - SDF_BOX_EPS)) + SDF_BOX_TINY; }
+#undef SDF_BOX_EPS
+#undef SDF_BOX_TINY
 SDF_INLINE sdf_real sdf_ivsinhi(sdf_real lo, sdf_real hi) {
     const sdf_real two_pi = (sdf_real)6.283185307179586, half_pi = (sdf_real)1.5707963267948966;
     const sdf_real m = fmax(fabs(lo), fabs(hi));

@@ -162,6 +162,10 @@ fn sdf_isign(a: i32) -> i32 { return select(select(0i, -1i, a < 0i), 1i, a > 0i)
 fn sdf_ivp(x: f32, y: f32) -> f32 { return select(x * y, 0.0f, x == 0.0f || y == 0.0f); }
 fn sdf_ivlo(x: f32) -> f32 { return select(x, -sdf_inf(), sdf_isnan(x)); }
 fn sdf_ivhi(x: f32) -> f32 { return select(x, sdf_inf(), sdf_isnan(x)); }
+// Outward rounding of the box bound's ends (P_box): x widened below or above by 2^-20 of itself and
+// the least normal number, more than the rounding of one operation.
+fn sdf_boxdn(x: f32) -> f32 { return x * select(1.00000095367431640625f, 0.99999904632568359375f, x > 0.0f) - 1.1754944e-38f; }
+fn sdf_boxup(x: f32) -> f32 { return x * select(0.99999904632568359375f, 1.00000095367431640625f, x > 0.0f) + 1.1754944e-38f; }
 fn sdf_ivsinhi(lo: f32, hi: f32) -> f32 {
     // beyond 2^20 the reduction loses more than the widening covers: no information
     let m = max(abs(lo), abs(hi));

@@ -54,6 +54,20 @@ class Domain:
             self.point = _never
 
     # --- intervals ---------------------------------------------------------------------------
+    @staticmethod
+    def down(x):
+        """x rounded outward below (a domain that encloses its own rounding: P_box's); identity here."""
+        return x
+
+    @staticmethod
+    def up(x):
+        return x
+
+    def _rounded(self, v):
+        """A point's interval after rounding outward: the point itself where down and up keep it."""
+        lo, hi = self.down(v), self.up(v)
+        return (v, v) if lo is v and hi is v else (self.bind(lo), self.bind(hi))
+
     def ends(self, a) -> tuple:
         return (a[0],) if self.point(a) else a
 
@@ -62,10 +76,9 @@ class Domain:
         if a is None or b is None:
             return None
         if self.point(a) and self.point(b):
-            v = self.bind(self.prod(a[0], b[0]))
-            return v, v
+            return self._rounded(self.bind(self.prod(a[0], b[0])))
         ps = [self.bind(self.prod(x, y)) for x in self.ends(a) for y in self.ends(b)]
-        return self.bind(self.min(*ps)), self.bind(self.max(*ps))
+        return self.bind(self.down(self.min(*ps))), self.bind(self.up(self.max(*ps)))
 
     def iadd(self, a, b):
         """The sum of two intervals (None: an exact zero); a NaN end (inf - inf) is unbounded."""
@@ -74,9 +87,9 @@ class Domain:
         if b is None:
             return a
         if self.point(a) and self.point(b):
-            v = self.bind(self.add(a[0], b[0]))
-            return v, v
-        return self.bind(self.lo_end(self.add(a[0], b[0]))), self.bind(self.hi_end(self.add(a[1], b[1])))
+            return self._rounded(self.bind(self.add(a[0], b[0])))
+        return (self.bind(self.down(self.lo_end(self.add(a[0], b[0])))),
+                self.bind(self.up(self.hi_end(self.add(a[1], b[1])))))
 
     def ineg(self, a):
         if a is None:
@@ -90,12 +103,13 @@ class Domain:
         """1 / a; the whole line where a holds 0."""
         c = self.has0(a[0], a[1])
         one = self.num(1.0)
-        return (self.bind(self.select(c, self.ninf, self.div(one, a[1]))),
-                self.bind(self.select(c, self.inf, self.div(one, a[0]))))
+        return (self.bind(self.select(c, self.ninf, self.down(self.div(one, a[1])))),
+                self.bind(self.select(c, self.inf, self.up(self.div(one, a[0])))))
 
     def isub(self, a, b):
         """a - b by the ends (lo - hi, hi - lo); a NaN end is unbounded."""
-        return self.bind(self.lo_end(self.sub(a[0], b[1]))), self.bind(self.hi_end(self.sub(a[1], b[0])))
+        return (self.bind(self.down(self.lo_end(self.sub(a[0], b[1])))),
+                self.bind(self.up(self.hi_end(self.sub(a[1], b[0])))))
 
     def meet(self, a, b):
         """The intersection (possibly empty: lo > hi)."""
@@ -141,7 +155,7 @@ class Domain:
         if op is Op.MUL:
             if want_range and square:
                 lo, hi = self.bind(self.mig(ar[0])), self.bind(self.mag(ar[0]))
-                rng = (self.bind(self.mul(lo, lo)), self.bind(self.mul(hi, hi)))
+                rng = (self.bind(self.down(self.mul(lo, lo))), self.bind(self.up(self.mul(hi, hi))))
             elif want_range:
                 rng = self.imul(ar[0], ar[1])
             if want_grad:
@@ -181,6 +195,8 @@ class Domain:
                 zero = self.num(0.0)
                 grad = [None if x is None and y is None else
                         self._hull(x or (zero, zero), y or (zero, zero)) for x, y in zip(ag[0], ag[1])]
+                if self.local:
+                    grad = self._chosen(op, ar, ag, grad)
         elif op is Op.ABS:
             lo, hi = ar[0]
             if want_range:
@@ -191,7 +207,8 @@ class Domain:
             if want_range:
                 migs = [self.bind(self.mig(r)) for r in ar]
                 mags = [self.bind(self.mag(r)) for r in ar]
-                rng = (self.bind(self.sqrt(self.sum_squares(migs))), self.bind(self.sqrt(self.sum_squares(mags))))
+                rng = (self.bind(self.down(self.sqrt(self.sum_squares(migs)))),
+                       self.bind(self.up(self.sqrt(self.sum_squares(mags)))))
             if want_grad:  # d_j |u| = sum_i w_i d_j u_i with |w| <= 1: Cauchy-Schwarz
                 grad = []
                 for j in range(3):
@@ -199,11 +216,54 @@ class Domain:
                     if not parts:
                         grad.append(None)
                         continue
-                    m = self.bind(self.sqrt(self.sum_squares(parts, grouped=True)))
+                    m = self.bind(self.up(self.sqrt(self.sum_squares(parts, grouped=True))))
                     grad.append((self.bind(self.neg(m)), m))
+                if self.local:
+                    grad = self._length_slope(ar, ag, rng, grad)
         else:
             raise AssertionError(f"no forward interval rule for {op}")
         return rng, grad
+
+    local = False  # the rules of a box bound (P_box): slopes chosen by the operands' ranges
+
+    def _chosen(self, op: Op, ar, ag, hull: list) -> list:
+        """min / max over a box where one operand's range lies below (above) the other's: that
+        operand's slope, not the hull of both (a box bound's rule; the whole line never separates)."""
+        zero = self.num(0.0)
+        a, b = ar
+        first = self.le(a[1], b[0]) if op is Op.MIN else self.le(b[1], a[0])  # the first operand is chosen
+        second = self.le(b[1], a[0]) if op is Op.MIN else self.le(a[1], b[0])
+        out = []
+        for x, y, h in zip(ag[0], ag[1], hull):
+            if h is None:
+                out.append(None)
+                continue
+            x, y = x or (zero, zero), y or (zero, zero)
+            out.append(tuple(self.bind(self.select(first, x[k], self.group(self.select(second, y[k], h[k]))))
+                             for k in (0, 1)))
+        return out
+
+    def _length_slope(self, ar, ag, rng, cs: list) -> list:
+        """|u|'s slope over a box as sum_i (u_i / |u|) d_j u_i, with u / |u| from the ranges (a box
+        bound's rule: it tends to the slope as the box shrinks), met with the Cauchy-Schwarz bound
+        ``cs`` (which holds where |u|'s range reaches 0, the quotient's then unbounded)."""
+        inv = self.iinv(rng)
+        w = [self.imul(r, inv) for r in ar]
+        out = []
+        for j, c in enumerate(cs):
+            if c is None:
+                out.append(None)
+                continue
+            g = None
+            for wi, gi in zip(w, ag):
+                g = self.iadd(g, self.imul(wi, gi[j]))
+            if g is None:
+                out.append(None)
+                continue
+            m = self.meet(g, c)
+            ok = self.le(m[0], m[1])  # (NaN ends: the Cauchy-Schwarz bound)
+            out.append((self.bind(self.select(ok, m[0], c[0])), self.bind(self.select(ok, m[1], c[1]))))
+        return out
 
     def _hull(self, x, y):
         return self.bind(self.min(x[0], y[0])), self.bind(self.max(x[1], y[1]))

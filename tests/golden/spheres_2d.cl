@@ -3,8 +3,8 @@
  * spheres_2d_lipschitz(), spheres_2d_normalized(); kernels spheres_2d_kernel, spheres_2d_kernel_soa, spheres_2d_kernel4, spheres_2d_grid, spheres_2d_gridv.
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_spheres_2d_CL_8F9289FDD2428F1B
-#define SDFLANG_spheres_2d_CL_8F9289FDD2428F1B
+#ifndef SDFLANG_spheres_2d_CL_B4CAC784030F3C62
+#define SDFLANG_spheres_2d_CL_B4CAC784030F3C62
 #ifdef SDFLANG_spheres_2d_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'spheres_2d' in this OpenCL program: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -219,6 +219,14 @@ SDF_INLINE uint sdf_f2u(float x) { return isnan(x) ? 0u : convert_uint_sat_rtz(x
 SDF_INLINE float sdf_ivp(float x, float y) { return (x == (float)0 || y == (float)0) ? (float)0 : x * y; }
 SDF_INLINE float sdf_ivlo(float x) { return isnan(x) ? -INFINITY : x; }
 SDF_INLINE float sdf_ivhi(float x) { return isnan(x) ? INFINITY : x; }
+/* Outward rounding of the box bound's ends (P_box): x widened below or above by 2^-20 of itself
+ * (2^-49 in double) and the least normal number, more than the rounding of one operation. */
+#define SDF_BOX_EPS ((float)(sizeof(float) == 4 ? 9.5367431640625e-07 : 1.7763568394002505e-15))
+#define SDF_BOX_TINY ((float)(sizeof(float) == 4 ? 1.1754944e-38 : 2.2250738585072014e-308))
+SDF_INLINE float sdf_boxdn(float x) { return (x > (float)0 ? x * ((float)1 - SDF_BOX_EPS) : x * ((float)1 + SDF_BOX_EPS)) - SDF_BOX_TINY; }
+SDF_INLINE float sdf_boxup(float x) { return (x > (float)0 ? x * ((float)1 + SDF_BOX_EPS) : x * ((float)1 - SDF_BOX_EPS)) + SDF_BOX_TINY; }
+#undef SDF_BOX_EPS
+#undef SDF_BOX_TINY
 SDF_INLINE float sdf_ivsinhi(float lo, float hi) {
     const float two_pi = (float)6.283185307179586, half_pi = (float)1.5707963267948966;
     const float m = fmax(fabs(lo), fabs(hi));
@@ -774,4 +782,4 @@ __kernel void spheres_2d_gridv(__global float *values, const spheres_2d_params p
 #pragma clang diagnostic pop
 #endif
 
-#endif /* SDFLANG_spheres_2d_CL_8F9289FDD2428F1B */
+#endif /* SDFLANG_spheres_2d_CL_B4CAC784030F3C62 */

@@ -3,8 +3,8 @@
  * spheres_2d_lipschitz(), spheres_2d_normalized(), spheres_2d_grid(); link with -lm.
  * Do not edit: regenerate with sdfc compile.
  */
-#ifndef SDFLANG_spheres_2d_H_59B2EFA0E8BE3445
-#define SDFLANG_spheres_2d_H_59B2EFA0E8BE3445
+#ifndef SDFLANG_spheres_2d_H_63960E7745C48C34
+#define SDFLANG_spheres_2d_H_63960E7745C48C34
 #ifdef SDFLANG_spheres_2d_DEFINED
 #error "sdflang: a different generated file already defines the prefix 'spheres_2d' in this C translation unit: regenerate one of them with sdfc compile --prefix NAME"
 #endif
@@ -147,6 +147,13 @@ static inline float sdf_ivlof(float x) { return x != x ? -INFINITY : x; }
 static inline double sdf_ivlo(double x) { return x != x ? -INFINITY : x; }
 static inline float sdf_ivhif(float x) { return x != x ? INFINITY : x; }
 static inline double sdf_ivhi(double x) { return x != x ? INFINITY : x; }
+/* Outward rounding of the box bound's ends (P_box, spec/abi.md "The box bound"): x widened below
+ * or above by 2^-20 of itself (16 units of the last place; 2^-49 in double) and the least normal
+ * number, more than the rounding of any one operation of P_box's code. */
+static inline float sdf_boxdnf(float x) { return (x > 0.0f ? x * 0.99999904632568359375f : x * 1.00000095367431640625f) - 1.1754944e-38f; }
+static inline float sdf_boxupf(float x) { return (x > 0.0f ? x * 1.00000095367431640625f : x * 0.99999904632568359375f) + 1.1754944e-38f; }
+static inline double sdf_boxdn(double x) { return (x > 0.0 ? x * (1.0 - 1.7763568394002505e-15) : x * (1.0 + 1.7763568394002505e-15)) - 2.2250738585072014e-308; }
+static inline double sdf_boxup(double x) { return (x > 0.0 ? x * (1.0 + 1.7763568394002505e-15) : x * (1.0 - 1.7763568394002505e-15)) + 2.2250738585072014e-308; }
 static inline float sdf_ivsinhif(float lo, float hi) {
     /* beyond 2^20 the reduction below loses more than the widening covers: no information */
     const float m = fmaxf(fabsf(lo), fabsf(hi));
@@ -632,4 +639,4 @@ static inline void spheres_2d_grid(float *values, const spheres_2d_params *param
 #pragma GCC diagnostic pop
 #endif
 
-#endif /* SDFLANG_spheres_2d_H_59B2EFA0E8BE3445 */
+#endif /* SDFLANG_spheres_2d_H_63960E7745C48C34 */

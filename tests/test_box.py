@@ -1,0 +1,109 @@
+"""P_box (backends/box.py, spec/abi.md "The box bound"): over random boxes of every example whose
+entry has it, at the defaults and at random in-range params, the values of the reference evaluator
+(float64) at points sampled in the box stay within [fmin, fmax] and its slopes (central differences,
+and difference quotients of pairs of points) never exceed Lmax, in C, OpenCL and GLSL; as the box
+shrinks, Lmax tends to the slope at its centre."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sizes import size
+
+import sdflang
+from sdflang.backends.box import box_supported
+from sdflang.backends.emitter import Options, emit
+from sdflang.backends.runner_box import BOX_BACKENDS, run_box
+
+ROOT = Path(__file__).resolve().parent.parent
+_ALL = [(p, e.name) for p in sorted(ROOT.glob("examples/**/*.sdf")) for e in sdflang.load(p).entries]
+_PROGRAMS: dict = {}
+
+
+def _program(path):
+    if path not in _PROGRAMS:
+        _PROGRAMS[path] = sdflang.load(path)
+    return _PROGRAMS[path]
+
+
+BOXED = [(p, e) for p, e in _ALL if box_supported(_program(p).graph, _program(p).entry(e).root)]
+IDS = [f"{p.stem}:{e}" for p, e in BOXED]
+
+
+def test_the_entries_with_a_box_bound_are_the_trigonometric_families():
+    names = {e for _, e in BOXED}
+    assert {"gyroid_1d", "gyroid_3d", "gyroid_5d", "fibers_2d", "porous_28d", "gyroid_sheet", "shell"} <= names
+    assert not names & {"spheres_2d", "rock_pile", "multiscale_particles"}  # cell reductions: none yet
+    prog = _program(ROOT / "examples/dataset/spheres_2d.sdf")
+    assert "spheres_2d_box" not in emit(prog, None, Options("c"))
+    assert "gyroid_1d_box(" in emit(_program(ROOT / "examples/dataset/gyroid_1d.sdf"), None, Options("c"))
+
+
+def _values(prog, rng, default: bool) -> dict:
+    out = {}
+    for q in prog.params:
+        if default or q.lo is None:
+            out[q.name] = tuple(float(np.float32(d)) for d in q.default)
+        else:
+            out[q.name] = tuple(float(np.float32(rng.uniform(lo, hi))) for lo, hi in zip(q.lo, q.hi))
+    return out
+
+
+def _boxes(rng, n: int) -> np.ndarray:
+    centre = rng.uniform(-3.0, 3.0, (n, 3))
+    half = np.exp(rng.uniform(np.log(1e-3), np.log(1.5), (n, 3)))
+    return np.concatenate([centre - half, centre + half], axis=1).astype(np.float32).astype(np.float64)
+
+
+def _grad(prog, entry, pts, params, h=1e-6):
+    g = []
+    for axis in range(3):
+        d = np.zeros(3)
+        d[axis] = h
+        g.append((prog.evaluate(pts + d, entry=entry, params=params, double=True)
+                  - prog.evaluate(pts - d, entry=entry, params=params, double=True)) / (2 * h))
+    return np.sqrt(sum(x * x for x in g))
+
+
+@pytest.mark.parametrize("backend", BOX_BACKENDS)
+@pytest.mark.parametrize("path,entry", BOXED, ids=IDS)
+def test_box_bound_encloses_values_and_slopes(path, entry, backend):
+    prog = _program(path)
+    rng = np.random.default_rng(11)
+    nboxes, npts = size(40, 12), size(100_000, 3000)
+    for default in (True, False):
+        values = _values(prog, rng, default)
+        boxes = _boxes(rng, nboxes)
+        out = run_box(backend, prog, entry, boxes, values).astype(np.float64)
+        assert np.all(out[:, 0] <= out[:, 1]) and np.all(out[:, 2] >= 0.0)
+        for b, (fmin, fmax, L) in zip(boxes, out):
+            pts = rng.uniform(b[:3], b[3:], (npts, 3))
+            f = prog.evaluate(pts, entry=entry, params=values, double=True)
+            assert f.min() >= fmin and f.max() <= fmax, (b, fmin, fmax, f.min(), f.max())
+            inner = pts[:200].clip(b[:3] + 2e-6, b[3:] - 2e-6)
+            assert np.all(_grad(prog, entry, inner, values) <= L * (1 + 1e-6) + 1e-6), (b, L)
+            a, c = pts[: npts // 2], pts[npts // 2: 2 * (npts // 2)]
+            dist = np.linalg.norm(a - c, axis=1)
+            quot = np.abs(f[: npts // 2] - f[npts // 2: 2 * (npts // 2)]) / dist
+            assert np.all(quot <= L * (1 + 1e-9) + 1e-12 / dist.min()), (b, L, quot.max())
+
+
+@pytest.mark.parametrize("path,entry", BOXED, ids=IDS)
+def test_box_bound_tends_to_the_local_slope(path, entry):
+    """Over cubes of half-width r around random centres (P_box in double), Lmax - |grad f(centre)|
+    (relative to max(|grad f|, 1)) shrinks with r, linearly: at r = 1e-5 under 0.25 for every
+    example (spec/lipschitz.md gives the measured figures)."""
+    prog = _program(path)
+    rng = np.random.default_rng(5)
+    values = _values(prog, rng, True)
+    centres = rng.uniform(-3.0, 3.0, (size(200, 50), 3))
+    slope = _grad(prog, entry, centres, values)
+    excess = []
+    for r in (1e-4, 1e-5):
+        boxes = np.concatenate([centres - r, centres + r], axis=1)
+        L = run_box("c", prog, entry, boxes, values, double=True)[:, 2]
+        assert np.all(L >= slope * (1 - 1e-6) - 1e-6)
+        excess.append(np.max((L - slope) / np.maximum(slope, 1.0)))
+    assert excess[1] <= 0.25 and excess[1] <= excess[0] / 3 + 1e-6, excess
