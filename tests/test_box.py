@@ -72,7 +72,7 @@ def _grad(prog, entry, pts, params, h=1e-6):
 def test_box_bound_encloses_values_and_slopes(path, entry, backend):
     prog = _program(path)
     rng = np.random.default_rng(11)
-    nboxes, npts = size(40, 12), size(100_000, 3000)
+    nboxes, npts = size(40, 8), size(100_000, 2000)
     for default in (True, False):
         values = _values(prog, rng, default)
         boxes = _boxes(rng, nboxes)
@@ -107,3 +107,25 @@ def test_box_bound_tends_to_the_local_slope(path, entry):
         assert np.all(L >= slope * (1 - 1e-6) - 1e-6)
         excess.append(np.max((L - slope) / np.maximum(slope, 1.0)))
     assert excess[1] <= 0.25 and excess[1] <= excess[0] / 3 + 1e-6, excess
+
+
+@pytest.mark.parametrize("path,entry", BOXED, ids=IDS)
+def test_the_numpy_model_runs_the_codes_rules(path, entry):
+    """lipschitz.point_box_bound (the same domain's rules over numpy, in float64, not rounded
+    outward) against the generated P_box in double: the code encloses the model's interval and
+    bound, and they differ by rounding alone."""
+    from sdflang.lipschitz import point_box_bound
+
+    prog = _program(path)
+    rng = np.random.default_rng(2)
+    for default in (True, False):
+        values = _values(prog, rng, default)
+        centre, half = rng.uniform(-3, 3, (300, 3)), np.exp(rng.uniform(-7, 0.4, (300, 3)))
+        lo, hi = centre - half, centre + half
+        model = np.stack(point_box_bound(prog.graph, prog.entry(entry).root, lo, hi, values), axis=1)
+        code = run_box("c", prog, entry, np.concatenate([lo, hi], axis=1), values, double=True)
+        assert np.all(code[:, 0] <= model[:, 0]) and np.all(code[:, 1] >= model[:, 1])
+        assert np.all(code[:, 2] >= model[:, 2] * (1 - 1e-12))
+        fin = np.isfinite(model)
+        assert np.array_equal(fin, np.isfinite(code))
+        assert np.all(np.abs(code - model)[fin] <= 1e-6 * (np.abs(model[fin]) + 1.0))

@@ -25,7 +25,7 @@ reads.
 
 from .analysis import Analysis
 from .angles import box_side, gram_ratio, most_used, refine_over_angles, select_angles
-from .boxes import angle_box, box_fixed, box_grad, grid_range, multiple_of, natural_nodes
+from .boxes import angle_box, box_fixed, box_grad, grid_range, multiple_of, natural_nodes, point_box_bound
 from .caches import SUBDIVIDED, clear_caches
 from .conditioned import (
                           CondStructure,
@@ -39,7 +39,7 @@ from .conditioned import (
 )
 from .constants import COND_PIECES, COND_RATIO, INFLATE, RIDGE_GENERATORS, SUM_PIECES
 from .domain import TWO_PI_, grid_indices, spectral, v_sincos, v_sincos_quarter
-from .dual import ARRAYS, CASES, FLOATS, FORWARD_OPS, ArrayDomain, Domain, FloatDomain, SinCos
+from .dual import ARRAYS, BOXES, CASES, FLOATS, FORWARD_OPS, ArrayDomain, Domain, FloatDomain, SinCos
 from .entry import analyze, analyze_box, param_intervals
 from .report import explain
 from .ridge import RIDGE_HOW
@@ -49,10 +49,10 @@ from .values import NO_GRAD, Bound, Grad, NodeBound
 
 __all__ = [
     "COND_HOW", "COND_PIECES", "COND_RATIO", "INFLATE", "NO_GRAD", "RIDGE_GENERATORS", "RIDGE_HOW", "SPLIT_HOW",
-    "ARRAYS", "CASES", "FLOATS", "FORWARD_OPS", "SUBDIVIDED", "SUM_PIECES", "TWO_PI_", "Analysis", "ArrayDomain", "Domain", "FloatDomain", "SinCos", "Bound", "CondStructure", "Grad", "NodeBound", "analyze",
+    "ARRAYS", "BOXES", "CASES", "FLOATS", "FORWARD_OPS", "SUBDIVIDED", "SUM_PIECES", "TWO_PI_", "Analysis", "ArrayDomain", "Domain", "FloatDomain", "SinCos", "Bound", "CondStructure", "Grad", "NodeBound", "analyze",
     "analyze_box", "angle_box", "angle_symmetries", "box_fixed", "box_grad", "box_side", "clear_caches",
     "cond_bound", "cond_pieces", "conditioned_eval", "conditioned_structure", "explain", "gram_ratio", "grid_indices",
-    "grid_range", "most_used", "multiple_of", "narrow", "natural_nodes", "orbit_representatives", "param_intervals", "part_ranges",
+    "grid_range", "most_used", "multiple_of", "narrow", "natural_nodes", "orbit_representatives", "param_intervals", "part_ranges", "point_box_bound",
     "refine_over_angles", "refine_range", "refine_tree", "select_angles", "spectral", "sum_edges",
     "symmetry_tables", "v_sincos", "v_sincos_quarter",
 ]

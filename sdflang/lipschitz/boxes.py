@@ -11,7 +11,7 @@ import numpy as np
 from ..intervals import INF, Interval
 from ..ir import Graph, Op, Ty
 from .domain import TWO_PI_, grid_indices, v_sincos, v_sincos_quarter
-from .dual import ARRAYS, SinCos
+from .dual import ARRAYS, BOXES, SinCos
 from .values import NodeBound
 
 
@@ -188,3 +188,31 @@ def _box_grad(graph, root, nodes, angles, lows, highs, every: bool = False, fixe
 
 
 _READS_RANGES = frozenset((Op.MUL, Op.DIV, Op.ABS, Op.SIN, Op.COS))  # rules whose gradient reads their operands' ranges
+
+
+def point_box_bound(graph: Graph, root: int, lo, hi, values: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """fmin, fmax and Lmax of node root over boxes of points (``lo``, ``hi``: (n, 3) arrays) at
+    the param values ``values`` (flat tuples per param), by P_box's rules (lipschitz.dual with the
+    local rules) in float64, without P_box's outward rounding: its model, for every box at once.
+    Every node under root must have a forward rule (backends.box.box_supported)."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    rng: dict[int, tuple] = {}
+    grad: dict[int, list] = {}
+    one = np.float64(1.0)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for i in graph.reachable([root]):
+            n = graph.nodes[i]
+            if n.op in (Op.CONST, Op.PARAM):
+                v = np.float64(n.attr if n.op is Op.CONST else values[n.attr[0]][n.attr[1]])
+                rng[i], grad[i] = (v, v), [None] * 3
+                continue
+            if n.op is Op.POINT:
+                rng[i] = (lo[:, n.attr], hi[:, n.attr])
+                grad[i] = [(one, one) if k == n.attr else None for k in range(3)]
+                continue
+            sc = SinCos(*v_sincos(*rng[n.args[0]])) if n.op in (Op.SIN, Op.COS) else None
+            rng[i], grad[i] = BOXES.forward(n.op, [rng[a] for a in n.args], [grad[a] for a in n.args], sc)
+        count = len(lo)
+        fmin, fmax = (np.broadcast_to(np.asarray(x, dtype=np.float64), (count,)) for x in rng[root])
+        L = _norms([(np.zeros(count),) * 2 if g is None else g for g in grad[root]])
+    return np.where(np.isnan(fmin), -np.inf, fmin), np.where(np.isnan(fmax), np.inf, fmax), np.broadcast_to(L, (count,))

@@ -511,5 +511,7 @@ class FloatDomain(Domain):
 
 
 ARRAYS = ArrayDomain()  # the searches' boxes, and the model of the generated code
+BOXES = ArrayDomain()  # the model of P_box: the local rules (backends/box.py's, without outward rounding)
+BOXES.local = True
 CASES = ArrayDomain(points=False)  # conditioned_eval's cases (as the generated code's loops take them)
 FLOATS = FloatDomain()
