@@ -1,6 +1,6 @@
 """Running the generated ``P_box`` (backends/box.py) on arrays of boxes: C by the system compiler and
-ctypes, OpenCL by pyopencl, GLSL as a compute shader by moderngl; the tests check it against the
-reference evaluator's values and slopes at points sampled in each box."""
+ctypes, OpenCL by pyopencl, GLSL as a compute shader by moderngl, WGSL by wgpu; the tests check it
+against the reference evaluator's values and slopes at points sampled in each box."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from .runners import (
     set_uniforms,
 )
 
-BOX_BACKENDS = ("c", "opencl", "glsl")
+BOX_BACKENDS = ("c", "opencl", "glsl", "wgsl")
 
 _GLSL_MAIN = """
 layout(local_size_x = 64) in;
@@ -122,4 +122,20 @@ def run_box(backend: str, program: Program, entry: str | None, boxes, values: di
         bbuf.release()
         obuf.release()
         return out
+    if backend == "wgsl":
+        from .runner_wgsl import run_wgsl_kernel
+
+        if double:
+            raise ValueError("WGSL is float only")
+        if len(b) == 0:
+            return out
+        pts, vals = symbol(prefix, "points"), symbol(prefix, "values")
+        src = emit(program, e.name, Options("wgsl", math=math)) + (
+            "\n@compute @workgroup_size(64)\nfn sdf_boxes(@builtin(global_invocation_id) id: vec3<u32>, "
+            "@builtin(num_workgroups) groups: vec3<u32>) {\n"
+            f"    let i = id.x + id.y * groups.x * 64u;\n    if (3u * i >= arrayLength(&{vals})) {{\n        return;\n    }}\n"
+            f"    let r = {symbol(prefix, 'box')}(vec3<f32>({pts}[6u * i], {pts}[6u * i + 1u], {pts}[6u * i + 2u]), "
+            f"vec3<f32>({pts}[6u * i + 3u], {pts}[6u * i + 4u], {pts}[6u * i + 5u]), {symbol(prefix, 'u')});\n"
+            f"    {vals}[3u * i] = r.x;\n    {vals}[3u * i + 1u] = r.y;\n    {vals}[3u * i + 2u] = r.z;\n}}\n")
+        return run_wgsl_kernel(program, values, src, "sdf_boxes", b, len(b), 3).reshape(-1, 3)
     raise ValueError(f"no P_box runner for {backend!r}")

@@ -78,9 +78,6 @@ def dispatch_size(n: int) -> tuple[int, int]:
 def run_wgsl(program: Program, pts, entry, values, double, function: str = "eval", math: str = "fast") -> np.ndarray:
     if double:
         raise error("the WGSL backend is float only (no --double)")
-    dev = wgpu_device()
-    import wgpu
-
     e = program.entry(entry)
     prefix = default_prefix(e.name)
     source = emit(program, e.name, Options("wgsl", math=math))
@@ -96,9 +93,19 @@ def run_wgsl(program: Program, pts, entry, values, double, function: str = "eval
                    f"    let q = vec3<f32>({pts_name}[3u * i], {pts_name}[3u * i + 1u], {pts_name}[3u * i + 2u]);\n"
                    f"    {vals_name}[i] = {call};\n}}\n")
     p = np.ascontiguousarray(pts, dtype=np.float32)
-    n = len(p)
-    if n == 0:
+    if len(p) == 0:
         return np.empty(0, dtype=np.float32)
+    return run_wgsl_kernel(program, values, source, entry_point, p, len(p))
+
+
+def run_wgsl_kernel(program: Program, values: dict, source: str, entry_point: str, data: np.ndarray,
+                    n: int, per_item: int = 1) -> np.ndarray:
+    """A compute kernel of ``source`` over n items: binding 0 the params' uniform, 1 ``data``
+    (float32), 2 n * per_item float32 outputs (the item index x + 64 y, workgroups along x)."""
+    dev = wgpu_device()
+    import wgpu
+
+    p = np.ascontiguousarray(data, dtype=np.float32)
     key = (source, entry_point)
     pipelines = _WG["pipelines"]
     if key not in pipelines:
@@ -118,7 +125,7 @@ def run_wgsl(program: Program, pts, entry, values, double, function: str = "eval
     usage = wgpu.BufferUsage
     ubo = dev.create_buffer_with_data(data=uniform_bytes(program, values), usage=usage.UNIFORM)
     pbuf = dev.create_buffer_with_data(data=p.tobytes(), usage=usage.STORAGE)
-    vbuf = dev.create_buffer(size=4 * n, usage=usage.STORAGE | usage.COPY_SRC)
+    vbuf = dev.create_buffer(size=4 * n * per_item, usage=usage.STORAGE | usage.COPY_SRC)
     group = dev.create_bind_group(layout=bgl, entries=[
         {"binding": 0, "resource": {"buffer": ubo}}, {"binding": 1, "resource": {"buffer": pbuf}},
         {"binding": 2, "resource": {"buffer": vbuf}}])

@@ -1,7 +1,7 @@
 """P_box (backends/box.py, spec/abi.md "The box bound"): over random boxes of every example whose
 entry has it, at the defaults and at random in-range params, the values of the reference evaluator
 (float64) at points sampled in the box stay within [fmin, fmax] and its slopes (central differences,
-and difference quotients of pairs of points) never exceed Lmax, in C, OpenCL and GLSL; as the box
+and difference quotients of pairs of points) never exceed Lmax, in C, OpenCL, GLSL and WGSL; as the box
 shrinks, Lmax tends to the slope at its centre."""
 
 from __future__ import annotations
