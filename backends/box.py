@@ -5,9 +5,10 @@ The rules are sdflang.lipschitz.dual's forward rules, the ones ``P_lipschitz``'s
 the static analysis run, here with the point's three coordinates ranging over the box instead of
 the whole line, and every end rounded outward after each operation (``sdf_boxdn``, ``sdf_boxup``:
 the code runs in the target's precision, so its own rounding must not let an end cross a value of
-the function). Entries whose nodes all have such rules get it: today the trigonometric and
-arithmetic families (the TPMS, Gyroid, Fibers, Porous); entries with other ops (cell reductions,
-selections, exp, ...) have no ``P_box`` (the function is absent from their files).
+the function). The node walk is backends/box_walk.py (exact nodes, floor, casts, reach, conditions,
+select) and backends/box_cells.py (cell reductions): every example's entries get it; an entry with
+an op that has no box rule (smin, pow, atan2, ...) has no ``P_box`` (the function is absent from
+its files).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from sdflang.ir import Graph, Op, Ty
 from sdflang.lipschitz import FORWARD_OPS
 
 from .bound import BoundEmitter, TextDomain
+from .box_walk import BoxWalk, Unsupported, check
 
 _LEAVES = frozenset((Op.CONST, Op.PARAM, Op.POINT))
 _NUMBER = re.compile(r"\(?(-?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?)f?\)?")
@@ -30,13 +32,29 @@ def _literal(x: str) -> float | None:
     return float(m.group(1)) if m else None
 
 
-def box_supported(graph: Graph, root: int) -> bool:
-    """Whether every node under root has a box rule (FORWARD_OPS on floats, and leaves)."""
+def forward_only(graph: Graph, root: int) -> bool:
+    """Whether every node under root is a float leaf or has a forward rule (FORWARD_OPS): the
+    entries lipschitz.point_box_bound models."""
     for i in graph.reachable([root]):
         n = graph.nodes[i]
         if n.ty is not Ty.F or (n.op not in FORWARD_OPS and n.op not in _LEAVES):
             return False
     return True
+
+
+_SUPPORTED: dict = {}
+
+
+def box_supported(graph: Graph, root: int) -> bool:
+    """Whether every node under root has a box rule (backends/box_walk.py)."""
+    key = (id(graph), len(graph.nodes), root)
+    if key not in _SUPPORTED:
+        try:
+            check(graph, root)
+            _SUPPORTED[key] = True
+        except Unsupported:
+            _SUPPORTED[key] = False
+    return _SUPPORTED[key]
 
 
 class BoxTextDomain(TextDomain):
@@ -81,7 +99,7 @@ def box_code(em, lo: list[str], hi: list[str]) -> tuple[list[str], tuple[str, st
     root = em.entry.root
     rng: dict = {}
     grad: dict = {}
-    b.emit_nodes(em.g.reachable([root]), rng, grad, {}, inf, domain=D, points=list(zip(lo, hi)))
+    BoxWalk(b, D, list(zip(lo, hi))).scope(rng, grad, frozenset(), None, want_grad=True)
     fmin = b.var(D.lo_end(rng[root][0]))
     fmax = b.var(D.hi_end(rng[root][1]))
     comps = [D.mag(x) for x in grad[root] if x is not None]

@@ -65,7 +65,10 @@ def run_box(backend: str, program: Program, entry: str | None, boxes, values: di
                 f"    for (long i = 0; i < n; ++i) {{\n"
                 f"        {symbol(prefix, 'box')}(b[6 * i], b[6 * i + 1], b[6 * i + 2], b[6 * i + 3], b[6 * i + 4], "
                 f"b[6 * i + 5], params, out + 3 * i);\n    }}\n}}\n")
-            _LIBS[key] = compile_c_source(src, c_flags(math)).sdf_boxes
+            # -O0 under the default math (the same arithmetic: no flag here changes it): a big P_box,
+            # the rock piles', takes GCC 1 s to compile at -O0, 7 s at -O1
+            flags = c_flags(math) if math == "native" else tuple("-O0" if f == "-O1" else f for f in c_flags(math))
+            _LIBS[key] = compile_c_source(src, flags).sdf_boxes
         fn = _LIBS[key]
         struct = flat_params(program, values, dtype)
         ptr = ctypes.c_void_p

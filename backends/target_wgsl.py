@@ -21,8 +21,8 @@ from .emitter import CLikeRenderer, Options, float_literal, symbol
 from .target_glsl import GLSLRenderer, std140_offsets
 
 _TYPES = {Type.FLOAT: "f32", Type.VEC2: "vec2<f32>", Type.VEC3: "vec3<f32>", Type.MAT3: "mat3x3<f32>"}
-_DECL = re.compile(r"^(\s*)(?:float|f32|int|i32|bool) (\w+) = (.*);(\s*//.*)?$")
-_DECL_TYPE = {"float": "f32", "f32": "f32", "int": "i32", "i32": "i32", "bool": "bool"}
+_DECL = re.compile(r"^(\s*)(?:float|f32|int|i32|uint|u32|bool) (\w+) = (.*);(\s*//.*)?$")
+_DECL_TYPE = {"float": "f32", "f32": "f32", "int": "i32", "i32": "i32", "uint": "u32", "u32": "u32", "bool": "bool"}
 _FOR = re.compile(r"^(\s*)for \((?:int|i32) (\w+) = (.*?); (.*?); \+\+(\w+)\) \{$")
 
 

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sizes import size
+from sizes import FULL, size
 
 import sdflang
-from sdflang.backends.box import box_supported
+from sdflang.backends.box import box_supported, forward_only
 from sdflang.backends.emitter import Options, emit
 from sdflang.backends.runner_box import BOX_BACKENDS, run_box
 
@@ -32,13 +32,28 @@ BOXED = [(p, e) for p, e in _ALL if box_supported(_program(p).graph, _program(p)
 IDS = [f"{p.stem}:{e}" for p, e in BOXED]
 
 
-def test_the_entries_with_a_box_bound_are_the_trigonometric_families():
-    names = {e for _, e in BOXED}
-    assert {"gyroid_1d", "gyroid_3d", "gyroid_5d", "fibers_2d", "porous_28d", "gyroid_sheet", "shell"} <= names
-    assert not names & {"spheres_2d", "rock_pile", "multiscale_particles"}  # cell reductions: none yet
-    prog = _program(ROOT / "examples/dataset/spheres_2d.sdf")
-    assert "spheres_2d_box" not in emit(prog, None, Options("c"))
-    assert "gyroid_1d_box(" in emit(_program(ROOT / "examples/dataset/gyroid_1d.sdf"), None, Options("c"))
+def _cells(path, entry) -> bool:
+    """Whether the entry has cell reductions (not forward rules alone)."""
+    prog = _program(path)
+    return not forward_only(prog.graph, prog.entry(entry).root)
+
+
+# make test runs the cell-reduction entries' GLSL and WGSL on three of them (each takes seconds to
+# compile); make test-full on all
+_SHADER_CELLS = {"spheres_2d", "multiscale_particles", "noise_pile"}
+CASES = [pytest.param(p, e, bk, id=f"{p.stem}:{e}-{bk}") for p, e in BOXED for bk in BOX_BACKENDS
+         if FULL or bk in ("c", "opencl") or not _cells(p, e) or e in _SHADER_CELLS]
+
+
+def test_every_example_has_a_box_bound():
+    """Every example's entries (cell reductions, where conditions and all) get P_box; an op without
+    a box rule (smin here) leaves it out of the file."""
+    assert len(BOXED) == len(_ALL)
+    assert {"spheres_2d", "rock_pile", "multiscale_particles", "noise_pile", "gyroid_1d"} <= {e for _, e in BOXED}
+    assert "spheres_2d_box(" in emit(_program(ROOT / "examples/dataset/spheres_2d.sdf"), None, Options("c"))
+    prog = sdflang.loads("sdf s(p) = smin(length(p) - 1.0, p.y, 0.2);")
+    assert not box_supported(prog.graph, prog.entry().root)
+    assert "s_box(" not in emit(prog, None, Options("c"))
 
 
 def _values(prog, rng, default: bool) -> dict:
@@ -51,9 +66,9 @@ def _values(prog, rng, default: bool) -> dict:
     return out
 
 
-def _boxes(rng, n: int) -> np.ndarray:
-    centre = rng.uniform(-3.0, 3.0, (n, 3))
-    half = np.exp(rng.uniform(np.log(1e-3), np.log(1.5), (n, 3)))
+def _boxes(rng, n: int, scale: float = 1.0) -> np.ndarray:
+    centre = rng.uniform(-3.0, 3.0, (n, 3)) * min(1.0, 3 * scale)
+    half = np.exp(rng.uniform(np.log(1e-3), np.log(1.5), (n, 3))) * scale
     return np.concatenate([centre - half, centre + half], axis=1).astype(np.float32).astype(np.float64)
 
 
@@ -67,24 +82,29 @@ def _grad(prog, entry, pts, params, h=1e-6):
     return np.sqrt(sum(x * x for x in g))
 
 
-@pytest.mark.parametrize("backend", BOX_BACKENDS)
-@pytest.mark.parametrize("path,entry", BOXED, ids=IDS)
+@pytest.mark.parametrize("path,entry,backend", CASES)
 def test_box_bound_encloses_values_and_slopes(path, entry, backend):
+    """Cell-reduction entries take boxes a tenth the size (a box over more than MAX_CELLS cells of a
+    reduction gets the whole line), and most of them must get a finite bound."""
     prog = _program(path)
     rng = np.random.default_rng(11)
     nboxes, npts = size(40, 8), size(100_000, 2000)
+    cells = _cells(path, entry)
     for default in (True, False):
         values = _values(prog, rng, default)
-        boxes = _boxes(rng, nboxes)
+        boxes = _boxes(rng, nboxes, 0.1 if cells else 1.0)
         out = run_box(backend, prog, entry, boxes, values).astype(np.float64)
         assert np.all(out[:, 0] <= out[:, 1]) and np.all(out[:, 2] >= 0.0)
-        for b, (fmin, fmax, L) in zip(boxes, out):
-            pts = rng.uniform(b[:3], b[3:], (npts, 3))
-            f = prog.evaluate(pts, entry=entry, params=values, double=True)
+        assert np.mean(np.isfinite(out[:, 2])) >= 0.5
+        # every box's points in one evaluation (the reference evaluator's cost is per call)
+        pts = np.concatenate([rng.uniform(b[:3], b[3:], (npts, 3)) for b in boxes])
+        inner = np.concatenate([p[:200].clip(b[:3] + 2e-6, b[3:] - 2e-6) for p, b in zip(np.split(pts, nboxes), boxes)])
+        fs = np.split(prog.evaluate(pts, entry=entry, params=values, double=True), nboxes)
+        slopes = np.split(_grad(prog, entry, inner, values), nboxes)
+        for b, (fmin, fmax, L), p, f, slope in zip(boxes, out, np.split(pts, nboxes), fs, slopes):
             assert f.min() >= fmin and f.max() <= fmax, (b, fmin, fmax, f.min(), f.max())
-            inner = pts[:200].clip(b[:3] + 2e-6, b[3:] - 2e-6)
-            assert np.all(_grad(prog, entry, inner, values) <= L * (1 + 1e-6) + 1e-6), (b, L)
-            a, c = pts[: npts // 2], pts[npts // 2: 2 * (npts // 2)]
+            assert np.all(slope <= L * (1 + 1e-6) + 1e-6), (b, L)
+            a, c = p[: npts // 2], p[npts // 2: 2 * (npts // 2)]
             dist = np.linalg.norm(a - c, axis=1)
             quot = np.abs(f[: npts // 2] - f[npts // 2: 2 * (npts // 2)]) / dist
             assert np.all(quot <= L * (1 + 1e-9) + 1e-12 / dist.min()), (b, L, quot.max())
@@ -109,7 +129,8 @@ def test_box_bound_tends_to_the_local_slope(path, entry):
     assert excess[1] <= 0.25 and excess[1] <= excess[0] / 3 + 1e-6, excess
 
 
-@pytest.mark.parametrize("path,entry", BOXED, ids=IDS)
+@pytest.mark.parametrize("path,entry", [(p, e) for p, e in BOXED if not _cells(p, e)],
+                         ids=[i for (p, e), i in zip(BOXED, IDS) if not _cells(p, e)])
 def test_the_numpy_model_runs_the_codes_rules(path, entry):
     """lipschitz.point_box_bound (the same domain's rules over numpy, in float64, not rounded
     outward) against the generated P_box in double: the code encloses the model's interval and
