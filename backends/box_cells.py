@@ -32,20 +32,35 @@ def emit_reduction(w, i: int, rng: dict, grad: dict, active, want_grad: bool) ->
     n = g.nodes[i]
     kind, rid, size = n.attr
     value, cond, fallback = n.args
-    B, F = Ty.B, Ty.F
+    B = Ty.B
     cells = w.cells.get(rid, {})
     bases, ends = [], []
     for axis in range(3):
-        blo, bhi = rng[g.nodes[cells[axis]].args[0]] if axis in cells else ("0", "0")
-        bases.append((blo, bhi))
-        ends.append((blo, w.tvar(Ty.I, f"{bhi} + {size - 1}")))
-    spans = [w.tvar(Ty.I, f"{hi} - {lo}") for lo, hi in ends]
-    small = " && ".join(f"{s} < {MAX_CELLS}" for s in spans)
-    count = " * ".join(f"({s} + 1)" for s in spans)
-    ok = w.tvar(B, f"({small}) && {count} <= {MAX_CELLS}")
-    fb_r, fb_g = rng[fallback], grad[fallback]
-    inf, ninf = D.inf, D.ninf
+        r = rng[g.nodes[cells[axis]].args[0]] if axis in cells else ("0", "0")
+        if r is None:  # a base of unknown range: the symbolic cell alone
+            break
+        bases.append(r)
+        ends.append((r[0], w.tvar(Ty.I, f"{r[1]} + {size - 1}")))
+    if len(bases) == 3:
+        spans = [w.tvar(Ty.I, f"{hi} - {lo}") for lo, hi in ends]
+        small = " && ".join(f"{s} < {MAX_CELLS}" for s in spans)
+        count = " * ".join(f"({s} + 1)" for s in spans)
+        ok = w.tvar(B, f"({small}) && {count} <= {MAX_CELLS}")
+    else:
+        ok = "false"
     zero = b.lit(0.0)
+    sym_r, sym_g = _symbolic(w, i, rng, grad, active, want_grad, ok)
+    if ok == "false":
+        rng[i], grad[i] = sym_r, sym_g
+        return
+
+    def merged(r, gr):
+        """The loops' result where they ran, else the symbolic cell's."""
+        out_r = tuple(D.bind(D.select(ok, x, y)) for x, y in zip(r, sym_r))
+        out_g = [None if x is None and y is None else
+                 tuple(D.bind(D.select(ok, p, q)) for p, q in zip(x or (zero, zero), y or (zero, zero)))
+                 for x, y in zip(gr, sym_g)]
+        return out_r, out_g
 
     def loops(body):
         """Opens `if (ok)` and the three loops (x innermost), runs body(local rng, local grad), closes."""
@@ -78,8 +93,25 @@ def emit_reduction(w, i: int, rng: dict, grad: dict, active, want_grad: bool) ->
         w.line(f"{name} = {c} ? {new} : {name};" if c != "true" else f"{name} = {new};")
 
     if kind == "sum":
-        _sum(w, value, cond, fallback, loops, decl, upd, ok, want_grad, rng, grad, i, active)
+        r, gr = _sum(w, value, cond, fallback, loops, decl, upd, ok, want_grad, rng, grad, i, active)
+        rng[i], grad[i] = merged(r, gr)
         return
+    r, gr = _extreme(w, i, rng, grad, active, want_grad, loops, decl, upd, ok)
+    if r is None:
+        rng[i], grad[i] = merged(gr, [None] * 3)
+    else:
+        rng[i], grad[i] = merged(r, gr)
+
+
+def _extreme(w, i: int, rng: dict, grad: dict, active, want_grad: bool, loops, decl, upd, ok: str):
+    """A min or max over the loops: (range, slopes), or (None, range) without slopes."""
+    g, b, D = w.g, w.b, w.D
+    kind, rid, size = g.nodes[i].attr
+    value, cond, fallback = g.nodes[i].args
+    B, F = Ty.B, Ty.F
+    fb_r, fb_g = rng[fallback], grad[fallback]
+    inf, ninf = D.inf, D.ninf
+    zero = b.lit(0.0)
     lo_side = kind == "min"  # min: the sure cells bound the result from above; max: from below
     near, far = (D.min, D.max) if lo_side else (D.max, D.min)
     start_near, start_far = (inf, ninf) if lo_side else (ninf, inf)
@@ -101,13 +133,11 @@ def emit_reduction(w, i: int, rng: dict, grad: dict, active, want_grad: bool) ->
     loops(lambda lr, lg, here: (w.scope(lr, lg, active | {rid}, rid, want_grad=False), first(lr, lg, here)))
     fb_near, fb_far = (fb_r[0], fb_r[1]) if lo_side else (fb_r[1], fb_r[0])
     # min: result <= the sure cells' least upper end, else <= the largest upper end or the fallback's
-    # (a box with too many cells: the whole line)
-    bound_far = D.bind(D.select(ok, D.group(D.select(sure, near(best, spread), far(spread, fb_far))), start_near))
-    bound_near = D.bind(D.select(ok, D.group(D.select(sure, acc, near(acc, fb_near))), start_far))
-    rng[i] = (bound_near, bound_far) if lo_side else (bound_far, bound_near)
+    bound_far = D.bind(D.select(sure, near(best, spread), far(spread, fb_far)))
+    bound_near = D.bind(D.select(sure, acc, near(acc, fb_near)))
+    loop_r = (bound_near, bound_far) if lo_side else (bound_far, bound_near)
     if not want_grad:
-        grad[i] = [None] * 3
-        return
+        return None, loop_r
     # the slopes of the cells that can be chosen: whose near end passes the far bound
     at = len(b.lines)
     hull: dict[int, tuple[str, str]] = {}
@@ -134,10 +164,8 @@ def emit_reduction(w, i: int, rng: dict, grad: dict, active, want_grad: bool) ->
     out = [None] * 3
     for j, (gl, gh) in hull.items():
         x = fb_g[j] or (zero, zero)
-        lo = D.select(fb_cand, D.min(gl, x[0]), gl)
-        hi = D.select(fb_cand, D.max(gh, x[1]), gh)
-        out[j] = (D.bind(D.select(ok, D.group(lo), ninf)), D.bind(D.select(ok, D.group(hi), inf)))
-    grad[i] = out
+        out[j] = (D.bind(D.select(fb_cand, D.min(gl, x[0]), gl)), D.bind(D.select(fb_cand, D.max(gh, x[1]), gh)))
+    return loop_r, out
 
 
 def _sum(w, value, cond, fallback, loops, decl, upd, ok, want_grad, rng, grad, i, active) -> None:
@@ -146,7 +174,6 @@ def _sum(w, value, cond, fallback, loops, decl, upd, ok, want_grad, rng, grad, i
     b, D = w.b, w.D
     B, F = Ty.B, Ty.F
     zero = b.lit(0.0)
-    inf, ninf = D.inf, D.ninf
     parts = {"v": (decl(F, zero, "sl"), decl(F, zero, "sh"))}
     sure = decl(B, "false", "q")
     at = len(b.lines)
@@ -184,15 +211,77 @@ def _sum(w, value, cond, fallback, loops, decl, upd, ok, want_grad, rng, grad, i
     fb_r, fb_g = rng[fallback], grad[fallback]
 
     def close(lo, hi, fb):
-        lo = D.select(sure, lo, D.min(lo, fb[0]))
-        hi = D.select(sure, hi, D.max(hi, fb[1]))
-        return (D.bind(D.select(ok, D.group(lo), ninf)), D.bind(D.select(ok, D.group(hi), inf)))
+        return D.bind(D.select(sure, lo, D.min(lo, fb[0]))), D.bind(D.select(sure, hi, D.max(hi, fb[1])))
 
-    rng[i] = close(*parts["v"], fb_r)
+    r = close(*parts["v"], fb_r)
     out = [None] * 3
     if want_grad:
         for j in range(3):
             if j in comps or fb_g[j] is not None:
                 lo, hi = parts.get(("g", j), (zero, zero))
                 out[j] = close(lo, hi, fb_g[j] or (zero, zero))
-    grad[i] = out
+    return r, out
+
+
+def _symbolic(w, i: int, rng: dict, grad: dict, active, want_grad: bool, ok: str):
+    """The reduction over a box with too many cells: its body once, every cell coordinate taken as
+    the range of the cells the box can reach (box_walk's int ranges: hashes become their type's
+    range, a shifted or masked hash less), the condition three-valued. Each point's result is its
+    own cells' min, max or sum (size^3 cells, each within the body's range where the condition
+    surely holds, else within its hull with 0), or the fallback where no cell may hold. Emitted
+    under `if (!ok)` (the loops did not run), into names declared before it."""
+    g, b, D = w.g, w.b, w.D
+    n = g.nodes[i]
+    kind, rid, size = n.attr
+    value, cond, fallback = n.args
+    zero = b.lit(0.0)
+    at = len(b.lines)
+    pad = b._q
+    guarded = ok != "false"
+    if guarded:
+        w.line(f"if (!{ok}) {{")
+        b._q += "    "
+    w.symbolic.add(rid)
+    lr, lg = dict(rng), dict(grad)
+    w.scope(lr, lg, active | {rid}, rid, want_grad=want_grad)
+    w.symbolic.discard(rid)
+    cs, cm = lr[cond]
+    (vlo, vhi), vg = lr[value], (lg[value] if want_grad else [None] * 3)
+    if kind == "sum":  # size^3 cells: each in [v] where surely counted, [v] with 0 where possibly
+        cells = b.lit(float(size ** 3))
+        lo = D.select(cs, vlo, D.group(D.select(cm, D.min(vlo, zero), zero)))
+        hi = D.select(cs, vhi, D.group(D.select(cm, D.max(vhi, zero), zero)))
+        vlo, vhi = D.bind(D.down(f"{cells} * ({lo})")), D.bind(D.up(f"{cells} * ({hi})"))
+        vg = [None if x is None else
+              (D.bind(D.down(f"{cells} * ({D.select(cs, x[0], D.min(x[0], zero))})")),
+               D.bind(D.up(f"{cells} * ({D.select(cs, x[1], D.max(x[1], zero))})"))) for x in vg]
+    fb_r, fb_g = rng[fallback], (grad[fallback] if want_grad else [None] * 3)
+    ends = [(vlo, fb_r[0], D.min), (vhi, fb_r[1], D.max)]
+    out_r = tuple(D.bind(D.select(cs, v, f(v, f_))) for v, f_, f in ends)
+    out_g = []
+    for x, y in zip(vg, fb_g):
+        if x is None and y is None:
+            out_g.append(None)
+            continue
+        x, y = x or (zero, zero), y or (zero, zero)
+        out_g.append((D.bind(D.select(cs, x[0], D.min(x[0], y[0]))), D.bind(D.select(cs, x[1], D.max(x[1], y[1])))))
+    if not guarded:
+        return out_r, out_g
+    names_r = [w.fresh("y") for _ in range(2)]
+    for name, v in zip(names_r, out_r):
+        w.line(f"{name} = {v};")
+    names_g = []
+    for x in out_g:
+        if x is None:
+            names_g.append(None)
+            continue
+        pair = (w.fresh("yg"), w.fresh("yg"))
+        for name, v in zip(pair, x):
+            w.line(f"{name} = {v};")
+        names_g.append(pair)
+    b._q = pad
+    w.line("}")
+    decls = [f"{pad}{w.em.real} {name} = {zero};" for name in names_r]
+    decls += [f"{pad}{w.em.real} {name} = {zero};" for pair in names_g if pair for name in pair]
+    b.lines[at:at] = decls
+    return tuple(names_r), names_g

@@ -14,8 +14,10 @@ may round it differently, fused or not). The other nodes take interval rules:
   (cells3) per axis, met with its known range, and the min of the three;
 - comparisons as three-valued conditions (a pair: surely true, possibly true), ``&&``, ``||``, ``!``
   over them, ``select`` by a condition (the hull of both operands where it is undecided);
-- a cell reduction: a loop over every cell the box's base coordinates can reach (at most
-  ``MAX_CELLS``, else the whole line and an unbounded slope). For a min: the least lower end of
+- int and uint ops over ranges: sums of ranges of known magnitude, a uint shifted right, masked or
+  reduced by a constant; the type's whole range where no rule is sharper (a hash of a range);
+- a cell reduction (backends/box_cells.py): a loop over every cell the box's base coordinates can
+  reach (at most ``MAX_CELLS``, else the body once with the cells' coordinates as ranges). For a min: the least lower end of
   the cells that may be included, and an upper end from the cells every point of the box includes
   (its own neighbourhood holds them: the fallback cannot be chosen), else the largest upper end; a
   second pass takes the hull of the slopes of the cells whose range reaches below that upper end
@@ -30,16 +32,17 @@ static bound is.
 
 from __future__ import annotations
 
+import numpy as np
+
 from sdflang.ir import Graph, Op, Ty
 from sdflang.lipschitz import FORWARD_OPS
 
 from .bound import _TextSinCos
 
-MAX_CELLS = 512  # cells one reduction's loop visits at most (a larger box: no bound from it)
-_CLAMP = 1073741824.0  # 2^30: a float's floor cast to an int, with room to add the neighbourhood
+MAX_CELLS = 64  # cells one reduction's loop visits at most (a larger box: the symbolic cell, box_cells._symbolic)
+_CLAMP = 268435456.0  # 2^28: a float's floor cast to an int, with room to add the neighbourhood
 _LEAVES = frozenset((Op.CONST, Op.PARAM, Op.CELL))
-_COMPARE = {Op.LT, Op.LE, Op.GT, Op.GE}
-_INT_RANGE_OPS = {Op.CAST, Op.ADD, Op.SUB}
+_COMPARE = {Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE}
 
 
 class _Exact(tuple):
@@ -58,36 +61,54 @@ class Unsupported(Exception):
     """A node without a box rule."""
 
 
-def _exact_nodes(g: Graph, ids: list[int]) -> set[int]:
+def _exact_nodes(g: Graph, ids: list[int], leaves=_LEAVES) -> set[int]:
     exact: set[int] = set()
     for i in ids:
         n = g.nodes[i]
-        if n.op in _LEAVES or (n.op not in (Op.POINT, Op.REDUCE) and all(a in exact for a in n.args)):
+        if n.op in leaves or (n.op not in (Op.POINT, Op.REDUCE, Op.CELL) and all(a in exact for a in n.args)):
             exact.add(i)
     return exact
 
 
 def check(g: Graph, root: int) -> None:
-    """Raises Unsupported where a node under root has no box rule."""
+    """Raises Unsupported where a node under root has no box rule (a cell's coordinate taken as a
+    range, as a reduction over too many cells takes it)."""
     ids = g.reachable([root])
-    exact = _exact_nodes(g, ids)
+    exact = _exact_nodes(g, ids, frozenset((Op.CONST, Op.PARAM)))
     for i in ids:
         n = g.nodes[i]
-        if i in exact or n.op is Op.POINT:
+        if i in exact or n.op in (Op.POINT, Op.CELL):
             continue
         ty, arg = n.ty, (g.nodes[n.args[0]].ty if n.args else None)
         ok = ((ty is Ty.F and (n.op in FORWARD_OPS or n.op in (Op.FLOOR, Op.REACH)))
               or (ty is Ty.F and n.op is Op.REDUCE and n.attr[0] in ("min", "max", "sum"))
               or (ty is Ty.F and n.op is Op.SELECT)
-              or (ty is Ty.F and n.op is Op.CAST and arg is Ty.I)
-              or (ty is Ty.I and n.op is Op.CAST and arg is Ty.F)
-              or (ty is Ty.I and n.op in (Op.ADD, Op.SUB))
-              or (ty is Ty.B and n.op in _COMPARE and arg in (Ty.F, Ty.I))
+              or (ty is Ty.F and n.op is Op.CAST and arg in (Ty.I, Ty.U))
+              or ty in (Ty.I, Ty.U)  # every int op has a rule (the type's whole range, at worst)
+              or (ty is Ty.B and n.op in _COMPARE and arg in (Ty.F, Ty.I, Ty.U))
               or (ty is Ty.B and n.op in (Op.AND, Op.OR, Op.NOT)))
         if n.op is Op.REDUCE and g.nodes[n.args[1]].ty is not Ty.B:
             ok = False
         if not ok:
             raise Unsupported(f"%{i}: {n.op.value} ({ty.value})")
+
+
+def _is_exact(r) -> bool:
+    return r is not None and (hasattr(r, "exact") or r[0] == r[1])
+
+
+class _Ints(tuple):
+    """An int range (lo, hi) whose ends are at most ``mag`` in magnitude (so sums stay in range)."""
+
+    mag: int
+
+
+def _ints(lo: str, hi: str, mag: int):
+    if mag >= 2**31 - 1:
+        return None  # (None: the type's whole range)
+    r = _Ints((lo, hi))
+    r.mag = mag
+    return r
 
 
 class BoxWalk:
@@ -99,7 +120,7 @@ class BoxWalk:
         self.b, self.D, self.em, self.g = b, D, b.em, b.em.g
         self.points = points
         self.ids = self.g.reachable([self.em.entry.root])
-        self.exact = _exact_nodes(self.g, self.ids)
+        self.symbolic: set[int] = set()  # reductions whose cells are taken as one range (too many cells)
         self.cells = {}  # reduction id -> {axis: CELL node}
         reduce_of = {}
         for i in self.ids:
@@ -152,7 +173,12 @@ class BoxWalk:
         g, em, D = self.g, self.em, self.D
         n = g.nodes[i]
         none = [None] * 3
-        if n.op in (Op.CONST, Op.PARAM):
+        if n.op is Op.CONST and n.ty is Ty.F and not em.opts.double and float(np.float32(n.attr)) != n.attr:
+            # a literal that float rounds: the float ends around it (the entry's value is the real one's)
+            lo = np.float32(n.attr)
+            lo = lo if float(lo) < n.attr else np.nextafter(lo, np.float32(-np.inf))
+            rng[i], grad[i] = _ranged(self.b.lit(float(lo)), self.b.lit_up(n.attr), em.leaf(n)), none
+        elif n.op in (Op.CONST, Op.PARAM):
             v = em.leaf(n) if n.op is Op.CONST else em.param_access(*n.attr)
             rng[i], grad[i] = (v, v), none
         elif n.op is Op.POINT:
@@ -160,9 +186,15 @@ class BoxWalk:
             rng[i] = self.points[n.attr]
             grad[i] = [(one, one) if k == n.attr else None for k in range(3)]
         elif n.op is Op.CELL:
-            v = self.loop_var[(n.attr[0], n.attr[2])]
-            rng[i], grad[i] = (v, v), none
-        elif i in self.exact:
+            rid, size, axis = n.attr
+            if rid in self.symbolic:  # every cell the box can reach: the base's range + [0, size - 1]
+                base = rng[n.args[0]]
+                rng[i] = _ints(base[0], self.tvar(Ty.I, f"{base[1]} + {size - 1}"), getattr(base, "mag", 2**28) + size)
+            else:
+                v = self.loop_var[(rid, axis)]
+                rng[i] = (v, v)
+            grad[i] = none
+        elif n.op not in (Op.POINT, Op.REDUCE) and all(_is_exact(rng[a]) for a in n.args):
             args = [getattr(rng[a], "exact", rng[a][0]) for a in n.args]
             arg_ty = g.nodes[n.args[0]].ty if n.args else None
             v = self.tvar(n.ty, em._apply(n.op, n.ty, args, arg_ty, n.attr))
@@ -172,15 +204,20 @@ class BoxWalk:
             self.reduce(i, rng, grad, active, want_grad)
         elif n.ty is Ty.B:
             rng[i], grad[i] = self.condition(n, rng), none
-        elif n.ty is Ty.I:
+        elif n.ty in (Ty.I, Ty.U):
             rng[i], grad[i] = self.int_range(n, rng), none
         elif n.op is Op.FLOOR:
             lo, hi = rng[n.args[0]]
             rng[i], grad[i] = (self.tvar(Ty.F, self.b.f(Op.FLOOR, lo)), self.tvar(Ty.F, self.b.f(Op.FLOOR, hi))), none
         elif n.op is Op.CAST:  # an int range as floats
-            lo, hi = rng[n.args[0]]
-            r = (self.tvar(Ty.F, em._apply(Op.CAST, Ty.F, [lo], Ty.I)), self.tvar(Ty.F, em._apply(Op.CAST, Ty.F, [hi], Ty.I)))
-            rng[i], grad[i] = (D.bind(D.down(r[0])), D.bind(D.up(r[1]))), none
+            src = g.nodes[n.args[0]].ty
+            if rng[n.args[0]] is None:  # the type's whole range
+                lo, hi = (-2147483648.0, 2147483648.0) if src is Ty.I else (0.0, 4294967296.0)
+                rng[i], grad[i] = (self.b.lit(lo), self.b.lit(hi)), none
+            else:
+                lo, hi = rng[n.args[0]]
+                r = (self.tvar(Ty.F, em._apply(Op.CAST, Ty.F, [lo], src)), self.tvar(Ty.F, em._apply(Op.CAST, Ty.F, [hi], src)))
+                rng[i], grad[i] = (D.bind(D.down(r[0])), D.bind(D.up(r[1]))), none
         elif n.op is Op.REACH:
             rng[i], grad[i] = self.reach(n, rng, grad, want_grad)
         elif n.op is Op.SELECT:
@@ -193,16 +230,36 @@ class BoxWalk:
                 grad[i] = none
 
     # --- integers and conditions ---------------------------------------------------------------
-    def int_range(self, n, rng: dict) -> tuple[str, str]:
-        em, b = self.em, self.b
-        if n.op is Op.CAST:  # float -> int: the ends' (saturating) casts, clamped first
+    def int_range(self, n, rng: dict):
+        """An int or uint node's range over the box: the casts of a float's ends (clamped to
+        +-2^28), sums and differences of ranges of known magnitude, a uint shifted right or masked
+        by a constant, a remainder by one; else (None) the type's whole range."""
+        em, b, g = self.em, self.b, self.g
+        args = [rng[a] for a in n.args]
+        consts = [g.nodes[a].attr if g.nodes[a].op is Op.CONST else None for a in n.args]
+        if n.op is Op.CAST and g.nodes[n.args[0]].ty is Ty.F and n.ty is Ty.I:  # the ends' (saturating) casts
             c = b.lit(_CLAMP)
-            return tuple(self.tvar(Ty.I, em._apply(Op.CAST, Ty.I, [b.mx(b.mn(x, c), f"-{c}")], Ty.F))
-                         for x in rng[n.args[0]])
-        (alo, ahi), (blo, bhi) = rng[n.args[0]], rng[n.args[1]]
-        if n.op is Op.ADD:
-            return self.tvar(Ty.I, f"{alo} + {blo}"), self.tvar(Ty.I, f"{ahi} + {bhi}")
-        return self.tvar(Ty.I, f"{alo} - {bhi}"), self.tvar(Ty.I, f"{ahi} - {blo}")
+            lo, hi = (self.tvar(Ty.I, em._apply(Op.CAST, Ty.I, [b.mx(b.mn(x, c), f"-{c}")], Ty.F)) for x in args[0])
+            return _ints(lo, hi, int(_CLAMP))
+        if n.ty is Ty.I and n.op in (Op.ADD, Op.SUB) and all(isinstance(a, _Ints) or _is_exact(a) for a in args):
+            mags = [a.mag if isinstance(a, _Ints) else (abs(c) if isinstance(c, int) else None) for a, c in zip(args, consts)]
+            if None not in mags:
+                (alo, ahi), (blo, bhi) = args
+                if n.op is Op.ADD:
+                    return _ints(self.tvar(Ty.I, f"{alo} + {blo}"), self.tvar(Ty.I, f"{ahi} + {bhi}"), sum(mags))
+                return _ints(self.tvar(Ty.I, f"{alo} - {bhi}"), self.tvar(Ty.I, f"{ahi} - {blo}"), sum(mags))
+        if n.ty is Ty.U and isinstance(consts[-1], int) and len(args) == 2:
+            k = consts[1]
+            if n.op is Op.SHR and 0 <= k < 32:  # (monotone) the whole range's, shifted
+                top = (2**32 - 1) >> k
+                if args[0] is None:
+                    return _ints("0u", f"{top}u", top)
+                return _ints(self.tvar(Ty.U, f"({args[0][0]} >> {k}u)"), self.tvar(Ty.U, f"({args[0][1]} >> {k}u)"), top)
+            if n.op is Op.BAND:
+                return _ints("0u", f"{k}u", k)
+            if n.op is Op.REM and k > 0:
+                return _ints("0u", f"{k - 1}u", k - 1)
+        return None
 
     def condition(self, n, rng: dict) -> tuple[str, str]:
         """(surely true, possibly true) of a comparison or a logical op."""
@@ -214,7 +271,13 @@ class BoxWalk:
             (s1, m1), (s2, m2) = rng[n.args[0]], rng[n.args[1]]
             j = "&&" if n.op is Op.AND else "||"
             return self.tvar(B, f"({s1} {j} {s2})"), self.tvar(B, f"({m1} {j} {m2})")
+        if rng[n.args[0]] is None or rng[n.args[1]] is None:
+            return "false", "true"
         (alo, ahi), (blo, bhi) = rng[n.args[0]], rng[n.args[1]]
+        if n.op in (Op.EQ, Op.NE):  # equal surely where both are one value; possibly where they meet
+            sure = self.tvar(B, f"({alo} == {ahi} && {blo} == {bhi} && {alo} == {blo})")
+            maybe = self.tvar(B, f"!({ahi} < {blo} || {bhi} < {alo})")
+            return (sure, maybe) if n.op is Op.EQ else (self.tvar(B, f"!({maybe})"), self.tvar(B, f"!({sure})"))
         if n.op in (Op.GT, Op.GE):  # a > b is b < a
             (alo, ahi), (blo, bhi) = (blo, bhi), (alo, ahi)
         strict = n.op in (Op.LT, Op.GT)

@@ -38,11 +38,12 @@ def _cells(path, entry) -> bool:
     return not forward_only(prog.graph, prog.entry(entry).root)
 
 
-# make test runs the cell-reduction entries' GLSL and WGSL on three of them (each takes seconds to
-# compile); make test-full on all
+# make test runs the cell-reduction entries' GLSL and WGSL on three of them and OpenCL on all but two
+# near-twins (each takes seconds to compile); make test-full everything
 _SHADER_CELLS = {"spheres_2d", "multiscale_particles", "noise_pile"}
+_TWINS = {"rock_pile_twisted", "multiphase_ice"}
 CASES = [pytest.param(p, e, bk, id=f"{p.stem}:{e}-{bk}") for p, e in BOXED for bk in BOX_BACKENDS
-         if FULL or bk in ("c", "opencl") or not _cells(p, e) or e in _SHADER_CELLS]
+         if FULL or bk == "c" or not _cells(p, e) or e in _SHADER_CELLS or (bk == "opencl" and e not in _TWINS)]
 
 
 def test_every_example_has_a_box_bound():
@@ -150,3 +151,62 @@ def test_the_numpy_model_runs_the_codes_rules(path, entry):
         fin = np.isfinite(model)
         assert np.array_equal(fin, np.isfinite(code))
         assert np.all(np.abs(code - model)[fin] <= 1e-6 * (np.abs(model[fin]) + 1.0))
+
+
+def test_box_bound_of_random_programs():
+    """Random programs (tests/program_gen.py: every type, cell reductions, where conditions, stdlib
+    imports): in C, over boxes of every entry that has P_box, the finite values of the reference
+    evaluator stay within [fmin, fmax] and an infinite one has an infinite end; where the static
+    analysis proves the entry Lipschitz (so continuous), difference quotients stay within Lmax."""
+    from program_gen import seeded_programs
+
+    from sdflang.lipschitz import analyze
+
+    rng = np.random.default_rng(3)
+    checked = finite = 0
+    for gp in seeded_programs(size(60, 16), 23):
+        prog = sdflang.loads(gp.text)
+        values = _values(prog, rng, True)
+        for e in prog.entries:
+            if not box_supported(prog.graph, e.root):
+                continue
+            boxes = _boxes(rng, 4, 0.2)
+            out = run_box("c", prog, e.name, boxes, values).astype(np.float64)
+            L_static = analyze(prog, e.name).lipschitz
+            for b, (fmin, fmax, L) in zip(boxes, out):
+                pts = rng.uniform(b[:3], b[3:], (1000, 3))
+                f = prog.evaluate(pts, entry=e.name, params=values, double=True)
+                ok = np.isfinite(f)
+                assert np.all(f[ok] >= fmin) and np.all(f[ok] <= fmax), (gp.text, e.name, b, fmin, fmax)
+                assert not np.any(f == np.inf) or fmax == np.inf
+                assert not np.any(f == -np.inf) or fmin == -np.inf
+                checked += 1
+                if not (L_static is not None and np.isfinite(L_static) and np.isfinite(L) and ok.all()):
+                    continue
+                finite += 1
+                a, c = pts[:500], pts[500:]
+                dist = np.linalg.norm(a - c, axis=1)
+                quot = np.abs(f[:500] - f[500:]) / dist
+                assert np.all(quot <= L * (1 + 1e-6) + 1e-6 / dist.min()), (gp.text, e.name, b, L, quot.max())
+    assert checked >= size(200, 50) and finite >= checked // 4, (checked, finite)
+
+
+def test_a_box_over_many_cells_takes_one_symbolic_cell():
+    """spheres_2d (30 cells per unit): a box 0.01 wide loops over its few cells, one 1.0 wide (30^3
+    cells, over MAX_CELLS) takes the body once over every cell's range; both enclose the values (the
+    distance to the nearest grain centre, less r, over eta: within [-r, sqrt(3)] / eta here) and the
+    slope (1), the wide box's range the looser."""
+    from sdflang.backends.box_walk import MAX_CELLS
+
+    prog = _program(ROOT / "examples/dataset/spheres_2d.sdf")
+    values = _values(prog, None, True)
+    eta, r = values["eta"][0], values["r"][0]
+    assert (30 * 1.0) ** 3 > MAX_CELLS >= 8
+    boxes = np.array([[0.1, 0.2, 0.3, 0.11, 0.21, 0.31], [-0.5, -0.5, -0.5, 0.5, 0.5, 0.5]])
+    out = run_box("c", prog, None, boxes, values, double=True)
+    rng = np.random.default_rng(4)
+    for b, (fmin, fmax, L) in zip(boxes, out):
+        f = prog.evaluate(rng.uniform(b[:3], b[3:], (20_000, 3)), params=values, double=True)
+        assert fmin <= f.min() and f.max() <= fmax and 1.0 <= L < 2.0
+        assert -r / eta * 1.001 <= fmin and fmax <= 2.0 / eta
+    assert out[1, 1] - out[1, 0] > 2 * (out[0, 1] - out[0, 0])

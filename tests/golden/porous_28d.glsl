@@ -4249,7 +4249,7 @@ vec3 porous_28d_box(vec3 lo, vec3 hi, porous_28d_params params) {
     float b1406 = sdf_boxup(sdf_ivhi(b460 + b1386));
     float b1407 = sdf_boxdn(sdf_ivlo(b473 + b1399));
     float b1408 = sdf_boxup(sdf_ivhi(b474 + b1400));
-    float b1409 = min(0.1, b1401);
+    float b1409 = min(0.099999994, b1401);
     float b1410 = min(0.1, b1402);
     float b1411 = min(0.0, b1403);
     float b1412 = max(0.0, b1404);
@@ -4257,12 +4257,12 @@ vec3 porous_28d_box(vec3 lo, vec3 hi, porous_28d_params params) {
     float b1414 = max(0.0, b1406);
     float b1415 = min(0.0, b1407);
     float b1416 = max(0.0, b1408);
-    float b1417 = mix((mix(b1411, b1403, b1402 <= 0.1)), 0.0, 0.1 <= b1401);
-    float b1418 = mix((mix(b1412, b1404, b1402 <= 0.1)), 0.0, 0.1 <= b1401);
-    float b1419 = mix((mix(b1413, b1405, b1402 <= 0.1)), 0.0, 0.1 <= b1401);
-    float b1420 = mix((mix(b1414, b1406, b1402 <= 0.1)), 0.0, 0.1 <= b1401);
-    float b1421 = mix((mix(b1415, b1407, b1402 <= 0.1)), 0.0, 0.1 <= b1401);
-    float b1422 = mix((mix(b1416, b1408, b1402 <= 0.1)), 0.0, 0.1 <= b1401);
+    float b1417 = mix((mix(b1411, b1403, b1402 <= 0.099999994)), 0.0, 0.1 <= b1401);
+    float b1418 = mix((mix(b1412, b1404, b1402 <= 0.099999994)), 0.0, 0.1 <= b1401);
+    float b1419 = mix((mix(b1413, b1405, b1402 <= 0.099999994)), 0.0, 0.1 <= b1401);
+    float b1420 = mix((mix(b1414, b1406, b1402 <= 0.099999994)), 0.0, 0.1 <= b1401);
+    float b1421 = mix((mix(b1415, b1407, b1402 <= 0.099999994)), 0.0, 0.1 <= b1401);
+    float b1422 = mix((mix(b1416, b1408, b1402 <= 0.099999994)), 0.0, 0.1 <= b1401);
     float b1423 = mix(sdf_boxdn(1.0 / params.eta), (-uintBitsToFloat(0x7F800000u)), (all(bvec2(params.eta <= 0.0, params.eta >= 0.0))));
     float b1424 = mix(sdf_boxup(1.0 / params.eta), uintBitsToFloat(0x7F800000u), (all(bvec2(params.eta <= 0.0, params.eta >= 0.0))));
     float b1425 = sdf_ivp(b1409, b1423);
