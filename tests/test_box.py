@@ -38,12 +38,11 @@ def _cells(path, entry) -> bool:
     return not forward_only(prog.graph, prog.entry(entry).root)
 
 
-# make test runs the cell-reduction entries' GLSL and WGSL on three of them and OpenCL on all but two
-# near-twins (each takes seconds to compile); make test-full everything
+# make test runs the cell-reduction entries' OpenCL, GLSL and WGSL on three of them (each takes
+# seconds to compile), C on all; make test-full everything
 _SHADER_CELLS = {"spheres_2d", "multiscale_particles", "noise_pile"}
-_TWINS = {"rock_pile_twisted", "multiphase_ice"}
 CASES = [pytest.param(p, e, bk, id=f"{p.stem}:{e}-{bk}") for p, e in BOXED for bk in BOX_BACKENDS
-         if FULL or bk == "c" or not _cells(p, e) or e in _SHADER_CELLS or (bk == "opencl" and e not in _TWINS)]
+         if FULL or bk == "c" or not _cells(p, e) or e in _SHADER_CELLS]
 
 
 def test_every_example_has_a_box_bound():
