@@ -621,14 +621,12 @@ class BoundEmitter:
     def mag(self, a: tuple[str, str]) -> str:
         return TextDomain(self, "").mag(a)
 
-    def emit_nodes(self, ids: list[int], rng: dict, grad: dict, box_of: dict, inf: str,
-                   domain: TextDomain | None = None, points: list | None = None) -> None:
+    def emit_nodes(self, ids: list[int], rng: dict, grad: dict, box_of: dict, inf: str) -> None:
         """The forward interval ranges and gradients of the nodes ids, as code: the rules of
-        sdflang.lipschitz.Domain spelled in the target's text (``domain``, TextDomain by default).
-        ``points``: the point's coordinates' ranges (a pair of expressions per axis; default the
-        whole line)."""
+        sdflang.lipschitz.Domain spelled in the target's text (TextDomain), the point over the
+        whole line (P_box's walk over a box is backends/box_walk.py)."""
         em, g = self.em, self.g
-        D = domain or TextDomain(self, inf)
+        D = TextDomain(self, inf)
         var = self.var
         for i in ids:
             n = g.nodes[i]
@@ -638,7 +636,7 @@ class BoundEmitter:
                 continue
             if n.op is Op.POINT:
                 one = self.lit(1.0)
-                rng[i] = (f"(-{inf})", inf) if points is None else points[n.attr]
+                rng[i] = (f"(-{inf})", inf)
                 grad[i] = [(one, one) if k == n.attr else None for k in range(3)]
                 continue
             sc = None

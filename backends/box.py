@@ -42,19 +42,13 @@ def forward_only(graph: Graph, root: int) -> bool:
     return True
 
 
-_SUPPORTED: dict = {}
-
-
 def box_supported(graph: Graph, root: int) -> bool:
     """Whether every node under root has a box rule (backends/box_walk.py)."""
-    key = (id(graph), len(graph.nodes), root)
-    if key not in _SUPPORTED:
-        try:
-            check(graph, root)
-            _SUPPORTED[key] = True
-        except Unsupported:
-            _SUPPORTED[key] = False
-    return _SUPPORTED[key]
+    try:
+        check(graph, root)
+    except Unsupported:
+        return False
+    return True
 
 
 class BoxTextDomain(TextDomain):

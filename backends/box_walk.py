@@ -1,15 +1,15 @@
 """The node walk of ``P_box`` (backends/box.py): each node's range and gradient over the box as
 code, cell reductions included (spec/abi.md, "The box bound").
 
-A node is *exact* when it does not depend on the point except through a reduction's cell: the
-leaves (constants, params, a cell's coordinate inside its loop) and every op over exact operands.
+A node is *exact* when its operands are: constants, params, a cell's coordinate inside its loop
+(not where the reduction takes its cells as one range), and every op over exact operands.
 Exact integer and boolean nodes (the hashes, the ``where`` conditions) are spelled as the entry's
 own code; an exact float is the entry's expression with its two ends rounded outward (the entry
 may round it differently, fused or not). The other nodes take interval rules:
 
 - the forward rules of ``sdflang.lipschitz.Domain`` (+ - * / neg sin cos min max abs length);
 - ``floor`` (the ends' floors, slope 0 almost everywhere), a cast of a float to an int (the ends',
-  clamped to +-2^30) and sums and differences of int ranges (a cell's base coordinate);
+  clamped to +-2^28) and sums and differences of int ranges (a cell's base coordinate);
 - ``reach`` as 1 - |c - floor(c + 1/2)| (cells2) or min(c - floor c + 1, floor c + 2 - c)
   (cells3) per axis, met with its known range, and the min of the three;
 - comparisons as three-valued conditions (a pair: surely true, possibly true), ``&&``, ``||``, ``!``
@@ -41,7 +41,6 @@ from .bound import _TextSinCos
 
 MAX_CELLS = 64  # cells one reduction's loop visits at most (a larger box: the symbolic cell, box_cells._symbolic)
 _CLAMP = 268435456.0  # 2^28: a float's floor cast to an int, with room to add the neighbourhood
-_LEAVES = frozenset((Op.CONST, Op.PARAM, Op.CELL))
 _COMPARE = {Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE}
 
 
@@ -61,11 +60,12 @@ class Unsupported(Exception):
     """A node without a box rule."""
 
 
-def _exact_nodes(g: Graph, ids: list[int], leaves=_LEAVES) -> set[int]:
+def _exact_nodes(g: Graph, ids: list[int]) -> set[int]:
+    """The nodes exact whatever the box (no point, no cell under them)."""
     exact: set[int] = set()
     for i in ids:
         n = g.nodes[i]
-        if n.op in leaves or (n.op not in (Op.POINT, Op.REDUCE, Op.CELL) and all(a in exact for a in n.args)):
+        if n.op in (Op.CONST, Op.PARAM) or (n.op not in (Op.POINT, Op.REDUCE, Op.CELL) and all(a in exact for a in n.args)):
             exact.add(i)
     return exact
 
@@ -74,7 +74,7 @@ def check(g: Graph, root: int) -> None:
     """Raises Unsupported where a node under root has no box rule (a cell's coordinate taken as a
     range, as a reduction over too many cells takes it)."""
     ids = g.reachable([root])
-    exact = _exact_nodes(g, ids, frozenset((Op.CONST, Op.PARAM)))
+    exact = _exact_nodes(g, ids)
     for i in ids:
         n = g.nodes[i]
         if i in exact or n.op in (Op.POINT, Op.CELL):
