@@ -90,7 +90,7 @@ def check(g: Graph, root: int) -> None:
         if n.op is Op.REDUCE and g.nodes[n.args[1]].ty is not Ty.B:
             ok = False
         if not ok:
-            raise Unsupported(f"%{i}: {n.op.value} ({ty.value})")
+            raise Unsupported(f"%{i}: {n.op.value} ({ty.value})", f"'{n.op.value}'")
 
 
 def _is_exact(r) -> bool:

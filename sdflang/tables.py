@@ -27,6 +27,7 @@ STRATEGIES = {
     "gated-fmod": (4, "gradient-scaled steps, checked where the seed's eq. 12 gate opens"),
     "gated-level": (5, "gradient-scaled steps, checked where the seed's eq. 13 gate opens"),
     "reference": (6, "quarter steps, for comparisons"),
+    "local": (7, "steps of f / Lmax with Lmax from the box bound over bricks of the box; skips sign-definite bricks"),
 }
 EVERY_EXAMPLES = (10, 100, 500)  # the N of every-N that the benches and tests run
 

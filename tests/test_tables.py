@@ -45,7 +45,7 @@ def test_every_strategy_parses_and_has_the_kernels_code():
         parsed, n = render.parse_strategy(text)
         assert parsed == text and render.RenderOptions(strategy=parsed).strategy_code() == code
     assert tables.strategy_names() == ["fixed", "bisection", "adaptive", "every-10", "every-100", "every-500",
-                                       "gated-fmod", "gated-level"]
+                                       "gated-fmod", "gated-level", "local"]
 
 
 def test_a_bad_strategy_names_every_choice():

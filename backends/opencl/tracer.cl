@@ -6,7 +6,8 @@
  * calls `scene_eval(px, py, pz, &params)` with a `scene_params` struct; nothing else is
  * specific to the entry. The host (sdflang/render.py) builds it with
  *   -D SDF_STRATEGY=n   0 fixed, 1 bisection, 2 adaptive (every step), 3 every-N,
- *                       4 gated-fmod (eq. 12), 5 gated-level (eq. 13), 6 reference
+ *                       4 gated-fmod (eq. 12), 5 gated-level (eq. 13), 6 reference,
+ *                       7 local (steps by a brick map of box bounds, kernel sdf_bricks)
  *   -D SDF_SHADOWS=0|1, -D SDF_AO=0|1, -D SDF_CUT=0|1, -D SDF_OVERLAP=0|1,
  *   -D SDF_FORWARD=0|1 (the gradient check by forward instead of central differences)
  * The traced field is u = f / L with L the entry's Lipschitz bound at the params, so a step of
@@ -23,6 +24,9 @@
  *   s0-s2 light direction (unit), s3 ambient, s4-s6 albedo, s7 normal eps,
  *   s8 shadow softness k, s9 ao step, sa-sf unused
  * cam (float16): s0-s2 eye, s3-s5 forward, s6-s8 right, s9-sb up, sc tan(fov / 2), sd aspect
+ * bricks, bdims, bsize (local only; other strategies pass one unused brick): the box [lo, hi]
+ * cut into bdims.x * bdims.y * bdims.z bricks of edge bsize.xyz, x fastest; brick c holds
+ * scene_box over [lo + bsize c - bsize.w, lo + bsize (c + 1) + bsize.w] as (fmin, fmax, Lmax, 0)
  */
 
 #ifndef SDF_STRATEGY
@@ -51,6 +55,7 @@ typedef struct {
     float inv_l;
     uint evals;      /* field evaluations while marching (bisection included) */
     uint grads;      /* gradient checks (6 evaluations each, 3 with forward differences) */
+    uint skipped;    /* bricks crossed without an evaluation (local) */
 } sdf_tracer;
 
 static float sdf_u(sdf_tracer *tr, float3 p) {
@@ -107,6 +112,98 @@ static float2 sdf_box_span(float3 ro, float3 rd, float3 lo, float3 hi) {
     return (float2)(fmax(fmax(tmin.x, tmin.y), tmin.z), fmin(fmin(tmax.x, tmax.y), tmax.z));
 }
 
+#if SDF_STRATEGY == 7
+/* The brick map of the local strategy: scene_box over each brick of the box, widened by
+ * bsize.w on every side (so that a point rounded onto a neighbouring brick's face stays in the
+ * box bounded). One work-item per brick, global size bdims. */
+__kernel void sdf_bricks(const scene_params params, const float16 opt, const int4 bdims, const float4 bsize,
+                         __global float4 *bricks) {
+    const int i = (int)get_global_id(0), j = (int)get_global_id(1), k = (int)get_global_id(2);
+    if (i >= bdims.x || j >= bdims.y || k >= bdims.z) {
+        return;
+    }
+    const float3 a = opt.s012 + bsize.xyz * (float3)((float)i, (float)j, (float)k) - bsize.w;
+    const float3 b = opt.s012 + bsize.xyz * (float3)((float)(i + 1), (float)(j + 1), (float)(k + 1)) + bsize.w;
+    float r[3];
+    scene_box(a.x, a.y, a.z, b.x, b.y, b.z, &params, r);
+    bricks[(k * bdims.y + j) * bdims.x + i] = (float4)(r[0], r[1], r[2], 0.0f);
+}
+
+/* The local strategy (spec/render.md, "local"): the ray walks the brick map. A brick where the
+ * field keeps the ray's starting sign with margin (|u| above the hit test's precision * t all
+ * the way to the brick's exit) is crossed without an evaluation, to the next brick along the
+ * exit axis; in any other brick the ray takes steps of |f| / min(Lmax, L), never past the
+ * brick's exit (where its Lmax stops holding) unless a plain step |f| / L goes further. The hit
+ * test is fixed's, on u = f / L. */
+static void sdf_march_local(sdf_tracer *tr, float3 eye, float3 rd, float t_end, float precision, int max_steps,
+                            __global const float4 *bricks, int3 dims, float3 lo, float3 size,
+                            float *t_io, float *d_io, int *hit_io, int *steps_io) {
+    float t = *t_io, d = *d_io;
+    int hit = 0, steps = 0;
+    const float s = d < 0.0f ? -1.0f : 1.0f;
+    const float3 inv = 1.0f / rd;
+    const int3 dir = (int3)(rd.x < 0.0f ? -1 : 1, rd.y < 0.0f ? -1 : 1, rd.z < 0.0f ? -1 : 1);
+    int3 c = clamp(convert_int3_rtn((eye + t * rd - lo) / size), (int3)(0, 0, 0), dims - 1);
+    bool stale = false;  /* d is not the value at t (after crossing bricks) */
+    while (steps < max_steps) {
+        if (!stale && (fabs(d) < precision * fmax(t, 1e-3f) || isnan(d))) {
+            hit = isnan(d) ? 0 : 1;  /* fixed's order: the hit test, then the box's end */
+            break;
+        }
+        if (t > t_end) {
+            break;
+        }
+        const bool inside = all(c >= (int3)(0, 0, 0)) && all(c < dims);
+        /* past the grid's faces by rounding, still before t_end: plain steps, as fixed */
+        const float4 b = inside ? bricks[(c.z * dims.y + c.y) * dims.x + c.x] : (float4)(-INFINITY, INFINITY, INFINITY, 0.0f);
+        const float3 blo = lo + size * convert_float3(c), bhi = lo + size * convert_float3(c + 1);
+        const float3 far = (select(blo, bhi, rd > 0.0f) - eye) * inv;  /* where each slab ends */
+        const float t_exit = inside ? fmin(fmin(far.x, far.y), far.z) : INFINITY;
+        const int axis = far.x <= far.y && far.x <= far.z ? 0 : (far.y <= far.z ? 1 : 2);
+        const int3 next = c + (axis == 0 ? (int3)(dir.x, 0, 0) : (axis == 1 ? (int3)(0, dir.y, 0) : (int3)(0, 0, dir.z)));
+        if ((s > 0.0f ? b.x : -b.y) * tr->inv_l > precision * fmax(t_exit, 1e-3f)) {
+            tr->skipped += 1u;  /* no surface and no hit test that passes in this brick */
+            t = fmax(t, t_exit);
+            c = next;
+            stale = true;
+            continue;
+        }
+        if (stale) {
+            d = sdf_u(tr, eye + t * rd);
+            stale = false;
+            continue;  /* the hit test at the new t */
+        }
+        steps += 1;
+        /* L / Lmax: the brick's slope bound in u's units is Lmax / L */
+        const float rel = b.z * tr->inv_l;
+        const float factor = rel < 1.0f ? 1.0f / fmax(rel, 1e-6f) : 1.0f;
+        const float plain = s * d;
+        float t_next = t + plain * factor;
+        if (t_next >= t_exit) {
+            if (t + plain > t_exit) {
+                t_next = t + plain;
+                c = convert_int3_rtn((eye + t_next * rd - lo) / size);
+            } else {
+                t_next = fmax(t, t_exit);
+                c = next;
+            }
+        }
+        t = t_next;
+        d = sdf_u(tr, eye + t * rd);
+    }
+    if (stale) {
+        d = INFINITY;  /* crossed the last bricks without a hit: a miss */
+    }
+    if (hit == 0 && steps >= max_steps && fabs(d) < 10.0f * precision * fmax(t, 1e-3f) && t <= t_end) {
+        hit = 1;  /* a grazing ray that ran out of steps right at the surface */
+    }
+    *t_io = t;
+    *d_io = d;
+    *hit_io = hit;
+    *steps_io = steps;
+}
+#endif
+
 static float3 sdf_normal(const scene_params *params, float3 p, float h) {
     const float3 dx = (float3)(h, 0.0f, 0.0f), dy = (float3)(0.0f, h, 0.0f), dz = (float3)(0.0f, 0.0f, h);
     float3 n = (float3)(sdf_f(params, p + dx) - sdf_f(params, p - dx),
@@ -117,6 +214,7 @@ static float3 sdf_normal(const scene_params *params, float3 p, float h) {
 }
 
 __kernel void sdf_trace(const scene_params params, const float16 cam, const float16 opt, const float16 shade,
+                        __global const float4 *bricks, const int4 bdims, const float4 bsize,
                         const int width, const int height, const int row0, const int max_steps, const int every_n,
                         __global float4 *color, __global float4 *normal_depth, __global uint4 *counts) {
     const int x = (int)get_global_id(0), y = row0 + (int)get_global_id(1);
@@ -130,7 +228,7 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
     const float3 rd = normalize(fwd + sx * right + sy * up);
     const float3 lo = opt.s012, hi = opt.s345;
 
-    sdf_tracer tr = { &params, opt.s6, 0u, 0u };
+    sdf_tracer tr = { &params, opt.s6, 0u, 0u, 0u };
     const float precision = opt.s7;
     float2 span = sdf_box_span(eye, rd, lo, hi);
     span.x = fmax(fmax(span.x, 0.0f), opt.s8);
@@ -154,16 +252,22 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
                 : (e.y <= e.z ? (float3)(0.0f, side.y, 0.0f) : (float3)(0.0f, 0.0f, side.z));
         }
 #endif
+#if SDF_STRATEGY == 7
+        if (hit == 0) {
+            sdf_march_local(&tr, eye, rd, span.y, precision, max_steps, bricks, bdims.xyz, lo, bsize.xyz,
+                            &t, &d, &hit, &steps);
+        }
+#endif
 #if SDF_STRATEGY == 1
         float relax = opt.sf;
 #endif
-#if SDF_STRATEGY != 0 && SDF_STRATEGY != 6
+#if SDF_STRATEGY != 0 && SDF_STRATEGY < 6
         bool settled = false;  /* after a crossing: plain steps only */
 #endif
 #if SDF_STRATEGY >= 2 && SDF_STRATEGY <= 5
         float last_scale = hit ? 1.0f : sdf_grid_scale(&tr, eye + t * rd, d, opt.sa, opt.sc);
 #endif
-        for (int i = 0; i < max_steps && hit == 0; ++i) {
+        for (int i = 0; i < max_steps && hit == 0 && SDF_STRATEGY != 7; ++i) {
             if (fabs(d) < precision * fmax(t, 1e-3f) || isnan(d)) {
                 hit = isnan(d) ? 0 : 1;
                 break;
@@ -176,8 +280,8 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
             const float factor = 1.0f;
 #elif SDF_STRATEGY == 1
             const float factor = relax;
-#elif SDF_STRATEGY == 6
-            const float factor = opt.sf;
+#elif SDF_STRATEGY == 6 || SDF_STRATEGY == 7
+            const float factor = SDF_STRATEGY == 6 ? opt.sf : 1.0f;  /* 7: sdf_march_local marched the ray */
 #else
             bool check = true;
 #if SDF_STRATEGY == 3
@@ -196,7 +300,7 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
             const float factor = 1.0f / mix(opt.sb, 1.0f, last_scale);
 #endif
 #endif
-#if SDF_STRATEGY != 0 && SDF_STRATEGY != 6
+#if SDF_STRATEGY != 0 && SDF_STRATEGY < 6
             const float step_factor = settled ? 1.0f : factor;
 #else
             const float step_factor = factor;
@@ -216,7 +320,7 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
                 d_next = sdf_u(&tr, eye + t_next * rd);
             }
 #endif
-#if SDF_STRATEGY != 0 && SDF_STRATEGY != 6
+#if SDF_STRATEGY != 0 && SDF_STRATEGY < 6
             if (d_next * s < 0.0f) {
                 /* the step crossed the surface: bisect [t, t_next] on the sign, then finish with
                  * plain steps from the outer end, which converge on the surface as fixed does */
@@ -240,7 +344,8 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
             t = t_next;
             d = d_next;
         }
-        if (hit == 0 && steps >= max_steps && fabs(d) < 10.0f * precision * fmax(t, 1e-3f) && t <= span.y) {
+        if (SDF_STRATEGY != 7 && hit == 0 && steps >= max_steps && fabs(d) < 10.0f * precision * fmax(t, 1e-3f)
+            && t <= span.y) {
             hit = 1;  /* a grazing ray that ran out of steps right at the surface */
         }
     }
@@ -288,5 +393,5 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
     }
     color[idx] = (float4)(rgb, (float)hit);
     normal_depth[idx] = (float4)(n, hit ? t : INFINITY);
-    counts[idx] = (uint4)(tr.evals, tr.grads, (uint)steps, 0u);
+    counts[idx] = (uint4)(tr.evals, tr.grads, (uint)steps, tr.skipped);
 }
