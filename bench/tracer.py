@@ -1,13 +1,18 @@
 """The seed's Table 1, reproduced on this machine's OpenCL device, and rays per second.
 
-    .venv/bin/python bench/tracer.py [--size 384] [--repeat 3] [--markdown] [--examples]
+    .venv/bin/python bench/tracer.py [--size 384] [--repeat 3] [--markdown] [--examples] [--local]
 
 Renders examples/scenes/multiscale_particles.sdf with every step strategy in one run on one
 device, plus the reference (tiny fixed steps), and prints the kernel time (best of --repeat),
 field and gradient evaluations per pixel, PSNR and hit/miss mismatch against the reference, and
 the ratio of each strategy's kernel time to `fixed`'s. The repeats are rounds over all the
 strategies, so a change in the machine's speed affects them alike. --examples also reports rays per second
-of a 512x512 `fixed` render of every example (a view fitted to each one's cell size).
+of a 512x512 `fixed` render of every example (a view fitted to each one's cell size). --local
+compares `local` with `fixed` on the scenes its targets name (spec/render.md, "local").
+
+`local`'s kernel time includes its probes, the pricing of its map and the map; its "overhead"
+column counts them at their measured cost, in field evaluations per pixel: their kernel seconds
+over the time of one field evaluation in the same run's `fixed` render.
 """
 
 from __future__ import annotations
@@ -44,6 +49,13 @@ def _opts(size: int, strategy: str, half: float = 1.0) -> R.RenderOptions:
                            overlap_check=not unchecked, gradient="central" if central else "forward")
 
 
+def overhead_evals(res, fixed) -> float:
+    """The kernel time outside the image's own march (local: probes, pricing, map) in field
+    evaluations per pixel, at fixed's time per evaluation."""
+    per_eval = fixed.stats["kernel_ms"] / (fixed.stats["evals_per_pixel"] * fixed.hit.size)
+    return (res.stats["kernel_ms"] - res.stats["march_ms"]) / per_eval / res.hit.size
+
+
 def table1(size: int, repeat: int, markdown: bool) -> None:
     prog = sdflang.load(ROOT / "examples/scenes/multiscale_particles.sdf")
     ref = R.render(prog, None, None, _opts(size, "reference"), progress=False)
@@ -57,21 +69,21 @@ def table1(size: int, repeat: int, markdown: bool) -> None:
     for s in STRATEGIES:
         best = best_of[s]
         cmp = R.compare(best, ref)
-        rows.append((s, best.stats["kernel_ms"], best.stats["evals_per_pixel"], best.stats["gradient_evals_per_pixel"],
-                     cmp["psnr"], cmp["hit_mismatch"]))
+        rows.append((s, best.stats["kernel_ms"], best.stats["evals_per_pixel"], overhead_evals(best, best_of["fixed"]),
+                     best.stats["gradient_evals_per_pixel"], cmp["psnr"], cmp["hit_mismatch"]))
     fixed_ms, fixed_ev = rows[0][1], rows[0][2]
     device = ref.stats["device"]
-    head = ["strategy", "kernel ms", "vs fixed", "evals/px", "evals vs fixed", "grad checks/px", "PSNR dB",
-            "hit/miss differ"]
+    head = ["strategy", "kernel ms", "vs fixed", "evals/px", "overhead evals/px", "evals vs fixed", "grad checks/px",
+            "PSNR dB", "hit/miss differ"]
     print(f"multiscale_particles, {size}x{size}, device: {device}, best of {repeat}")
     if markdown:
         print("| " + " | ".join(head) + " |")
         print("|---|" + "---:|" * (len(head) - 1))
     else:
         print(f"{head[0]:>36}" + "".join(f"{h:>16}" for h in head[1:]))
-    for s, ms, ev, gr, ps, mm in rows:
-        cells = [s, f"{ms:.1f}", f"{ms / fixed_ms:.2f}x", f"{ev:.1f}", f"{ev / fixed_ev:.2f}x", f"{gr:.2f}",
-                 "inf" if ps == float("inf") else f"{ps:.1f}", f"{100 * mm:.3f}%"]
+    for s, ms, ev, mp, gr, ps, mm in rows:
+        cells = [s, f"{ms:.1f}", f"{ms / fixed_ms:.2f}x", f"{ev:.1f}", f"{mp:.1f}", f"{(ev + mp) / fixed_ev:.2f}x",
+                 f"{gr:.2f}", "inf" if ps == float("inf") else f"{ps:.1f}", f"{100 * mm:.3f}%"]
         print(("| " + " | ".join(cells) + " |") if markdown else f"{cells[0]:>36}" + "".join(f"{c:>16}" for c in cells[1:]))
 
 
@@ -93,13 +105,56 @@ def rays_per_second(markdown: bool) -> None:
             print(f"| `{rel}` | {e.name} | {rps:,.0f} | {ev:.1f} |" if markdown else f"{rel:36} {e.name:22} {rps:14,.0f} rays/s {ev:8.1f} evals/px")
 
 
+# local's targets (issue 26): (file, entry, image size, box half-size)
+LOCAL_SCENES = [("scenes/multiscale_particles.sdf", None, 384, 1.0), ("figures/noise_pile.sdf", "noise_pile", 128, 1.0),
+                ("figures/noise_pile.sdf", "noise_pile", 256, 1.0),
+                ("figures/rock_pile.sdf", "rock_pile", 256, 1.0), ("figures/rock_pile.sdf", "rock_pile_twisted", 256, 1.0),
+                ("figures/ice_bubbles.sdf", None, 256, 1.0), ("figures/multiphase.sdf", "multiphase", 256, 1.0),
+                ("figures/multiphase.sdf", "multiphase_ice", 256, 1.0), ("dataset/gyroid_3d.sdf", None, 256, 0.2)]
+LOCAL_SCENES += [("figures/tpms_gallery.sdf", e, 256, 1.0) for e in
+                 ("gyroid_sheet", "schwarz_p_sheet", "schwarz_d_sheet", "neovius_sheet", "iwp_sheet",
+                  "fischer_koch_s_sheet", "lidinoid_sheet")]
+
+
+def local_table(repeat: int, markdown: bool) -> None:
+    head = ["scene", "size", "fixed ms", "local ms", "time vs fixed", "fixed evals/px", "local evals/px",
+            "overhead evals/px", "evals vs fixed", "bricks", "fixed unconverged", "local unconverged", "hit/miss differ",
+            "PSNR vs fixed"]
+    if markdown:
+        print("| " + " | ".join(head) + " |")
+        print("|---|" + "---:|" * (len(head) - 1))
+    for rel, entry, size, half in LOCAL_SCENES:
+        prog = sdflang.load(ROOT / "examples" / rel)
+        best: dict = {}
+        for _ in range(repeat):
+            for s in ("fixed", "local"):
+                r = R.render(prog, entry, None, _opts(size, s, half), progress=False)
+                if s not in best or r.stats["kernel_ms"] < best[s].stats["kernel_ms"]:
+                    best[s] = r
+        f, lo = best["fixed"], best["local"]
+        fe, le, me = f.stats["evals_per_pixel"], lo.stats["evals_per_pixel"], overhead_evals(lo, f)
+        max_steps = _opts(size, "fixed", half).max_steps
+        cmp = R.compare(lo, f)
+        cells = [f"{Path(rel).stem}" + (f":{entry}" if entry and entry != Path(rel).stem else ""), f"{size}^2",
+                 f"{f.stats['kernel_ms']:.1f}", f"{lo.stats['kernel_ms']:.1f}",
+                 f"{lo.stats['kernel_ms'] / f.stats['kernel_ms']:.2f}x", f"{fe:.1f}", f"{le:.1f}", f"{me:.1f}",
+                 f"{(le + me) / fe:.2f}x", str(lo.stats["bricks_per_side"]),
+                 str(int((f.steps >= max_steps).sum())), str(int((lo.steps >= max_steps).sum())),
+                 f"{100 * cmp['hit_mismatch']:.3f}%", "inf" if cmp["psnr"] == float("inf") else f"{cmp['psnr']:.1f}"]
+        print(("| " + " | ".join(cells) + " |") if markdown else "  ".join(cells), flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", type=int, default=384)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--markdown", action="store_true")
     ap.add_argument("--examples", action="store_true")
+    ap.add_argument("--local", action="store_true", help="only the local strategy against fixed (its targets' scenes)")
     args = ap.parse_args()
+    if args.local:
+        local_table(args.repeat, args.markdown)
+        return
     table1(args.size, args.repeat, args.markdown)
     if args.examples:
         rays_per_second(args.markdown)

@@ -98,13 +98,7 @@ class RenderOptions:
 
 
 GATE_BANDS = {"gated-fmod": 0.25, "gated-level": 0.02}
-# local (spec/render.md, "local"): the brick map's bricks along the box's longest side where a probe
-# of fixed (one ray per PROBE x PROBE pixels) takes at least LOCAL_MIN_EVALS evaluations per ray;
-# below that, local marches as fixed (no map).
-LOCAL_BRICKS = 32
-LOCAL_MIN_EVALS = 24.0
-PROBE = 8
-MAX_BRICKS = 128
+MAX_BRICKS = 128  # local: --bricks at most
 
 
 def parse_strategy(text: str) -> tuple[str, int]:
@@ -183,46 +177,6 @@ def _kernel(ctx, program, entry: str, opts: RenderOptions):
     return cl.Kernel(_BUILT[key], "sdf_trace"), key
 
 
-def brick_grid(opts: RenderOptions, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The local strategy's bricks: counts per axis (int4) and edges with the widening (float4):
-    ``n`` along the box's longest side, as many along the others as keep them about cubic."""
-    lo, hi = np.array(opts.box[:3]), np.array(opts.box[3:])
-    side = float(np.max(hi - lo)) / n
-    dims = np.maximum(np.ceil((hi - lo) / side - 1e-9), 1).astype(np.int32)
-    size = ((hi - lo) / dims).astype(np.float32)
-    return np.array([*dims, 0], dtype=np.int32), np.array([*size, 1e-3 * float(size.min())], dtype=np.float32)
-
-
-def _bricks(ctx, queue, key, struct: bytes, opt: np.ndarray, opts: RenderOptions, n: int):
-    """The brick map (tracer.cl's sdf_bricks) of ``n`` bricks along the longest side: its buffer, the
-    grid's int4 and float4, the host copy (rows fmin, fmax, Lmax, 0) and the kernel's seconds.
-    ``n = 0`` (other strategies): one unused brick."""
-    import pyopencl as cl
-
-    mf = cl.mem_flags
-    if n == 0:
-        one = np.zeros(4, dtype=np.float32)
-        return (cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=one), np.array([1, 1, 1, 0], np.int32),
-                np.ones(4, np.float32), one.reshape(1, 4), 0.0)
-    dims, size = brick_grid(opts, n)
-    n = int(np.prod(dims[:3]))
-    buf = cl.Buffer(ctx, mf.READ_WRITE, 16 * n)
-    kernel = cl.Kernel(_BUILT[key], "sdf_bricks")
-    kernel.set_args(struct, opt, dims, size, buf)
-    if (key, tuple(dims)) not in _WARM:  # PoCL compiles the kernel for its launch shape at the first launch
-        cl.enqueue_nd_range_kernel(queue, kernel, tuple(int(d) for d in dims[:3]), None)
-        queue.finish()
-        _WARM.add((key, tuple(dims)))
-    t0 = time.perf_counter()
-    cl.enqueue_nd_range_kernel(queue, kernel, tuple(int(d) for d in dims[:3]), None)
-    queue.finish()
-    seconds = time.perf_counter() - t0
-    host = np.empty((n, 4), dtype=np.float32)
-    cl.enqueue_copy(queue, host, buf)
-    queue.finish()
-    return buf, dims, size, host, seconds
-
-
 def _constants(opts: RenderOptions, inv_l: float) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The kernel's option and shading vectors, the gate band and the normals' step."""
     lo, hi = np.array(opts.box[:3]), np.array(opts.box[3:])
@@ -268,12 +222,12 @@ def _trace(ctx, queue, kernel, key, args, opts: RenderOptions, progress: bool | 
     nbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     kbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     bar = _progress_bar(opts, progress)
-    if key not in _WARM:  # PoCL compiles the kernel for its launch shape at the first launch
+    if (key, W, rows) not in _WARM:  # PoCL compiles the kernel for its launch shape at the first launch
         kernel.set_args(*args, np.int32(W), np.int32(H), np.int32(0),
                         np.int32(1), np.int32(opts.every_n), cbuf, nbuf, kbuf)
         cl.enqueue_nd_range_kernel(queue, kernel, (W, rows), None)
         queue.finish()
-        _WARM.add(key)
+        _WARM.add((key, W, rows))
     kernel_s = 0.0
     wall0 = time.perf_counter()
     for row0 in range(0, H, rows):
@@ -295,40 +249,6 @@ def _trace(ctx, queue, kernel, key, args, opts: RenderOptions, progress: bool | 
     return color, nd, counts, kernel_s, time.perf_counter() - wall0
 
 
-def brick_map(program, entry: str | None = None, params: dict | None = None, opts: RenderOptions | None = None,
-              n: int = LOCAL_BRICKS) -> tuple[np.ndarray, np.ndarray]:
-    """The local strategy's brick map of ``n`` bricks along ``opts.box``'s longest side, as the
-    tracer gets it: (rows fmin, fmax, Lmax, 0 with x fastest, and each brick's box lo, hi widened as
-    the kernel widens it), for tests and tools."""
-    from .backends import runners
-
-    opts = replace(opts or RenderOptions(), strategy="local")
-    e = program.entry(entry)
-    _check(opts)
-    _box_bound_or_error(program, e)
-    ctx, queue = runners.opencl_context()
-    _, key = _kernel(ctx, program, e.name, opts)
-    opt, _, _, _ = _constants(opts, 1.0)
-    struct = runners.flat_params(program, program.param_values(params), np.float32)
-    if not program.params:
-        struct = np.zeros(1, dtype=np.int32)
-    _, dims, size, host, _ = _bricks(ctx, queue, key, struct.tobytes(), opt, opts, n)
-    c = np.stack(np.meshgrid(*[np.arange(d) for d in dims[:3]], indexing="ij"), -1).transpose(2, 1, 0, 3).reshape(-1, 3)
-    lo = np.float32(opts.box[:3]) + size[:3] * c.astype(np.float32) - size[3]
-    hi = np.float32(opts.box[:3]) + size[:3] * (c + 1).astype(np.float32) + size[3]
-    return host, np.concatenate([lo, hi], axis=1)
-
-
-def _box_bound_or_error(program, e) -> None:
-    from .backends.box_walk import Unsupported, check
-
-    try:
-        check(program.graph, e.root)
-    except Unsupported as exc:
-        raise error(f"--strategy local: entry '{e.name}' has no box bound ({exc.args[1]} has no box rule: "
-                    "spec/abi.md, \"The box bound\"); use another strategy") from None
-
-
 def render(program, entry: str | None = None, params: dict | None = None, opts: RenderOptions | None = None,
            progress: bool | None = None) -> RenderResult:
     """Trace one image; raises SdfError for bad options, BackendUnavailable without OpenCL."""
@@ -344,26 +264,27 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
         raise error(f"entry '{e.name}' has no Lipschitz bound at these params, which sphere tracing needs "
                     "(sdfc check --explain says why)")
     inv_l = 1.0 / L if L > 0 else 1.0
-    if opts.strategy == "local":
-        _box_bound_or_error(program, e)
-    n_bricks, probe = 0, None
-    if opts.strategy == "local":
-        n_bricks = opts.bricks
-        if n_bricks is None:  # a probe of fixed decides whether the map can pay
-            probe = render(program, e.name, params, replace(opts, strategy="fixed", width=max(1, opts.width // PROBE),
-                                                             height=max(1, opts.height // PROBE)), progress=False)
-            n_bricks = LOCAL_BRICKS if probe.stats["evals_per_pixel"] >= LOCAL_MIN_EVALS else 0
     ctx, queue = runners.opencl_context()  # BackendUnavailable without pyopencl or a device
-    kernel, key = _kernel(ctx, program, e.name, opts if n_bricks or opts.strategy != "local" else replace(opts, strategy="fixed"))
     opt, shade, band, normal_eps = _constants(opts, inv_l)
     cam = opts.camera.basis(opts.width / opts.height)
     struct = runners.flat_params(program, values, np.float32)
     if not program.params:
         struct = np.zeros(1, dtype=np.int32)
-    bbuf, bdims, bsize, bricks, bricks_s = _bricks(ctx, queue, key, struct.tobytes(), opt, opts, n_bricks)
-    probe_s = probe.stats["kernel_ms"] / 1000.0 if probe is not None else 0.0
-    color, nd, counts, kernel_s, wall = _trace(ctx, queue, kernel, key,
-                                               (struct.tobytes(), cam, opt, shade, bbuf, bdims, bsize), opts, progress)
+    args = (struct.tobytes(), cam, opt, shade)
+    local = None
+    if opts.strategy == "local":
+        from . import render_local
+
+        local = render_local.prepare(program, e, params, opts, ctx, queue, args)
+        kernel, key = _kernel(ctx, program, e.name, opts if local.n else replace(opts, strategy="fixed"))
+        bricks = local.buffers
+    else:
+        kernel, key = _kernel(ctx, program, e.name, opts)
+        from .render_local import no_map
+
+        bricks = no_map(ctx)
+    color, nd, counts, kernel_s, wall = _trace(ctx, queue, kernel, key, (*args, *bricks), opts, progress)
+    extra_s = local.seconds if local is not None else 0.0  # local: its probes and its map
     W, H = opts.width, opts.height
     hit = color[..., 3].astype(np.uint8)
     rgb = np.where(hit[..., None] > 0, color[..., :3], np.array(opts.background, dtype=np.float32))
@@ -375,19 +296,15 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
         "evals_per_pixel": float(evals.mean()),
         "gradient_evals_per_pixel": float(counts[..., 1].mean()),
         "steps_mean": float(counts[..., 2].mean()),
-        "bricks": len(bricks) if n_bricks else 0,
-        "bricks_per_side": n_bricks,
-        "bricks_ms": bricks_s * 1000.0,
-        "bricks_skipped_per_pixel": float(counts[..., 3].mean()),
-        "probe_ms": probe_s * 1000.0,
-        "probe_evals_per_pixel": probe.stats["evals_per_pixel"] if probe is not None else None,
+        **(local.stats(counts) if local is not None else {}),
         "steps_max": int(counts[..., 2].max()),
         "hits": int((hit > 0).sum()),
         "misses": int((hit == 0).sum()),
         "nan_pixels": int(np.isnan(color[..., :3]).any(axis=-1).sum()),
-        "kernel_ms": (kernel_s + bricks_s + probe_s) * 1000.0,  # local: the probe's and the map's included
+        "kernel_ms": (kernel_s + extra_s) * 1000.0,  # local: its probes, pricing and map included
+        "march_ms": kernel_s * 1000.0,  # the image's own kernel
         "wall_ms": wall * 1000.0,
-        "rays_per_s": W * H / (kernel_s + bricks_s + probe_s) if kernel_s > 0 else None,
+        "rays_per_s": W * H / (kernel_s + extra_s) if kernel_s > 0 else None,
         "device": runners.opencl_device_name(),
         "strategy": opts.strategy,
         "width": W,

@@ -12,6 +12,7 @@ from sizes import size
 
 import sdflang
 from sdflang import render as R
+from sdflang import render_local
 from sdflang.backends import runners
 from sdflang.cli import main
 
@@ -60,7 +61,7 @@ def _agree_where_fixed_converged(local, fixed, opts, depth_tol=8.0):
                                           ("examples/figures/rock_pile.sdf", "rock_pile", 4)])
 def test_the_brick_map_encloses_the_field_and_its_slopes(path, entry, n):
     prog = sdflang.load(ROOT / path)
-    bricks, boxes = R.brick_map(prog, entry, None, _opts(), n)
+    bricks, boxes = render_local.brick_map(prog, entry, None, _opts(), n)
     assert bricks.shape == (n**3, 4) and boxes.shape == (n**3, 6)
     rng = np.random.default_rng(3)
     k = size(400, 60)
@@ -139,17 +140,32 @@ def test_the_probe_leaves_a_cheap_field_to_fixed_bit_for_bit():
     prog = sdflang.load(ROOT / "examples/dataset/gyroid_3d.sdf")
     local = R.render(prog, None, None, _opts(half=0.2), progress=False)
     fixed = R.render(prog, None, None, _opts("fixed", half=0.2), progress=False)
-    assert local.stats["bricks_per_side"] == 0 and local.stats["probe_evals_per_pixel"] < R.LOCAL_MIN_EVALS
+    assert local.stats["bricks_per_side"] == 0 and local.stats["probe_evals_per_pixel"] < render_local.LOCAL_MIN_EVALS
     assert np.array_equal(local.rgb, fixed.rgb) and np.array_equal(local.depth, fixed.depth)
     assert np.array_equal(local.evals, fixed.evals)
 
 
-def test_the_probe_gives_multiscale_its_map_and_renders_repeat_bit_for_bit():
+@pytest.mark.parametrize("budget,keep,side", [(1e9, 1e9, 32), (0.0, 1e9, 0), (1e9, 0.0, 0)])
+def test_the_probes_choice_of_a_map(monkeypatch, budget, keep, side):
+    """Multiscale's probe rays take 60 evaluations: the map is priced; a budget any map fits takes
+    the first candidate, a zero budget none, and a map the probe's rays do not gain from (KEEP 0)
+    is left unused. The render is then the one --bricks gives (0: fixed's), bit for bit."""
     prog = sdflang.load(ROOT / "examples/scenes/multiscale_particles.sdf")
-    a = R.render(prog, None, None, _opts(px=32), progress=False)
-    b = R.render(prog, None, None, _opts(px=32), progress=False)
-    assert a.stats["bricks_per_side"] == R.LOCAL_BRICKS and a.stats["probe_evals_per_pixel"] >= R.LOCAL_MIN_EVALS
-    assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth) and np.array_equal(a.evals, b.evals)
+    monkeypatch.setattr(render_local, "BUDGET", budget)
+    monkeypatch.setattr(render_local, "KEEP", keep)
+    auto = R.render(prog, None, None, _opts(px=32), progress=False)
+    assert auto.stats["probe_evals_per_pixel"] >= render_local.LOCAL_MIN_EVALS
+    assert auto.stats["bricks_per_side"] == side
+    assert set(auto.stats["priced_us"]) == ({"32"} if budget else {"32", "24", "16"})
+    assert (auto.stats["probe_local_ms"] is None) == (budget == 0.0)
+    given = R.render(prog, None, None, _opts(px=32, bricks=side), progress=False)
+    again = R.render(prog, None, None, _opts(px=32, bricks=side), progress=False)
+    for r in (given, again):
+        assert np.array_equal(auto.rgb, r.rgb) and np.array_equal(auto.depth, r.depth)
+        assert np.array_equal(auto.evals, r.evals)
+    if side == 0:
+        fixed = R.render(prog, None, None, _opts("fixed", px=32), progress=False)
+        assert np.array_equal(auto.depth, fixed.depth) and np.array_equal(auto.evals, fixed.evals)
 
 
 def test_cli_local_errors(tmp_path, capsys):

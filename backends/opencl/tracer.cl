@@ -115,18 +115,19 @@ static float2 sdf_box_span(float3 ro, float3 rd, float3 lo, float3 hi) {
 #if SDF_STRATEGY == 7
 /* The brick map of the local strategy: scene_box over each brick of the box, widened by
  * bsize.w on every side (so that a point rounded onto a neighbouring brick's face stays in the
- * box bounded). One work-item per brick, global size bdims. */
-__kernel void sdf_bricks(const scene_params params, const float16 opt, const int4 bdims, const float4 bsize,
+ * box bounded). One work-item per brick: work-item (i, j, k) takes brick step * (i, j, k) and
+ * writes it at (k * ny + j) * nx + i of the global size (step 1: the whole map; the host also
+ * times a sparse sample of bricks, to price a map before it builds one). */
+__kernel void sdf_bricks(const scene_params params, const float16 opt, const int4 step, const float4 bsize,
                          __global float4 *bricks) {
     const int i = (int)get_global_id(0), j = (int)get_global_id(1), k = (int)get_global_id(2);
-    if (i >= bdims.x || j >= bdims.y || k >= bdims.z) {
-        return;
-    }
-    const float3 a = opt.s012 + bsize.xyz * (float3)((float)i, (float)j, (float)k) - bsize.w;
-    const float3 b = opt.s012 + bsize.xyz * (float3)((float)(i + 1), (float)(j + 1), (float)(k + 1)) + bsize.w;
+    const int nx = (int)get_global_size(0), ny = (int)get_global_size(1);
+    const int3 c = step.xyz * (int3)(i, j, k);
+    const float3 a = opt.s012 + bsize.xyz * convert_float3(c) - bsize.w;
+    const float3 b = opt.s012 + bsize.xyz * convert_float3(c + 1) + bsize.w;
     float r[3];
     scene_box(a.x, a.y, a.z, b.x, b.y, b.z, &params, r);
-    bricks[(k * bdims.y + j) * bdims.x + i] = (float4)(r[0], r[1], r[2], 0.0f);
+    bricks[(k * ny + j) * nx + i] = (float4)(r[0], r[1], r[2], 0.0f);
 }
 
 /* The local strategy (spec/render.md, "local"): the ray walks the brick map. A brick where the

@@ -20,6 +20,7 @@ import numpy as np
 
 from .lattice import Lattice, cell_blocks, make_lattice
 from .marching import crossings
+from .proofs import runs, signs
 
 BLOCK = 64  # cells along a block's edge (spec/geometry.md, "Lattice and blocks")
 ROOT_STEPS = 40  # root steps along an edge, at most (regula falsi, Illinois)
@@ -63,53 +64,28 @@ def _clamped(sampler, lat: Lattice, start, shape) -> np.ndarray:
     return f if box_below(lat, start, shape) <= f.min() else np.maximum(f, box_field(lat, start, shape))
 
 
-def _runs(mask: np.ndarray):
-    """(j, k, i0, i1): the runs along x of True in mask[i, j, k]."""
-    out = []
-    for j in range(mask.shape[1]):
-        for k in range(mask.shape[2]):
-            i = 0
-            while i < mask.shape[0]:
-                if mask[i, j, k]:
-                    i1 = i
-                    while i1 + 1 < mask.shape[0] and mask[i1 + 1, j, k]:
-                        i1 += 1
-                    out.append((j, k, i, i1))
-                    i = i1 + 1
-                else:
-                    i += 1
-    return out
-
-
 def regions(sampler, lat: Lattice, start, shape) -> list:
     """The parts of a block that can hold surface, sampled: [(start, shape, F)] with F = max(f,
-    box) at the part's nodes, (nz, ny, nx) float64. With a Lipschitz bound L of f, a sub-block of
-    SUB^3 cells whose centre c has ``|F(c)| > max(L, 1) (r + h / 2)`` (r its half diagonal; the
-    box term is 1-Lipschitz) has the sign of F(c) everywhere in it, with a margin of
-    ``max(L, 1) h / 2`` at its nodes for the rounding of the sampled values: it holds no crossing
-    edge and no cube with triangles, and is left out; the others are sampled in runs along x.
-    Every crossing edge and every cube with triangles lies in a part, with the values it has in
-    the whole block (the sampled values are the same in any grid: lattice.py), so the mesh is the
-    whole block's, bit for bit. The block is sampled whole when that is estimated cheaper (the
-    cost per node measured on this process's earlier blocks)."""
+    box) at the part's nodes, (nz, ny, nx) float64. The block is cut into sub-blocks of SUB^3
+    cells (neighbours share a face of nodes); a sub-block whose sign proofs.py proves (the box
+    bound, the centre test with the static bound) holds no crossing edge and no cube with
+    triangles, and is left out; the others are sampled in runs along x. Every crossing edge and
+    every cube with triangles lies in a part, with the values it has in the whole block (the
+    sampled values are the same in any grid: lattice.py), so the mesh is the whole block's, bit
+    for bit. The block is sampled whole when that is estimated cheaper (the cost per node
+    measured on this process's earlier blocks)."""
     whole = [(start, shape, None)]
     if sampler.lipschitz is not None:
         cuts = [list(range(0, shape[a] - 1, SUB)) + [shape[a] - 1] for a in range(3)]
         lo = [np.array(c[:-1]) for c in cuts]
         hi = [np.array(c[1:]) for c in cuts]
-        grid = [np.meshgrid(*[v[a] for a in range(3)], indexing="ij") for v in (lo, hi)]
-        mid = np.stack([(grid[0][a] + grid[1][a]) / 2.0 for a in range(3)], axis=-1).reshape(-1, 3)
-        half = np.stack([(grid[1][a] - grid[0][a]) / 2.0 for a in range(3)], axis=-1).reshape(-1, 3)
-        value = field_at(sampler, lat, np.array(lat.origin) + lat.h * (np.array(start) + mid))
-        reach = max(sampler.lipschitz, 1.0) * lat.h * (np.linalg.norm(half, axis=1) + 0.5)
-        keep = (np.abs(value) <= reach).reshape(grid[0][0].shape)
+        per_node = _NODE_SECONDS.get(id(sampler.source))
+        keep = signs(sampler, lat, start, lo, hi, True, per_node) == 0
         if not keep.any():
             return []
-        runs = _runs(keep)
         parts = [((start[0] + lo[0][i0], start[1] + lo[1][j], start[2] + lo[2][k]),
                   (hi[0][i1] - lo[0][i0] + 1, hi[1][j] - lo[1][j] + 1, hi[2][k] - lo[2][k] + 1), None)
-                 for j, k, i0, i1 in runs]
-        per_node = _NODE_SECONDS.get(id(sampler.source))
+                 for j, k, i0, i1 in runs(keep)]
         if per_node is not None:
             cost = per_node + MC_NODE_SECONDS
             sampled = sum(n[0] * n[1] * n[2] for _, n, _ in parts)

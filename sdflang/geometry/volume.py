@@ -35,6 +35,7 @@ from ..tables import VOLUME_KINDS as KINDS
 from . import executor
 from .lattice import Lattice, check_box, make_lattice, node_blocks, voxel_edge
 from .options import Job
+from .proofs import occupancy
 
 # VTK has no half floats, and neither OME-TIFF nor ImageJ reads them
 FORMAT_DTYPES = {"npy": DTYPES, "zarr": DTYPES, "vti": ("float32", "uint8"), "tif": ("float32", "uint8")}
@@ -192,16 +193,17 @@ def _slab_block(sampler, block) -> np.ndarray:
     """Rows z0..z1-1 of the whole lattice, as stored."""
     lat, z0, z1, kind, dtype = block
     nx, ny, _ = lat.shape
+    if kind == "occupancy":  # the parts proven inside or outside are not sampled (proofs.py)
+        return occupancy(sampler, lat, (0, 0, z0), (nx, ny, z1 - z0))[0].astype(dtype)
     return convert(sampler.grid(lat, (0, 0, z0), (nx, ny, z1 - z0)), kind, dtype)
 
 
 def _zarr_block(sampler, block) -> list[np.ndarray]:
     """One level-0 chunk and its share of every pyramid level, as stored."""
     lat, start, shape, kind, dtype, levels = block
-    v = sampler.grid(lat, start, shape)
     if kind == "occupancy":
-        return [a.astype(dtype) for a in pyramid(v <= 0, kind, levels)]
-    return [convert(a, kind, dtype) for a in pyramid(v, kind, levels)]
+        return [a.astype(dtype) for a in pyramid(occupancy(sampler, lat, start, shape)[0], kind, levels)]
+    return [convert(a, kind, dtype) for a in pyramid(sampler.grid(lat, start, shape), kind, levels)]
 
 
 def slabs(plan: Plan) -> list[tuple[int, int]]:
