@@ -1,11 +1,11 @@
 """Proven parts (sdflang/geometry/proofs.py): `sdfc voxelize --kind occupancy` and `sdfc mesh` with
-the box bound and the centre test, against the centre test alone and against no proofs at all
-(every node sampled: what an occupancy did before the proofs), in one run.
+the sub-blocks the centre test proves left unsampled, against no proofs at all (every node
+sampled), in one run.
 
     .venv/bin/python bench/proofs.py [--size 384] [--repeats 2] [--examples NAME ...]
 
 Each command runs in this process through ``sdflang.cli.main`` (blocks on this machine's cores);
-the three routes are rounds over the same outputs, whose bytes are checked equal. Printed: seconds
+the two routes are rounds over the same outputs, whose bytes are checked equal. Printed: seconds
 (the best of --repeats), the ratios to no proofs, and the share of the nodes each route samples
 (counted by wrapping the sampler's grid calls).
 """
@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from sdflang.cli import main as sdfc  # noqa: E402
-from sdflang.geometry import proofs, sampler  # noqa: E402
+from sdflang.geometry import mesh, proofs, sampler  # noqa: E402
 
 # (name, file, entry, box)
 EXAMPLES = {
@@ -37,7 +37,7 @@ EXAMPLES = {
     "shell": ("examples/hello.sdf", "shell", "-1,-1,-1,1,1,1"),
     "gyroid_3d": ("examples/dataset/gyroid_3d.sdf", None, "-0.35,-0.35,-0.35,0.35,0.35,0.35"),
 }
-ROUTES = ("none", "centre", "both")
+ROUTES = ("none", "centre")
 
 
 class Counting:
@@ -60,11 +60,9 @@ class Counting:
 
 
 def run(route: str, argv: list[str]) -> tuple[float, int]:
-    signs, box_nodes = proofs.signs, proofs.BOX_NODES
-    if route == "none":
-        proofs.signs = lambda s, lat, start, lo, hi, clamp, ns: np.zeros(tuple(len(v) for v in lo), np.int8)
-    elif route == "centre":
-        proofs.BOX_NODES = 1 << 62
+    signs = proofs.signs
+    if route == "none":  # (mesh.py imports signs by name)
+        proofs.signs = mesh.signs = lambda s, lat, start, lo, hi, clamp: np.zeros(tuple(len(v) for v in lo), np.int8)
     try:
         out = Path(argv[argv.index("-o") + 1])
         if out.exists():
@@ -74,7 +72,7 @@ def run(route: str, argv: list[str]) -> tuple[float, int]:
             assert sdfc(argv) == 0, argv
             return time.perf_counter() - t0, c.nodes
     finally:
-        proofs.signs, proofs.BOX_NODES = signs, box_nodes
+        proofs.signs = mesh.signs = signs
 
 
 def main() -> int:
@@ -85,8 +83,8 @@ def main() -> int:
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="sdf-proofs-"))
     print(f"{args.size}^3, best of {args.repeats}; seconds (share of the nodes sampled)")
-    print("| example | command | no proofs s | centre test s | box bound + centre s | vs no proofs | sampled: none / centre / both |")
-    print("|---|---|---:|---:|---:|---:|---|")
+    print("| example | command | no proofs s | centre test s | vs no proofs | nodes sampled |")
+    print("|---|---|---:|---:|---:|---:|")
     try:
         for name in args.examples:
             path, entry, box = EXAMPLES[name]
@@ -103,11 +101,10 @@ def main() -> int:
                         best[route] = min(best.get(route, sec), sec)
                         nodes[route] = n
                         outs[route] = out.read_bytes()
-                assert outs["none"] == outs["centre"] == outs["both"], (name, command)
-                total = max(nodes["none"], 1)
-                shares = " / ".join(f"{nodes[r] / total:.2f}" for r in ROUTES)
-                print(f"| {name} | {command} | {best['none']:.2f} | {best['centre']:.2f} | {best['both']:.2f} | "
-                      f"{best['none'] / best['both']:.2f}x | {shares} |", flush=True)
+                assert outs["none"] == outs["centre"], (name, command)
+                share = nodes["centre"] / max(nodes["none"], 1)
+                print(f"| {name} | {command} | {best['none']:.2f} | {best['centre']:.2f} | "
+                      f"{best['none'] / best['centre']:.2f}x | {share:.2f} |", flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return 0

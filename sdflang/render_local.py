@@ -25,7 +25,7 @@ LOCAL_MIN_EVALS = 48.0  # fixed's evaluations per probe ray below which no map i
 PROBE = 8  # the probes trace one ray per PROBE x PROBE pixels
 BUDGET = 0.25  # a map may cost this share of fixed's estimated kernel time
 KEEP = 0.95  # the map is used where the probe's rays take at most this share of fixed's time through it
-SAMPLE = 4  # the pricing sample: SAMPLE^3 bricks spread over the box
+SAMPLE = 8  # the pricing sample: SAMPLE^3 bricks spread over the box (fewer: the launch's own cost, about 1 ms on PoCL, counts)
 _NO_MAP: dict = {}
 
 

@@ -67,9 +67,8 @@ def _clamped(sampler, lat: Lattice, start, shape) -> np.ndarray:
 def regions(sampler, lat: Lattice, start, shape) -> list:
     """The parts of a block that can hold surface, sampled: [(start, shape, F)] with F = max(f,
     box) at the part's nodes, (nz, ny, nx) float64. The block is cut into sub-blocks of SUB^3
-    cells (neighbours share a face of nodes); a sub-block whose sign proofs.py proves (the box
-    bound, the centre test with the static bound) holds no crossing edge and no cube with
-    triangles, and is left out; the others are sampled in runs along x. Every crossing edge and
+    cells (neighbours share a face of nodes); a sub-block whose sign proofs.py proves (the centre
+    test with the static bound) holds no crossing edge and no cube with triangles, and is left out; the others are sampled in runs along x. Every crossing edge and
     every cube with triangles lies in a part, with the values it has in the whole block (the
     sampled values are the same in any grid: lattice.py), so the mesh is the whole block's, bit
     for bit. The block is sampled whole when that is estimated cheaper (the cost per node
@@ -80,7 +79,7 @@ def regions(sampler, lat: Lattice, start, shape) -> list:
         lo = [np.array(c[:-1]) for c in cuts]
         hi = [np.array(c[1:]) for c in cuts]
         per_node = _NODE_SECONDS.get(id(sampler.source))
-        keep = signs(sampler, lat, start, lo, hi, True, per_node) == 0
+        keep = signs(sampler, lat, start, lo, hi, True) == 0
         if not keep.any():
             return []
         parts = [((start[0] + lo[0][i0], start[1] + lo[1][j], start[2] + lo[2][k]),

@@ -34,9 +34,6 @@ CHEAP_NODE_SECONDS = 1e-7  # auto takes C without trying OpenCL where C samples 
 SPEED_FLAGS = ("-std=c99", "-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math",
                "-mprefer-vector-width=512", "-fPIC", "-shared")
 C_GRID_FLAGS = SPEED_FLAGS  # what the samplers of this process compile with (the tests take -O1)
-# P_box (proofs.py) at -O0: the largest entries' are 6-12k lines, which GCC takes 1-2 s to compile at
-# -O0 and 14-23 s at -O1/-O2, for 2-4x the speed of a box (the boxes are few: at most 73 a block)
-BOX_FLAGS = ("-std=c99", "-O0", "-fPIC", "-shared")
 _COMPILED: dict = {}
 POINT_CHUNK = 32768  # points per thread, at least
 
@@ -59,7 +56,6 @@ class Sampler:
     point_source: str = ""
     struct64: bytes = b""
     lipschitz: float | None = None  # the entry's sound bound at params (None: it may jump)
-    box_source: str = ""  # P_box in double (the C compiler's), "" where the entry has none (proofs.py)
     box: tuple | None = None  # auto: the job's box (its probe grid) ...
     nodes: int = 0  # ... and its size
     probe_seconds: dict = field(default_factory=dict)  # auto: each candidate's time on the probe grid
@@ -100,15 +96,6 @@ class Sampler:
             self.point_source = (runners._c_wrapper(header, self.prefix, True, "sdf_points")
                                  + roots_source(symbol(self.prefix, "eval"), symbol(self.prefix, "params")))
             self.struct64 = runners.flat_params(self.program, values, np.float64).tobytes()
-            from ..backends.box import box_supported
-
-            if self.lipschitz is not None and box_supported(self.program.graph, e.root):
-                p = symbol(self.prefix, "params")
-                self.box_source = header + (
-                    f"\nvoid sdf_boxes(const double *b, double *out, long n, const {p} *params);\n"
-                    f"void sdf_boxes(const double *b, double *out, long n, const {p} *params) {{\n"
-                    f"    for (long i = 0; i < n; ++i) {{\n        {symbol(self.prefix, 'box')}(b[6 * i], b[6 * i + 1], "
-                    f"b[6 * i + 2], b[6 * i + 3], b[6 * i + 4], b[6 * i + 5], params, out + 3 * i);\n    }}\n}}\n")
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -250,30 +237,6 @@ class Sampler:
         return out - self.level if self.level else out
 
 
-    def boxes(self, b: np.ndarray) -> np.ndarray:
-        """P_box in double over (N, 6) boxes (lo, hi): rows (fmin, fmax, Lmax) of f - level, on the
-        sampler's threads. Only where ``box_source`` is (a continuous entry with a box bound)."""
-        fn = _compiled_c(self.box_source, "sdf_boxes", (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long,
-                                                        ctypes.c_void_p), BOX_FLAGS)
-        b = np.ascontiguousarray(b, dtype=np.float64)
-        out = np.empty((len(b), 3))
-        struct = np.frombuffer(self.struct64, dtype=np.float64)
-        step = max(1, -(-len(b) // self.threads))
-
-        def run(s0):
-            fn(b[s0:].ctypes.data, out[s0:].ctypes.data, min(step, len(b) - s0), struct.ctypes.data)
-
-        starts = range(0, len(b), step)
-        if len(starts) <= 1:
-            for s0 in starts:
-                run(s0)
-        else:
-            with ThreadPoolExecutor(len(starts)) as pool:
-                list(pool.map(run, starts))
-        if self.level:
-            out[:, :2] -= self.level
-        return out
-
     def roots(self, base: np.ndarray, axis: np.ndarray, t: np.ndarray, f_lo: np.ndarray, f_hi: np.ndarray,
               near: np.ndarray, box, h: float, tol: float, steps: int) -> bool:
         """Move each vertex's lower node ``base`` (n, 3) to the root of max(f, box) - level along its
@@ -330,21 +293,20 @@ def _has_c_compiler() -> bool:
 GRID_ARGS = (ctypes.c_void_p,) * 3 + (ctypes.c_long,) * 3
 
 
-def _compiled_c(source: str, name: str = "sdf_block", argtypes=GRID_ARGS, flags=None):
-    flags = flags or C_GRID_FLAGS
-    fn = _COMPILED.get((name, id(source), flags))  # the same string object: no need to hash it
+def _compiled_c(source: str, name: str = "sdf_block", argtypes=GRID_ARGS):
+    fn = _COMPILED.get((name, id(source), C_GRID_FLAGS))  # the same string object: no need to hash it
     if fn is not None and _COMPILED.get(("source", id(source))) is source:
         return fn
-    key = (name, hashlib.sha256(source.encode()).hexdigest(), flags)
+    key = (name, hashlib.sha256(source.encode()).hexdigest(), C_GRID_FLAGS)
     fn = _COMPILED.get(key)
     if fn is None:
         from ..backends.runners import compile_c_source
 
-        lib = compile_c_source(source, flags)
+        lib = compile_c_source(source, C_GRID_FLAGS)
         fn = getattr(lib, name)
         fn.argtypes = list(argtypes)
         fn.restype = None
         _COMPILED[key] = fn
-    _COMPILED[(name, id(source), flags)] = fn
+    _COMPILED[(name, id(source), C_GRID_FLAGS)] = fn
     _COMPILED[("source", id(source))] = source  # keeps the string alive, so its id is not reused
     return fn
