@@ -173,9 +173,11 @@ class BoxWalk:
         g, em, D = self.g, self.em, self.D
         n = g.nodes[i]
         none = [None] * 3
-        if n.op is Op.CONST and n.ty is Ty.F and not em.opts.double and float(np.float32(n.attr)) != n.attr:
+        with np.errstate(over="ignore"):  # a literal beyond float's range rounds to inf
+            rounded = np.float32(n.attr) if n.op is Op.CONST and n.ty is Ty.F else None
+        if rounded is not None and not em.opts.double and float(rounded) != n.attr:
             # a literal that float rounds: the float ends around it (the entry's value is the real one's)
-            lo = np.float32(n.attr)
+            lo = rounded
             lo = lo if float(lo) < n.attr else np.nextafter(lo, np.float32(-np.inf))
             rng[i], grad[i] = _ranged(self.b.lit(float(lo)), self.b.lit_up(n.attr), em.leaf(n)), none
         elif n.op in (Op.CONST, Op.PARAM):

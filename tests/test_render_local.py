@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sizes import size
+from sizes import FULL, size
 
 import sdflang
 from sdflang import render as R
@@ -57,8 +57,8 @@ def _agree_where_fixed_converged(local, fixed, opts, depth_tol=8.0):
     assert both.sum() > 0 and np.mean(rel <= depth_tol * opts.precision) >= 0.995, np.sort(rel)[-5:]
 
 
-@pytest.mark.parametrize("path,entry,n", [("examples/scenes/multiscale_particles.sdf", None, 8),
-                                          ("examples/figures/rock_pile.sdf", "rock_pile", 4)])
+@pytest.mark.parametrize("path,entry,n", [("examples/scenes/multiscale_particles.sdf", None, 8)]
+                         + ([("examples/figures/rock_pile.sdf", "rock_pile", 4)] if FULL else []))
 def test_the_brick_map_encloses_the_field_and_its_slopes(path, entry, n):
     prog = sdflang.load(ROOT / path)
     bricks, boxes = render_local.brick_map(prog, entry, None, _opts(), n)
