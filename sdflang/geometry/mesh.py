@@ -14,13 +14,11 @@ details.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from .lattice import Lattice, cell_blocks, make_lattice
 from .marching import crossings
-from .proofs import runs, signs
+from .proofs import _NODE_SECONDS, runs, signs, timed_grid
 
 BLOCK = 64  # cells along a block's edge (spec/geometry.md, "Lattice and blocks")
 ROOT_STEPS = 40  # root steps along an edge, at most (regula falsi, Illinois)
@@ -49,18 +47,12 @@ def box_below(lat: Lattice, start, shape) -> float:
     return out
 
 
-_NODE_SECONDS: dict = {}  # id(sampler.source) -> seconds per node of its grid calls, in this process
-CALL_SECONDS = 4e-5  # the fixed cost of one grid call (Python, ctypes, the float64 copy)
 MC_NODE_SECONDS = 1.5e-8  # marching cubes per node (marching.py)
 PART_SECONDS = 2e-4  # the fixed cost of one part of a block: a grid call, marching cubes, arrays
 
 
 def _clamped(sampler, lat: Lattice, start, shape) -> np.ndarray:
-    t0 = time.perf_counter()
-    f = sampler.grid(lat, start, shape).astype(np.float64)
-    nodes = shape[0] * shape[1] * shape[2]
-    if nodes >= 4096:
-        _NODE_SECONDS[id(sampler.source)] = max(time.perf_counter() - t0 - CALL_SECONDS, 0.0) / nodes
+    f = timed_grid(sampler, lat, start, shape).astype(np.float64)
     return f if box_below(lat, start, shape) <= f.min() else np.maximum(f, box_field(lat, start, shape))
 
 
@@ -68,8 +60,9 @@ def regions(sampler, lat: Lattice, start, shape) -> list:
     """The parts of a block that can hold surface, sampled: [(start, shape, F)] with F = max(f,
     box) at the part's nodes, (nz, ny, nx) float64. The block is cut into sub-blocks of SUB^3
     cells (neighbours share a face of nodes); a sub-block whose sign proofs.py proves (the centre
-    test with the static bound) holds no crossing edge and no cube with triangles, and is left out; the others are sampled in runs along x. Every crossing edge and
-    every cube with triangles lies in a part, with the values it has in the whole block (the
+    test with the static bound) holds no crossing edge and no cube with triangles, and is left
+    out; the others are sampled in runs along x. Every crossing edge and every cube with
+    triangles lies in a part, with the values it has in the whole block (the
     sampled values are the same in any grid: lattice.py), so the mesh is the whole block's, bit
     for bit. The block is sampled whole when that is estimated cheaper (the cost per node
     measured on this process's earlier blocks)."""

@@ -31,13 +31,12 @@ def signs(sampler, lat: Lattice, start, lo: list, hi: list, clamp: bool) -> np.n
 
     h = lat.h
     origin = np.array(lat.origin) + h * np.array(start, dtype=np.float64)
-    every = np.argwhere(out == 0)
-    a = np.stack([np.array(lo[d])[every[:, d]] for d in range(3)], axis=1).astype(np.float64)
-    b = np.stack([np.array(hi[d])[every[:, d]] for d in range(3)], axis=1).astype(np.float64)
-    mid, half = (a + b) / 2, (b - a) / 2
-    pts = origin + h * mid
+    every = np.argwhere(np.ones(shape, bool))  # (i, j, k) of every sub-block, in out's order
+    a = np.stack([np.asarray(lo[d])[every[:, d]] for d in range(3)], axis=1).astype(np.float64)
+    b = np.stack([np.asarray(hi[d])[every[:, d]] for d in range(3)], axis=1).astype(np.float64)
+    pts = origin + h * (a + b) / 2
     value = field_at(sampler, lat, pts) if clamp else sampler.points(pts)
-    reach = max(sampler.lipschitz, 1.0) * h * (np.linalg.norm(half, axis=1) + 0.5)
+    reach = max(sampler.lipschitz, 1.0) * h * (np.linalg.norm((b - a) / 2, axis=1) + 0.5)
     sure = np.abs(value) > reach
     out[tuple(every[sure].T)] = np.where(value[sure] > 0, 1, -1)
     return out
@@ -62,8 +61,9 @@ def runs(mask: np.ndarray):
 
 
 OCC_SUB = 16  # voxels along a sub-block's edge, for an occupancy
-_NODE_SECONDS: dict = {}  # id(sampler.source) -> seconds per node of its grid calls, here (occupancy)
-CALL_SECONDS = 1e-4  # the fixed cost of one grid call and its copy into the block
+_NODE_SECONDS: dict = {}  # id(sampler.source) -> seconds per node of its grid calls, in this process
+CALL_SECONDS = 4e-5  # the fixed cost of one grid call (Python, ctypes, the float64 copy)
+PART_SECONDS = 1e-4  # the fixed cost of one part of an occupancy: a grid call and its copy into the block
 
 
 def occupancy(sampler, lat: Lattice, start, shape) -> tuple[np.ndarray, int]:
@@ -75,7 +75,7 @@ def occupancy(sampler, lat: Lattice, start, shape) -> tuple[np.ndarray, int]:
     nx, ny, nz = (int(n) for n in shape)
     total = nx * ny * nz
     if sampler.lipschitz is None:
-        return _grid(sampler, lat, start, shape) <= 0, total
+        return timed_grid(sampler, lat, start, shape) <= 0, total
     lo = [np.arange(0, n, OCC_SUB) for n in (nx, ny, nz)]
     hi = [np.minimum(v + OCC_SUB, n) - 1 for v, n in zip(lo, (nx, ny, nz))]
     per_node = _NODE_SECONDS.get(id(sampler.source))
@@ -83,20 +83,21 @@ def occupancy(sampler, lat: Lattice, start, shape) -> tuple[np.ndarray, int]:
     keep = s == 0
     parts = runs(keep)
     sizes = [(hi[0][i1] - lo[0][i0] + 1) * (hi[1][j] - lo[1][j] + 1) * (hi[2][k] - lo[2][k] + 1) for j, k, i0, i1 in parts]
-    if keep.all() or (per_node is not None and sum(sizes) * per_node + len(parts) * CALL_SECONDS >= total * per_node):
-        return _grid(sampler, lat, start, shape) <= 0, total
+    if keep.all() or (per_node is not None and sum(sizes) * per_node + len(parts) * PART_SECONDS >= total * per_node):
+        return timed_grid(sampler, lat, start, shape) <= 0, total
     out = np.zeros((nz, ny, nx), bool)
     for j, k, i0, i1 in runs(s < 0):  # proven inside (outside stays False)
         out[lo[2][k]:hi[2][k] + 1, lo[1][j]:hi[1][j] + 1, lo[0][i0]:hi[0][i1] + 1] = True
     for j, k, i0, i1 in parts:
         a = (lo[0][i0], lo[1][j], lo[2][k])
         n = (hi[0][i1] - a[0] + 1, hi[1][j] - a[1] + 1, hi[2][k] - a[2] + 1)
-        v = _grid(sampler, lat, tuple(int(start[d] + a[d]) for d in range(3)), n)
+        v = timed_grid(sampler, lat, tuple(int(start[d] + a[d]) for d in range(3)), n)
         out[a[2]:a[2] + n[2], a[1]:a[1] + n[1], a[0]:a[0] + n[0]] = v <= 0
     return out, int(sum(sizes))
 
 
-def _grid(sampler, lat: Lattice, start, shape) -> np.ndarray:
+def timed_grid(sampler, lat: Lattice, start, shape) -> np.ndarray:
+    """sampler.grid, its time per node recorded in _NODE_SECONDS (for the meshes' estimates too)."""
     t0 = time.perf_counter()
     v = sampler.grid(lat, start, shape)
     nodes = int(np.prod(shape))
