@@ -332,7 +332,8 @@ class CLikeRenderer:
             return f"({self.expr[cond]} ? {args[1]} : {args[2]})"
         return self._apply(node.op, node.ty, args, arg_ty, node.attr, vector=True)
 
-    def grid_body(self, row_depth: int, lanes: bool = False) -> tuple[list[str], list[str], str]:
+    def grid_body(self, row_depth: int, lanes: bool = False, axes: frozenset[int] = frozenset({0}),
+                  param_base: str | None = None) -> tuple[list[str], list[str], str]:
         """The entry split for the C P_grid and the OpenCL P_gridv: (row prefix, per-point lines,
         result expression).
 
@@ -345,11 +346,15 @@ class CLikeRenderer:
         from the grid function's local copy (C) or the kernel's by-value struct (OpenCL).
 
         lanes=True (P_gridv): the per-point nodes hold 16 lanes, 16 consecutive points along x
-        (float16, int16, uint16; bools as int16 masks); the prefix stays scalar.
+        (float16, int16, uint16; bools as int16 masks); the prefix stays scalar. axes: the point
+        coordinates that vary per point ({0}: the rows' x; {0, 1, 2}: P_evalv, 16 points anywhere,
+        whose prefix holds only what depends on the params). param_base: how the params are read
+        (default: the grid kernels' copy).
         """
         g, root = self.g, self.entry.root
         ids = g.reachable([root])
-        self.expr, self._param_base, self._squared = {}, "params." if lanes else "local.", set()
+        self.expr, self._squared = {}, set()
+        self._param_base = param_base if param_base is not None else ("params." if lanes else "local.")
         self._trig = self._trig_pairs(ids)
         self._uses = {}
         for nid in ids:
@@ -358,7 +363,7 @@ class CLikeRenderer:
         xdep: set[int] = set()  # the nodes that depend on px
         for nid in ids:
             node = g.nodes[nid]
-            if (node.op is Op.POINT and node.attr == 0) or any(a in xdep for a in node.args):
+            if (node.op is Op.POINT and node.attr in axes) or any(a in xdep for a in node.args):
                 xdep.add(nid)
         reduce_of = {g.nodes[n].attr[1]: n for n in ids if g.nodes[n].op is Op.REDUCE}
         self._loops = self._loop_nests(ids)

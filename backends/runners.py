@@ -219,9 +219,26 @@ def _pyopencl():
     return cl
 
 
+def one_blas_thread() -> None:
+    """numpy's BLAS on one thread from here on, when threadpoolctl is installed (the opencl
+    extra). sdflang's matrices are small, and OpenBLAS's idle threads spin for about 0.1 s after
+    every threaded call, on the cores a CPU OpenCL device runs its kernels on: on 2 cores a
+    render's kernel time doubled after the Lipschitz analysis's small SVDs (spec/render.md). render() calls
+    it before the analysis."""
+    if "blas" in _CL:
+        return
+    _CL["blas"] = True
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def opencl_context():
     """The OpenCL context and queue: SDFLANG_CL_DEVICE picks a device by 'P:D' index or by a
-    substring of 'platform device'; otherwise the first device of the first platform."""
+    substring of 'platform device'; otherwise the first device of the first platform. On a CPU
+    device numpy's BLAS runs on one thread from then on (one_blas_thread)."""
     if "ctx" in _CL:
         return _CL["ctx"], _CL["queue"]
     cl = _pyopencl()
@@ -247,6 +264,8 @@ def opencl_context():
             raise BackendUnavailable(f"SDFLANG_CL_DEVICE='{want}' matches no OpenCL device (have: {listing})")
     ctx = cl.Context([chosen[3]])
     _CL.update(ctx=ctx, queue=cl.CommandQueue(ctx), programs={})
+    if chosen[3].type & cl.device_type.CPU:
+        one_blas_thread()
     return ctx, _CL["queue"]
 
 

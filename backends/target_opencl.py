@@ -24,7 +24,8 @@ class OpenCLRenderer(CLikeRenderer):
 
     def interface(self, more: str = ".") -> list[str]:
         kernels = "{kernel}, {kernel}_soa, {kernel}4, {grid}".format(**self.names()) + ("" if self.opts.double else ", {grid}v".format(**self.names()))
-        return super().interface(f"; kernels {kernels}.")
+        lanes = "" if self.opts.double else ", {eval}v()".format(**self.names())
+        return super().interface(f"{lanes}; kernels {kernels}.")
 
     def unroll_pragma(self, cells: int) -> list[str]:
         return ["#pragma unroll"]
@@ -78,6 +79,22 @@ class OpenCLRenderer(CLikeRenderer):
                  f"    const {R}4 q = points[i];",
                  f"    values[i] = {N['eval']}(q.x, q.y, q.z, &params);", "}", ""])
 
+    def _render_evalv(self) -> list[str]:
+        """P_evalv: P_eval at 16 points at once, every node that depends on the point in 16-lane
+        values and the rest (what depends on the params only, per-cell arrays included) once per
+        call: P_eval's bits in every lane (spec/abi.md, "P_evalv"). The CPU tracer's packets call it."""
+        N = self.names()
+        prefix, point, result = self.grid_body(1, lanes=True, axes=frozenset({0, 1, 2}), param_base="params->")
+        used = {self.g.nodes[n].attr for n in self.g.reachable([self.entry.root]) if self.g.nodes[n].op is Op.POINT}
+        unused = [f"(void)p{'xyz'[a]};" for a in range(3) if a not in used]
+        out = [f"/* {N['eval']} at 16 points (px[l], py[l], pz[l]) in 16-lane values: {N['eval']}'s value in every lane, bit",
+               " * for bit. */",
+               f"SDF_INLINE sdfv_float {N['eval']}v(sdfv_float px, sdfv_float py, sdfv_float pz, const {N['params']} *params) {{",
+               "    (void)params;" + "".join(" " + u for u in unused)]
+        out += prefix
+        out += [line[4:] if line.startswith("        ") else line for line in point]
+        return out + [f"    return {result};", "}", ""]
+
     def _render_gridv(self) -> list[str]:
         """The OpenCL P_gridv kernel: P_grid's grid with GRIDV_RUN consecutive points along x per
         work-item, the row prefix once and the rest in 16-lane values (float only; spec/abi.md,
@@ -92,8 +109,9 @@ class OpenCLRenderer(CLikeRenderer):
         # Clang warns that 16-lane arguments "change the ABI" on CPUs without AVX-512 (-Wpsabi): a
         # concern for calls between separately compiled files, which one OpenCL program never makes.
         out = ["#if defined(__clang__)", "#pragma clang diagnostic push", '#pragma clang diagnostic ignored "-Wpsabi"',
-               "#endif", read_prelude("opencl/prelude_vec.cl").rstrip(), "",
-               f"/* The grid of {N['grid']}, {run} consecutive points along x per work-item (global size",
+               "#endif", read_prelude("opencl/prelude_vec.cl").rstrip(), ""]
+        out += self._render_evalv()
+        out += [f"/* The grid of {N['grid']}, {run} consecutive points along x per work-item (global size",
                f" * (ceil(nx / {run}), ny, nz)): what does not depend on x once, the rest {W} points at a time in",
                f" * {W}-lane values, vectorized by construction (CPU compilers do not always vectorize",
                f" * across work-items). The values are {N['grid']}'s bit for bit. */",

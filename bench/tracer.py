@@ -10,6 +10,11 @@ strategies, so a change in the machine's speed affects them alike. --examples al
 of a 512x512 `fixed` render of every example (a view fitted to each one's cell size). --local
 compares `local` with `fixed` on the scenes its targets name (spec/render.md, "local").
 
+Table 1 runs every strategy on the per-ray kernel (`--packets off`, the seed's kernel shape, so
+the strategies compare as algorithms) and adds `fixed (packets)`, the packet tracer that CPU
+devices run by default (spec/render.md, "Packets"). --local runs both as a user gets them
+(fixed on packets where the device is a CPU; local's probe prices that).
+
 `local`'s kernel time includes its probes, the pricing of its map and the map; its "overhead"
 column counts them at their measured cost, in field evaluations per pixel: their kernel seconds
 over the time of one field evaluation in the same run's `fixed` render.
@@ -39,14 +44,16 @@ VIEWS = {
 }
 
 
-def _opts(size: int, strategy: str, half: float = 1.0) -> R.RenderOptions:
+def _opts(size: int, strategy: str, half: float = 1.0, packets: bool | None = None) -> R.RenderOptions:
     unchecked = strategy.endswith(" (no overlap check)")
     central = strategy.endswith(" (central differences)")
+    if strategy.endswith(" (packets)"):
+        strategy, packets = strategy.removesuffix(" (packets)"), True
     name, n = R.parse_strategy(strategy.removesuffix(" (no overlap check)").removesuffix(" (central differences)"))
     eye = tuple(half * c for c in (2.2, 1.7, 2.6))
     return R.RenderOptions(width=size, height=size, strategy=name, every_n=n,
                            box=(-half, -half, -half, half, half, half), camera=R.Camera(eye=eye),
-                           overlap_check=not unchecked, gradient="central" if central else "forward")
+                           overlap_check=not unchecked, gradient="central" if central else "forward", packets=packets)
 
 
 def overhead_evals(res, fixed) -> float:
@@ -62,11 +69,13 @@ def table1(size: int, repeat: int, markdown: bool) -> None:
     rows = []
     best_of: dict = {}
     for _ in range(repeat):  # rounds over all strategies, so drift in the machine's speed hits all alike
-        for s in STRATEGIES:
-            r = R.render(prog, None, None, _opts(size, s), progress=False)
+        for s in STRATEGIES + ["fixed (packets)"]:
+            # the strategies per ray (the seed's kernel shape; local's probe then prices per-ray fixed), and fixed
+            # on the packet tracer, which CPU devices run by default
+            r = R.render(prog, None, None, _opts(size, s, packets=False), progress=False)
             if s not in best_of or r.stats["kernel_ms"] < best_of[s].stats["kernel_ms"]:
                 best_of[s] = r
-    for s in STRATEGIES:
+    for s in STRATEGIES + ["fixed (packets)"]:
         best = best_of[s]
         cmp = R.compare(best, ref)
         rows.append((s, best.stats["kernel_ms"], best.stats["evals_per_pixel"], overhead_evals(best, best_of["fixed"]),

@@ -401,11 +401,13 @@ def cmd_render(args) -> int:
         raise error("--t-max: must exceed --t-min")
     if args.bricks is not None and not 0 <= args.bricks <= R.MAX_BRICKS:
         raise error(f"--bricks: must be from 0 to {R.MAX_BRICKS}")
+    packets = {"auto": None, "on": True, "off": False}[args.packets]
     _check_float32(program, params, "render")
     opts = R.RenderOptions(
         width=w, height=h, strategy=strategy, every_n=every_n, camera=cam, box=box, precision=args.precision,
         t_min=args.t_min, t_max=args.t_max, max_steps=args.max_steps, eps=args.eps, delta_min=args.delta_min,
-        gain=args.gain, band=args.band, gate_scale=args.gate_scale, relax=args.relax, bricks=args.bricks, cut=not args.no_cut,
+        gain=args.gain, band=args.band, gate_scale=args.gate_scale, relax=args.relax, bricks=args.bricks, packets=packets,
+        cut=not args.no_cut,
         overlap_check=not args.no_overlap_check, gradient=args.gradient,
         shadows=args.shadows, ao=args.ao, math=args.math,
         light=_floats(args.light, (3,), "--light") if args.light else R.RenderOptions().light,
@@ -539,6 +541,8 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--bricks", type=int, metavar="N",
                     help="local: the brick map's bricks along the box's longest side (0: none; default: 32 where a "
                     "probe of fixed takes 24 or more evaluations per ray, else none)")
+    rd.add_argument("--packets", choices=["auto", "on", "off"], default="auto", help="16 rays per work-item in "
+                    "vector lanes, the same image (fixed, reference; auto: on CPU devices under --math fast)")
     rd.add_argument("--gradient", choices=["central", "forward"], default="forward",
                     help="the gradient check: forward differences from the value the march has (3 evaluations; "
                     "default) or central differences (the seed's, 6)")

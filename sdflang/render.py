@@ -77,6 +77,7 @@ class RenderOptions:
     relax: float = 1.6        # bisection's over-relaxed step factor (Keinert et al.'s omega)
     reference_factor: float = 0.25  # the reference's step fraction (with 8x the steps)
     bricks: int | None = None  # local: bricks along the box's longest side (None: by a probe; 0: no map)
+    packets: bool | None = None  # 16 rays per work-item in vector lanes (None: on CPU devices, fixed and reference, --math fast)
     cut: bool = True          # a ray entering the box inside the solid shows the cut face
     overlap_check: bool = True  # stretched steps must keep the unbounding spheres overlapping
     gradient: str = "forward"  # the gradient check: forward differences (3 evaluations) or central (the seed's, 6)
@@ -98,6 +99,8 @@ class RenderOptions:
 
 
 GATE_BANDS = {"gated-fmod": 0.25, "gated-level": 0.02}
+PACKET_STRATEGIES = ("fixed", "reference")  # the strategies the packet tracer runs
+PACKET_CHUNK = 256  # pixels of a row per work-item of the packet tracer (its 16 lanes refilled from them)
 MAX_BRICKS = 128  # local: --bricks at most
 
 
@@ -130,7 +133,7 @@ _WARM: set = set()
 def tracer_source() -> str:
     from .backends.dialects import HERE
 
-    return (HERE / "opencl" / "tracer.cl").read_text(encoding="utf-8")
+    return "\n".join((HERE / "opencl" / name).read_text(encoding="utf-8") for name in ("tracer.cl", "packets.cl"))
 
 
 def _program_source(program, entry: str, math: str = "fast") -> str:
@@ -155,6 +158,19 @@ def _check(opts: RenderOptions) -> None:
         raise error("--box: each max must exceed its min")
     if opts.bricks is not None and not 0 <= opts.bricks <= MAX_BRICKS:
         raise error(f"--bricks: must be from 0 to {MAX_BRICKS}")
+    if opts.packets and opts.strategy not in PACKET_STRATEGIES:
+        raise error(f"--packets on: the packet tracer runs {' and '.join(PACKET_STRATEGIES)}, not '{opts.strategy}'")
+
+
+def uses_packets(opts: RenderOptions, device) -> bool:
+    """Whether this render runs the packet tracer: as asked, else on CPU devices for the
+    strategies it has under --math fast, where its images are the per-ray tracer's bit for bit
+    (spec/render.md, "Packets")."""
+    import pyopencl as cl
+
+    if opts.packets is not None:
+        return opts.packets
+    return opts.strategy in PACKET_STRATEGIES and opts.math == "fast" and bool(device.type & cl.device_type.CPU)
 
 
 def _kernel(ctx, program, entry: str, opts: RenderOptions):
@@ -165,16 +181,18 @@ def _kernel(ctx, program, entry: str, opts: RenderOptions):
     from .backends import runners
 
     source = _program_source(program, entry, opts.math)
+    packets = uses_packets(opts, ctx.devices[0])
     defines = [f"-DSDF_STRATEGY={opts.strategy_code()}", f"-DSDF_SHADOWS={int(opts.shadows)}",
                f"-DSDF_AO={int(opts.ao)}", f"-DSDF_CUT={int(opts.cut)}",
-               f"-DSDF_OVERLAP={int(opts.overlap_check)}", f"-DSDF_FORWARD={int(opts.gradient == 'forward')}"]
+               f"-DSDF_OVERLAP={int(opts.overlap_check)}", f"-DSDF_FORWARD={int(opts.gradient == 'forward')}",
+               f"-DSDF_PACKET={int(packets)}", f"-DSDF_CHUNK={PACKET_CHUNK}"]
     key = (id(ctx), source, tuple(defines))
     if key not in _BUILT:
         try:
             _BUILT[key] = runners.build_cl_program(ctx, source, ["-cl-std=CL1.2", *defines])
         except cl.RuntimeError as exc:  # a generated-code bug, not a user error
             raise AssertionError(f"the tracer does not build: {exc}") from None
-    return cl.Kernel(_BUILT[key], "sdf_trace"), key
+    return cl.Kernel(_BUILT[key], "sdf_trace_packet" if packets else "sdf_trace"), key
 
 
 def _constants(opts: RenderOptions, inv_l: float) -> tuple[np.ndarray, np.ndarray, float, float]:
@@ -211,6 +229,8 @@ def _trace(ctx, queue, kernel, key, args, opts: RenderOptions, progress: bool | 
     wall seconds). ``args`` are the kernel's arguments before the image size."""
     import pyopencl as cl
 
+    from .backends.runners import gridv_local_size
+
     W, H = opts.width, opts.height
     max_steps = opts.max_steps * (8 if opts.strategy == "reference" else 1)
     color = np.empty((H, W, 4), dtype=np.float32)
@@ -222,10 +242,16 @@ def _trace(ctx, queue, kernel, key, args, opts: RenderOptions, progress: bool | 
     nbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     kbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     bar = _progress_bar(opts, progress)
+    packets = kernel.function_name == "sdf_trace_packet"
+    across = -(-W // PACKET_CHUNK) if packets else W  # work-items along a row
+
+    def local(n: int):  # PoCL crashes in the packet kernel with work-groups of its own choosing (as in P_gridv's)
+        return gridv_local_size(n)[:2] if packets else None
+
     if (key, W, rows) not in _WARM:  # PoCL compiles the kernel for its launch shape at the first launch
         kernel.set_args(*args, np.int32(W), np.int32(H), np.int32(0),
                         np.int32(1), np.int32(opts.every_n), cbuf, nbuf, kbuf)
-        cl.enqueue_nd_range_kernel(queue, kernel, (W, rows), None)
+        cl.enqueue_nd_range_kernel(queue, kernel, (across, rows), local(rows))
         queue.finish()
         _WARM.add((key, W, rows))
     kernel_s = 0.0
@@ -235,7 +261,7 @@ def _trace(ctx, queue, kernel, key, args, opts: RenderOptions, progress: bool | 
         kernel.set_args(*args, np.int32(W), np.int32(H), np.int32(row0),
                         np.int32(max_steps), np.int32(opts.every_n), cbuf, nbuf, kbuf)
         t0 = time.perf_counter()
-        cl.enqueue_nd_range_kernel(queue, kernel, (W, n), None)
+        cl.enqueue_nd_range_kernel(queue, kernel, (across, n), local(n))
         queue.finish()
         kernel_s += time.perf_counter() - t0
         cl.enqueue_copy(queue, color[row0:row0 + n], cbuf)
@@ -259,6 +285,7 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
     e = program.entry(entry)
     _check(opts)
     values = program.param_values(params)
+    runners.one_blas_thread()  # before the analysis's SVDs: idle BLAS threads would spin on PoCL's cores
     L = at_point(program, e.name, values)  # the static analysis at exactly these values
     if not math.isfinite(L):
         raise error(f"entry '{e.name}' has no Lipschitz bound at these params, which sphere tracing needs "
@@ -307,6 +334,7 @@ def render(program, entry: str | None = None, params: dict | None = None, opts: 
         "rays_per_s": W * H / (kernel_s + extra_s) if kernel_s > 0 else None,
         "device": runners.opencl_device_name(),
         "strategy": opts.strategy,
+        "packets": kernel.function_name == "sdf_trace_packet",
         "width": W,
         "height": H,
         "lipschitz": L,

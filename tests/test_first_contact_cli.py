@@ -423,7 +423,7 @@ def test_the_wheel_builds_without_warnings_and_holds_the_data_files(tmp_path):
     for sub, pattern in (("c", "*.h"), ("opencl", "*.cl"), ("glsl", "*.glsl")):
         data |= {f"sdflang/backends/{sub}/{p.name}" for p in (ROOT / "backends" / sub).glob(pattern)}
     data |= {f"sdflang/preview/static/{p.name}" for p in (ROOT / "sdflang/preview/static").iterdir()}
-    assert {"sdflang/stdlib/shapes.sdf", "sdflang/backends/c/prelude.h", "sdflang/backends/opencl/tracer.cl",
+    assert {"sdflang/stdlib/shapes.sdf", "sdflang/backends/c/prelude.h", "sdflang/backends/opencl/tracer.cl", "sdflang/backends/opencl/packets.cl",
             "sdflang/backends/glsl/prelude.glsl", "sdflang/preview/static/preview.js"} <= data
     assert data <= names, sorted(data - names)
     assert "sdflang/__main__.py" in names and "sdflang/backends/runners.py" in names

@@ -9,7 +9,8 @@
  *                       4 gated-fmod (eq. 12), 5 gated-level (eq. 13), 6 reference,
  *                       7 local (steps by a brick map of box bounds, kernel sdf_bricks)
  *   -D SDF_SHADOWS=0|1, -D SDF_AO=0|1, -D SDF_CUT=0|1, -D SDF_OVERLAP=0|1,
- *   -D SDF_FORWARD=0|1 (the gradient check by forward instead of central differences)
+ *   -D SDF_FORWARD=0|1 (the gradient check by forward instead of central differences),
+ *   -D SDF_PACKET=0|1, -D SDF_CHUNK=n (packets.cl, appended after this file: the packet kernel)
  * The traced field is u = f / L with L the entry's Lipschitz bound at the params, so a step of
  * |u| never crosses the surface. bisection over-relaxes the step (reverting where it may have
  * jumped a thin feature); the adaptive strategies (Algorithm 1) multiply it by a step factor
@@ -205,13 +206,80 @@ static void sdf_march_local(sdf_tracer *tr, float3 eye, float3 rd, float t_end, 
 }
 #endif
 
-static float3 sdf_normal(const scene_params *params, float3 p, float h) {
-    const float3 dx = (float3)(h, 0.0f, 0.0f), dy = (float3)(0.0f, h, 0.0f), dz = (float3)(0.0f, 0.0f, h);
-    float3 n = (float3)(sdf_f(params, p + dx) - sdf_f(params, p - dx),
-                        sdf_f(params, p + dy) - sdf_f(params, p - dy),
-                        sdf_f(params, p + dz) - sdf_f(params, p - dz));
+/* The unit normal from the central differences n, turned towards the viewer. */
+static float3 sdf_unit_normal(float3 n, float3 rd) {
     const float len = length(n);
-    return len > 0.0f && !isnan(len) ? n / len : (float3)(0.0f, 0.0f, 0.0f);
+    const float3 u = len > 0.0f && !isnan(len) ? n / len : (float3)(0.0f, 0.0f, 0.0f);
+    return dot(u, rd) > 0.0f ? -u : u;  /* seen from inside */
+}
+
+static float3 sdf_normal(const scene_params *params, float3 p, float h, float3 rd) {
+    const float3 dx = (float3)(h, 0.0f, 0.0f), dy = (float3)(0.0f, h, 0.0f), dz = (float3)(0.0f, 0.0f, h);
+    const float3 n = (float3)(sdf_f(params, p + dx) - sdf_f(params, p - dx),
+                              sdf_f(params, p + dy) - sdf_f(params, p - dy),
+                              sdf_f(params, p + dz) - sdf_f(params, p - dz));
+    return sdf_unit_normal(n, rd);
+}
+
+/* The primary ray of pixel (x, y). */
+static float3 sdf_ray_dir(const float16 cam, int x, int y, int width, int height) {
+    const float sx = (2.0f * ((float)x + 0.5f) / (float)width - 1.0f) * cam.sc * cam.sd;
+    const float sy = (1.0f - 2.0f * ((float)y + 0.5f) / (float)height) * cam.sc;
+    return normalize(cam.s345 + sx * cam.s678 + sy * cam.s9ab);
+}
+
+/* The normal of the box's face nearest to p (a ray that enters the box inside the solid shows it). */
+static float3 sdf_cut_normal(float3 p, float3 lo, float3 hi) {
+    const float3 e = fmin(fabs(p - lo), fabs(hi - p));
+    const float3 side = (float3)(p.x - lo.x < hi.x - p.x ? -1.0f : 1.0f, p.y - lo.y < hi.y - p.y ? -1.0f : 1.0f,
+                                 p.z - lo.z < hi.z - p.z ? -1.0f : 1.0f);
+    return e.x <= e.y && e.x <= e.z ? (float3)(side.x, 0.0f, 0.0f)
+        : (e.y <= e.z ? (float3)(0.0f, side.y, 0.0f) : (float3)(0.0f, 0.0f, side.z));
+}
+
+/* Shading at the ray's end (n: the unit normal where it hit) and the pixel's outputs. */
+static void sdf_finish(const scene_params *params, float inv_l, const float16 opt, const float16 shade, float3 eye,
+                       float3 rd, float t, int hit, float3 n, uint4 cnt, int idx, __global float4 *color,
+                       __global float4 *normal_depth, __global uint4 *counts) {
+    float3 rgb = (float3)(0.0f, 0.0f, 0.0f);
+    if (hit) {
+        const float3 p = eye + t * rd;
+        const float3 l = shade.s012;
+        float lit = fmax(dot(n, l), 0.0f);
+#if SDF_SHADOWS
+        if (lit > 0.0f) {
+            float res = 1.0f, ts = 4.0f * shade.s7 + opt.s7;
+            const float2 sspan = sdf_box_span(p, l, opt.s012, opt.s345);
+            for (int k = 0; k < 96 && ts < sspan.y; ++k) {
+                const float h = sdf_f(params, p + n * 2.0f * shade.s7 + ts * l) * inv_l;
+                if (h < 1e-4f) {
+                    res = 0.0f;
+                    break;
+                }
+                res = fmin(res, shade.s8 * h / ts);
+                ts += fmax(h, 1e-3f);
+            }
+            lit *= clamp(res, 0.0f, 1.0f);
+        }
+#endif
+        float occ = 1.0f;
+#if SDF_AO
+        {
+            float sum = 0.0f, w = 1.0f;
+            for (int k = 1; k <= 5; ++k) {
+                const float h = shade.s9 * (float)k;
+                const float dk = sdf_f(params, p + h * n) * inv_l;
+                sum += w * (h - fmin(dk, h));
+                w *= 0.6f;
+            }
+            occ = clamp(1.0f - 1.5f * sum / shade.s9, 0.0f, 1.0f);
+        }
+#endif
+        rgb = shade.s456 * (shade.s3 * occ + (1.0f - shade.s3) * lit);
+    }
+    color[idx] = (float4)(rgb, (float)hit);
+    normal_depth[idx] = (float4)(n, hit ? t : INFINITY);
+    counts[idx] = cnt;
 }
 
 __kernel void sdf_trace(const scene_params params, const float16 cam, const float16 opt, const float16 shade,
@@ -223,10 +291,8 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
         return;
     }
     const int idx = (y - row0) * width + x;
-    const float3 eye = cam.s012, fwd = cam.s345, right = cam.s678, up = cam.s9ab;
-    const float sx = (2.0f * ((float)x + 0.5f) / (float)width - 1.0f) * cam.sc * cam.sd;
-    const float sy = (1.0f - 2.0f * ((float)y + 0.5f) / (float)height) * cam.sc;
-    const float3 rd = normalize(fwd + sx * right + sy * up);
+    const float3 eye = cam.s012;
+    const float3 rd = sdf_ray_dir(cam, x, y, width, height);
     const float3 lo = opt.s012, hi = opt.s345;
 
     sdf_tracer tr = { &params, opt.s6, 0u, 0u, 0u };
@@ -245,12 +311,7 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
         /* entering the box inside the solid: the cut face of the sample */
         if (d < 0.0f && t > 0.0f) {
             hit = 2;
-            const float3 p = eye + t * rd;
-            const float3 e = fmin(fabs(p - lo), fabs(hi - p));
-            const float3 side = (float3)(p.x - lo.x < hi.x - p.x ? -1.0f : 1.0f, p.y - lo.y < hi.y - p.y ? -1.0f : 1.0f,
-                                         p.z - lo.z < hi.z - p.z ? -1.0f : 1.0f);
-            n = e.x <= e.y && e.x <= e.z ? (float3)(side.x, 0.0f, 0.0f)
-                : (e.y <= e.z ? (float3)(0.0f, side.y, 0.0f) : (float3)(0.0f, 0.0f, side.z));
+            n = sdf_cut_normal(eye + t * rd, lo, hi);
         }
 #endif
 #if SDF_STRATEGY == 7
@@ -350,49 +411,9 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
             hit = 1;  /* a grazing ray that ran out of steps right at the surface */
         }
     }
-    float3 rgb = (float3)(0.0f, 0.0f, 0.0f);
-    if (hit) {
-        const float3 p = eye + t * rd;
-        if (hit == 1) {
-            n = sdf_normal(&params, p, shade.s7);
-            if (dot(n, rd) > 0.0f) {
-                n = -n;  /* seen from inside */
-            }
-        }
-        const float3 l = shade.s012;
-        float lit = fmax(dot(n, l), 0.0f);
-#if SDF_SHADOWS
-        if (lit > 0.0f) {
-            float res = 1.0f, ts = 4.0f * shade.s7 + precision;
-            const float2 sspan = sdf_box_span(p, l, lo, hi);
-            for (int k = 0; k < 96 && ts < sspan.y; ++k) {
-                const float h = sdf_f(&params, p + n * 2.0f * shade.s7 + ts * l) * tr.inv_l;
-                if (h < 1e-4f) {
-                    res = 0.0f;
-                    break;
-                }
-                res = fmin(res, shade.s8 * h / ts);
-                ts += fmax(h, 1e-3f);
-            }
-            lit *= clamp(res, 0.0f, 1.0f);
-        }
-#endif
-        float occ = 1.0f;
-#if SDF_AO
-        {
-            float sum = 0.0f, w = 1.0f;
-            for (int k = 1; k <= 5; ++k) {
-                const float h = shade.s9 * (float)k;
-                const float dk = sdf_f(&params, p + h * n) * tr.inv_l;
-                sum += w * (h - fmin(dk, h));
-                w *= 0.6f;
-            }
-            occ = clamp(1.0f - 1.5f * sum / shade.s9, 0.0f, 1.0f);
-        }
-#endif
-        rgb = shade.s456 * (shade.s3 * occ + (1.0f - shade.s3) * lit);
+    if (hit == 1) {
+        n = sdf_normal(&params, eye + t * rd, shade.s7, rd);
     }
-    color[idx] = (float4)(rgb, (float)hit);
-    normal_depth[idx] = (float4)(n, hit ? t : INFINITY);
-    counts[idx] = (uint4)(tr.evals, tr.grads, (uint)steps, tr.skipped);
+    sdf_finish(&params, tr.inv_l, opt, shade, eye, rd, t, hit, n, (uint4)(tr.evals, tr.grads, (uint)steps, tr.skipped),
+               idx, color, normal_depth, counts);
 }

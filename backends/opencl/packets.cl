@@ -1,0 +1,176 @@
+/* sdflang's packet tracer for CPU devices (spec/render.md, "Packets"): appended after tracer.cl,
+ * whose ray set-up, normals and shading it shares, and built with -D SDF_PACKET=1 (the host does
+ * so for fixed and reference on CPU devices) and -D SDF_CHUNK=n (pixels per work-item). It needs
+ * the entry's scene_evalv (spec/abi.md, "P_evalv"). */
+
+#if SDF_PACKET
+#ifndef SDF_CHUNK
+#define SDF_CHUNK 64
+#endif
+#define SDF_IDLE 0
+#define SDF_FRESH 1
+#define SDF_MARCH 2
+#define SDF_DONE 3    /* ended, its pixel not yet recorded */
+#ifndef SDF_REFILL
+#define SDF_REFILL 1  /* lanes ended before the packet refills them */
+#endif
+
+/* select(a, b, m) for masks m of -1 and 0 as bit operations, which PoCL inlines (its 16-lane
+ * select is a call). */
+static sdfv_float sdf_pick(sdfv_float a, sdfv_float b, sdfv_int m) {
+    return as_float16((as_int16(a) & ~m) | (as_int16(b) & m));
+}
+static sdfv_int sdf_picki(sdfv_int a, sdfv_int b, sdfv_int m) { return (a & ~m) | (b & m); }
+/* fabs(x), and fmax(t, 1e-3f) for t that is not NaN (a marching ray's t never is) */
+static sdfv_float sdf_abs(sdfv_float x) { return as_float16(as_int16(x) & (sdfv_int)(0x7fffffff)); }
+static sdfv_float sdf_tmin(sdfv_float t) { return sdf_pick(t, (sdfv_float)(1e-3f), t < 1e-3f); }
+
+/* How many lanes of a mask are set. */
+static int sdf_lanes(sdfv_int m) {
+    const int8 a = m.lo + m.hi;
+    const int4 b = a.lo + a.hi;
+    const int2 c = b.lo + b.hi;
+    return -(c.x + c.y);
+}
+
+/* The packet tracer of CPU devices (spec/render.md, "Packets"): sdf_trace's fixed and reference
+ * strategies for a chunk of SDF_CHUNK consecutive pixels of a row per work-item (global size
+ * ceil(width / SDF_CHUNK), rows), marched 16 rays at a time in 16-lane values through
+ * scene_evalv, so that a CPU runs the rays in its vector units where a per-ray loop stays
+ * scalar. A lane whose ray ends takes the chunk's next ray, so the lanes stay busy until the
+ * chunk runs out. Every lane does what sdf_trace does for its pixel, in the same operations and
+ * order, so the images, depths and counts are sdf_trace's bit for bit. The normals are central
+ * differences 16 hit pixels at a time; the rays' set-up and the shading run pixel by pixel. */
+__kernel void sdf_trace_packet(const scene_params params, const float16 cam, const float16 opt, const float16 shade,
+                               __global const float4 *bricks, const int4 bdims, const float4 bsize,
+                               const int width, const int height, const int row0, const int max_steps, const int every_n,
+                               __global float4 *color, __global float4 *normal_depth, __global uint4 *counts) {
+    (void)bricks, (void)bdims, (void)bsize, (void)every_n;
+    const int x0 = SDF_CHUNK * (int)get_global_id(0), y = row0 + (int)get_global_id(1);
+    if (x0 >= width || y >= height) {
+        return;
+    }
+    const int count = min(SDF_CHUNK, width - x0);
+    const float3 eye = cam.s012;
+    const float inv_l = opt.s6, precision = opt.s7;
+#if SDF_STRATEGY == 6
+    const float factor = opt.sf;
+#else
+    const float factor = 1.0f;
+#endif
+    /* per pixel: the ray, its span, and the march's end (hit, steps: -1 without an evaluation) */
+    float pt[SDF_CHUNK], pend[SDF_CHUNK], prx[SDF_CHUNK], pry[SDF_CHUNK], prz[SDF_CHUNK];
+    int ph[SDF_CHUNK], ps[SDF_CHUNK], queue[SDF_CHUNK];
+    int rays = 0;  /* the pixels whose ray meets the box, in order */
+    for (int k = 0; k < count; ++k) {
+        const float3 rd = sdf_ray_dir(cam, x0 + k, y, width, height);
+        float2 span = sdf_box_span(eye, rd, opt.s012, opt.s345);
+        span.x = fmax(fmax(span.x, 0.0f), opt.s8);
+        span.y = fmin(span.y, opt.s9);
+        prx[k] = rd.x, pry[k] = rd.y, prz[k] = rd.z, pt[k] = span.x, pend[k] = span.y, ph[k] = 0, ps[k] = -1;
+        if (span.x <= span.y) {
+            queue[rays++] = k;
+        }
+    }
+    const sdfv_int lane = (sdfv_int)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    const sdfv_float ex = (sdfv_float)(eye.x), ey = (sdfv_float)(eye.y), ez = (sdfv_float)(eye.z);
+    sdfv_float t = (sdfv_float)(0.0f), d = (sdfv_float)(0.0f), s = (sdfv_float)(1.0f), t_end = (sdfv_float)(0.0f);
+    sdfv_float dx = (sdfv_float)(0.0f), dy = (sdfv_float)(0.0f), dz = (sdfv_float)(0.0f);
+    sdfv_int state = (sdfv_int)(SDF_IDLE), steps = (sdfv_int)(0), hit = (sdfv_int)(0);
+    int lpix[16], next = 0;
+    for (int l = 0; l < 16 && next < rays; ++l) {
+        const int k = queue[next++];
+        const sdfv_int m = lane == l;
+        lpix[l] = k;
+        t = sdf_pick(t, (sdfv_float)(pt[k]), m), t_end = sdf_pick(t_end, (sdfv_float)(pend[k]), m);
+        dx = sdf_pick(dx, (sdfv_float)(prx[k]), m), dy = sdf_pick(dy, (sdfv_float)(pry[k]), m);
+        dz = sdf_pick(dz, (sdfv_float)(prz[k]), m), state = sdf_picki(state, (sdfv_int)(SDF_FRESH), m);
+    }
+    while (any(state != SDF_IDLE)) {
+        /* lanes ended but not recorded keep their values: they take no step */
+        const sdfv_float dn = scene_evalv(ex + t * dx, ey + t * dy, ez + t * dz, &params) * inv_l;
+        const sdfv_int fresh = state == SDF_FRESH, live = fresh | (state == SDF_MARCH);
+        d = sdf_pick(d, dn, live);
+        s = sdf_pick(s, sdf_pick((sdfv_float)(1.0f), (sdfv_float)(-1.0f), dn < 0.0f), fresh);
+#if SDF_CUT
+        const sdfv_int cut = fresh & (dn < 0.0f) & (t > 0.0f);  /* the cut face of the sample */
+        hit = sdf_picki(hit, (sdfv_int)(2), cut);
+#else
+        const sdfv_int cut = (sdfv_int)(0);
+#endif
+        const sdfv_int march = live & ~cut;
+        /* sdf_trace's loop, one turn: the step limit, the hit test, the box's end, a step */
+        const sdfv_int limit = march & (steps >= max_steps);
+        const sdfv_float ad = sdf_abs(d), tm = sdf_tmin(t);
+        hit = sdf_picki(hit, (sdfv_int)(1), limit & (ad < 10.0f * precision * tm) & (t <= t_end));
+        const sdfv_int nan = d != d;
+        const sdfv_int found = march & ~limit & ((ad < precision * tm) | nan);
+        hit = sdf_picki(hit, (sdfv_int)(1) & ~nan, found);
+        const sdfv_int done = cut | limit | found | (march & (t > t_end));
+        const sdfv_int step = march & ~done;
+        state = sdf_picki(sdf_picki(state, (sdfv_int)(SDF_MARCH), step), (sdfv_int)(SDF_DONE), done);
+        steps -= step;  /* masks are -1 */
+        t = sdf_pick(t, t + s * d * factor, step);
+        if (!any(step) || (next < rays && sdf_lanes(state == SDF_DONE) >= SDF_REFILL)) {
+            /* record the ended rays, give their lanes the next rays */
+            float lt[16];
+            int lstate[16], lsteps[16], lhit[16];
+            vstore16(t, 0, lt), vstore16(state, 0, lstate), vstore16(steps, 0, lsteps), vstore16(hit, 0, lhit);
+            for (int l = 0; l < 16; ++l) {
+                if (lstate[l] == SDF_DONE) {
+                    const int k0 = lpix[l];
+                    pt[k0] = lt[l], ph[k0] = lhit[l], ps[k0] = lsteps[l];
+                    const sdfv_int m = lane == l;
+                    if (next < rays) {
+                        const int k = queue[next++];
+                        lpix[l] = k;
+                        t = sdf_pick(t, (sdfv_float)(pt[k]), m), t_end = sdf_pick(t_end, (sdfv_float)(pend[k]), m);
+                        dx = sdf_pick(dx, (sdfv_float)(prx[k]), m), dy = sdf_pick(dy, (sdfv_float)(pry[k]), m);
+                        dz = sdf_pick(dz, (sdfv_float)(prz[k]), m);
+                        state = sdf_picki(state, (sdfv_int)(SDF_FRESH), m);
+                        steps = sdf_picki(steps, (sdfv_int)(0), m), hit = sdf_picki(hit, (sdfv_int)(0), m);
+                    } else {
+                        state = sdf_picki(state, (sdfv_int)(SDF_IDLE), m);
+                    }
+                }
+            }
+        }
+    }
+    /* the normals: central differences at the hit pixels, 16 at a time */
+    float pnx[SDF_CHUNK], pny[SDF_CHUNK], pnz[SDF_CHUNK];
+    int hits = 0, order[SDF_CHUNK];
+    for (int k = 0; k < count; ++k) {
+        if (ph[k] == 1) {
+            order[hits++] = k;
+        }
+    }
+    const float h = shade.s7;
+    for (int g = 0; g < hits; g += 16) {
+        float lt[16], lx[16], ly[16], lz[16];
+        for (int l = 0; l < 16; ++l) {
+            const int k = order[min(g + l, hits - 1)];
+            lt[l] = pt[k], lx[l] = prx[k], ly[l] = pry[k], lz[l] = prz[k];
+        }
+        t = vload16(0, lt), dx = vload16(0, lx), dy = vload16(0, ly), dz = vload16(0, lz);
+        const sdfv_float px = ex + t * dx, py = ey + t * dy, pz = ez + t * dz;
+        float gx[16], gy[16], gz[16];
+        vstore16(scene_evalv(px + h, py + 0.0f, pz + 0.0f, &params) - scene_evalv(px - h, py - 0.0f, pz - 0.0f, &params), 0, gx);
+        vstore16(scene_evalv(px + 0.0f, py + h, pz + 0.0f, &params) - scene_evalv(px - 0.0f, py - h, pz - 0.0f, &params), 0, gy);
+        vstore16(scene_evalv(px + 0.0f, py + 0.0f, pz + h, &params) - scene_evalv(px - 0.0f, py - 0.0f, pz - h, &params), 0, gz);
+        for (int l = 0; l < 16 && g + l < hits; ++l) {
+            pnx[order[g + l]] = gx[l], pny[order[g + l]] = gy[l], pnz[order[g + l]] = gz[l];
+        }
+    }
+    for (int k = 0; k < count; ++k) {
+        const float3 rd = (float3)(prx[k], pry[k], prz[k]);
+        float3 n = (float3)(0.0f, 0.0f, 0.0f);
+        if (ph[k] == 1) {
+            n = sdf_unit_normal((float3)(pnx[k], pny[k], pnz[k]), rd);
+        } else if (ph[k] == 2) {
+            n = sdf_cut_normal(eye + pt[k] * rd, opt.s012, opt.s345);
+        }
+        sdf_finish(&params, inv_l, opt, shade, eye, rd, pt[k], ph[k], n, (uint4)((uint)(ps[k] + 1), 0u, (uint)max(ps[k], 0), 0u),
+                   (y - row0) * width + x0 + k, color, normal_depth, counts);
+    }
+}
+#endif
