@@ -77,7 +77,7 @@ class RenderOptions:
     relax: float = 1.6        # bisection's over-relaxed step factor (Keinert et al.'s omega)
     reference_factor: float = 0.25  # the reference's step fraction (with 8x the steps)
     bricks: int | None = None  # local: bricks along the box's longest side (None: by a probe; 0: no map)
-    packets: bool | None = None  # 16 rays per work-item in vector lanes (None: on CPU devices, fixed and reference, --math fast)
+    packets: bool | None = None  # 16 rays per work-item in vector lanes (None: on CPU devices, fixed, reference, local, --math fast)
     cut: bool = True          # a ray entering the box inside the solid shows the cut face
     overlap_check: bool = True  # stretched steps must keep the unbounding spheres overlapping
     gradient: str = "forward"  # the gradient check: forward differences (3 evaluations) or central (the seed's, 6)
@@ -99,7 +99,7 @@ class RenderOptions:
 
 
 GATE_BANDS = {"gated-fmod": 0.25, "gated-level": 0.02}
-PACKET_STRATEGIES = ("fixed", "reference")  # the strategies the packet tracer runs
+PACKET_STRATEGIES = ("fixed", "reference", "local")  # the strategies the packet tracer runs
 PACKET_CHUNK = 256  # pixels of a row per work-item of the packet tracer (its 16 lanes refilled from them)
 MAX_BRICKS = 128  # local: --bricks at most
 
@@ -159,7 +159,7 @@ def _check(opts: RenderOptions) -> None:
     if opts.bricks is not None and not 0 <= opts.bricks <= MAX_BRICKS:
         raise error(f"--bricks: must be from 0 to {MAX_BRICKS}")
     if opts.packets and opts.strategy not in PACKET_STRATEGIES:
-        raise error(f"--packets on: the packet tracer runs {' and '.join(PACKET_STRATEGIES)}, not '{opts.strategy}'")
+        raise error(f"--packets on: the packet tracer runs {', '.join(PACKET_STRATEGIES)}, not '{opts.strategy}'")
 
 
 def uses_packets(opts: RenderOptions, device) -> bool:

@@ -112,7 +112,9 @@ if FULL:  # each case builds two tracers of a large entry (10-25 s)
     CASES += [("scenes/multiscale_particles.sdf", None, _opts()),
               ("figures/noise_pile.sdf", "noise_pile", _opts(px=(24, 20), max_steps=300)),  # rays that run out of steps
               ("dataset/porous_28d.sdf", None, _opts(0.5, px=(24, 20))),
-              ("figures/rock_pile.sdf", "rock_pile", _opts(px=(24, 20)))]
+              ("figures/rock_pile.sdf", "rock_pile", _opts(px=(24, 20))),
+              ("scenes/multiscale_particles.sdf", None, _opts(strategy="local", bricks=16)),
+              ("figures/noise_pile.sdf", "noise_pile", _opts(px=(32, 24), strategy="local", bricks=24))]
 
 
 @pytest.mark.parametrize("rel,entry,opts", CASES, ids=[f"{c[0]}:{c[1]}" for c in CASES])
@@ -142,6 +144,25 @@ def test_packet_options(kw, monkeypatch):
               R.render(prog, None, None, replace(opts, packets=False), progress=False))
 
 
+@pytest.mark.parametrize("kw", [dict(bricks=8), dict(bricks=1, max_steps=4), dict(bricks=5, cut=False),
+                                dict(bricks=6, camera=R.Camera(eye=(0.05, 0.1, 0.2), target=(1.0, 0.3, 0.2)))],
+                         ids=["8", "1-max-steps-4", "5-no-cut", "6-inside"])
+def test_local_packets(kw, monkeypatch):
+    """local on the packet tracer: the per-ray walk of the brick map (bricks skipped, values
+    re-taken after crossing bricks, steps stretched to a brick's exit and past it), lane by lane;
+    the skipped bricks are counted alike. A ball seen from inside crosses bricks with fmax < 0."""
+    monkeypatch.setattr(R, "PACKET_CHUNK", 24)
+    for src in (GYROID, "sdf ball(p) = length(p) - 0.7;"):
+        prog = sdflang.loads(src, "p.sdf")
+        opts = _opts(px=(37, 9), strategy="local", **kw)
+        a = R.render(prog, None, None, replace(opts, packets=True), progress=False)
+        b = R.render(prog, None, None, replace(opts, packets=False), progress=False)
+        _same(a, b)
+        assert a.stats["bricks_skipped_per_pixel"] == b.stats["bricks_skipped_per_pixel"]
+        assert a.stats["packets"] and a.stats["bricks_per_side"] == kw["bricks"]
+    assert (b.stats["bricks_skipped_per_pixel"] > 0) == (kw["bricks"] > 1)  # the ball's bricks in air are skipped
+
+
 def test_packets_native_math_is_close():
     """--math native with --packets on: the 16-lane hardware approximations need not round as the
     scalar ones, so the images agree within the precision rather than bit for bit."""
@@ -156,8 +177,8 @@ def test_packets_native_math_is_close():
 
 
 def test_the_packet_choice():
-    """auto: the packet tracer on a CPU device for fixed and reference under --math fast, per ray
-    for the other strategies; asked for with a strategy it does not run, an error."""
+    """auto: the packet tracer on a CPU device for fixed, reference and local under --math fast,
+    per ray for the other strategies; asked for with a strategy it does not run, an error."""
     import pyopencl as cl
 
     ctx, _ = runners.opencl_context()
@@ -166,7 +187,7 @@ def test_the_packet_choice():
     opts = _opts(px=(16, 16))
     assert R.render(prog, None, None, opts, progress=False).stats["packets"] == cpu
     assert not R.render(prog, None, None, replace(opts, strategy="bisection"), progress=False).stats["packets"]
-    with pytest.raises(sdflang.SdfError, match="packet tracer runs fixed and reference, not 'bisection'"):
+    with pytest.raises(sdflang.SdfError, match="packet tracer runs fixed, reference, local, not 'bisection'"):
         R.render(prog, None, None, replace(opts, strategy="bisection", packets=True), progress=False)
 
 
@@ -182,5 +203,5 @@ def test_cli_packets(tmp_path, capsys):
     assert json.loads(stats.read_text())["packets"] is False
     bad = tmp_path / "c.png"
     assert main(["render", str(src), "-o", str(bad), "--size", "16x16", "--packets", "on", "--strategy", "bisection"]) != 0
-    assert "error: --packets on: the packet tracer runs fixed and reference" in capsys.readouterr().err
+    assert "error: --packets on: the packet tracer runs fixed, reference, local" in capsys.readouterr().err
     assert not bad.exists()
