@@ -10,9 +10,10 @@ rate any tracer's points can get, since a ray's points differ in every coordinat
 per-ray tracer (`sdf_trace`) and the packet tracer (`sdf_trace_packet`, spec/render.md
 "Packets") on a --size^2 `fixed` render. The rates are field evaluations per second: the grid's
 points, the renders' march evaluations (the normals' six per hit are not counted) over the
-image's kernel time. Each figure is the best of --repeat rounds over all three. The last columns
-say whether the packet render is the per-ray render bit for bit (colours, depths, normals and
-counts) and its rate as a fraction of `P_gridv`'s.
+image's kernel time. Each figure is the best of --repeat rounds over all of them. The last
+columns give the packet tracer's rate as a fraction of `P_gridv`'s and `P_evalv`'s, the same
+with the normals' six evaluations per surface hit counted, and whether the packet render is the
+per-ray render bit for bit (colours, depths, normals and counts).
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def main() -> None:
     ap.add_argument("--only", help="only the entries whose file or entry name contains this")
     args = ap.parse_args()
     head = ["example", "entry", "evals/px", "P_gridv Mevals/s", "P_evalv Mevals/s", "per-ray Mevals/s", "packets Mevals/s",
-            "packets vs per-ray", "packets / P_gridv", "packets / P_evalv", "bit for bit"]
+            "packets vs per-ray", "packets / P_gridv", "packets / P_evalv", "with normals / P_evalv", "bit for bit"]
     print(("| " + " | ".join(head) + " |\n|---|---|" + "---:|" * (len(head) - 2)) if args.markdown else "  ".join(head))
     for path in sorted(ROOT.glob("examples/**/*.sdf")):
         rel = str(path.relative_to(ROOT / "examples"))
@@ -116,10 +117,12 @@ def main() -> None:
                         best[packets] = r
             rate = {k: r.stats["sdf_evals"] / r.stats["march_ms"] / 1e3 for k, r in best.items()}
             gridv, evalv = (args.grid**3 / grids[k] / 1e6 for k in (None, "grid_evalv"))
+            r = best[True]  # the normals' six evaluations per surface hit too
+            everything = (r.stats["sdf_evals"] + 6 * int((r.hit == 1).sum())) / r.stats["march_ms"] / 1e3
             cells = [rel, e.name, f"{best[False].stats['evals_per_pixel']:.1f}", f"{gridv:.1f}", f"{evalv:.1f}",
                      f"{rate[False]:.1f}", f"{rate[True]:.1f}",
                      f"{best[False].stats['march_ms'] / best[True].stats['march_ms']:.2f}x", f"{rate[True] / gridv:.2f}",
-                     f"{rate[True] / evalv:.2f}", "yes" if identical(best[False], best[True]) else "NO"]
+                     f"{rate[True] / evalv:.2f}", f"{everything / evalv:.2f}", "yes" if identical(best[False], best[True]) else "NO"]
             print(("| " + " | ".join(cells) + " |") if args.markdown else "  ".join(cells), flush=True)
 
 

@@ -101,6 +101,7 @@ class RenderOptions:
 GATE_BANDS = {"gated-fmod": 0.25, "gated-level": 0.02}
 PACKET_STRATEGIES = ("fixed", "reference", "local")  # the strategies the packet tracer runs
 PACKET_CHUNK = 256  # pixels of a row per work-item of the packet tracer (its 16 lanes refilled from them)
+PACKET_LAUNCH = 32768  # the packet tracer's tiles: at least this many pixels per launch (PoCL's launch costs)
 MAX_BRICKS = 128  # local: --bricks at most
 
 
@@ -229,24 +230,24 @@ def _trace(ctx, queue, kernel, key, args, opts: RenderOptions, progress: bool | 
     wall seconds). ``args`` are the kernel's arguments before the image size."""
     import pyopencl as cl
 
-    from .backends.runners import gridv_local_size
-
     W, H = opts.width, opts.height
     max_steps = opts.max_steps * (8 if opts.strategy == "reference" else 1)
     color = np.empty((H, W, 4), dtype=np.float32)
     nd = np.empty((H, W, 4), dtype=np.float32)
     counts = np.empty((H, W, 4), dtype=np.uint32)
-    rows = max(1, min(opts.tile_rows, H))
+    packets = kernel.function_name == "sdf_trace_packet"
+    rows = max(1, min(max(opts.tile_rows, -(-PACKET_LAUNCH // W) if packets else 1), H))
     mf = cl.mem_flags
     cbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     nbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     kbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     bar = _progress_bar(opts, progress)
-    packets = kernel.function_name == "sdf_trace_packet"
     across = -(-W // PACKET_CHUNK) if packets else W  # work-items along a row
 
-    def local(n: int):  # PoCL crashes in the packet kernel with work-groups of its own choosing (as in P_gridv's)
-        return gridv_local_size(n)[:2] if packets else None
+    def local(n: int):
+        # PoCL crashes in the packet kernel with work-groups of its own choosing (as in P_gridv's); one
+        # work-item per group balances the chunks' unequal work over the cores best
+        return (1, 1) if packets else None
 
     if (key, W, rows) not in _WARM:  # PoCL compiles the kernel for its launch shape at the first launch
         kernel.set_args(*args, np.int32(W), np.int32(H), np.int32(0),

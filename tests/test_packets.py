@@ -137,6 +137,7 @@ def test_packet_options(kw, monkeypatch):
     """Every option the packet tracer takes, on a scene with cut faces (the camera inside the box,
     rays that start in the solid), at the default chunk and at 16 pixels."""
     prog = sdflang.loads(GYROID, "g.sdf")
+    monkeypatch.setattr(R, "PACKET_LAUNCH", 1)  # tiles of tile_rows rows on the packet tracer too
     for chunk in (R.PACKET_CHUNK, 16):
         monkeypatch.setattr(R, "PACKET_CHUNK", chunk)
         opts = _opts(px=(37, 9), **kw)
