@@ -294,6 +294,11 @@ class CLikeRenderer:
             elif nid in self._squared:
                 self._define(nid, node.ty, "(" + " + ".join(f"{a} * {a}" for a in (self.expr[a] for a in node.args)) + ")",
                              out, pad)
+            elif self._lanes(nid) and self._const_divisor(node):
+                # 16 lanes by a constant that is neither 0 nor -1: the operator itself, which the
+                # compiler turns into multiplies (the helper's guarding select hides the constant)
+                op = "/" if node.op is Op.DIV else "%"
+                self._define(nid, node.ty, f"({self._lane_arg(node.args[0])} {op} {self._lane_arg(node.args[1])})", out, pad)
             elif self._lanes(nid):
                 self._define(nid, node.ty, self._vector_apply(node), out, pad)
             elif self._invariant_divisor(node):
@@ -428,6 +433,14 @@ class CLikeRenderer:
         out.append(f"{pad}{precise}{_VEC[Ty.F] if lanes else self.real} v{s}, v{c};")
         out.append(f"{pad}{'sdfv' if lanes else 'sdf'}_fast_sincos({arg}, {ref}v{s}, {ref}v{c});")
         self.expr[s], self.expr[c] = f"v{s}", f"v{c}"
+
+    def _const_divisor(self, node: Node) -> bool:
+        """An integer division or remainder by a constant that is neither 0 nor -1 (nothing to
+        guard: C's / and % are sdflang's there)."""
+        if node.op not in (Op.DIV, Op.REM) or node.ty not in (Ty.I, Ty.U):
+            return False
+        b = self.g.nodes[node.args[1]]
+        return b.op is Op.CONST and b.attr not in (0, -1)
 
     def _const_shift(self, node: Node) -> str | None:
         amount = self.g.nodes[node.args[1]]
