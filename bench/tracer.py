@@ -6,8 +6,8 @@ Renders examples/scenes/multiscale_particles.sdf with every step strategy in one
 device, plus the reference (tiny fixed steps), and prints the kernel time (best of --repeat),
 field and gradient evaluations per pixel, PSNR and hit/miss mismatch against the reference, and
 the ratio of each strategy's kernel time to `fixed`'s. The repeats are rounds over all the
-strategies, so a change in the machine's speed affects them alike. --examples also reports rays per second
-of a 512x512 `fixed` render of every example (a view fitted to each one's cell size). --local
+strategies, so a change in the machine's speed affects them alike. --examples reports rays per second
+instead, of a 512x512 `fixed` render of every example (the packet tracer on a CPU device) (a view fitted to each one's cell size). --local
 compares `local` with `fixed` on the scenes its targets name (spec/render.md, "local").
 
 Table 1 runs every strategy on the per-ray kernel (`--packets off`, the seed's kernel shape, so
@@ -158,15 +158,16 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=384)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--markdown", action="store_true")
-    ap.add_argument("--examples", action="store_true")
+    ap.add_argument("--examples", action="store_true", help="only the rays per second of every example")
     ap.add_argument("--local", action="store_true", help="only the local strategy against fixed (its targets' scenes)")
     args = ap.parse_args()
     if args.local:
         local_table(args.repeat, args.markdown)
         return
-    table1(args.size, args.repeat, args.markdown)
     if args.examples:
         rays_per_second(args.markdown)
+        return
+    table1(args.size, args.repeat, args.markdown)
 
 
 if __name__ == "__main__":
