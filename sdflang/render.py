@@ -243,16 +243,14 @@ def _trace(ctx, queue, kernel, key, args, opts: RenderOptions, progress: bool | 
     kbuf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * W * rows)
     bar = _progress_bar(opts, progress)
     across = -(-W // PACKET_CHUNK) if packets else W  # work-items along a row
-
-    def local(n: int):
-        # PoCL crashes in the packet kernel with work-groups of its own choosing (as in P_gridv's); one
-        # work-item per group balances the chunks' unequal work over the cores best
-        return (1, 1) if packets else None
+    # PoCL crashes in the packet kernel with work-groups of its own choosing (as in P_gridv's); one
+    # work-item per group balances the chunks' unequal work over the cores best
+    group = (1, 1) if packets else None
 
     if (key, W, rows) not in _WARM:  # PoCL compiles the kernel for its launch shape at the first launch
         kernel.set_args(*args, np.int32(W), np.int32(H), np.int32(0),
                         np.int32(1), np.int32(opts.every_n), cbuf, nbuf, kbuf)
-        cl.enqueue_nd_range_kernel(queue, kernel, (across, rows), local(rows))
+        cl.enqueue_nd_range_kernel(queue, kernel, (across, rows), group)
         queue.finish()
         _WARM.add((key, W, rows))
     kernel_s = 0.0
@@ -262,7 +260,7 @@ def _trace(ctx, queue, kernel, key, args, opts: RenderOptions, progress: bool | 
         kernel.set_args(*args, np.int32(W), np.int32(H), np.int32(row0),
                         np.int32(max_steps), np.int32(opts.every_n), cbuf, nbuf, kbuf)
         t0 = time.perf_counter()
-        cl.enqueue_nd_range_kernel(queue, kernel, (across, n), local(n))
+        cl.enqueue_nd_range_kernel(queue, kernel, (across, n), group)
         queue.finish()
         kernel_s += time.perf_counter() - t0
         cl.enqueue_copy(queue, color[row0:row0 + n], cbuf)

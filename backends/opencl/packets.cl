@@ -5,15 +5,12 @@
 
 #if SDF_PACKET
 #ifndef SDF_CHUNK
-#define SDF_CHUNK 64
+#define SDF_CHUNK 256
 #endif
 #define SDF_IDLE 0
 #define SDF_FRESH 1
 #define SDF_MARCH 2
 #define SDF_DONE 3    /* ended, its pixel not yet recorded */
-#ifndef SDF_REFILL
-#define SDF_REFILL 1  /* lanes ended before the packet refills them */
-#endif
 
 /* select(a, b, m) for masks m of -1 and 0 as bit operations, which PoCL inlines (its 16-lane
  * select is a call). */
@@ -24,14 +21,6 @@ static sdfv_int sdf_picki(sdfv_int a, sdfv_int b, sdfv_int m) { return (a & ~m) 
 /* fabs(x), and fmax(t, 1e-3f) for t that is not NaN (a marching ray's t never is) */
 static sdfv_float sdf_abs(sdfv_float x) { return as_float16(as_int16(x) & (sdfv_int)(0x7fffffff)); }
 static sdfv_float sdf_tmin(sdfv_float t) { return sdf_pick(t, (sdfv_float)(1e-3f), t < 1e-3f); }
-
-/* How many lanes of a mask are set. */
-static int sdf_lanes(sdfv_int m) {
-    const int8 a = m.lo + m.hi;
-    const int4 b = a.lo + a.hi;
-    const int2 c = b.lo + b.hi;
-    return -(c.x + c.y);
-}
 
 #if SDF_STRATEGY == 7
 /* The brick of lane l where it walks and lies in the map, else the unbounded brick (as
@@ -237,7 +226,7 @@ __kernel void sdf_trace_packet(const scene_params params, const float16 cam, con
         state = sdf_picki(sdf_picki(state, (sdfv_int)(SDF_MARCH), step), (sdfv_int)(SDF_DONE), done);
         steps -= step;
         t = sdf_pick(t, t + s * d * factor, step);
-        refill = !any(step) || (next < rays && sdf_lanes(state == SDF_DONE) >= SDF_REFILL);
+        refill = !any(step) || (next < rays && any(done));  /* (waiting for 4 or 8 ended lanes was no faster) */
 #endif
     }
     /* the normals: central differences at the hit pixels, 16 at a time */
