@@ -79,13 +79,17 @@ class OpenCLRenderer(CLikeRenderer):
                  f"    const {R}4 q = points[i];",
                  f"    values[i] = {N['eval']}(q.x, q.y, q.z, &params);", "}", ""])
 
+    def _point_axes(self) -> set[int]:
+        """The point coordinates the entry reads (0 x, 1 y, 2 z)."""
+        return {self.g.nodes[n].attr for n in self.g.reachable([self.entry.root]) if self.g.nodes[n].op is Op.POINT}
+
     def _render_evalv(self) -> list[str]:
         """P_evalv: P_eval at 16 points at once, every node that depends on the point in 16-lane
         values and the rest (what depends on the params only, per-cell arrays included) once per
         call: P_eval's bits in every lane (spec/abi.md, "P_evalv"). The CPU tracer's packets call it."""
         N = self.names()
         prefix, point, result = self.grid_body(1, lanes=True, axes=frozenset({0, 1, 2}), param_base="params->")
-        used = {self.g.nodes[n].attr for n in self.g.reachable([self.entry.root]) if self.g.nodes[n].op is Op.POINT}
+        used = self._point_axes()
         unused = [f"(void)p{'xyz'[a]};" for a in range(3) if a not in used]
         out = [f"/* {N['eval']} at 16 points (px[l], py[l], pz[l]) in 16-lane values: {N['eval']}'s value in every lane, bit",
                " * for bit. */",
@@ -103,7 +107,7 @@ class OpenCLRenderer(CLikeRenderer):
 
         N, W, run = self.names(), VECTOR_WIDTH, GRIDV_RUN
         prefix, point, result = self.grid_body(1, lanes=True)
-        used = {self.g.nodes[n].attr for n in self.g.reachable([self.entry.root]) if self.g.nodes[n].op is Op.POINT}
+        used = self._point_axes()
         unused = " ".join(f"(void)p{'xyz'[a]};" for a in (1, 2) if a not in used)
         lane_ids = ", ".join(f"{i}u" for i in range(W))
         # Clang warns that 16-lane arguments "change the ABI" on CPUs without AVX-512 (-Wpsabi): a

@@ -69,9 +69,7 @@ __kernel void sdf_trace_packet(const scene_params params, const float16 cam, con
     int rays = 0;  /* the pixels whose ray meets the box, in order */
     for (int k = 0; k < count; ++k) {
         const float3 rd = sdf_ray_dir(cam, x0 + k, y, width, height);
-        float2 span = sdf_box_span(eye, rd, opt.s012, opt.s345);
-        span.x = fmax(fmax(span.x, 0.0f), opt.s8);
-        span.y = fmin(span.y, opt.s9);
+        const float2 span = sdf_march_span(eye, rd, opt);
         prx[k] = rd.x, pry[k] = rd.y, prz[k] = rd.z, pt[k] = span.x, pend[k] = span.y;
         ph[k] = 0, ps[k] = 0, pe[k] = 0, pk[k] = 0;
         if (span.x <= span.y) {

@@ -221,6 +221,12 @@ static float3 sdf_normal(const scene_params *params, float3 p, float h, float3 r
     return sdf_unit_normal(n, rd);
 }
 
+/* The part of the ray that is marched: its span inside the box, from --t-min to --t-max. */
+static float2 sdf_march_span(float3 eye, float3 rd, const float16 opt) {
+    float2 span = sdf_box_span(eye, rd, opt.s012, opt.s345);
+    return (float2)(fmax(fmax(span.x, 0.0f), opt.s8), fmin(span.y, opt.s9));
+}
+
 /* The primary ray of pixel (x, y). */
 static float3 sdf_ray_dir(const float16 cam, int x, int y, int width, int height) {
     const float sx = (2.0f * ((float)x + 0.5f) / (float)width - 1.0f) * cam.sc * cam.sd;
@@ -297,9 +303,7 @@ __kernel void sdf_trace(const scene_params params, const float16 cam, const floa
 
     sdf_tracer tr = { &params, opt.s6, 0u, 0u, 0u };
     const float precision = opt.s7;
-    float2 span = sdf_box_span(eye, rd, lo, hi);
-    span.x = fmax(fmax(span.x, 0.0f), opt.s8);
-    span.y = fmin(span.y, opt.s9);
+    const float2 span = sdf_march_span(eye, rd, opt);
     int hit = 0;          /* 0 miss, 1 surface, 2 cut face of the box */
     int steps = 0;
     float t = span.x;
