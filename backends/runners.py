@@ -252,8 +252,19 @@ def opencl_context():
                                  "(pocl-binary-distribution, a CPU device); or install Debian's pocl-opencl-icd, "
                                  "or a GPU driver")
     want = os.environ.get("SDFLANG_CL_DEVICE", "").strip()
-    chosen = devices[0]
-    if want:
+    chosen = None
+    if not want:
+        broken = []
+        for cand in devices:
+            why = _compiler_fault(cl, cand[3])
+            if why is None:
+                chosen = cand
+                break
+            broken.append(f"{cand[2].name} / {cand[3].name}: {why}")
+        if chosen is None:
+            raise BackendUnavailable("no OpenCL device can build a kernel (" + "; ".join(broken) + "); on Debian, "
+                                     "apt-get install pocl-opencl-icd gives a PoCL whose compiler knows newer CPUs")
+    else:
         for cand in devices:
             pi, di, p, d = cand
             if want == f"{pi}:{di}" or want.lower() in f"{p.name} {d.name}".lower():
@@ -267,6 +278,20 @@ def opencl_context():
     if chosen[3].type & cl.device_type.CPU:
         one_blas_thread()
     return ctx, _CL["queue"]
+
+
+def _compiler_fault(cl, device) -> str | None:
+    """Why the device cannot build a one-line kernel, or None: the PoCL of pocl-binary-distribution
+    (LLVM 14) names CPUs newer than its LLVM 'generic', which its compiler then refuses (an AMD
+    Zen 5: "unknown target CPU 'generic'"), so the first device that builds one is chosen."""
+    try:
+        ctx = cl.Context([device])
+        with _StderrCapture():
+            cl.Program(ctx, "__kernel void sdf_probe(__global float *a) { a[get_global_id(0)] += 1.0f; }").build()
+    except cl.Error as exc:
+        lines = [x.strip() for x in str(exc).splitlines() if "error:" in x]
+        return lines[0] if lines else str(exc).splitlines()[0]
+    return None
 
 
 def opencl_device_name() -> str:

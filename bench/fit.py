@@ -128,13 +128,17 @@ def run(args) -> list[dict]:
                 rep = json.loads(out.read_text())
                 met = rep["metrics"]
                 row.update(validation_error=met["validation_error"], flip=met["flip"], ssim=met["ssim"],
+                           unclamped_validation_error=met.get("unclamped_validation_error"),
+                           clamped_share=(met.get("clamp") or {}).get("share"), param_error=met.get("param_error"),
+                           init_param_error=met.get("init_param_error"),
                            time_s=rep["time_s"], wall_s=wall, params=rep["params"], free=rep["free"],
                            evaluations=rep["evaluations"], stopped=rep["stopped"], best_loss=rep["best_loss"],
                            backend=rep["backend"], best_at_s=best_at(rep),
                            init_validation_error=met.get("init_validation_error"))
             results.append(row)
             print(f"{label:14s} {method:16s} " + (row.get("error") or
-                  f"val {row['validation_error']:.3g}  flip {row['flip']}  {row['time_s']:.1f} s  "
+                  f"val {row['validation_error']:.3g}  unclamped {fmt(row['unclamped_validation_error'])}  "
+                  f"param err {fmt(row['param_error'])}  flip {row['flip']}  {row['time_s']:.1f} s  "
                   f"{row['stopped']}  {short_params(row)}"), file=sys.stderr, flush=True)
             if args.out:
                 Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
@@ -171,17 +175,18 @@ def short_params(row) -> str:
 
 
 def markdown(results: list[dict]) -> str:
-    lines = ["| problem | method | val. error | FLIP | SSIM | time s | best found at s | stopped | params found | "
-             "seed: val. error / FLIP / time |",
-             "|---|---|---:|---:|---:|---:|---:|---|---|---|"]
+    lines = ["| problem | method | val. error | unclamped val. error | param. error (mod sym.) | FLIP | SSIM | time s | "
+             "best found at s | stopped | params found | seed: val. error / FLIP / time |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---|---|"]
     for r in results:
         method = r["method"].replace("pf:", "").replace("as:", "") + ("-PF" if r["method"].startswith("pf") else "-AS")
         if "na" in r:
-            lines.append(f"| {r['label']} | {method} | N/A | | | | | | {r['na']} | {SEED[r['problem']].get(r['method'], '-')} |")
+            lines.append(f"| {r['label']} | {method} | N/A | | | | | | | | {r['na']} | {SEED[r['problem']].get(r['method'], '-')} |")
         elif "error" in r:
-            lines.append(f"| {r['label']} | {method} | error | | | | | | {r['error']} | {SEED[r['problem']].get(r['method'], '-')} |")
+            lines.append(f"| {r['label']} | {method} | error | | | | | | | | {r['error']} | {SEED[r['problem']].get(r['method'], '-')} |")
         else:
-            lines.append(f"| {r['label']} | {method} | {fmt(r['validation_error'])} | {fmt(r['flip'])} | "
+            lines.append(f"| {r['label']} | {method} | {fmt(r['validation_error'])} | "
+                         f"{fmt(r.get('unclamped_validation_error'))} | {fmt(r.get('param_error'))} | {fmt(r['flip'])} | "
                          f"{fmt(r['ssim'], 4)} | {r['time_s']:.1f} | {r.get('best_at_s', 0):.1f} | {r['stopped']} | "
                          f"{short_params(r)} | {SEED[r['problem']].get(r['method'], '-')} |")
     return "\n".join(lines)

@@ -4,13 +4,15 @@
 #   chromium                              headless Chromium (SwiftShader), for the WebGL2 and Shadertoy tests
 #   mesa-vulkan-drivers                   Mesa's lavapipe, a Vulkan CPU device, for the Vulkan GLSL test (wgpu)
 #   ocl-icd-opencl-dev                    OpenCL headers and ICD loader, for the plain C OpenCL host of examples/embed
+#   pocl-opencl-icd                       Debian's PoCL (LLVM 15): the pip PoCL's LLVM 14 cannot compile for CPUs
+#                                         newer than it (an AMD Zen 5); sdflang uses the first device that builds
 #   clang                                 only when no Clang is present (the generated C keeps its bits under Clang)
 # It waits up to SDFLANG_APT_LOCK_WAIT seconds (default 600) for another apt-get or dpkg to release
 # its locks, and exits non-zero when a package could not be installed, so that `make` writes no
 # stamp and tries again next time. Without root or apt-get, or off Debian, it only warns: those
 # tests then skip with the reason (and fail in CI).
 set -u
-pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri chromium mesa-vulkan-drivers ocl-icd-opencl-dev)
+pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri chromium mesa-vulkan-drivers ocl-icd-opencl-dev pocl-opencl-icd)
 wait_s=${SDFLANG_APT_LOCK_WAIT:-600}
 poll_s=${SDFLANG_APT_LOCK_POLL:-5}
 

@@ -41,6 +41,7 @@ VALIDATION_SEED = 20250101                     # fixed, so every fit of one targ
 LOG_EPS = 1e-30                                # the floor inside the logarithms of the losses
 BATCH_VALUES = 1 << 23                         # at most this many values per backend launch
 PENALTY = 1e3                                  # the loss of a candidate that cannot be rendered
+CLAMP_SHARE = 0.01                             # a target's min or max taken by this share of voxels: a plateau
 
 
 # --- volumes ---------------------------------------------------------------------------------------
@@ -604,11 +605,35 @@ def image_problem(program: Program, entry: str, space: Space, image: np.ndarray,
 
 
 # --- metrics ---------------------------------------------------------------------------------------
-def validation_error(program: Program, entry: str, params: dict, split: Split) -> float:
-    """||f - t|| / ||t|| over the held-out points, f by the float64 reference evaluator."""
-    f = program.evaluate(split.val_points, entry=entry, params=params, double=True)
-    norm = float(np.linalg.norm(split.val_values))
-    return float(np.linalg.norm(f - split.val_values) / (norm if norm > 0 else 1.0))
+def validation_error(program: Program, entry: str, params: dict, split: Split, mask=None) -> float:
+    """||f - t|| / ||t|| over the held-out points (those where mask is true, when given), f by
+    the float64 reference evaluator."""
+    pts, t = (split.val_points, split.val_values) if mask is None else (split.val_points[mask], split.val_values[mask])
+    f = program.evaluate(pts, entry=entry, params=params, double=True)
+    norm = float(np.linalg.norm(t))
+    return float(np.linalg.norm(f - t) / (norm if norm > 0 else 1.0))
+
+
+def clamp_levels(values: np.ndarray) -> tuple[float | None, float | None]:
+    """The plateaus of a target: its minimum and its maximum where each is taken, exactly, by at
+    least CLAMP_SHARE of the voxels (a field clamped there, as min(eps, ...) clamps Porous [28D]),
+    else None."""
+    v = np.asarray(values).reshape(-1)
+    share = CLAMP_SHARE * len(v)
+    lo, hi = float(v.min()), float(v.max())
+    return (lo if np.count_nonzero(v == lo) >= share else None,
+            hi if np.count_nonzero(v == hi) >= share else None)
+
+
+def unclamped_mask(values: np.ndarray, levels) -> np.ndarray:
+    """The values strictly between the target's plateaus (those that are not None)."""
+    lo, hi = levels
+    keep = np.ones(np.shape(values), dtype=bool)
+    if lo is not None:
+        keep &= values > lo
+    if hi is not None:
+        keep &= values < hi
+    return keep
 
 
 def image_metrics(test_rgb: np.ndarray, reference_rgb: np.ndarray) -> dict:

@@ -57,6 +57,7 @@ def add_parsers(sub) -> None:
     ft.add_argument("--init", action="append", default=[], metavar="NAME=VALUE",
                     help="a start value (default: the param's default); also sets params that are not free")
     ft.add_argument("--time-limit", type=float, default=120.0, metavar="S", help="seconds (default 120)")
+    ft.add_argument("--max-evals", type=int, metavar="N", help="stop after N evaluations (candidates scored)")
     ft.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
     ft.add_argument("--popsize", type=int, metavar="N", help="CMA-ES population (default 4 + 3 ln d)")
     ft.add_argument("--json", metavar="OUT.json", help="write the params found, the loss curve, time and metrics")
@@ -123,6 +124,8 @@ def cmd_fit(args) -> int:
         raise error("--time-limit: must be a positive number of seconds")
     if args.seed < 0:
         raise error("--seed: must be a non-negative integer")
+    if args.max_evals is not None and args.max_evals < 1:
+        raise error("--max-evals: must be a positive number of evaluations")
     if args.popsize is not None and args.popsize < 2:
         raise error("--popsize: must be at least 2")
     if args.method in F.GRADIENT_METHODS:
@@ -135,7 +138,8 @@ def cmd_fit(args) -> int:
     problem, space, ropts, target_rgb, vol = _fit_problem(args, program, entry, space)
     print(f"sdfc fit: {space.dim} free component(s) of {', '.join(space.free)}; method {args.method}, loss "
           f"{problem.loss}, evaluating on {problem.device}", file=sys.stderr)
-    settings = F.FitSettings(method=args.method, time_limit=args.time_limit, seed=args.seed, popsize=args.popsize)
+    settings = F.FitSettings(method=args.method, time_limit=args.time_limit, seed=args.seed, popsize=args.popsize,
+                             max_evals=args.max_evals)
     show = sys.stderr.isatty() if args.progress is None else args.progress == "on"
     update, bar = F.progress_printer(args.method) if show else (None, None)
     try:
@@ -188,7 +192,7 @@ def _fit_problem(args, program: Program, entry, space):
         target_rgb = F.load_image(args.target)
         h, w = target_rgb.shape[:2]
         if args.validate:
-            validation = F.load_volume(args.validate, "--validate")
+            validation = vol = F.load_volume(args.validate, "--validate")
         box = box or (validation.bounds if validation is not None else R.RenderOptions().box)
     camera = camera or F.default_camera(box)
     ropts = R.RenderOptions(width=w, height=h, camera=camera, box=box)
@@ -209,6 +213,8 @@ def _fit_metrics(program: Program, entry, params: dict, space, problem, ropts, t
             metrics["validation_error"] = F.validation_error(program, entry.name, params, problem.split)
             metrics["validation_points"] = int(len(problem.split.val_points))
             metrics["init_validation_error"] = F.validation_error(program, entry.name, dict(space.base), problem.split)
+            metrics.update(_unclamped_metrics(program, entry, params, space, problem.split))
+            metrics.update(_param_metrics(program, entry, params, space, vol, metrics["notes"]))
         else:
             metrics["notes"].append("no validation error: an image target needs --validate VOLUME.npy")
         reference = target_rgb
@@ -235,12 +241,54 @@ def _fit_metrics(program: Program, entry, params: dict, space, problem, ropts, t
     return metrics
 
 
+def _unclamped_metrics(program: Program, entry, params: dict, space, split) -> dict:
+    """The validation error on the points off the target's plateaus (spec/fit.md), when it has one."""
+    from . import fit as F
+
+    levels = F.clamp_levels(split.val_values)
+    out = {"clamp": None, "unclamped_validation_error": None, "unclamped_validation_points": 0,
+           "init_unclamped_validation_error": None}
+    if levels == (None, None):
+        return out
+    keep = F.unclamped_mask(split.val_values, levels)
+    out["clamp"] = {"min": levels[0], "max": levels[1], "share": 1.0 - float(np.mean(keep))}
+    out["unclamped_validation_points"] = int(np.count_nonzero(keep))
+    if keep.any():
+        out["unclamped_validation_error"] = F.validation_error(program, entry.name, params, split, keep)
+        out["init_unclamped_validation_error"] = F.validation_error(program, entry.name, dict(space.base), split,
+                                                                    keep)
+    return out
+
+
+def _param_metrics(program: Program, entry, params: dict, space, vol, notes: list) -> dict:
+    """The parameter error modulo the params' symmetries, against the ground truth that the
+    volume's sidecar names (the same file and entry), at the fit and at the start."""
+    from .symmetry import find_symmetries, param_error
+
+    out = {"param_error": None, "init_param_error": None, "param_symmetries": None}
+    src = (vol.source or {}) if vol is not None else {}
+    try:
+        same = (program.path not in ("<stdin>", "-") and src.get("file")
+                and Path(src["file"]).resolve() == Path(program.path).resolve() and src.get("entry") == entry.name)
+        truth = program.param_values(src.get("params") or {}) if same else None
+    except SdfError:
+        truth = None
+    if truth is None or not set(space.free) <= set(src.get("params") or {}):
+        notes.append("no parameter error: the target's sidecar does not name this file and entry with its params")
+        return out
+    sym = find_symmetries(program, entry.name, space.free, truth, vol.bounds)
+    out["param_error"] = param_error(program, params, truth, sym)
+    out["init_param_error"] = param_error(program, dict(space.base), truth, sym)
+    out["param_symmetries"] = {n: [c.describe(program.param(n).type.size) for c in ch] for n, ch in sym.items()}
+    return out
+
+
 def _fit_report(args, program: Program, entry, space, problem, result, shaped: dict, metrics: dict) -> int:
     """The params found and the metrics on stdout, the JSON report; exit 130 when interrupted."""
     report = {
         "file": "<stdin>" if args.file == "-" else args.file, "entry": entry.name,
         "target": {"path": args.target, "kind": problem.kind}, "method": args.method, "loss": problem.loss,
-        "seed": args.seed, "time_limit": args.time_limit, "free": space.free,
+        "seed": args.seed, "time_limit": args.time_limit, "max_evals": args.max_evals, "free": space.free,
         "init": {p.name: p.shaped(space.base[p.name]) for p in program.params},
         "params": shaped, "best_loss": result.loss, "evaluations": result.evaluations,
         "iterations": result.iterations, "restarts": result.restarts, "time_s": result.seconds,

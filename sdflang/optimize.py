@@ -76,19 +76,21 @@ class Tracker:
         self.evals = 0
         self.iterations = 0
         self.curve: list = []
-        self.stage_end = math.inf
+        self.stage_end = self.stage_end_evals = math.inf
         self.restarts = 0
         self.t0 = time.perf_counter()
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
 
-    def stage(self, blur: float, seconds: float = math.inf) -> None:
-        """Start a stage: the loss with this blur (0: the final loss) for at most `seconds`."""
+    def stage(self, blur: float, seconds: float = math.inf, evals: float = math.inf) -> None:
+        """Start a stage: the loss with this blur (0: the final loss) for at most `seconds` and
+        `evals` evaluations."""
         if self.problem.blur > 0 and self.best < math.inf:
             self.pending.append(self.best_u.copy())
         self.problem.blur = blur
         self.stage_end = self.elapsed() + seconds if blur > 0 else math.inf
+        self.stage_end_evals = self.evals + evals if blur > 0 else math.inf
         if blur > 0:
             self.best, self.best_u = math.inf, self.final_u.copy()
         else:
@@ -99,7 +101,7 @@ class Tracker:
             raise _TimeUp
         if self.settings.max_evals is not None and self.evals >= self.settings.max_evals:
             raise _TimeUp("max-evals")
-        if self.elapsed() > self.stage_end:
+        if self.elapsed() > self.stage_end or self.evals >= self.stage_end_evals:
             raise _StageEnd
         U = np.clip(np.atleast_2d(np.asarray(U, dtype=np.float64)), 0.0, 1.0)
         losses = self.problem.batch(U)
@@ -187,12 +189,16 @@ def run_fit(problem: Problem, settings: FitSettings, on_progress=None) -> FitRes
 
 def _coarse(tr: Tracker, s: FitSettings, stages, x, run_stage) -> np.ndarray:
     """The coarse stages: each blur in turn from the last one's best, sharing coarse_share of the
-    time left; returns the best point of the last stage (the start of the final stage)."""
+    evaluations left under max_evals (then time does not end a stage: the run is reproducible),
+    else of the time left; returns the best point of the last stage (the start of the final stage)."""
     if not stages:
         return x
-    share = s.coarse_share * max(0.0, s.time_limit - tr.elapsed()) / len(stages)
+    if s.max_evals is not None:
+        share, share_evals = math.inf, s.coarse_share * max(0, s.max_evals - tr.evals) / len(stages)
+    else:
+        share, share_evals = s.coarse_share * max(0.0, s.time_limit - tr.elapsed()) / len(stages), math.inf
     for i, blur in enumerate(stages):
-        tr.stage(blur, share)
+        tr.stage(blur, share, share_evals)
         tr.batch([x])
         try:
             run_stage(x, i)

@@ -230,7 +230,8 @@ def test_quick_start_says_make_installs_the_checkout_editable():
 # ==================================================================================================
 # 8. scripts/system-deps.sh: waits for apt's locks, fails loudly, make writes no stamp then
 # ==================================================================================================
-PACKAGES = ["libegl1", "libegl-mesa0", "libgl1-mesa-dri", "chromium", "mesa-vulkan-drivers", "ocl-icd-opencl-dev"]
+PACKAGES = ["libegl1", "libegl-mesa0", "libgl1-mesa-dri", "chromium", "mesa-vulkan-drivers", "ocl-icd-opencl-dev",
+            "pocl-opencl-icd"]
 
 FAKE_DPKG = """#!/bin/sh
 # dpkg -s PKG: installed when $FAKE_STATE/installed lists it
