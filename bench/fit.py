@@ -12,8 +12,12 @@ through `sdfc fit`:
 - analysis-by-synthesis (AS) against the image: cmaes, powell (the seed's CMA-ES-AS, Powell-AS),
   validated on the same volume.
 
-    .venv/bin/python bench/fit.py [--time-limit 110] [--as-time-limit 60] [--only NAME...]
+    .venv/bin/python bench/fit.py [--max-evals N] [--as-max-evals N] [--time-cap S] [--only NAME...]
         [--methods pf:cmaes as:powell ...] [--out results.json] [--markdown]
+
+Each run's budget is sdfc fit's default number of evaluations (spec/fit.md), or --max-evals
+(volume targets) and --as-max-evals (renders of image targets), so the table is the same on any
+machine; --time-cap (default none) only caps each run.
 
 The results (JSON) go to --out; --markdown prints the table. Porous [28D] has no initial T in
 the seed; its fits start from every matrix entry at 1.5, the middle of the declared [-4, 7].
@@ -113,12 +117,12 @@ def run(args) -> list[dict]:
             out = work / f"{name}-{kind}-{m}.json"
             argv = ["fit", sdf, "--method", m, "--seed", args.seed, "--json", out, "--progress", "off",
                     *[x for v in init for x in ("--init", v)]]
+            budget = args.max_evals if kind == "pf" else args.as_max_evals
+            argv += (["--max-evals", budget] if budget else []) + (["--time-limit", args.time_cap] if args.time_cap else [])
             if kind == "pf":
-                argv += ["--target", vol, "--time-limit", args.time_limit, "--render-size", "256x256",
-                         "--camera", CAMERA]
+                argv += ["--target", vol, "--render-size", "256x256", "--camera", CAMERA]
             else:
-                argv += ["--target", img, "--validate", vol, "--time-limit", args.as_time_limit, f"--box={BOX}",
-                         "--camera", CAMERA]
+                argv += ["--target", img, "--validate", vol, f"--box={BOX}", "--camera", CAMERA]
             t0 = time.perf_counter()
             rc, stdout, err = sdfc(*argv)
             wall = time.perf_counter() - t0
@@ -175,27 +179,28 @@ def short_params(row) -> str:
 
 
 def markdown(results: list[dict]) -> str:
-    lines = ["| problem | method | val. error | unclamped val. error | param. error (mod sym.) | FLIP | SSIM | time s | "
-             "best found at s | stopped | params found | seed: val. error / FLIP / time |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---|---|"]
+    lines = ["| problem | method | val. error | unclamped val. error | param. error (mod sym.) | FLIP | SSIM | "
+             "evaluations | time s | best found at s | stopped | params found | seed: val. error / FLIP / time |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|"]
     for r in results:
         method = r["method"].replace("pf:", "").replace("as:", "") + ("-PF" if r["method"].startswith("pf") else "-AS")
         if "na" in r:
-            lines.append(f"| {r['label']} | {method} | N/A | | | | | | | | {r['na']} | {SEED[r['problem']].get(r['method'], '-')} |")
+            lines.append(f"| {r['label']} | {method} | N/A | | | | | | | | | {r['na']} | {SEED[r['problem']].get(r['method'], '-')} |")
         elif "error" in r:
-            lines.append(f"| {r['label']} | {method} | error | | | | | | | | {r['error']} | {SEED[r['problem']].get(r['method'], '-')} |")
+            lines.append(f"| {r['label']} | {method} | error | | | | | | | | | {r['error']} | {SEED[r['problem']].get(r['method'], '-')} |")
         else:
             lines.append(f"| {r['label']} | {method} | {fmt(r['validation_error'])} | "
                          f"{fmt(r.get('unclamped_validation_error'))} | {fmt(r.get('param_error'))} | {fmt(r['flip'])} | "
-                         f"{fmt(r['ssim'], 4)} | {r['time_s']:.1f} | {r.get('best_at_s', 0):.1f} | {r['stopped']} | "
+                         f"{fmt(r['ssim'], 4)} | {r.get('evaluations', '-')} | {r['time_s']:.1f} | {r.get('best_at_s', 0):.1f} | {r['stopped']} | "
                          f"{short_params(r)} | {SEED[r['problem']].get(r['method'], '-')} |")
     return "\n".join(lines)
 
 
 def cli() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--time-limit", default="110", help="seconds per parameter-fitting run (default 110)")
-    ap.add_argument("--as-time-limit", default="60", help="seconds per analysis-by-synthesis run (default 60)")
+    ap.add_argument("--max-evals", help="evaluations per parameter-fitting run (default: sdfc fit's)")
+    ap.add_argument("--as-max-evals", help="renders per analysis-by-synthesis run (default: sdfc fit's)")
+    ap.add_argument("--time-cap", help="seconds at most per run (default: none)")
     ap.add_argument("--seed", default="0")
     ap.add_argument("--only", nargs="+", metavar="NAME", help="problems, e.g. gyroid_1d spheres_2d")
     ap.add_argument("--methods", nargs="+", default=METHODS, choices=METHODS)

@@ -28,6 +28,7 @@ from .optimize import (  # noqa: F401 (the optimizers' API, re-exported)
     FitResult,
     FitSettings,
     Tracker,
+    default_max_evals,
     default_tol,
     run_fit,
 )

@@ -56,8 +56,9 @@ def add_parsers(sub) -> None:
     ft.add_argument("--free", nargs="+", metavar="NAME", help="the params to fit (default: all)")
     ft.add_argument("--init", action="append", default=[], metavar="NAME=VALUE",
                     help="a start value (default: the param's default); also sets params that are not free")
-    ft.add_argument("--time-limit", type=float, default=120.0, metavar="S", help="seconds (default 120)")
-    ft.add_argument("--max-evals", type=int, metavar="N", help="stop after N evaluations (candidates scored)")
+    ft.add_argument("--max-evals", type=int, metavar="N", help="the budget: stop after N evaluations (candidates "
+                    "scored; default 10000 + 2000 per free component, 500 + 100 per component for images)")
+    ft.add_argument("--time-limit", type=float, metavar="S", help="a cap in seconds (default: none)")
     ft.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
     ft.add_argument("--popsize", type=int, metavar="N", help="CMA-ES population (default 4 + 3 ln d)")
     ft.add_argument("--json", metavar="OUT.json", help="write the params found, the loss curve, time and metrics")
@@ -120,7 +121,7 @@ def cmd_fit(args) -> int:
     for name in args.free or []:
         program.param(name)
     space = F.make_space(program, args.free, init)
-    if not (args.time_limit > 0 and math.isfinite(args.time_limit)):
+    if args.time_limit is not None and not (args.time_limit > 0 and math.isfinite(args.time_limit)):
         raise error("--time-limit: must be a positive number of seconds")
     if args.seed < 0:
         raise error("--seed: must be a non-negative integer")
@@ -138,8 +139,10 @@ def cmd_fit(args) -> int:
     problem, space, ropts, target_rgb, vol = _fit_problem(args, program, entry, space)
     print(f"sdfc fit: {space.dim} free component(s) of {', '.join(space.free)}; method {args.method}, loss "
           f"{problem.loss}, evaluating on {problem.device}", file=sys.stderr)
-    settings = F.FitSettings(method=args.method, time_limit=args.time_limit, seed=args.seed, popsize=args.popsize,
-                             max_evals=args.max_evals)
+    if args.max_evals is None:
+        args.max_evals = F.default_max_evals(problem.kind, space.dim)
+    settings = F.FitSettings(method=args.method, seed=args.seed, popsize=args.popsize, max_evals=args.max_evals,
+                             time_limit=math.inf if args.time_limit is None else args.time_limit)
     show = sys.stderr.isatty() if args.progress is None else args.progress == "on"
     update, bar = F.progress_printer(args.method) if show else (None, None)
     try:

@@ -40,7 +40,7 @@ class _Converged(Exception):
 @dataclass
 class FitSettings:
     method: str = "cmaes"
-    time_limit: float = 120.0
+    time_limit: float = math.inf    # seconds: a cap (the budget is max_evals)
     seed: int = 0
     popsize: int | None = None      # CMA-ES: default 4 + floor(3 ln d)
     sigma0: float = 0.25            # CMA-ES: initial step, in units of each param's range
@@ -151,6 +151,12 @@ class Tracker:
                 self.curve.append([self.evals, round(self.elapsed(), 4), self.final, 0.0])
 
 
+def default_max_evals(kind: str, dim: int) -> int:
+    """The default budget: 10000 + 2000 d evaluations of a volume loss, 500 + 100 d renders of an
+    image target (spec/fit.md)."""
+    return 10000 + 2000 * dim if kind == "volume" else 500 + 100 * dim
+
+
 def default_tol(problem: Problem) -> float:
     """The loss at which a fit counts as exact: relative squared error 1e-20 (l2), log10 -20 (fourier;
     rounding in the float64 DFTs leaves about -22), -12 for images."""
@@ -193,10 +199,11 @@ def _coarse(tr: Tracker, s: FitSettings, stages, x, run_stage) -> np.ndarray:
     else of the time left; returns the best point of the last stage (the start of the final stage)."""
     if not stages:
         return x
+    share = share_evals = math.inf
     if s.max_evals is not None:
-        share, share_evals = math.inf, s.coarse_share * max(0, s.max_evals - tr.evals) / len(stages)
-    else:
-        share, share_evals = s.coarse_share * max(0.0, s.time_limit - tr.elapsed()) / len(stages), math.inf
+        share_evals = s.coarse_share * max(0, s.max_evals - tr.evals) / len(stages)
+    elif math.isfinite(s.time_limit):
+        share = s.coarse_share * max(0.0, s.time_limit - tr.elapsed()) / len(stages)
     for i, blur in enumerate(stages):
         tr.stage(blur, share, share_evals)
         tr.batch([x])
@@ -307,4 +314,4 @@ def _shgo(tr: Tracker, x0, s: FitSettings, stages) -> None:
 
     shgo(tr.one, [(0.0, 1.0)] * d, n=128, iters=10 ** 6, sampling_method="sobol",
          minimizer_kwargs={"method": "L-BFGS-B", "jac": jac, "options": _lbfgsb(d)["options"]},
-         options={"maxtime": s.time_limit})
+         options={"maxtime": s.time_limit} if math.isfinite(s.time_limit) else {})

@@ -389,7 +389,7 @@ def test_make_writes_no_stamp_when_system_deps_fails(tmp_path):
 def test_readme_names_the_system_packages():
     text = " ".join(quick_start().split())
     assert "`libegl1 libegl-mesa0 libgl1-mesa-dri`" in text and "`chromium`" in text
-    assert "`clang` when no Clang exists" in text
+    assert "`pocl-opencl-icd`" in text and "`clang` if none" in text
     assert "waits up to 10 minutes" in text and "exits non-zero" in text
 
 

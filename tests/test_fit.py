@@ -197,6 +197,31 @@ def test_fixed_params_and_determinism(capsys, tmp_path):
     assert reps[0]["free"] == ["t"]
 
 
+def test_the_budget_is_evaluations_and_reproducible(capsys, tmp_path):
+    """--max-evals ends a run the same way on every machine: coarse stages (the Fourier loss's)
+    share evaluations, not time; two runs give the same params, loss and evaluations. Without it
+    the budget is 10000 + 2000 per free component."""
+    target = sample(capsys, tmp_path, GYROID_3D, 16)
+    reps = []
+    for run in range(2):
+        out = tmp_path / f"fit{run}.json"
+        rc, _, err = sdfc(capsys, "fit", GYROID_3D, "--target", target, "--init", "eta=300", "--init", "a=6",
+                          "--init", "t=0", "--max-evals", "400", "--json", out, "--render-size", "16x16")
+        assert rc == 0, err
+        reps.append(json.loads(out.read_text()))
+    a, b = reps
+    assert a["stopped"] == "max-evals" and 400 <= a["evaluations"] < 400 + 16 and a["max_evals"] == 400
+    assert a["time_limit"] is None
+    assert a["params"] == b["params"] and a["best_loss"] == b["best_loss"] and a["evaluations"] == b["evaluations"]
+    blurs = [p[3] for p in a["loss_curve"]]
+    assert 4.0 in blurs and 0.0 in blurs       # the coarse stages ran, and the final loss after them
+    out = tmp_path / "default.json"
+    rc, _, err = sdfc(capsys, "fit", GYROID_1D, "--target", sample(capsys, tmp_path, GYROID_1D, 8, "g1.npy"),
+                      "--json", out, "--render-size", "8x8")
+    assert rc == 0, err
+    assert json.loads(out.read_text())["max_evals"] == 10000 + 2000 * 1
+
+
 # --- bad inputs ----------------------------------------------------------------------------------------
 def _fit_error(capsys, *argv) -> str:
     rc, _, err = sdfc(capsys, "fit", *argv)
@@ -246,6 +271,7 @@ def test_bad_params_and_options(capsys, tmp_path):
     assert "outside the declared range" in _fit_error(capsys, GYROID_3D, "--target", good, "--init", "a=50")
     assert "expected NAME=VALUE" in _fit_error(capsys, GYROID_3D, "--target", good, "--init", "a")
     assert "--time-limit" in _fit_error(capsys, GYROID_3D, "--target", good, "--time-limit", "0")
+    assert "--max-evals" in _fit_error(capsys, GYROID_3D, "--target", good, "--max-evals", "0")
     err = _fit_error(capsys, SPHERES_2D, "--target", good, "--method", "shgo")
     assert "may jump" in err and "floor" in err and "cmaes" in err
     assert "impractical" in _fit_error(capsys, POROUS_28D, "--target", good, "--method", "shgo",
