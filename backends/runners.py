@@ -81,6 +81,14 @@ def evaluate(backend: str, program: Program, points, entry: str | None = None,
     if function not in FUNCTIONS:
         raise error(f"unknown function '{function}'; choose one of {', '.join(FUNCTIONS)}")
     check_math(math)
+    if function == "param-grad":
+        if backend != "numpy":
+            raise error("--function param-grad runs on the numpy reference evaluator (--backend numpy): the "
+                        "generated code has no parameter derivatives")
+        from sdflang.paramgrad import evaluate_param_grad
+
+        values, grads = evaluate_param_grad(program, points, entry, params, double=double, math=math)
+        return np.concatenate([values[:, None], grads], axis=1)
     if backend == "numpy":
         values = program.evaluate(points, entry=entry, params=params, double=double, math=math)
         if function == "eval":

@@ -15,7 +15,7 @@ GLSL_MODES = ("standalone", "include", "shadertoy", "vulkan")  # sdfc compile --
 MATH_MODES = ("precise", "fast", "native")  # --math (spec/abi.md, "Math modes")
 DEFAULT_MATH = "fast"
 EVAL_BACKENDS = ("numpy", "c", "opencl", "glsl", "wgsl")  # sdfc eval --backend: the reference, then generated code
-FUNCTIONS = ("eval", "normalized", "lipschitz")  # sdfc eval --function
+FUNCTIONS = ("eval", "normalized", "lipschitz", "param-grad")  # sdfc eval --function
 
 # --- the tracer (sdflang/render.py, backends/opencl/tracer.cl) ------------------------------------
 # name -> (the kernel's code, what it does); "every-N" takes its N from the name (every-10, ...)
