@@ -6,9 +6,10 @@ target image is rendered with `sdfc render` (128x128, the renderer's view scaled
 Every method that applies then fits the params from the seed's initial values (Table 3, "Init.")
 through `sdfc fit`:
 
-- parameter fitting (PF) against the volume: shgo, basinhopping, cmaes, powell; shgo and
+- parameter fitting (PF) against the volume: shgo, basinhopping, cmaes, powell, lbfgs; shgo and
   basinhopping follow gradients and are not applicable where the field jumps with the params
-  (Spheres [2D]: cell hashes), and shgo not above 10 dimensions (Porous [28D]);
+  (Spheres [2D]: cell hashes), and shgo not above 10 dimensions (Porous [28D]); lbfgs, the exact
+  gradients of sdflang.paramgrad, likewise not on Spheres [2D];
 - analysis-by-synthesis (AS) against the image: cmaes, powell (the seed's CMA-ES-AS, Powell-AS),
   validated on the same volume.
 
@@ -54,7 +55,7 @@ PROBLEMS = [
     ("gyroid_5d", "Gyroid [5D]", ["eta=200", "a=6,6,6", "t=6"], "3e-4 (CMA-ES)", 3e-4),
     ("porous_28d", "Porous [28D]", ["eta=50", f"T1={MID}", f"T2={MID}", f"T3={MID}"], "1.00 (all)", 0.5),
 ]
-METHODS = ["pf:shgo", "pf:basinhopping", "pf:cmaes", "pf:powell", "as:cmaes", "as:powell"]
+METHODS = ["pf:shgo", "pf:basinhopping", "pf:cmaes", "pf:powell", "pf:lbfgs", "as:cmaes", "as:powell"]
 
 # The seed's Table 2 (validation error / FLIP / time; a limit of about 20 minutes, hardware not stated); no Powell-PF
 SEED = {
@@ -76,6 +77,8 @@ SEED = {
 def not_applicable(name: str, method: str) -> str | None:
     kind, m = method.split(":")
     if kind == "pf" and m in ("shgo", "basinhopping") and name == "spheres_2d":
+        return "the field jumps with eta (cell hashes): no gradients"
+    if kind == "pf" and m == "lbfgs" and name == "spheres_2d":
         return "the field jumps with eta (cell hashes): no gradients"
     if kind == "pf" and m == "shgo" and name == "porous_28d":
         return "28 dimensions: SHGO triangulates its samples"
@@ -136,7 +139,8 @@ def run(args) -> list[dict]:
                            clamped_share=(met.get("clamp") or {}).get("share"), param_error=met.get("param_error"),
                            init_param_error=met.get("init_param_error"),
                            time_s=rep["time_s"], wall_s=wall, params=rep["params"], free=rep["free"],
-                           evaluations=rep["evaluations"], stopped=rep["stopped"], best_loss=rep["best_loss"],
+                           evaluations=rep["evaluations"], gradient_evaluations=rep.get("gradient_evaluations", 0),
+                           stopped=rep["stopped"], best_loss=rep["best_loss"],
                            backend=rep["backend"], best_at_s=best_at(rep),
                            init_validation_error=met.get("init_validation_error"))
             results.append(row)
@@ -178,10 +182,19 @@ def short_params(row) -> str:
     return ", ".join(parts)
 
 
+def _evals(r: dict) -> str:
+    """Evaluations, and how many of them with the exact gradient (lbfgs)."""
+    n, g = r.get("evaluations"), r.get("gradient_evaluations") or 0
+    return "-" if n is None else f"{n} ({g} with grad.)" if g else str(n)
+
+
 def markdown(results: list[dict]) -> str:
     lines = ["| problem | method | val. error | unclamped val. error | param. error (mod sym.) | FLIP | SSIM | "
              "evaluations | time s | best found at s | stopped | params found | seed: val. error / FLIP / time |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|"]
+    order = {name: i for i, (name, *_) in enumerate(PROBLEMS)}
+    results = sorted(results, key=lambda r: (order.get(r["problem"], len(order)), METHODS.index(r["method"])
+                                             if r["method"] in METHODS else len(METHODS)))
     for r in results:
         method = r["method"].replace("pf:", "").replace("as:", "") + ("-PF" if r["method"].startswith("pf") else "-AS")
         if "na" in r:
@@ -191,7 +204,7 @@ def markdown(results: list[dict]) -> str:
         else:
             lines.append(f"| {r['label']} | {method} | {fmt(r['validation_error'])} | "
                          f"{fmt(r.get('unclamped_validation_error'))} | {fmt(r.get('param_error'))} | {fmt(r['flip'])} | "
-                         f"{fmt(r['ssim'], 4)} | {r.get('evaluations', '-')} | {r['time_s']:.1f} | {r.get('best_at_s', 0):.1f} | {r['stopped']} | "
+                         f"{fmt(r['ssim'], 4)} | {_evals(r)} | {r['time_s']:.1f} | {r.get('best_at_s', 0):.1f} | {r['stopped']} | "
                          f"{short_params(r)} | {SEED[r['problem']].get(r['method'], '-')} |")
     return "\n".join(lines)
 

@@ -475,9 +475,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="set a param: one number, or comma-separated numbers for vec3 (3) and mat3 (9, row-major)")
     ev.add_argument("--double", action="store_true", help="evaluate in float64")
     ev.add_argument("--function", choices=FUNCTIONS, default=FUNCTIONS[0],
-                    help="the generated function: the entry (default), the normalized entry f / L, the runtime "
-                    "Lipschitz bound L(params) (repeated for every point), or param-grad: the entry and its "
-                    "derivatives by every param component, (N, 1 + n) (numpy only)")
+                    help="the entry (default), f / L, the runtime bound L(params) (at every point), or param-grad: "
+                    "the entry and its derivatives by every param component, (N, 1 + n) (numpy only)")
     _math_option(ev, "the float functions of the generated code (numpy models 'fast' exactly and evaluates "
                  "'native' as 'precise')")
     ev.set_defaults(func=cmd_eval)

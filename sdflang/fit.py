@@ -36,7 +36,7 @@ from .program import Program
 
 VOLUME_FORMAT = "sdflang-volume"
 
-GRADIENT_METHODS = ("basinhopping", "shgo")   # local steps by L-BFGS-B with finite-difference gradients
+GRADIENT_METHODS = ("basinhopping", "shgo", "lbfgs")   # local steps by L-BFGS-B (lbfgs: with exact gradients)
 VALIDATION_POINTS = 32768                      # held-out points drawn for the validation error
 VALIDATION_SEED = 20250101                     # fixed, so every fit of one target uses the same points
 LOG_EPS = 1e-30                                # the floor inside the logarithms of the losses

@@ -176,7 +176,10 @@ def _fit_problem(args, program: Program, entry, space):
     _check_float32(program, {n: list(v) for n, v in space.base.items()}, "render")
     if suffix == ".png":
         require("sdfc fit with an image target", "render", "pyopencl", "PIL")
-    needs = (["cma"] if args.method == "cmaes" else []) + (["scipy"] if args.method != "cmaes" or args.loss == "fourier"
+    if args.method == "lbfgs" and suffix == ".png":
+        raise error("--method lbfgs follows the exact gradient of a volume loss; an image target has none "
+                    "(use --method cmaes or powell)")
+    needs = (["cma"] if args.method in ("cmaes", "lbfgs") else []) + (["scipy"] if args.method != "cmaes" or args.loss == "fourier"
                                                           else [])
     require(f"sdfc fit --method {args.method}" + (" --loss fourier" if args.loss == "fourier" else ""), "fit", *needs)
     _warn_without_progress_bar(args.progress)
@@ -294,7 +297,8 @@ def _fit_report(args, program: Program, entry, space, problem, result, shaped: d
         "seed": args.seed, "time_limit": args.time_limit, "max_evals": args.max_evals, "free": space.free,
         "init": {p.name: p.shaped(space.base[p.name]) for p in program.params},
         "params": shaped, "best_loss": result.loss, "evaluations": result.evaluations,
-        "iterations": result.iterations, "restarts": result.restarts, "time_s": result.seconds,
+        "iterations": result.iterations, "restarts": result.restarts,
+        "gradient_evaluations": result.grad_evals, "time_s": result.seconds,
         "stopped": result.stopped, "backend": problem.device,
         "loss_curve": result.curve, "metrics": metrics,
     }

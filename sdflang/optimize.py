@@ -17,9 +17,12 @@ import numpy as np
 from .diagnostics import error
 from .tables import FIT_METHODS as METHODS
 
+PENALTY = 1e3                                  # the loss of a candidate whose field is not finite (as fit.PENALTY)
+
 if TYPE_CHECKING:
     from .fit import Problem
 
+LBFGS_STARTS = 64                              # lbfgs: random points scored on the coarsest loss per restart
 COARSE_GENERATIONS = (50, 25)                  # CMA-ES generations per coarse stage: at most 50 + 25 d
 SHGO_MAX_DIM = 10                              # SHGO triangulates its samples: not beyond this
 
@@ -60,6 +63,7 @@ class FitResult:
     stopped: str                    # converged | finished | time-limit | max-evals | interrupted
     curve: list = field(default_factory=list)
     restarts: int = 0
+    grad_evals: int = 0             # evaluations with the exact gradient (lbfgs)
 
 
 class Tracker:
@@ -78,6 +82,7 @@ class Tracker:
         self.curve: list = []
         self.stage_end = self.stage_end_evals = math.inf
         self.restarts = 0
+        self.grad_evals = 0
         self.t0 = time.perf_counter()
 
     def elapsed(self) -> float:
@@ -97,14 +102,35 @@ class Tracker:
             self.best, self.best_u = self.final, self.final_u.copy()
 
     def batch(self, U) -> np.ndarray:
-        if self.elapsed() > self.settings.time_limit:
-            raise _TimeUp
-        if self.settings.max_evals is not None and self.evals >= self.settings.max_evals:
-            raise _TimeUp("max-evals")
+        self._check()
         if self.elapsed() > self.stage_end or self.evals >= self.stage_end_evals:
             raise _StageEnd
         U = np.clip(np.atleast_2d(np.asarray(U, dtype=np.float64)), 0.0, 1.0)
         losses = self.problem.batch(U)
+        self._record(U, losses)
+        return losses
+
+    def _check(self) -> None:
+        if self.elapsed() > self.settings.time_limit:
+            raise _TimeUp
+        if self.settings.max_evals is not None and self.evals >= self.settings.max_evals:
+            raise _TimeUp("max-evals")
+
+    def exact(self, u):
+        """The loss at u (the current stage's) and its exact gradient (fit_grad: the IR's
+        derivatives, volume targets), one evaluation."""
+        from .fit_grad import loss_and_grad
+
+        self._check()
+        if self.elapsed() > self.stage_end or self.evals >= self.stage_end_evals:
+            raise _StageEnd
+        u = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
+        loss, grad = loss_and_grad(self.problem, u)
+        self.grad_evals += 1
+        self._record(u[None], np.array([loss if math.isfinite(loss) else PENALTY]))
+        return (loss if math.isfinite(loss) else PENALTY), grad
+
+    def _record(self, U, losses) -> None:
         self.evals += len(U)
         self.iterations += 1
         i = int(np.argmin(losses))
@@ -117,7 +143,6 @@ class Tracker:
             self.on_progress(self)
         if self.problem.blur == 0 and self.final <= self.tol:
             raise _Converged
-        return losses
 
     def one(self, u) -> float:
         return float(self.batch([u])[0])
@@ -178,7 +203,8 @@ def run_fit(problem: Problem, settings: FitSettings, on_progress=None) -> FitRes
     try:
         tr.stage(0.0)
         tr.batch([x0])
-        driver = {"cmaes": _cmaes, "powell": _powell, "basinhopping": _basinhopping, "shgo": _shgo}[settings.method]
+        driver = {"cmaes": _cmaes, "powell": _powell, "basinhopping": _basinhopping, "shgo": _shgo,
+                  "lbfgs": _lbfgs}[settings.method]
         driver(tr, x0, settings, stages)
     except _TimeUp as exc:
         stopped = "max-evals" if exc.args else "time-limit"
@@ -190,7 +216,8 @@ def run_fit(problem: Problem, settings: FitSettings, on_progress=None) -> FitRes
         tr.settle()
     except KeyboardInterrupt:
         stopped = "interrupted"
-    return FitResult(tr.final_u, tr.final, tr.evals, tr.iterations, tr.elapsed(), stopped, tr.curve, tr.restarts)
+    return FitResult(tr.final_u, tr.final, tr.evals, tr.iterations, tr.elapsed(), stopped, tr.curve, tr.restarts,
+                     tr.grad_evals)
 
 
 def _coarse(tr: Tracker, s: FitSettings, stages, x, run_stage) -> np.ndarray:
@@ -251,6 +278,36 @@ def _cmaes(tr: Tracker, x0, s: FitSettings, stages) -> None:
         x = _coarse(tr, s, stages, x, lambda xs, i, p=pop, sd=seed: _cma_run(tr, xs, s.sigma0 * 0.5 ** i, p, sd + i, True))
         _cma_run(tr, x, s.sigma0 * 0.5 ** len(stages), pop, seed + 9)
         x = rng.uniform(0.0, 1.0, d)
+
+
+def _lbfgs(tr: Tracker, x0, s: FitSettings, stages) -> None:
+    """L-BFGS-B with exact gradients (volume targets), multistart: each pass runs L-BFGS-B on the
+    coarse stages' losses in turn (their gradients too: fit_grad.amplitude_loss_grad), then on
+    the final loss, each from the last one's best; later passes start from a uniformly random
+    point (default_rng(seed)), until a limit or convergence."""
+    from scipy.optimize import minimize
+
+    d = len(x0)
+    rng = np.random.default_rng(s.seed)
+    x = np.asarray(x0, dtype=np.float64)
+    bounds = [(0.0, 1.0)] * d
+    coarse = {"ftol": 1e-6, "gtol": 1e-8, "maxiter": 200}   # a coarse stage only needs the basin
+    final = {"ftol": 1e-15, "gtol": 1e-14, "maxiter": 2000, "maxfun": 10 ** 6}
+
+    def run_stage(xs, i):
+        minimize(tr.exact, xs, method="L-BFGS-B", jac=True, bounds=bounds, options=coarse)
+
+    for restart in range(10 ** 6):
+        tr.restarts = restart
+        if restart and stages:  # the best of a batch of random points on the coarsest loss
+            U = rng.uniform(0.0, 1.0, (LBFGS_STARTS, d))
+            tr.stage(stages[0])
+            x = U[int(np.argmin(tr.batch(U)))]
+            tr.stage(0.0)
+        x = _coarse(tr, s, stages, x, run_stage)
+        minimize(tr.exact, x, method="L-BFGS-B", jac=True, bounds=bounds, options=final)
+        if not stages:
+            x = rng.uniform(0.0, 1.0, d)
 
 
 def _powell(tr: Tracker, x0, s: FitSettings, stages) -> None:
