@@ -64,6 +64,7 @@ class Options:
     glsl_push_constants: bool = False  # vulkan: the params as push constants instead of a uniform block
     bound_leaves: int = 16  # boxes of the k-d tree of the runtime Lipschitz bound (sdflang.bounds)
     math: str = DEFAULT_MATH  # precise | fast | native (spec/abi.md, "Math modes")
+    param_grad: bool = False  # also P_param_grad: the entry and its derivatives by every param (spec/abi.md)
 
 
 def check_prefix(prefix: str) -> str:
@@ -614,12 +615,13 @@ class CLikeRenderer:
         """The header comment's lines naming what the file defines (spec/abi.md); ``more`` ends
         the second line."""
         box = ", {box}()".format(**self.names()) if self.has_box() else ""
+        box += ", {param_grad}()".format(**self.names()) if self.opts.param_grad else ""
         return ["Interface (spec/abi.md): {params}, {defaults}(), {eval}(),".format(**self.names()),
                 "{lipschitz}(), {normalized}()".format(**self.names()) + box + more]
 
     def names(self) -> dict[str, str]:
         return {k: symbol(self.prefix, k) for k in ("params", "defaults", "eval", "kernel", "u", "sdf", "lipschitz",
-                                                     "normalized", "grid", "box")}
+                                                     "normalized", "grid", "box", "param_grad")}
 
     def bound_body(self) -> list[str]:
         from sdflang import bounds
@@ -659,6 +661,42 @@ class CLikeRenderer:
         unused = "    (void)lox; (void)loy; (void)loz; (void)hix; (void)hiy; (void)hiz; (void)params;"
         return self.box_doc() + [sig, unused] + body + ["}", ""]
 
+    # --- P_param_grad: the entry and its derivatives by the params --------------------------------
+    def emit_outputs(self, roots: list[int], assign: str) -> list[str]:
+        """The statements computing several nodes, then `assign.format(k, value)` for each."""
+        ids = self.g.reachable(roots)
+        self._trig = self._trig_pairs(ids)
+        self._loops = self._loop_nests(ids)
+        body: list[str] = []
+        self._scope(ids, frozenset(), body, 1)
+        return body + ["    " + assign.format(k, self.expr[r]) for k, r in enumerate(roots)]
+
+    def param_grad_signature(self, n: int) -> tuple[list[str], str, list[str]]:
+        """The function's first lines, the statement storing output k, its last lines (C, CUDA,
+        OpenCL: out[0] the value, out[1 + k] the derivatives)."""
+        R, N = self.real, self.names()
+        return ([f"{self.param_grad_qualifier()}void {N['param_grad']}({R} px, {R} py, {R} pz, const {N['params']} "
+                 f"*params, {R} *out) {{", "    (void)px; (void)py; (void)pz; (void)params;"], "out[{0}] = {1};", ["}"])
+
+    def param_grad_qualifier(self) -> str:
+        return self.function_qualifier
+
+    def param_grad_function(self) -> list[str]:
+        """P_param_grad: the entry and its forward-mode derivatives by every param component
+        (sdflang.paramgrad's IR, emitted by this target's walk)."""
+        from dataclasses import replace
+
+        from sdflang.paramgrad import param_graph
+
+        pg = param_graph(self.p, self.entry.name)
+        sub = type(self)(replace(self.p, graph=pg.graph), self.entry.name, self.opts)
+        first, assign, last = self.param_grad_signature(1 + len(pg.comps))
+        comps = ", ".join(f"{n}[{i}]" if self.p.param(n).type.size > 1 else n for n, i in pg.comps)
+        N = self.names()
+        doc = [self._comment(f"{N['eval']} and its derivatives by the params (spec/abi.md, \"Parameter gradients\"): "
+                             f"[0] the value, then d/d{{{comps}}}.")]
+        return doc + first + sub.emit_outputs([pg.root, *pg.grads], assign) + last + [""]
+
     def bound_functions(self) -> list[str]:
         """P_lipschitz(params) and the normalized entry f / L (spec/abi.md), and P_box where the
         entry has it."""
@@ -673,6 +711,8 @@ class CLikeRenderer:
                            f"    return L > {zero} ? d / L : d;", "}", ""]
         if self.has_box():
             out += self.box_function()
+        if self.opts.param_grad:
+            out += self.param_grad_function()
         return out
 
     def render(self) -> str:

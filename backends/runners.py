@@ -83,8 +83,8 @@ def evaluate(backend: str, program: Program, points, entry: str | None = None,
     check_math(math)
     if function == "param-grad":
         if backend != "numpy":
-            raise error("--function param-grad runs on the numpy reference evaluator (--backend numpy): the "
-                        "generated code has no parameter derivatives")
+            raise error("--function param-grad runs on the numpy reference evaluator (--backend numpy); the "
+                        "generated code's are sdfc compile --function param-grad (spec/abi.md)")
         from sdflang.paramgrad import evaluate_param_grad
 
         values, grads = evaluate_param_grad(program, points, entry, params, double=double, math=math)

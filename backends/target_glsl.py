@@ -146,6 +146,11 @@ class GLSLRenderer(CLikeRenderer):
             return f"mat3({', '.join(cols)})"
         return f"{p.type}({', '.join(lits)})"
 
+    def param_grad_signature(self, n: int) -> tuple[list[str], str, list[str]]:
+        N = self.names()
+        return ([f"void {N['param_grad']}(vec3 p, {N['params']} params, out float result[{n}]) {{"],
+                "result[{0}] = {1};", ["}"])
+
     def bound_functions(self) -> list[str]:
         N, zero = self.names(), float_literal(0.0, self.d, self.opts.double)
         doc, norm_doc = self.bound_docs()
@@ -161,6 +166,8 @@ class GLSLRenderer(CLikeRenderer):
             b, res = box_code(self, ["lo.x", "lo.y", "lo.z"], ["hi.x", "hi.y", "hi.z"])
             out += self.box_doc() + [f"vec3 {N['box']}(vec3 lo, vec3 hi, {N['params']} params) {{"]
             out += box_lines(b, [f"    return vec3({', '.join(res)});"]) + ["}", ""]
+        if self.opts.param_grad:
+            out += self.param_grad_function()
         return out
 
     def _version(self) -> list[str]:

@@ -30,6 +30,9 @@ class OpenCLRenderer(CLikeRenderer):
     def unroll_pragma(self, cells: int) -> list[str]:
         return ["#pragma unroll"]
 
+    def param_grad_qualifier(self) -> str:
+        return "SDF_INLINE "
+
     def render_file(self, body: list[str]) -> str:
         from .dialects import opencl_real_prelude
 

@@ -107,6 +107,11 @@ class WGSLRenderer(CLikeRenderer):
             row["offset"] = at
         return rows
 
+    def param_grad_signature(self, n: int) -> tuple[list[str], str, list[str]]:
+        N = self.names()
+        return ([f"fn {N['param_grad']}(p: vec3<f32>, params: {N['params']}) -> array<f32, {n}> {{",
+                 f"    var result: array<f32, {n}>;"], "result[{0}] = {1};", ["    return result;", "}"])
+
     def bound_functions(self) -> list[str]:
         N, zero = self.names(), float_literal(0.0, self.d, False)
         doc, norm_doc = self.bound_docs()
@@ -123,6 +128,8 @@ class WGSLRenderer(CLikeRenderer):
             out += self.box_doc() + [f"fn {N['box']}(lo: vec3<f32>, hi: vec3<f32>, params: {N['params']}) -> vec3<f32> {{"]
             lines = box_lines(b, [f"    return vec3<f32>({', '.join(res)});"])
             out += [wgsl_statement(line) for line in lines[:-1]] + lines[-1:] + ["}", ""]
+        if self.opts.param_grad:
+            out += self.param_grad_function()
         return out
 
     def render_file(self, body: list[str]) -> str:

@@ -343,7 +343,7 @@ def cmd_compile(args) -> int:
     opts = Options(args.target, prefix=args.prefix, double=args.double, glsl_version=args.glsl_version,
                    glsl_mode=args.glsl_mode, glsl_set=args.glsl_set, glsl_binding=args.glsl_binding,
                    glsl_push_constants=args.glsl_push_constants,
-                   bound_leaves=args.bound_leaves, math=args.math)
+                   bound_leaves=args.bound_leaves, math=args.math, param_grad=args.function == "param-grad")
     text = emit(program, args.entry, opts)
     if args.output in (None, "-"):
         sys.stdout.write(text)
@@ -493,10 +493,10 @@ def build_parser() -> argparse.ArgumentParser:
                       "'include' has neither, to #include or paste after a host's own #version; 'shadertoy' has the "
                       "params as constants and a mainImage sphere tracer, to paste into Shadertoy; 'vulkan' a std140 "
                       "uniform block (spec/abi.md, \"GLSL hosts\")")
-    comp.add_argument("--glsl-set", type=int, default=0, metavar="N",
-                      help="--glsl-mode vulkan: the descriptor set of the params' uniform block (default 0)")
-    comp.add_argument("--glsl-binding", type=int, default=0, metavar="N",
-                      help="--glsl-mode vulkan: the binding of the params' uniform block (default 0)")
+    comp.add_argument("--glsl-set", type=int, default=0, metavar="N", help="--glsl-mode vulkan: the params' set")
+    comp.add_argument("--glsl-binding", type=int, default=0, metavar="N", help="--glsl-mode vulkan: their binding")
+    comp.add_argument("--function", choices=("eval", "param-grad"), default="eval", help="param-grad: also "
+                      "P_param_grad, the entry and its derivatives by every param component (spec/abi.md)")
     comp.add_argument("--glsl-push-constants", action="store_true",
                       help="--glsl-mode vulkan: the params as push constants instead of a uniform block")
     comp.add_argument("--glsl-version", choices=GLSL_VERSIONS, default=GLSL_VERSIONS[0],

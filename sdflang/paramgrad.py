@@ -233,8 +233,7 @@ class _Builder:
         g = self.g
         if nid in memo:
             return memo[nid]
-        if not (g.reductions_of(nid) & rmap.keys()) and not (g.nodes[nid].op is Op.REDUCE
-                                                              and g.nodes[nid].attr[1] in rmap):
+        if not g.reductions_of(nid) & rmap.keys():  # outside the bodies (the reductions themselves too)
             return nid
         node = g.nodes[nid]
         attr = node.attr
