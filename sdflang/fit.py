@@ -24,6 +24,7 @@ from .diagnostics import SdfError, error
 from .ir import COMPARISONS, Op
 from .optimize import (  # noqa: F401 (the optimizers' API, re-exported)
     COARSE_GENERATIONS,
+    PENALTY,
     SHGO_MAX_DIM,
     FitResult,
     FitSettings,
@@ -41,7 +42,6 @@ VALIDATION_POINTS = 32768                      # held-out points drawn for the v
 VALIDATION_SEED = 20250101                     # fixed, so every fit of one target uses the same points
 LOG_EPS = 1e-30                                # the floor inside the logarithms of the losses
 BATCH_VALUES = 1 << 23                         # at most this many values per backend launch
-PENALTY = 1e3                                  # the loss of a candidate that cannot be rendered
 CLAMP_SHARE = 0.01                             # a target's min or max taken by this share of voxels: a plateau
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from .diagnostics import error
 from .tables import FIT_METHODS as METHODS
 
-PENALTY = 1e3                                  # the loss of a candidate whose field is not finite (as fit.PENALTY)
+PENALTY = 1e3                                  # the loss of a candidate that cannot be evaluated or rendered
 
 if TYPE_CHECKING:
     from .fit import Problem
@@ -103,18 +103,19 @@ class Tracker:
 
     def batch(self, U) -> np.ndarray:
         self._check()
-        if self.elapsed() > self.stage_end or self.evals >= self.stage_end_evals:
-            raise _StageEnd
         U = np.clip(np.atleast_2d(np.asarray(U, dtype=np.float64)), 0.0, 1.0)
         losses = self.problem.batch(U)
         self._record(U, losses)
         return losses
 
     def _check(self) -> None:
+        """Before an evaluation: the run's limits, then the stage's."""
         if self.elapsed() > self.settings.time_limit:
             raise _TimeUp
         if self.settings.max_evals is not None and self.evals >= self.settings.max_evals:
             raise _TimeUp("max-evals")
+        if self.elapsed() > self.stage_end or self.evals >= self.stage_end_evals:
+            raise _StageEnd
 
     def exact(self, u):
         """The loss at u (the current stage's) and its exact gradient (fit_grad: the IR's
@@ -122,13 +123,12 @@ class Tracker:
         from .fit_grad import loss_and_grad
 
         self._check()
-        if self.elapsed() > self.stage_end or self.evals >= self.stage_end_evals:
-            raise _StageEnd
         u = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
         loss, grad = loss_and_grad(self.problem, u)
+        loss = loss if math.isfinite(loss) else PENALTY
         self.grad_evals += 1
-        self._record(u[None], np.array([loss if math.isfinite(loss) else PENALTY]))
-        return (loss if math.isfinite(loss) else PENALTY), grad
+        self._record(u[None], np.array([loss]))
+        return loss, grad
 
     def _record(self, U, losses) -> None:
         self.evals += len(U)

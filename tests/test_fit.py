@@ -181,16 +181,22 @@ def test_spheres_2d_cmaes_converges(capsys, tmp_path):
     assert rep["metrics"]["validation_error"] < 1e-5
 
 
-def test_fixed_params_and_determinism(capsys, tmp_path):
-    # only t is free (a and eta fixed at their defaults): Powell from t = 0 finds 1.2, the same twice
-    target = sample(capsys, tmp_path, GYROID_3D, 16)
+def _fit_twice(capsys, tmp_path, sdf, *argv) -> list[dict]:
+    """The JSON reports of two identical `sdfc fit` runs."""
     reps = []
     for run in range(2):
         out = tmp_path / f"fit{run}.json"
-        rc, _, err = sdfc(capsys, "fit", GYROID_3D, "--target", target, "--method", "powell", "--free", "t",
-                          "--init", "t=0", "--time-limit", "30", "--json", out, "--render-size", "16x16")
+        rc, _, err = sdfc(capsys, "fit", sdf, *argv, "--json", out, "--render-size", "16x16")
         assert rc == 0, err
         reps.append(json.loads(out.read_text()))
+    return reps
+
+
+def test_fixed_params_and_determinism(capsys, tmp_path):
+    # only t is free (a and eta fixed at their defaults): Powell from t = 0 finds 1.2, the same twice
+    target = sample(capsys, tmp_path, GYROID_3D, 16)
+    reps = _fit_twice(capsys, tmp_path, GYROID_3D, "--target", target, "--method", "powell", "--free", "t",
+                      "--init", "t=0", "--time-limit", "30")
     assert reps[0]["params"]["t"] == pytest.approx(1.2, abs=1e-6)
     assert reps[0]["params"]["eta"] == 100.0 and reps[0]["params"]["a"] == 7.0
     assert reps[0]["params"] == reps[1]["params"] and reps[0]["evaluations"] == reps[1]["evaluations"]
@@ -202,14 +208,8 @@ def test_the_budget_is_evaluations_and_reproducible(capsys, tmp_path):
     share evaluations, not time; two runs give the same params, loss and evaluations. Without it
     the budget is 10000 + 2000 per free component."""
     target = sample(capsys, tmp_path, GYROID_3D, 16)
-    reps = []
-    for run in range(2):
-        out = tmp_path / f"fit{run}.json"
-        rc, _, err = sdfc(capsys, "fit", GYROID_3D, "--target", target, "--init", "eta=300", "--init", "a=6",
-                          "--init", "t=0", "--max-evals", "400", "--json", out, "--render-size", "16x16")
-        assert rc == 0, err
-        reps.append(json.loads(out.read_text()))
-    a, b = reps
+    a, b = _fit_twice(capsys, tmp_path, GYROID_3D, "--target", target, "--init", "eta=300", "--init", "a=6",
+                      "--init", "t=0", "--max-evals", "400")
     assert a["stopped"] == "max-evals" and 400 <= a["evaluations"] < 400 + 16 and a["max_evals"] == 400
     assert a["time_limit"] is None
     assert a["params"] == b["params"] and a["best_loss"] == b["best_loss"] and a["evaluations"] == b["evaluations"]

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_backends import require
+from test_cuda import nvcc  # noqa: F401 (the fixture: nvcc, or a skip naming what installs it)
 
 import sdflang
 from sdflang.backends import Options, emit, runners
@@ -33,6 +34,13 @@ def _expected(prog, entry):
     return np.concatenate([v[:, None], g], axis=1)
 
 
+def _setup(path):
+    """The program, its first entry's name and prefix, and the outputs of P_param_grad (1 + n)."""
+    prog = sdflang.load(path)
+    e = prog.entries[0].name
+    return prog, e, default_prefix(e), 1 + sum(p.type.size for p in prog.params)
+
+
 def _close(got, want):
     scale = np.maximum(1.0, np.abs(want))
     assert np.all(np.abs(got - want) <= 1e-9 * scale), float(np.max(np.abs(got - want) / scale))
@@ -41,11 +49,8 @@ def _close(got, want):
 @pytest.mark.parametrize("path", PROGRAMS, ids=lambda p: p.stem)
 def test_c_param_grad_matches_the_reference(path):
     require("c")
-    prog = sdflang.load(path)
-    e = prog.entries[0].name
-    prefix = default_prefix(e)
+    prog, e, prefix, n = _setup(path)
     header = emit(prog, e, Options("c", double=True, math="precise", param_grad=True))
-    n = 1 + sum(p.type.size for p in prog.params)
     P = symbol(prefix, "params")
     src = (f"{header}\nvoid run(const double *pts, double *out, long n);\n"
            f"void run(const double *pts, double *out, long n) {{\n    const {P} params = {symbol(prefix, 'defaults')}();\n"
@@ -64,10 +69,7 @@ def test_opencl_param_grad_matches_the_reference(path):
     require("opencl")
     import pyopencl as cl
 
-    prog = sdflang.load(path)
-    e = prog.entries[0].name
-    prefix = default_prefix(e)
-    n = 1 + sum(p.type.size for p in prog.params)
+    prog, e, prefix, n = _setup(path)
     src = emit(prog, e, Options("opencl", double=True, math="precise", param_grad=True))
     src += (f"\n__kernel void run(__global const double *pts, __global double *out) {{\n"
             f"    const size_t i = get_global_id(0);\n    const {symbol(prefix, 'params')} params = "
@@ -89,9 +91,7 @@ def test_opencl_param_grad_matches_the_reference(path):
 
 @pytest.mark.parametrize("path", PROGRAMS[:3], ids=lambda p: p.stem)
 def test_glsl_and_wgsl_param_grad_compile(path):
-    prog = sdflang.load(path)
-    e = prog.entries[0].name
-    n = 1 + sum(p.type.size for p in prog.params)
+    prog, e, _, n = _setup(path)
     glsl = emit(prog, e, Options("glsl", param_grad=True))
     assert f"void {symbol(default_prefix(e), 'param_grad')}(vec3 p, " in glsl and f"out float result[{n}]" in glsl
     wgsl = emit(prog, e, Options("wgsl", param_grad=True))
@@ -106,11 +106,7 @@ def test_glsl_and_wgsl_param_grad_compile(path):
     wgpu_device().create_shader_module(code=wgsl)   # naga rejects invalid WGSL here
 
 
-def test_cuda_param_grad_compiles(tmp_path):
-    try:
-        nvcc = runners.nvcc()
-    except runners.BackendUnavailable as exc:
-        pytest.skip(f"no nvcc: {exc.diagnostics[0].message} (the test extra installs nvidia-cuda-nvcc)")
+def test_cuda_param_grad_compiles(nvcc, tmp_path):  # noqa: F811 (the fixture imported above)
     prog = sdflang.load(PROGRAMS[0])
     src = emit(prog, None, Options("cuda", param_grad=True))
     assert "static __host__ __device__ inline void gyroid_3d_param_grad(" in src
