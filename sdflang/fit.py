@@ -514,6 +514,7 @@ class Split:
     train_values: np.ndarray       # (nz', ny', nx')
     val_points: np.ndarray
     val_values: np.ndarray
+    val_index: np.ndarray | None = None    # the validation voxels' flat indices into the volume
 
 
 def split_volume(vol: Volume, validation_points: int = VALIDATION_POINTS, train_all: bool = False) -> Split:
@@ -532,7 +533,7 @@ def split_volume(vol: Volume, validation_points: int = VALIDATION_POINTS, train_
     chosen = np.sort(rng.choice(flat, size=min(validation_points, len(flat)), replace=False))
     idx = np.stack([i.reshape(-1)[chosen], j.reshape(-1)[chosen], k.reshape(-1)[chosen]], axis=-1)
     val_points = origin + idx.astype(np.float64) * spacing
-    return Split(train_points, train_values, val_points, vol.values.reshape(-1)[chosen])
+    return Split(train_points, train_values, val_points, vol.values.reshape(-1)[chosen], chosen)
 
 
 def default_camera(bounds):
@@ -557,6 +558,9 @@ class Problem:
     image: np.ndarray | None = None
     render_opts: object = None
     evaluator: BatchEvaluator | None = None
+    gradient: object = None    # fit_grad.GradientEvaluator, made by the first gradient (lbfgs)
+    volume: Volume | None = None   # the target (volume targets): the spectral method reads every voxel
+    spectral: object = None    # fit_spectral.PorousForm (--method spectral)
     device: str = ""
     blur: float = 0.0          # the current stage of the continuation (Fourier losses only)
 
@@ -593,7 +597,7 @@ def volume_problem(program: Program, entry: str, space: Space, vol: Volume, loss
                    backend: str = "auto") -> Problem:
     split = split_volume(vol)
     ev = BatchEvaluator(program, entry, split.train_points, backend)
-    return Problem(program, entry, space, "volume", loss, split=split, evaluator=ev, device=ev.device)
+    return Problem(program, entry, space, "volume", loss, split=split, evaluator=ev, device=ev.device, volume=vol)
 
 
 def image_problem(program: Program, entry: str, space: Space, image: np.ndarray, render_opts,

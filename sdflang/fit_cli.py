@@ -137,6 +137,13 @@ def cmd_fit(args) -> int:
     if args.json is not None:
         check_output_path(args.json, "--json")
     problem, space, ropts, target_rgb, vol = _fit_problem(args, program, entry, space)
+    if args.method == "spectral":
+        from .fit_spectral import porous_form
+
+        problem.spectral = porous_form(program, entry.name, vol.bounds)
+        if sorted(space.free) != sorted(p.name for p in program.params):
+            raise error("--method spectral fits every param of the Porous field (eta and the three matrices): "
+                        "leave out --free")
     print(f"sdfc fit: {space.dim} free component(s) of {', '.join(space.free)}; method {args.method}, loss "
           f"{problem.loss}, evaluating on {problem.device}", file=sys.stderr)
     if args.max_evals is None:
@@ -178,6 +185,9 @@ def _fit_problem(args, program: Program, entry, space):
         require("sdfc fit with an image target", "render", "pyopencl", "PIL")
     if args.method == "lbfgs" and suffix == ".png":
         raise error("--method lbfgs follows the exact gradient of a volume loss; an image target has none "
+                    "(use --method cmaes or powell)")
+    if args.method == "spectral" and suffix == ".png":
+        raise error("--method spectral reads the spectrum of a sampled volume; an image target has none "
                     "(use --method cmaes or powell)")
     needs = (["cma"] if args.method in ("cmaes", "lbfgs") else []) + (["scipy"] if args.method != "cmaes" or args.loss == "fourier"
                                                           else [])

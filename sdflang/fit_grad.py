@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from .diagnostics import SdfError
 from .fit import LOG_EPS
 
 
@@ -85,13 +86,12 @@ def amplitude_loss_grad(field: np.ndarray, target: np.ndarray, blur: float) -> t
 
 def loss_and_grad(problem, u: np.ndarray) -> tuple[float, np.ndarray]:
     """The problem's loss at u (the unit cube of the free components; the current stage's: blurred
-    amplitudes in a coarse stage) and its gradient by u, the field and its derivatives by the
-    reference evaluator in float64."""
-    from .paramgrad import evaluate_param_grad
-
+    amplitudes in a coarse stage) and its gradient by u, the field and its derivatives in float64
+    by the problem's GradientEvaluator (made on first use)."""
     space, split = problem.space, problem.split
-    values = space.values(u)
-    f, dfx = evaluate_param_grad(problem.program, split.train_points, problem.entry, values, comps=space.comps)
+    if problem.gradient is None:
+        problem.gradient = GradientEvaluator(problem.program, problem.entry, split.train_points, space.comps)
+    f, dfx = problem.gradient(space.values(u))
     shape = split.train_values.shape
     if not (np.isfinite(f).all() and np.isfinite(dfx).all()):
         return math.inf, np.zeros(space.dim)
@@ -104,3 +104,79 @@ def loss_and_grad(problem, u: np.ndarray) -> tuple[float, np.ndarray]:
         loss, g = fourier_loss_grad(field, split.train_values)
     du = dfx * (space.hi - space.lo)[None, :]
     return loss, g.reshape(-1) @ du
+
+
+class GradientEvaluator:
+    """The entry and its derivatives by the free param components at fixed points, for one param
+    set: ``ev(struct)`` -> values (N,), derivatives (N, len(comps)), float64.
+
+    OpenCL (with double precision) runs the generated `P_param_grad` (spec/abi.md) in one launch,
+    one work-item per point; otherwise the reference evaluator's forward mode (sdflang.paramgrad)."""
+
+    def __init__(self, program, entry: str, points: np.ndarray, comps: list[tuple[str, int]]):
+        from .backends.emitter import param_layout
+
+        self.program, self.entry = program, entry
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self.comps = list(comps)
+        self.layout = [(p.name, p.type.size) for _, p in param_layout(program)]
+        every = [(p.name, i) for p in program.params for i in range(p.type.size)]
+        self.columns = np.array([every.index(c) for c in self.comps], dtype=np.int64)
+        self.width = 1 + len(every)
+        try:
+            self._setup_opencl()
+            self.backend = "opencl"
+        except SdfError:
+            self.backend = "numpy"
+
+    def _setup_opencl(self) -> None:
+        from .backends import Options, emit
+        from .backends.emitter import symbol
+        from .backends.runners import BackendUnavailable, build_opencl, opencl_context
+
+        ctx, queue = opencl_context()
+        if "cl_khr_fp64" not in ctx.devices[0].extensions:
+            raise BackendUnavailable("no double precision")
+        import pyopencl as cl
+
+        src = emit(self.program, self.entry, Options("opencl", prefix="fitg", double=True, math="precise",
+                                                     param_grad=True))
+        src += (f"\n__kernel void fit_grad(__global const double *params, const uint nparams,\n"
+                f"    __global const double *points, const uint n, __global double *out) {{\n"
+                f"    const uint i = (uint)get_global_id(0);\n"
+                f"    if (i >= n) {{\n        return;\n    }}\n"
+                f"    {symbol('fitg', 'params')} prm;\n"
+                f"    double *dst = (double *)&prm;\n"
+                f"    for (uint q = 0; q < nparams; ++q) {{\n        dst[q] = params[q];\n    }}\n"
+                f"    double r[{self.width}];\n"
+                f"    {symbol('fitg', 'param_grad')}(points[3 * i], points[3 * i + 1], points[3 * i + 2], &prm, r);\n"
+                f"    for (uint k = 0; k < {self.width}u; ++k) {{\n"
+                f"        out[(size_t)i * {self.width}u + k] = r[k];\n    }}\n}}\n")
+        try:
+            prog = build_opencl(src)
+        except cl.Error as exc:
+            raise BackendUnavailable(f"the OpenCL gradient kernel does not build: {exc}") from None
+        self._cl, self._ctx, self._queue = cl, ctx, queue
+        self._kernel = cl.Kernel(prog, "fit_grad")
+        n = len(self.points)
+        mf = cl.mem_flags
+        self._pbuf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=self.points) if n else None
+        self._obuf = cl.Buffer(ctx, mf.WRITE_ONLY, max(8, n * self.width * 8))
+
+    def __call__(self, values: dict) -> tuple[np.ndarray, np.ndarray]:
+        if self.backend == "numpy":
+            from .paramgrad import evaluate_param_grad
+
+            return evaluate_param_grad(self.program, self.points, self.entry, values, comps=self.comps)
+        cl, n = self._cl, len(self.points)
+        struct = np.array([float(v) for name, _ in self.layout for v in values[name]], dtype=np.float64)
+        out = np.empty((n, self.width), dtype=np.float64)
+        if n == 0:
+            return out[:, 0], out[:, 1 + self.columns]
+        sbuf = cl.Buffer(self._ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                         hostbuf=struct if len(struct) else np.zeros(1))
+        self._kernel.set_args(sbuf, np.uint32(len(struct)), self._pbuf, np.uint32(n), self._obuf)
+        cl.enqueue_nd_range_kernel(self._queue, self._kernel, (n,), None)
+        cl.enqueue_copy(self._queue, out, self._obuf)
+        self._queue.finish()
+        return out[:, 0], out[:, 1 + self.columns]

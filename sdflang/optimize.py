@@ -23,6 +23,8 @@ if TYPE_CHECKING:
     from .fit import Problem
 
 LBFGS_STARTS = 64                              # lbfgs: random points scored on the coarsest loss per restart
+LBFGS_SCAN = 32                                # lbfgs: points per line scanned along a component at a local minimum
+SCAN_GAIN = 1e-3                               # lbfgs: a scanned point this much lower (log10 loss) is a new start
 COARSE_GENERATIONS = (50, 25)                  # CMA-ES generations per coarse stage: at most 50 + 25 d
 SHGO_MAX_DIM = 10                              # SHGO triangulates its samples: not beyond this
 
@@ -204,7 +206,7 @@ def run_fit(problem: Problem, settings: FitSettings, on_progress=None) -> FitRes
         tr.stage(0.0)
         tr.batch([x0])
         driver = {"cmaes": _cmaes, "powell": _powell, "basinhopping": _basinhopping, "shgo": _shgo,
-                  "lbfgs": _lbfgs}[settings.method]
+                  "lbfgs": _lbfgs, "spectral": _spectral}[settings.method]
         driver(tr, x0, settings, stages)
     except _TimeUp as exc:
         stopped = "max-evals" if exc.args else "time-limit"
@@ -283,8 +285,9 @@ def _cmaes(tr: Tracker, x0, s: FitSettings, stages) -> None:
 def _lbfgs(tr: Tracker, x0, s: FitSettings, stages) -> None:
     """L-BFGS-B with exact gradients (volume targets), multistart: each pass runs L-BFGS-B on the
     coarse stages' losses in turn (their gradients too: fit_grad.amplitude_loss_grad), then on
-    the final loss, each from the last one's best; later passes start from a uniformly random
-    point (default_rng(seed)), until a limit or convergence."""
+    the final loss, each from the last one's best (with line scans at a local minimum:
+    _lbfgs_scanned); later passes start from the best of LBFGS_STARTS uniformly random points
+    (default_rng(seed)) on the coarsest loss, until a limit or convergence."""
     from scipy.optimize import minimize
 
     d = len(x0)
@@ -305,9 +308,39 @@ def _lbfgs(tr: Tracker, x0, s: FitSettings, stages) -> None:
             x = U[int(np.argmin(tr.batch(U)))]
             tr.stage(0.0)
         x = _coarse(tr, s, stages, x, run_stage)
-        minimize(tr.exact, x, method="L-BFGS-B", jac=True, bounds=bounds, options=final)
+        _lbfgs_scanned(tr, x, bounds, final)
         if not stages:
             x = rng.uniform(0.0, 1.0, d)
+
+
+def _lbfgs_scanned(tr: Tracker, x, bounds, options) -> None:
+    """L-BFGS-B on the final loss from x; where it stops short of convergence (a local minimum),
+    the line through its end along each component in turn is scanned (LBFGS_SCAN points, one
+    batch), and L-BFGS-B runs again from a point that is lower by SCAN_GAIN, until no scan finds
+    one: Powell-like line searches that leave a basin a gradient step cannot."""
+    from scipy.optimize import minimize
+
+    r = minimize(tr.exact, x, method="L-BFGS-B", jac=True, bounds=bounds, options=options)
+    x, fx = np.clip(r.x, 0.0, 1.0), float(r.fun)
+    improved = True
+    while improved:
+        improved = False
+        for j in range(len(x)):
+            U = np.repeat(x[None], LBFGS_SCAN, axis=0)
+            U[:, j] = (np.arange(LBFGS_SCAN) + 0.5) / LBFGS_SCAN
+            L = tr.batch(U)
+            k = int(np.argmin(L))
+            if L[k] < fx - SCAN_GAIN:
+                r = minimize(tr.exact, U[k], method="L-BFGS-B", jac=True, bounds=bounds, options=options)
+                x, fx, improved = np.clip(r.x, 0.0, 1.0), float(r.fun), True
+
+
+def _spectral(tr: Tracker, x0, s: FitSettings, stages) -> None:
+    """The Porous field from the volume's spectrum (fit_spectral): no coarse stages."""
+    from .fit_spectral import run_spectral
+
+    tr.stage(0.0)
+    run_spectral(tr, tr.problem.spectral)
 
 
 def _powell(tr: Tracker, x0, s: FitSettings, stages) -> None:

@@ -49,7 +49,7 @@ def strategy_choices() -> str:
 
 
 # --- fitting (sdflang/fit.py) ---------------------------------------------------------------------
-FIT_METHODS = ("cmaes", "powell", "basinhopping", "shgo", "lbfgs")
+FIT_METHODS = ("cmaes", "powell", "basinhopping", "shgo", "lbfgs", "spectral")
 FIT_LOSSES = ("fourier", "l2")
 
 # --- geometry (sdflang/geometry/) -----------------------------------------------------------------

@@ -12,7 +12,8 @@ import pytest
 
 from sdflang import fit as F
 from sdflang.cli import main
-from sdflang.fit_grad import amplitude_loss_grad, fourier_loss_grad, l2_loss_grad, loss_and_grad
+from sdflang.fit_grad import GradientEvaluator, amplitude_loss_grad, fourier_loss_grad, l2_loss_grad, loss_and_grad
+from sdflang.paramgrad import evaluate_param_grad
 
 pytest.importorskip("scipy")
 
@@ -67,6 +68,27 @@ def test_loss_and_grad_by_the_params(tmp_path, capsys):
             e[j] = 1e-6
             fd = (problem.batch([u + e])[0] - problem.batch([u - e])[0]) / 2e-6
             assert grad[j] == pytest.approx(fd, rel=1e-4, abs=1e-6), (blur, j)
+
+
+@pytest.mark.parametrize("name, comps", [("porous_28d", [("T2", 4), ("eta", 0), ("T1", 0)]),
+                                         ("gyroid_5d", [("a", 2), ("t", 0), ("a", 0)])])
+def test_the_gradient_kernel_is_the_reference(name, comps):
+    """The OpenCL P_param_grad kernel that lbfgs uses: the reference evaluator's values and
+    derivatives (float64), for a subset of the components in an order of their own."""
+    from sdflang import load
+
+    program = load(DATASET / f"{name}.sdf")
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-0.15, 0.15, (4000, 3))
+    values = {p.name: tuple(float(v) * 1.1 + 0.05 for v in program.param_values(None)[p.name]) for p in program.params}
+    ev = GradientEvaluator(program, name, pts, comps)
+    if ev.backend != "opencl":
+        pytest.skip("no OpenCL device with double precision")
+    f, d = ev(values)
+    rf, rd = evaluate_param_grad(program, pts, name, values, comps=comps)
+    assert d.shape == (len(pts), len(comps))
+    assert np.allclose(f, rf, rtol=1e-9, atol=1e-12)
+    assert np.allclose(d, rd, rtol=1e-9, atol=1e-9 * np.abs(rd).max())
 
 
 def test_lbfgs_converges_and_is_reproducible(tmp_path, capsys):
