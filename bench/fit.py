@@ -9,7 +9,8 @@ through `sdfc fit`:
 - parameter fitting (PF) against the volume: shgo, basinhopping, cmaes, powell, lbfgs; shgo and
   basinhopping follow gradients and are not applicable where the field jumps with the params
   (Spheres [2D]: cell hashes), and shgo not above 10 dimensions (Porous [28D]); lbfgs, the exact
-  gradients of sdflang.paramgrad, likewise not on Spheres [2D];
+  gradients of sdflang.paramgrad, likewise not on Spheres [2D]; spectral (the Porous field's
+  matrices from the volume's spectrum) on Porous [28D] only;
 - analysis-by-synthesis (AS) against the image: cmaes, powell (the seed's CMA-ES-AS, Powell-AS),
   validated on the same volume.
 
@@ -55,7 +56,7 @@ PROBLEMS = [
     ("gyroid_5d", "Gyroid [5D]", ["eta=200", "a=6,6,6", "t=6"], "3e-4 (CMA-ES)", 3e-4),
     ("porous_28d", "Porous [28D]", ["eta=50", f"T1={MID}", f"T2={MID}", f"T3={MID}"], "1.00 (all)", 0.5),
 ]
-METHODS = ["pf:shgo", "pf:basinhopping", "pf:cmaes", "pf:powell", "pf:lbfgs", "as:cmaes", "as:powell"]
+METHODS = ["pf:shgo", "pf:basinhopping", "pf:cmaes", "pf:powell", "pf:lbfgs", "pf:spectral", "as:cmaes", "as:powell"]
 
 # The seed's Table 2 (validation error / FLIP / time; a limit of about 20 minutes, hardware not stated); no Powell-PF
 SEED = {
@@ -82,6 +83,8 @@ def not_applicable(name: str, method: str) -> str | None:
         return "the field jumps with eta (cell hashes): no gradients"
     if kind == "pf" and m == "shgo" and name == "porous_28d":
         return "28 dimensions: SHGO triangulates its samples"
+    if kind == "pf" and m == "spectral" and name != "porous_28d":
+        return "the spectral method is Porous [28D]'s"
     return None
 
 
@@ -188,23 +191,38 @@ def _evals(r: dict) -> str:
     return "-" if n is None else f"{n} ({g} with grad.)" if g else str(n)
 
 
+DERIVATIVE_FREE = ("pf:cmaes", "pf:powell")
+
+
+def speedup(r: dict, results: list[dict]) -> str:
+    """For a converged lbfgs or spectral row: the time of the fastest converged derivative-free
+    parameter fit of the same problem in the same results over this row's time."""
+    if r["method"] not in ("pf:lbfgs", "pf:spectral") or r.get("stopped") != "converged":
+        return "-"
+    times = [q["time_s"] for q in results if q["problem"] == r["problem"] and q["method"] in DERIVATIVE_FREE
+             and q.get("stopped") == "converged"]
+    return f"{min(times) / r['time_s']:.1f}x" if times else "(none converged)"
+
+
 def markdown(results: list[dict]) -> str:
     lines = ["| problem | method | val. error | unclamped val. error | param. error (mod sym.) | FLIP | SSIM | "
-             "evaluations | time s | best found at s | stopped | params found | seed: val. error / FLIP / time |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|"]
+             "evaluations | time s | vs fastest derivative-free | best found at s | stopped | params found | "
+             "seed: val. error / FLIP / time |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|"]
     order = {name: i for i, (name, *_) in enumerate(PROBLEMS)}
     results = sorted(results, key=lambda r: (order.get(r["problem"], len(order)), METHODS.index(r["method"])
                                              if r["method"] in METHODS else len(METHODS)))
     for r in results:
         method = r["method"].replace("pf:", "").replace("as:", "") + ("-PF" if r["method"].startswith("pf") else "-AS")
         if "na" in r:
-            lines.append(f"| {r['label']} | {method} | N/A | | | | | | | | | {r['na']} | {SEED[r['problem']].get(r['method'], '-')} |")
+            lines.append(f"| {r['label']} | {method} | N/A | | | | | | | | | | {r['na']} | {SEED[r['problem']].get(r['method'], '-')} |")
         elif "error" in r:
-            lines.append(f"| {r['label']} | {method} | error | | | | | | | | | {r['error']} | {SEED[r['problem']].get(r['method'], '-')} |")
+            lines.append(f"| {r['label']} | {method} | error | | | | | | | | | | {r['error']} | {SEED[r['problem']].get(r['method'], '-')} |")
         else:
             lines.append(f"| {r['label']} | {method} | {fmt(r['validation_error'])} | "
                          f"{fmt(r.get('unclamped_validation_error'))} | {fmt(r.get('param_error'))} | {fmt(r['flip'])} | "
-                         f"{fmt(r['ssim'], 4)} | {_evals(r)} | {r['time_s']:.1f} | {r.get('best_at_s', 0):.1f} | {r['stopped']} | "
+                         f"{fmt(r['ssim'], 4)} | {_evals(r)} | {r['time_s']:.1f} | {speedup(r, results)} | {r.get('best_at_s', 0):.1f} | "
+                         f"{r['stopped']} | "
                          f"{short_params(r)} | {SEED[r['problem']].get(r['method'], '-')} |")
     return "\n".join(lines)
 

@@ -10,10 +10,11 @@ stages, each documented in spec/fit.md:
 2. T1 from the gyroid's {211} reflections, the strongest peaks of the volume's DFT, then
    Levenberg-Marquardt on the one-sided residual max(0, nu(eta T1 x) - eta f(x)) over the
    unclamped voxels, from each row order and sign pattern the peaks cannot tell apart.
-3. T2 from w's {200} reflections among the peaks off T1's lattice; T3 from the {211} family
-   among the peaks off both.
+3. T2 from w's {200} reflections, three of the strongest peaks off T1's lattice; T3 from the
+   {211} family among the peaks off both.
 4. Levenberg-Marquardt on the whole field (T1 fixed, then every matrix free) from each of the
-   row orders and signs of T2 and T3; the candidates' params are scored by the fit's own loss.
+   row orders and signs of T2 and T3; the candidates' params are scored by the fit's own loss,
+   and the next triple of peaks is tried for T2 until one converges.
 """
 
 from __future__ import annotations
@@ -26,9 +27,10 @@ import numpy as np
 
 from .diagnostics import error
 
-TOL = 14.0              # rad/unit: a DFT peak matches a predicted frequency this close (64^3 over 0.3: bins of 10.5)
+TOL_BINS = 1.34         # a DFT peak matches a predicted frequency this many bins of the padded DFT away
 T1_PEAKS = 16           # the strongest peaks searched for T1's {211} family
 OFF_PEAKS = 80          # the strongest peaks from which those off T1's lattice are taken
+T2_PEAKS = 5            # T2's three {200} peaks are sought among this many strongest off T1's lattice
 T3_PEAKS = 30           # the strongest peaks off T1's and T2's lattices searched for T3's {211} family
 LM_POINTS = 6000        # unclamped and as many clamped voxels in each Levenberg-Marquardt fit
 SHORT_NFEV, LONG_NFEV = 40, 400   # a candidate's first Levenberg-Marquardt run, and the best ones' continuation
@@ -121,7 +123,7 @@ def peaks(values: np.ndarray, spacing, count: int) -> np.ndarray:
     nz, ny, nx = values.shape
     win = np.hanning(nz)[:, None, None] * np.hanning(ny)[None, :, None] * np.hanning(nx)[None, None, :]
     shape = (2 * nz, 2 * ny, 2 * nx)
-    S = np.abs(np.fft.fftn((values - values.mean()) * win, s=shape))
+    S = np.abs(np.fft.fftn((values - values.mean()) * win, s=shape, axes=(0, 1, 2)))
     idx = np.argwhere((S == maximum_filter(S, size=3, mode="wrap")) & (S > 0))
     order = np.argsort(-S[tuple(idx.T)], kind="stable")[:4 * count]
     k = idx[order]
@@ -137,19 +139,19 @@ def peaks(values: np.ndarray, spacing, count: int) -> np.ndarray:
     return np.array(out).reshape(-1, 3)
 
 
-def _off_lattice(Q: np.ndarray, L: np.ndarray, wrap: np.ndarray) -> np.ndarray:
-    """The frequencies of Q farther than TOL from every point of L, aliases (multiples of the
+def _off_lattice(Q: np.ndarray, L: np.ndarray, wrap: np.ndarray, tol: float) -> np.ndarray:
+    """The frequencies of Q farther than tol from every point of L, aliases (multiples of the
     sampling frequency `wrap` per axis) included."""
     keep = []
     for q in Q:
         d = (L - q + wrap / 2) % wrap - wrap / 2
-        keep.append(np.linalg.norm(d, axis=1).min() > TOL)
+        keep.append(np.linalg.norm(d, axis=1).min() > tol)
     return Q[np.array(keep, dtype=bool)] if len(Q) else Q
 
 
-def gyroid_rows(P: np.ndarray) -> tuple[np.ndarray | None, int]:
+def gyroid_rows(P: np.ndarray, tol: float) -> tuple[np.ndarray | None, int]:
     """The rows R whose {211} family (c R, c a signed permutation of (2, 1, 1)) puts the most of
-    the frequencies P within TOL (R from a triple of them read as (2,1,1), (1,2,1), (1,1,2)),
+    the frequencies P within tol (R from a triple of them read as (2,1,1), (1,2,1), (1,1,2)),
     refined by least squares over every one it matches; and that count."""
     if len(P) < 3:
         return None, 0
@@ -160,12 +162,12 @@ def gyroid_rows(P: np.ndarray) -> tuple[np.ndarray | None, int]:
         R = np.einsum("ij,tjk->tik", GYROID_211, both[chunk])
         pred = np.einsum("cj,tjk->tck", C211, R)
         d = np.linalg.norm(pred[:, :, None, :] - P[None, None, :, :], axis=3)
-        m = (d.min(axis=1) < TOL).sum(axis=1)
+        m = (d.min(axis=1) < tol).sum(axis=1)
         i = int(np.argmax(m))
         if m[i] > best:
             best, best_R = int(m[i]), R[i]
     d = np.linalg.norm((C211 @ best_R)[:, None, :] - both[None, :, :], axis=2)
-    near = d.min(axis=0) < TOL
+    near = d.min(axis=0) < tol
     R = np.linalg.lstsq(C211[d.argmin(axis=0)[near]], both[near], rcond=None)[0]
     return R, best
 
@@ -283,6 +285,7 @@ def run_spectral(tr, form: PorousForm) -> None:
     XU, GU, XC = pts[iu], eta * values.reshape(-1)[iu], pts[ic]
     dft = _inpaint(values, hidden, top)
     wrap = 2 * np.pi / spacing
+    tol = TOL_BINS * float(np.max(wrap / (2 * np.array(vol.shape))))   # the padded DFT's bin
 
     base = {k: np.array(v, dtype=np.float64) for k, v in space.base.items()}
 
@@ -297,30 +300,31 @@ def run_spectral(tr, form: PorousForm) -> None:
         tr.batch([space.u(vals)])
 
     A_init = [eta * base[m].reshape(3, 3) for m in form.mats]
-    record(*A_init)
-    R, _ = gyroid_rows(peaks(dft, spacing, T1_PEAKS))
+    R, _ = gyroid_rows(peaks(dft, spacing, T1_PEAKS), tol)
     if R is None or len(XU) < 9:
         return
     tr._check()
     A1 = min((refine_t1(C @ R, XU, GU) for C in CLASSES_NU), key=lambda f: f[1])[0]
     record(A1, *A_init[1:])
-    Q = _off_lattice(peaks(dft, spacing, OFF_PEAKS), SMALL @ A1, wrap)
-    if len(Q) < 3:
-        return
-    A2 = Q[:3] / 2
-    Q3 = _off_lattice(Q[3:], SMALL2 @ A2, wrap)[:T3_PEAKS]
-    A3, _ = gyroid_rows(Q3)
-    if A3 is None:
-        return
-    record(A1, A2, A3)
-    runs = []
-    for C2 in CLASSES_W:
-        for C3 in CLASSES_NU:
+    Q = _off_lattice(peaks(dft, spacing, OFF_PEAKS), SMALL @ A1, wrap, tol)
+    triples = sorted(itertools.combinations(range(min(len(Q), T2_PEAKS)), 3), key=lambda t: (sum(t), t))
+    for triple in triples:   # w's {200} peaks: the strongest three off T1's lattice, else the next triple
+        A2 = Q[list(triple)] / 2
+        rest = np.delete(Q, list(triple), axis=0)
+        A3, _ = gyroid_rows(_off_lattice(rest, SMALL2 @ A2, wrap, tol)[:T3_PEAKS], tol)
+        if A3 is None:
+            continue
+        record(A1, A2, A3)
+        runs = []
+        for C2 in CLASSES_W:
+            for C3 in CLASSES_NU:
+                tr._check()
+                half = len(XU) // 2, len(XC) // 2
+                runs.append(refine_all(A1, C2 @ A2, C3 @ A3, XU[:half[0]], GU[:half[0]], XC[:half[1]], form.eps,
+                                       SHORT_NFEV, fix_a1=True))
+        runs.sort(key=lambda r: r[1])
+        for (B1, B2, B3), _ in runs[:LONG_RUNS]:
             tr._check()
-            runs.append(refine_all(A1, C2 @ A2, C3 @ A3, XU, GU, XC, form.eps, SHORT_NFEV, fix_a1=True))
-    runs.sort(key=lambda r: r[1])
-    for (B1, B2, B3), _ in runs[:LONG_RUNS]:
-        tr._check()
-        (B1, B2, B3), cost = refine_all(B1, B2, B3, XU, GU, XC, form.eps, LONG_NFEV, fix_a1=False)
-        if math.isfinite(cost):
-            record(B1, B2, B3)
+            (B1, B2, B3), cost = refine_all(B1, B2, B3, XU, GU, XC, form.eps, LONG_NFEV, fix_a1=False)
+            if math.isfinite(cost):
+                record(B1, B2, B3)
