@@ -197,7 +197,8 @@ def run_c(program: Program, pts, entry, values, double, function: str = "eval",
     found = _C_PREPARED.get((id(program), e.name, double, math)) if function == "eval" else None
     if found is None:
         prefix = default_prefix(e.name)
-        header = emit(program, e.name, Options("c", double=double, math=math))
+        opts = Options("c", double=double, math=math)
+        header = entry_only(program, e.name, opts) if function == "eval" else emit(program, e.name, opts)
         lib, fn = compile_c_source(_c_wrapper(header, prefix, double, "sdf_batch", function), c_flags(math)), "sdf_batch"
     else:
         lib, fn = found
@@ -398,7 +399,9 @@ def run_opencl(program: Program, pts, entry, values, double, function: str = "ev
     kernel_name = None
     if found is None:
         prefix = default_prefix(e.name)
-        source = emit(program, e.name, Options("opencl", double=double, math=math))
+        opts = Options("opencl", double=double, math=math)
+        # the entry alone where only it is called (its code does not depend on the bound)
+        source = entry_only(program, e.name, opts) if function == "eval" else emit(program, e.name, opts)
         if function != "eval":
             real = "double" if double else "float"
             kernel_name = "sdf_test_kernel"
