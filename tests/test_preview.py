@@ -248,8 +248,13 @@ def test_every_request_needs_the_token(server):
     assert server.state()["version"] >= 1
 
 
+SLOW = ("sdf slow(p) = {\n    let v0 = p.x;\n"
+        + "".join(f"    let v{i + 1} = sin(v{i} * 1.0001 + {i % 7}.0) * 0.5 + v{i} * 0.25;\n" for i in range(4000))
+        + "    length(p) - 0.5 + v4000 * 0.01\n};\n")
+
+
 def test_rapid_saves_coalesce_and_a_slow_compile_is_cancelled(model, server):
-    """20 saves within 0.1 s are a few compiles; a slow compile (rock_pile, about a second) is
+    """20 saves within 0.1 s are a few compiles; a slow compile (a chain of 4000 lets, seconds) is
     cancelled by the save that follows it."""
     base = server.state()
     for i in range(20):
@@ -261,14 +266,16 @@ def test_rapid_saves_coalesce_and_a_slow_compile_is_cancelled(model, server):
     time.sleep(1.0)
     st = server.state()
     assert st["version"] > base["version"] and st["compiles"] - base["compiles"] <= 5, st
-    H.write(model, (ROOT / "examples/figures/rock_pile.sdf").read_text())
-    time.sleep(0.4)  # the rock pile's compile has started (saves are gathered for 50 ms)
+    H.write(model, SLOW)
+    deadline = time.time() + 30
+    while time.time() < deadline and server.state()["compiles"] == st["compiles"]:
+        time.sleep(0.02)  # until the slow compile has started (saves are gathered for 50 ms)
     H.write(model, HELLO)
     deadline = time.time() + 60
     while time.time() < deadline and not (server.state()["entry"] == "shell" and server.state()["version"] > st["version"]):
         time.sleep(0.05)
     end = server.state()
-    assert end["entry"] == "shell" and end["version"] == st["version"] + 1, end  # the rock pile never arrived
+    assert end["entry"] == "shell" and end["version"] == st["version"] + 1, end  # the slow one never arrived
     assert end["cancelled"] > st["cancelled"]
 
 
