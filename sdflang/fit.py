@@ -315,6 +315,16 @@ def discrete_reason(program: Program, entry: str | None, free: list[str]) -> str
 
 
 # --- batched evaluation ----------------------------------------------------------------------------
+def params_from_buffer(prefix: str, offset: str) -> str:
+    """OpenCL kernel lines declaring `prm`, the entry's params struct (double fields, no padding),
+    filled from `params[offset q]` for q < nparams (the kernel's arguments)."""
+    from .backends.emitter import symbol
+
+    return (f"    {symbol(prefix, 'params')} prm;\n"
+            f"    double *dst = (double *)&prm;\n"
+            f"    for (uint q = 0; q < nparams; ++q) {{\n        dst[q] = params[{offset}q];\n    }}\n")
+
+
 class BatchEvaluator:
     """One entry at fixed points for many param sets: ``ev(structs)`` -> (B, N) float64.
 
@@ -401,14 +411,11 @@ class BatchEvaluator:
         import pyopencl as cl
 
         src = emit(self.program, self.entry, Options("opencl", prefix="fitk", double=True, math="precise"))
-        src += (f"\n__kernel void fit_batch(__global const double *params, const uint nparams,\n"
-                f"    __global const double *points, const uint n, __global double *values) {{\n"
-                f"    const uint i = (uint)get_global_id(0), b = (uint)get_global_id(1);\n"
-                f"    if (i >= n) {{\n        return;\n    }}\n"
-                f"    {symbol('fitk', 'params')} prm;\n"
-                f"    double *dst = (double *)&prm;\n"
-                f"    for (uint q = 0; q < nparams; ++q) {{\n"
-                f"        dst[q] = params[(size_t)b * nparams + q];\n    }}\n"
+        src += ("\n__kernel void fit_batch(__global const double *params, const uint nparams,\n"
+                "    __global const double *points, const uint n, __global double *values) {\n"
+                "    const uint i = (uint)get_global_id(0), b = (uint)get_global_id(1);\n"
+                "    if (i >= n) {\n        return;\n    }\n"
+                + params_from_buffer("fitk", "(size_t)b * nparams + ") +
                 f"    values[(size_t)b * n + i] = {symbol('fitk', 'eval')}(points[3 * i], points[3 * i + 1],"
                 f" points[3 * i + 2], &prm);\n}}\n")
         try:

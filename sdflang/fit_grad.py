@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from .diagnostics import SdfError
-from .fit import LOG_EPS
+from .fit import LOG_EPS, params_from_buffer
 
 
 def l2_loss_grad(field: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray]:
@@ -141,13 +141,11 @@ class GradientEvaluator:
 
         src = emit(self.program, self.entry, Options("opencl", prefix="fitg", double=True, math="precise",
                                                      param_grad=True))
-        src += (f"\n__kernel void fit_grad(__global const double *params, const uint nparams,\n"
-                f"    __global const double *points, const uint n, __global double *out) {{\n"
-                f"    const uint i = (uint)get_global_id(0);\n"
-                f"    if (i >= n) {{\n        return;\n    }}\n"
-                f"    {symbol('fitg', 'params')} prm;\n"
-                f"    double *dst = (double *)&prm;\n"
-                f"    for (uint q = 0; q < nparams; ++q) {{\n        dst[q] = params[q];\n    }}\n"
+        src += ("\n__kernel void fit_grad(__global const double *params, const uint nparams,\n"
+                "    __global const double *points, const uint n, __global double *out) {\n"
+                "    const uint i = (uint)get_global_id(0);\n"
+                "    if (i >= n) {\n        return;\n    }\n"
+                + params_from_buffer("fitg", "") +
                 f"    double r[{self.width}];\n"
                 f"    {symbol('fitg', 'param_grad')}(points[3 * i], points[3 * i + 1], points[3 * i + 2], &prm, r);\n"
                 f"    for (uint k = 0; k < {self.width}u; ++k) {{\n"

@@ -289,10 +289,11 @@ def run_spectral(tr, form: PorousForm) -> None:
 
     base = {k: np.array(v, dtype=np.float64) for k, v in space.base.items()}
 
+    info = {p.name: p for p in problem.program.params}
+
     def record(A1, A2, A3) -> None:
         vals = dict(space.base)
         vals[form.eta] = (eta,)
-        info = {p.name: p for p in problem.program.params}
         for name, A, variants in zip(form.mats, (A1, A2, A3), (CYCLIC, EVERY_ORDER, CYCLIC)):
             p = info[name]
             T = _in_range(A / eta, variants, np.array(p.lo), np.array(p.hi))
@@ -316,12 +317,12 @@ def run_spectral(tr, form: PorousForm) -> None:
             continue
         record(A1, A2, A3)
         runs = []
+        hu, hc = len(XU) // 2, len(XC) // 2    # the short runs on half the voxels
         for C2 in CLASSES_W:
             for C3 in CLASSES_NU:
                 tr._check()
-                half = len(XU) // 2, len(XC) // 2
-                runs.append(refine_all(A1, C2 @ A2, C3 @ A3, XU[:half[0]], GU[:half[0]], XC[:half[1]], form.eps,
-                                       SHORT_NFEV, fix_a1=True))
+                runs.append(refine_all(A1, C2 @ A2, C3 @ A3, XU[:hu], GU[:hu], XC[:hc], form.eps, SHORT_NFEV,
+                                       fix_a1=True))
         runs.sort(key=lambda r: r[1])
         for (B1, B2, B3), _ in runs[:LONG_RUNS]:
             tr._check()
