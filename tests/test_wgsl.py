@@ -88,7 +88,12 @@ WEBGPU_PAGE = r"""<!DOCTYPE html><html><body><script type="application/json" id=
   try {
     const job = JSON.parse(document.getElementById("job").textContent);
     if (!navigator.gpu) throw new Error("no navigator.gpu");
-    const adapter = await navigator.gpu.requestAdapter();
+    // the GPU process (SwiftShader) may not be up yet on a loaded machine: ask again a few times
+    let adapter = null;
+    for (let tries = 0; tries < 10 && !adapter; tries++) {
+      adapter = await navigator.gpu.requestAdapter();
+      if (!adapter) await new Promise(r => setTimeout(r, 500));
+    }
     if (!adapter) throw new Error("no WebGPU adapter");
     const device = await adapter.requestDevice();
     res = {ok: true, modules: {}};
