@@ -149,6 +149,14 @@ def write(path: Path, text: str) -> None:
         os.fsync(f.fileno())
 
 
+def replace(path: Path, text: str) -> None:
+    """Write a file as an editor that saves by renaming a new file over the old one does (the
+    watcher never sees it half written)."""
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp, text)
+    os.replace(tmp, path)
+
+
 def main(argv: list[str]) -> int:
     """`python tests/preview_harness.py FILE...`: each file's frame time (median of 5) at 512x384."""
     for f in argv:

@@ -266,7 +266,7 @@ def test_rapid_saves_coalesce_and_a_slow_compile_is_cancelled(model, server):
     time.sleep(1.0)
     st = server.state()
     assert st["version"] > base["version"] and st["compiles"] - base["compiles"] <= 5, st
-    H.write(model, SLOW)
+    H.replace(model, SLOW)  # (in place, a compile could start on the truncated file and fail)
     deadline = time.time() + 30
     while time.time() < deadline and server.state()["compiles"] == st["compiles"]:
         time.sleep(0.02)  # until the slow compile has started (saves are gathered for 50 ms)
@@ -276,7 +276,7 @@ def test_rapid_saves_coalesce_and_a_slow_compile_is_cancelled(model, server):
         time.sleep(0.05)
     end = server.state()
     assert end["entry"] == "shell" and end["version"] == st["version"] + 1, end  # the slow one never arrived
-    assert end["cancelled"] > st["cancelled"]
+    assert end["cancelled"] > st["cancelled"] and end["failed"] == st["failed"], (st, end)
 
 
 def test_ctrl_c_stops_cleanly_and_a_broken_file_is_served_until_fixed(tmp_path):
