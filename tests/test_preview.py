@@ -276,7 +276,8 @@ def test_rapid_saves_coalesce_and_a_slow_compile_is_cancelled(model, server):
         time.sleep(0.05)
     end = server.state()
     assert end["entry"] == "shell" and end["version"] == st["version"] + 1, end  # the slow one never arrived
-    assert end["cancelled"] > st["cancelled"] and end["failed"] == st["failed"], (st, end)
+    counts = [{k: x[k] for k in ("version", "compiles", "cancelled", "failed")} for x in (st, end)]
+    assert end["cancelled"] > st["cancelled"] and end["failed"] == st["failed"], counts
 
 
 def test_ctrl_c_stops_cleanly_and_a_broken_file_is_served_until_fixed(tmp_path):

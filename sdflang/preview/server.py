@@ -77,11 +77,11 @@ class Preview:
 
     async def _compile(self) -> None:
         self.counts["compiles"] += 1
-        await self.broadcast({"type": "compiling"})
         try:
+            await self.broadcast({"type": "compiling"})
             out = await self.workers.run("compile", self.path, self.entry)
         except asyncio.CancelledError:
-            self.counts["cancelled"] += 1  # the job's process was killed
+            self.counts["cancelled"] += 1  # (the job's process, if started, was killed)
             raise
         except JobError as exc:
             self.counts["failed"] += 1
