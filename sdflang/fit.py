@@ -626,6 +626,18 @@ def validation_error(program: Program, entry: str, params: dict, split: Split, m
     return float(np.linalg.norm(f - t) / (norm if norm > 0 else 1.0))
 
 
+def scale_free_validation_error(program: Program, entry: str, params: dict, split: Split) -> tuple[float, float]:
+    """min over c >= 0 of ||c f - t|| / ||t|| over the held-out points, and that c: the
+    validation error of a fit to an image, which cannot tell f from c f (spec/fit.md, "What an
+    image cannot show")."""
+    f = program.evaluate(split.val_points, entry=entry, params=params, double=True)
+    t = split.val_values
+    ff = float(np.dot(f, f))
+    c = max(float(np.dot(f, t)) / ff, 0.0) if ff > 0 else 0.0
+    norm = float(np.linalg.norm(t))
+    return float(np.linalg.norm(c * f - t) / (norm if norm > 0 else 1.0)), c
+
+
 def clamp_levels(values: np.ndarray) -> tuple[float | None, float | None]:
     """The plateaus of a target: its minimum and its maximum where each is taken, exactly, by at
     least CLAMP_SHARE of the voxels (a field clamped there, as min(eps, ...) clamps Porous [28D]),

@@ -230,6 +230,9 @@ def _fit_metrics(program: Program, entry, params: dict, space, problem, ropts, t
             metrics["validation_points"] = int(len(problem.split.val_points))
             metrics["init_validation_error"] = F.validation_error(program, entry.name, dict(space.base), problem.split)
             metrics.update(_unclamped_metrics(program, entry, params, space, problem.split))
+            if problem.kind == "image":
+                err, c = F.scale_free_validation_error(program, entry.name, params, problem.split)
+                metrics.update(scale_free_validation_error=err, field_scale=c)
             metrics.update(_param_metrics(program, entry, params, space, vol, metrics["notes"]))
         else:
             metrics["notes"].append("no validation error: an image target needs --validate VOLUME.npy")

@@ -7,6 +7,7 @@ coarse stages of spec/fit.md before the final loss. The problems, losses and vol
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -23,7 +24,8 @@ if TYPE_CHECKING:
     from .fit import Problem
 
 LBFGS_STARTS = 64                              # lbfgs: random points scored on the coarsest loss per restart
-LBFGS_SCAN = 32                                # lbfgs: points per line scanned along a component at a local minimum
+LBFGS_SCAN = 32                                # lbfgs: points per line scanned along a component (at the final stage's start and at a local minimum)
+STALL, STALL_EVALS = 1e-9, 5                    # lbfgs: a run ends when 5 evaluations in a row gain < 1e-9 in log10 loss
 SCAN_GAIN = 1e-3                               # lbfgs: a scanned point this much lower (log10 loss) is a new start
 COARSE_GENERATIONS = (50, 25)                  # CMA-ES generations per coarse stage: at most 50 + 25 d
 SHGO_MAX_DIM = 10                              # SHGO triangulates its samples: not beyond this
@@ -32,6 +34,10 @@ SHGO_MAX_DIM = 10                              # SHGO triangulates its samples: 
 # --- the optimizers --------------------------------------------------------------------------------
 class _TimeUp(Exception):
     pass
+
+
+class _Stalled(Exception):
+    """lbfgs: a local run stopped gaining (STALL)."""
 
 
 class _StageEnd(Exception):
@@ -295,7 +301,7 @@ def _lbfgs(tr: Tracker, x0, s: FitSettings, stages) -> None:
     x = np.asarray(x0, dtype=np.float64)
     bounds = [(0.0, 1.0)] * d
     coarse = {"ftol": 1e-6, "gtol": 1e-8, "maxiter": 200}   # a coarse stage only needs the basin
-    final = {"ftol": 1e-15, "gtol": 1e-14, "maxiter": 2000, "maxfun": 10 ** 6}
+    final = {"ftol": 0.0, "gtol": 0.0, "maxiter": 2000, "maxfun": 10 ** 6}
 
     def run_stage(xs, i):
         minimize(tr.exact, xs, method="L-BFGS-B", jac=True, bounds=bounds, options=coarse)
@@ -313,15 +319,55 @@ def _lbfgs(tr: Tracker, x0, s: FitSettings, stages) -> None:
             x = rng.uniform(0.0, 1.0, d)
 
 
+def _scan(tr: Tracker, x) -> np.ndarray:
+    """x moved, component by component, to the best of LBFGS_SCAN evenly spaced points of its
+    line (one batch each) where that is lower."""
+    x = np.array(x, dtype=np.float64)
+    fx = tr.one(x)
+    for j in range(len(x)):
+        U = np.repeat(x[None], LBFGS_SCAN, axis=0)
+        U[:, j] = (np.arange(LBFGS_SCAN) + 0.5) / LBFGS_SCAN
+        L = tr.batch(U)
+        k = int(np.argmin(L))
+        if L[k] < fx:
+            x, fx = U[k], float(L[k])
+    return x
+
+
 def _lbfgs_scanned(tr: Tracker, x, bounds, options) -> None:
-    """L-BFGS-B on the final loss from x; where it stops short of convergence (a local minimum),
+    """L-BFGS-B on the final loss from x after one scan of its lines (_scan); where it stops short
+    of convergence (a local minimum),
     the line through its end along each component in turn is scanned (LBFGS_SCAN points, one
     batch), and L-BFGS-B runs again from a point that is lower by SCAN_GAIN, until no scan finds
     one: Powell-like line searches that leave a basin a gradient step cannot."""
     from scipy.optimize import minimize
 
-    r = minimize(tr.exact, x, method="L-BFGS-B", jac=True, bounds=bounds, options=options)
-    x, fx = np.clip(r.x, 0.0, 1.0), float(r.fun)
+    ref: list = []   # the first loss of a run, the best loss and point, evaluations since it improved
+
+    logged = tr.problem.loss != "l2"  # the Fourier loss is log10(eps + ...), l2 the squared error itself
+
+    def linear(u):
+        loss, grad = tr.exact(u)
+        lg = loss if logged else math.log10(max(loss, 1e-300))
+        if not ref:
+            ref[:] = [lg, math.inf, None, 0]
+        if lg < ref[1] - STALL:
+            ref[1:] = [lg, np.array(u, dtype=np.float64), 0]
+        else:
+            ref[3] += 1
+            if ref[3] >= STALL_EVALS:
+                raise _Stalled
+        scale = 10.0 ** -ref[0]
+        return (10.0 ** lg * scale, 10.0 ** lg * scale * math.log(10.0) * grad) if logged else (loss * scale, grad * scale)
+
+    def local(u):
+        ref.clear()
+        with contextlib.suppress(_Stalled):
+            minimize(linear, u, method="L-BFGS-B", jac=True, bounds=bounds, options=options)
+        return ref[2], ref[1] if logged else 10.0 ** ref[1]
+
+    x, fx = local(_scan(tr, x))
+    x = np.clip(x, 0.0, 1.0)
     improved = True
     while improved:
         improved = False
@@ -331,8 +377,8 @@ def _lbfgs_scanned(tr: Tracker, x, bounds, options) -> None:
             L = tr.batch(U)
             k = int(np.argmin(L))
             if L[k] < fx - SCAN_GAIN:
-                r = minimize(tr.exact, U[k], method="L-BFGS-B", jac=True, bounds=bounds, options=options)
-                x, fx, improved = np.clip(r.x, 0.0, 1.0), float(r.fun), True
+                x, fx = local(U[k])
+                x, improved = np.clip(x, 0.0, 1.0), True
 
 
 def _spectral(tr: Tracker, x0, s: FitSettings, stages) -> None:

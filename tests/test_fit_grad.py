@@ -109,6 +109,21 @@ def test_lbfgs_converges_and_is_reproducible(tmp_path, capsys):
     assert a["params"] == b["params"] and a["evaluations"] == b["evaluations"]
 
 
+def test_lbfgs_final_stage_converges_superlinearly(tmp_path, capsys):
+    """The final L-BFGS-B runs on the loss itself, not its logarithm: Gyroid [1D] at 64^3 (the bench's
+    case) converges within 150 evaluations (on log10 of the Fourier loss it took 379: linear
+    convergence, about 2 decades per iteration)."""
+    target = tmp_path / "g.npy"
+    assert main(["sample", str(DATASET / "gyroid_1d.sdf"), "-o", str(target), "--size", "64", BOX]) == 0
+    out = tmp_path / "fit.json"
+    rc = main(["fit", str(DATASET / "gyroid_1d.sdf"), "--target", str(target), "--method", "lbfgs", "--init",
+               "eta=300", "--max-evals", "150", "--json", str(out), "--render-size", "8x8", "--progress", "off"])
+    assert rc == 0, capsys.readouterr().err
+    rep = json.loads(out.read_text())
+    assert rep["stopped"] == "converged" and rep["best_loss"] <= -20, rep["stopped"]
+    assert rep["params"]["eta"] == pytest.approx(100.0, abs=1e-7)
+
+
 def test_lbfgs_refuses_what_has_no_gradient(tmp_path, capsys):
     vol = tmp_path / "s.npy"
     assert main(["sample", str(DATASET / "spheres_2d.sdf"), "-o", str(vol), "--size", "8", BOX]) == 0

@@ -1,0 +1,90 @@
+"""Fits to an image (analysis-by-synthesis, spec/fit.md): what an image cannot show (a field and a
+positive multiple of it render alike), the scale-free validation error that follows, and a small
+fit end to end.
+
+Expected values come from the dataset's closed forms (Gyroid [3D]'s field at `(c eta, c a)` is
+its field at `(eta, a)` over `c`), never from the code under test.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdflang import fit as F
+from sdflang.cli import main
+from sdflang.program import load
+
+pytest.importorskip("scipy")
+pytest.importorskip("cma")
+Image = pytest.importorskip("PIL.Image")
+
+ROOT = Path(__file__).resolve().parent.parent
+DATASET = ROOT / "examples" / "dataset"
+BOX = "--box=-0.15,-0.15,-0.15,0.15,0.15,0.15"
+CAMERA = ("--camera", "0.33,0.255,0.39,0,0,0")
+
+
+def _run(capsys, *argv) -> None:
+    rc = main([str(a) for a in argv])
+    assert rc == 0, capsys.readouterr().err
+
+
+def _render(capsys, tmp_path: Path, sdf: Path, name: str, *sets: str) -> np.ndarray:
+    out = tmp_path / f"{name}.png"
+    _run(capsys, "render", sdf, "-o", out, "--size", "96x96", BOX, *CAMERA, "--progress", "off",
+         *[x for s in sets for x in ("--set", s)])
+    return np.asarray(Image.open(out)).astype(np.int32)
+
+
+def test_a_field_and_its_multiple_render_alike(capsys, tmp_path):
+    """Gyroid [3D] at (eta, a) = (100, 7) and (200, 14): the second field is half the first (the
+    closed form), yet the images are the same (the tracer reads f / L only); (150, 7) differs."""
+    sdf = DATASET / "gyroid_3d.sdf"
+    a = _render(capsys, tmp_path, sdf, "a", "eta=100", "a=7")
+    b = _render(capsys, tmp_path, sdf, "b", "eta=200", "a=14")
+    c = _render(capsys, tmp_path, sdf, "c", "eta=150", "a=7")
+    assert np.abs(a - b).max() <= 1 and np.count_nonzero(np.abs(a - b).max(axis=-1)) <= 5
+    assert np.count_nonzero(np.abs(a - c).max(axis=-1) > 8) > 500
+    prog = load(str(sdf))
+    pts = np.random.default_rng(3).uniform(-0.15, 0.15, (256, 3))
+    f = prog.evaluate(pts, params={"eta": 100.0, "a": 7.0}, double=True)
+    g = prog.evaluate(pts, params={"eta": 200.0, "a": 14.0}, double=True)
+    assert np.allclose(g, f / 2, rtol=0, atol=1e-15)
+
+
+def test_scale_free_validation_error(capsys, tmp_path):
+    """Against the truth's volume, (200, 14) has validation error 1/2 (||f/2 - f|| / ||f||) and
+    scale-free error 0 at c = 2; (150, 7), another shape, keeps a large scale-free error."""
+    sdf = DATASET / "gyroid_3d.sdf"
+    vol = tmp_path / "t.npy"
+    _run(capsys, "sample", sdf, "-o", vol, "--size", "24", BOX)
+    split = F.split_volume(F.load_volume(str(vol)))
+    prog = load(str(sdf))
+    half = {"eta": 200.0, "a": 14.0, "t": 1.2}
+    assert F.validation_error(prog, None, half, split) == pytest.approx(0.5, abs=1e-12)
+    err, c = F.scale_free_validation_error(prog, None, half, split)
+    assert err < 1e-12 and c == pytest.approx(2.0, abs=1e-12)
+    other = {"eta": 150.0, "a": 7.0, "t": 1.2}
+    err, _ = F.scale_free_validation_error(prog, None, other, split)
+    assert 0.3 < err <= F.validation_error(prog, None, other, split)
+    flipped = {"eta": 100.0, "a": 7.0, "t": -1.2}   # mostly of the other sign: the best c >= 0 is small
+    err, c = F.scale_free_validation_error(prog, None, flipped, split)
+    assert c >= 0 and err <= 1.0
+
+
+def test_image_fit_reports_both_validation_errors(capsys, tmp_path):
+    """A small fit to Gyroid [1D]'s image (48x48, 40 renders) writes the validation error and the
+    scale-free one, which never exceeds it, with the field scale."""
+    sdf = DATASET / "gyroid_1d.sdf"
+    img, vol, out = tmp_path / "t.png", tmp_path / "t.npy", tmp_path / "fit.json"
+    _run(capsys, "render", sdf, "-o", img, "--size", "48x48", BOX, *CAMERA, "--progress", "off")
+    _run(capsys, "sample", sdf, "-o", vol, "--size", "16", BOX)
+    _run(capsys, "fit", sdf, "--target", img, "--validate", vol, BOX, *CAMERA, "--method", "powell",
+         "--init", "eta=110", "--max-evals", "40", "--json", out, "--progress", "off")
+    met = json.loads(out.read_text())["metrics"]
+    assert met["scale_free_validation_error"] <= met["validation_error"] + 1e-15
+    assert met["field_scale"] >= 0
