@@ -139,6 +139,8 @@ def run(args) -> list[dict]:
                 met = rep["metrics"]
                 row.update(validation_error=met["validation_error"], flip=met["flip"], ssim=met["ssim"],
                            unclamped_validation_error=met.get("unclamped_validation_error"),
+                           scale_free_validation_error=met.get("scale_free_validation_error"),
+                           field_scale=met.get("field_scale"),
                            clamped_share=(met.get("clamp") or {}).get("share"), param_error=met.get("param_error"),
                            init_param_error=met.get("init_param_error"),
                            time_s=rep["time_s"], wall_s=wall, params=rep["params"], free=rep["free"],
@@ -204,26 +206,56 @@ def speedup(r: dict, results: list[dict]) -> str:
     return f"{min(times) / r['time_s']:.1f}x" if times else "(none converged)"
 
 
-def markdown(results: list[dict]) -> str:
-    lines = ["| problem | method | val. error | unclamped val. error | param. error (mod sym.) | FLIP | SSIM | "
-             "evaluations | time s | vs fastest derivative-free | best found at s | stopped | params found | "
-             "seed: val. error / FLIP / time |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|"]
+def _sorted(results: list[dict]) -> list[dict]:
     order = {name: i for i, (name, *_) in enumerate(PROBLEMS)}
-    results = sorted(results, key=lambda r: (order.get(r["problem"], len(order)), METHODS.index(r["method"])
-                                             if r["method"] in METHODS else len(METHODS)))
-    for r in results:
-        method = r["method"].replace("pf:", "").replace("as:", "") + ("-PF" if r["method"].startswith("pf") else "-AS")
-        if "na" in r:
-            lines.append(f"| {r['label']} | {method} | N/A | | | | | | | | | | {r['na']} | {SEED[r['problem']].get(r['method'], '-')} |")
-        elif "error" in r:
-            lines.append(f"| {r['label']} | {method} | error | | | | | | | | | | {r['error']} | {SEED[r['problem']].get(r['method'], '-')} |")
+    return sorted(results, key=lambda r: (order.get(r["problem"], len(order)), METHODS.index(r["method"])
+                                          if r["method"] in METHODS else len(METHODS)))
+
+
+def _label(r: dict) -> str:
+    return r["method"].replace("pf:", "").replace("as:", "") + ("-PF" if r["method"].startswith("pf") else "-AS")
+
+
+def markdown(results: list[dict]) -> str:
+    """Two tables: parameter fits (volume targets), then analysis-by-synthesis (image targets),
+    whose validation error is also given up to the field's scale (spec/fit.md)."""
+    return _pf_table([r for r in results if r["method"].startswith("pf:")]) + "\n\n" + \
+        _as_table([r for r in results if r["method"].startswith("as:")])
+
+
+def _pf_table(results: list[dict]) -> str:
+    head = ("| problem | method | val. error | unclamped val. error | param. error (mod sym.) | FLIP | SSIM | "
+            "evaluations | time s | vs fastest derivative-free | best found at s | stopped | params found | "
+            "seed: val. error / FLIP / time |")
+    return _table(head, results, lambda r: [
+        fmt(r["validation_error"]), fmt(r.get("unclamped_validation_error")), fmt(r.get("param_error")),
+        fmt(r["flip"]), fmt(r["ssim"], 4), _evals(r), f"{r['time_s']:.1f}", speedup(r, results),
+        f"{r.get('best_at_s', 0):.1f}", r["stopped"]])
+
+
+def _as_table(results: list[dict]) -> str:
+    head = ("| problem | method | val. error | scale-free val. error | field scale | unclamped val. error | "
+            "param. error (mod sym.) | FLIP | SSIM | renders | time s | stopped | params found | "
+            "seed: val. error / FLIP / time |")
+    return _table(head, results, lambda r: [
+        fmt(r["validation_error"]), fmt(r.get("scale_free_validation_error")),
+        "-" if r.get("field_scale") is None else f"{r['field_scale']:.3f}", fmt(r.get("unclamped_validation_error")),
+        fmt(r.get("param_error")), fmt(r["flip"]), fmt(r["ssim"], 4), str(r["evaluations"]), f"{r['time_s']:.1f}",
+        r["stopped"]])
+
+
+def _table(head: str, results: list[dict], cells) -> str:
+    """A markdown table: problem, method, the cells of a run (or N/A / error and the reason), the
+    params found and the seed's figures."""
+    n = head.count("|") - 1
+    lines = [head, "|---|---|" + "---:|" * (n - 5) + "---|---|---|"]
+    for r in _sorted(results):
+        seed = SEED[r["problem"]].get(r["method"], "-")
+        if "na" in r or "error" in r:
+            mid = ["N/A" if "na" in r else "error"] + [""] * (n - 5) + [r.get("na") or r["error"]]
         else:
-            lines.append(f"| {r['label']} | {method} | {fmt(r['validation_error'])} | "
-                         f"{fmt(r.get('unclamped_validation_error'))} | {fmt(r.get('param_error'))} | {fmt(r['flip'])} | "
-                         f"{fmt(r['ssim'], 4)} | {_evals(r)} | {r['time_s']:.1f} | {speedup(r, results)} | {r.get('best_at_s', 0):.1f} | "
-                         f"{r['stopped']} | "
-                         f"{short_params(r)} | {SEED[r['problem']].get(r['method'], '-')} |")
+            mid = cells(r) + [short_params(r)]
+        lines.append("| " + " | ".join([r["label"], _label(r), *mid, seed]) + " |")
     return "\n".join(lines)
 
 
