@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 LBFGS_STARTS = 64                              # lbfgs: random points scored on the coarsest loss per restart
 LBFGS_SCAN = 32                                # lbfgs: points per line scanned along a component (at the final stage's start and at a local minimum)
 STALL, STALL_EVALS = 1e-9, 5                    # lbfgs: a run ends when 5 evaluations in a row gain < 1e-9 in log10 loss
+AS_LINE = 32                                   # image fits, powell: points per line search (one batch)
 SCAN_GAIN = 1e-3                               # lbfgs: a scanned point this much lower (log10 loss) is a new start
 COARSE_GENERATIONS = (50, 25)                  # CMA-ES generations per coarse stage: at most 50 + 25 d
 SHGO_MAX_DIM = 10                              # SHGO triangulates its samples: not beyond this
@@ -391,14 +392,17 @@ def _spectral(tr: Tracker, x0, s: FitSettings, stages) -> None:
 
 def _powell(tr: Tracker, x0, s: FitSettings, stages) -> None:
     """Powell's method through the coarse stages, then on the final loss, restarted from its best
-    point while that still improves."""
+    point while that still improves; SciPy's on a volume, _powell_scanned on an image."""
     from scipy.optimize import minimize
 
     d = len(x0)
     opts = {"xtol": 1e-12, "ftol": 1e-15, "maxiter": 10 ** 6, "maxfev": 10 ** 9}
 
-    def run(x, i=0):
-        minimize(tr.one, x, method="Powell", bounds=[(0.0, 1.0)] * d, options=opts)
+    def run(x, i=None):
+        if tr.problem.kind == "image":
+            _powell_scanned(tr, x, 1e-4 if i is not None else 1e-12)
+        else:
+            minimize(tr.one, x, method="Powell", bounds=[(0.0, 1.0)] * d, options=opts)
 
     x = _coarse(tr, s, stages, np.asarray(x0, dtype=np.float64), run)
     best = math.inf
@@ -408,6 +412,53 @@ def _powell(tr: Tracker, x0, s: FitSettings, stages) -> None:
             return
         best, x = tr.final, tr.final_u.copy()
         tr.restarts += 1
+
+
+def _powell_scanned(tr: Tracker, x, xtol: float) -> None:
+    """Powell's conjugate directions whose line searches cover the whole segment of the line
+    inside the box: AS_LINE evenly spaced points (one batch), then a bounded Brent search between
+    the best one's neighbours (to xtol); until a round of d searches gains less than 1e-9 of the
+    loss (relative). For image losses, which keep many local minima at every blur: SciPy's
+    bounded Powell takes the first minimum its golden section finds on each segment."""
+    from scipy.optimize import minimize_scalar
+
+    d = len(x)
+    dirs = [row for row in np.eye(d)]
+    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+    fx = tr.one(x)
+
+    def line(x, fx, v):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a, b = (0.0 - x) / v, (1.0 - x) / v
+        lo = float(np.max(np.where(v != 0, np.minimum(a, b), -np.inf)))
+        hi = float(np.min(np.where(v != 0, np.maximum(a, b), np.inf)))
+        if not hi > lo:
+            return x, fx
+        t = lo + (np.arange(AS_LINE) + 0.5) * (hi - lo) / AS_LINE
+        L = tr.batch(x[None] + t[:, None] * v[None])
+        k = int(np.argmin(L))
+        if not L[k] < fx:
+            t, L, k = np.append(t, 0.0), np.append(L, fx), AS_LINE
+        r = minimize_scalar(lambda s: tr.one(x + s * v), bounds=(max(lo, t[k] - (hi - lo) / AS_LINE),
+                            min(hi, t[k] + (hi - lo) / AS_LINE)), method="bounded", options={"xatol": xtol})
+        if r.fun < L[k]:
+            return np.clip(x + r.x * v, 0.0, 1.0), float(r.fun)
+        return np.clip(x + t[k] * v, 0.0, 1.0), float(L[k])
+
+    while True:
+        x0, f0 = x.copy(), fx
+        gains = []
+        for v in dirs:
+            x, f = line(x, fx, v)
+            gains.append(fx - f)
+            fx = f
+        if not f0 - fx > 1e-9 * max(1.0, abs(f0)):
+            return
+        v = x - x0
+        if np.linalg.norm(v) > 0:
+            dirs.pop(int(np.argmax(gains)))
+            dirs.append(v / np.linalg.norm(v))
+            x, fx = line(x, fx, dirs[-1])
 
 
 def _lbfgsb(d: int) -> dict:

@@ -88,3 +88,19 @@ def test_image_fit_reports_both_validation_errors(capsys, tmp_path):
     met = json.loads(out.read_text())["metrics"]
     assert met["scale_free_validation_error"] <= met["validation_error"] + 1e-15
     assert met["field_scale"] >= 0
+
+
+def test_powell_finds_gyroid_1d_from_its_image(capsys, tmp_path):
+    """From eta = 300, Powell on Gyroid [1D]'s 64x64 image reaches the truth (eta = 100, the
+    default): its line searches scan whole segments (32 points), so they find the truth's basin,
+    about 10 wide in [1, 500] among ~30 local minima at every blur (SciPy's bounded Powell,
+    searching each segment by golden sections, ended at validation error 1.36 here)."""
+    sdf = DATASET / "gyroid_1d.sdf"
+    img, vol, out = tmp_path / "t.png", tmp_path / "t.npy", tmp_path / "fit.json"
+    _run(capsys, "render", sdf, "-o", img, "--size", "64x64", BOX, *CAMERA, "--progress", "off")
+    _run(capsys, "sample", sdf, "-o", vol, "--size", "16", BOX)
+    _run(capsys, "fit", sdf, "--target", img, "--validate", vol, BOX, *CAMERA, "--method", "powell",
+         "--init", "eta=300", "--max-evals", "400", "--json", out, "--progress", "off")
+    rep = json.loads(out.read_text())
+    assert rep["stopped"] == "converged" and rep["params"]["eta"] == pytest.approx(100.0, abs=1e-3), rep["params"]
+    assert rep["metrics"]["validation_error"] < 1e-5
