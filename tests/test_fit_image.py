@@ -76,16 +76,21 @@ def test_scale_free_validation_error(capsys, tmp_path):
     assert c >= 0 and err <= 1.0
 
 
+def _gyroid_1d_powell(capsys, tmp_path: Path, size: str, eta: float, renders: int) -> dict:
+    """Powell's fit to Gyroid [1D]'s image at this size, validated on a 16^3 volume: its report."""
+    sdf = DATASET / "gyroid_1d.sdf"
+    img, vol, out = tmp_path / "t.png", tmp_path / "t.npy", tmp_path / "fit.json"
+    _run(capsys, "render", sdf, "-o", img, "--size", size, BOX, *CAMERA, "--progress", "off")
+    _run(capsys, "sample", sdf, "-o", vol, "--size", "16", BOX)
+    _run(capsys, "fit", sdf, "--target", img, "--validate", vol, BOX, *CAMERA, "--method", "powell",
+         "--init", f"eta={eta}", "--max-evals", renders, "--json", out, "--progress", "off")
+    return json.loads(out.read_text())
+
+
 def test_image_fit_reports_both_validation_errors(capsys, tmp_path):
     """A small fit to Gyroid [1D]'s image (48x48, 40 renders) writes the validation error and the
     scale-free one, which never exceeds it, with the field scale."""
-    sdf = DATASET / "gyroid_1d.sdf"
-    img, vol, out = tmp_path / "t.png", tmp_path / "t.npy", tmp_path / "fit.json"
-    _run(capsys, "render", sdf, "-o", img, "--size", "48x48", BOX, *CAMERA, "--progress", "off")
-    _run(capsys, "sample", sdf, "-o", vol, "--size", "16", BOX)
-    _run(capsys, "fit", sdf, "--target", img, "--validate", vol, BOX, *CAMERA, "--method", "powell",
-         "--init", "eta=110", "--max-evals", "40", "--json", out, "--progress", "off")
-    met = json.loads(out.read_text())["metrics"]
+    met = _gyroid_1d_powell(capsys, tmp_path, "48x48", 110, 40)["metrics"]
     assert met["scale_free_validation_error"] <= met["validation_error"] + 1e-15
     assert met["field_scale"] >= 0
 
@@ -95,12 +100,6 @@ def test_powell_finds_gyroid_1d_from_its_image(capsys, tmp_path):
     default): its line searches scan whole segments (32 points), so they find the truth's basin,
     about 10 wide in [1, 500] among ~30 local minima at every blur (SciPy's bounded Powell,
     searching each segment by golden sections, ended at validation error 1.36 here)."""
-    sdf = DATASET / "gyroid_1d.sdf"
-    img, vol, out = tmp_path / "t.png", tmp_path / "t.npy", tmp_path / "fit.json"
-    _run(capsys, "render", sdf, "-o", img, "--size", "64x64", BOX, *CAMERA, "--progress", "off")
-    _run(capsys, "sample", sdf, "-o", vol, "--size", "16", BOX)
-    _run(capsys, "fit", sdf, "--target", img, "--validate", vol, BOX, *CAMERA, "--method", "powell",
-         "--init", "eta=300", "--max-evals", "400", "--json", out, "--progress", "off")
-    rep = json.loads(out.read_text())
+    rep = _gyroid_1d_powell(capsys, tmp_path, "64x64", 300, 400)
     assert rep["stopped"] == "converged" and rep["params"]["eta"] == pytest.approx(100.0, abs=1e-3), rep["params"]
     assert rep["metrics"]["validation_error"] < 1e-5
