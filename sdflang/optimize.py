@@ -320,14 +320,20 @@ def _lbfgs(tr: Tracker, x0, s: FitSettings, stages) -> None:
             x = rng.uniform(0.0, 1.0, d)
 
 
+def _axis_points(x, j: int) -> np.ndarray:
+    """LBFGS_SCAN copies of x whose component j runs over evenly spaced points of [0, 1]."""
+    U = np.repeat(np.asarray(x, dtype=np.float64)[None], LBFGS_SCAN, axis=0)
+    U[:, j] = (np.arange(LBFGS_SCAN) + 0.5) / LBFGS_SCAN
+    return U
+
+
 def _scan(tr: Tracker, x) -> np.ndarray:
     """x moved, component by component, to the best of LBFGS_SCAN evenly spaced points of its
     line (one batch each) where that is lower."""
     x = np.array(x, dtype=np.float64)
     fx = tr.one(x)
     for j in range(len(x)):
-        U = np.repeat(x[None], LBFGS_SCAN, axis=0)
-        U[:, j] = (np.arange(LBFGS_SCAN) + 0.5) / LBFGS_SCAN
+        U = _axis_points(x, j)
         L = tr.batch(U)
         k = int(np.argmin(L))
         if L[k] < fx:
@@ -335,51 +341,59 @@ def _scan(tr: Tracker, x) -> np.ndarray:
     return x
 
 
+class _LinearRun:
+    """One L-BFGS-B run on the loss itself (`10^loss` for the log10 Fourier loss), scaled by its
+    first value; it keeps its best point and raises _Stalled after STALL_EVALS evaluations in a
+    row that gain less than STALL in log10 loss."""
+
+    def __init__(self, tr: Tracker):
+        self.tr, self.logged = tr, tr.problem.loss != "l2"  # l2 is the squared error itself
+        self.first = None
+        self.best, self.best_u, self.since = math.inf, None, 0
+
+    def __call__(self, u):
+        loss, grad = self.tr.exact(u)
+        lg = loss if self.logged else math.log10(max(loss, 1e-300))
+        if self.first is None:
+            self.first = lg
+        if lg < self.best - STALL:
+            self.best, self.best_u, self.since = lg, np.array(u, dtype=np.float64), 0
+        else:
+            self.since += 1
+            if self.since >= STALL_EVALS:
+                raise _Stalled
+        scale = 10.0 ** -self.first
+        if self.logged:
+            v = 10.0 ** lg * scale
+            return v, v * math.log(10.0) * grad
+        return loss * scale, grad * scale
+
+
 def _lbfgs_scanned(tr: Tracker, x, bounds, options) -> None:
     """L-BFGS-B on the final loss from x after one scan of its lines (_scan); where it stops short
-    of convergence (a local minimum),
-    the line through its end along each component in turn is scanned (LBFGS_SCAN points, one
-    batch), and L-BFGS-B runs again from a point that is lower by SCAN_GAIN, until no scan finds
-    one: Powell-like line searches that leave a basin a gradient step cannot."""
+    of convergence (a local minimum), the line through its end along each component in turn is
+    scanned (LBFGS_SCAN points, one batch), and L-BFGS-B runs again from a point that is lower by
+    SCAN_GAIN, until no scan finds one: Powell-like line searches that leave a basin a gradient
+    step cannot."""
     from scipy.optimize import minimize
 
-    ref: list = []   # the first loss of a run, the best loss and point, evaluations since it improved
-
-    logged = tr.problem.loss != "l2"  # the Fourier loss is log10(eps + ...), l2 the squared error itself
-
-    def linear(u):
-        loss, grad = tr.exact(u)
-        lg = loss if logged else math.log10(max(loss, 1e-300))
-        if not ref:
-            ref[:] = [lg, math.inf, None, 0]
-        if lg < ref[1] - STALL:
-            ref[1:] = [lg, np.array(u, dtype=np.float64), 0]
-        else:
-            ref[3] += 1
-            if ref[3] >= STALL_EVALS:
-                raise _Stalled
-        scale = 10.0 ** -ref[0]
-        return (10.0 ** lg * scale, 10.0 ** lg * scale * math.log(10.0) * grad) if logged else (loss * scale, grad * scale)
-
     def local(u):
-        ref.clear()
+        run = _LinearRun(tr)
         with contextlib.suppress(_Stalled):
-            minimize(linear, u, method="L-BFGS-B", jac=True, bounds=bounds, options=options)
-        return ref[2], ref[1] if logged else 10.0 ** ref[1]
+            minimize(run, u, method="L-BFGS-B", jac=True, bounds=bounds, options=options)
+        return np.clip(run.best_u, 0.0, 1.0), run.best if run.logged else 10.0 ** run.best
 
     x, fx = local(_scan(tr, x))
-    x = np.clip(x, 0.0, 1.0)
     improved = True
     while improved:
         improved = False
         for j in range(len(x)):
-            U = np.repeat(x[None], LBFGS_SCAN, axis=0)
-            U[:, j] = (np.arange(LBFGS_SCAN) + 0.5) / LBFGS_SCAN
+            U = _axis_points(x, j)
             L = tr.batch(U)
             k = int(np.argmin(L))
             if L[k] < fx - SCAN_GAIN:
                 x, fx = local(U[k])
-                x, improved = np.clip(x, 0.0, 1.0), True
+                improved = True
 
 
 def _spectral(tr: Tracker, x0, s: FitSettings, stages) -> None:
@@ -423,7 +437,7 @@ def _powell_scanned(tr: Tracker, x, xtol: float) -> None:
     from scipy.optimize import minimize_scalar
 
     d = len(x)
-    dirs = [row for row in np.eye(d)]
+    dirs = list(np.eye(d))
     x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
     fx = tr.one(x)
 
