@@ -27,6 +27,7 @@ LBFGS_STARTS = 64                              # lbfgs: random points scored on 
 LBFGS_SCAN = 32                                # lbfgs: points per line scanned along a component (at the final stage's start and at a local minimum)
 STALL, STALL_EVALS = 1e-9, 5                    # lbfgs: a run ends when 5 evaluations in a row gain < 1e-9 in log10 loss
 AS_LINE = 32                                   # image fits, powell: points per line search (one batch)
+AS_XTOL = 1e-8                                 # image fits, powell: the final stage's Brent tolerance (unit-cube units)
 SCAN_GAIN = 1e-3                               # lbfgs: a scanned point this much lower (log10 loss) is a new start
 COARSE_GENERATIONS = (50, 25)                  # CMA-ES generations per coarse stage: at most 50 + 25 d
 SHGO_MAX_DIM = 10                              # SHGO triangulates its samples: not beyond this
@@ -414,7 +415,7 @@ def _powell(tr: Tracker, x0, s: FitSettings, stages) -> None:
 
     def run(x, i=None):
         if tr.problem.kind == "image":
-            _powell_scanned(tr, x, 1e-4 if i is not None else 1e-12)
+            _powell_scanned(tr, x, None if i is not None else AS_XTOL)
         else:
             minimize(tr.one, x, method="Powell", bounds=[(0.0, 1.0)] * d, options=opts)
 
@@ -452,7 +453,11 @@ def _powell_scanned(tr: Tracker, x, xtol: float) -> None:
         L = tr.batch(x[None] + t[:, None] * v[None])
         k = int(np.argmin(L))
         if not L[k] < fx:
+            if (L == fx).all():
+                return x, fx         # flat (an empty image, say): nothing for Brent to refine
             t, L, k = np.append(t, 0.0), np.append(L, fx), AS_LINE
+        if xtol is None:
+            return np.clip(x + t[k] * v, 0.0, 1.0), float(L[k])
         r = minimize_scalar(lambda s: tr.one(x + s * v), bounds=(max(lo, t[k] - (hi - lo) / AS_LINE),
                             min(hi, t[k] + (hi - lo) / AS_LINE)), method="bounded", options={"xatol": xtol})
         if r.fun < L[k]:

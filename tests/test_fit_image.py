@@ -103,3 +103,49 @@ def test_powell_finds_gyroid_1d_from_its_image(capsys, tmp_path):
     rep = _gyroid_1d_powell(capsys, tmp_path, "64x64", 300, 400)
     assert rep["stopped"] == "converged" and rep["params"]["eta"] == pytest.approx(100.0, abs=1e-3), rep["params"]
     assert rep["metrics"]["validation_error"] < 1e-5
+
+
+class _Counting:
+    """A tracker stand-in for optimize._powell_scanned: a loss of the unit cube, every evaluation
+    counted (batches of points as one line scan each)."""
+
+    def __init__(self, loss):
+        self.loss, self.points, self.batches = loss, 0, 0
+
+    def batch(self, U):
+        U = np.atleast_2d(U)
+        self.points += len(U)
+        self.batches += 1
+        return np.array([self.loss(u) for u in U])
+
+    def one(self, u):
+        return float(self.batch([u])[0])
+
+
+def test_powell_image_line_search_leaves_a_flat_line_at_one_scan():
+    """An image that shows nothing (Gyroid [5D]'s start t = 6) scores the same loss along a line:
+    the search scans it once (AS_LINE points) and leaves the point, with no Brent search after it.
+    On a constant loss over 3 components a run costs the start and 3 scans, and ends where it began."""
+    from sdflang import optimize as O
+
+    tr = _Counting(lambda u: 0.5)
+    O._powell_scanned(tr, np.array([0.2, 0.7, 0.4]), 1e-8)
+    assert tr.points == 1 + 3 * O.AS_LINE and tr.batches == 4
+
+
+def test_powell_image_line_search_moves_past_flat_components():
+    """A loss flat in u0 and u2 whose minimum in u1 is at 0.3 (a quadratic): the flat lines cost a
+    scan each; the u1 line ends, after its Brent search, at 0.3 within the tolerance."""
+    from sdflang import optimize as O
+
+    seen = []
+
+    def loss(u):
+        seen.append(u.copy())
+        return (u[1] - 0.3) ** 2
+
+    tr = _Counting(loss)
+    O._powell_scanned(tr, np.array([0.2, 0.9, 0.4]), 1e-8)
+    last = min(seen, key=lambda u: abs(u[1] - 0.3))
+    assert last[1] == pytest.approx(0.3, abs=1e-6)
+    assert last[0] == 0.2 and last[2] == 0.4   # the flat components never moved
