@@ -584,20 +584,25 @@ class Problem:
                 out = fourier_loss(fields, self.split.train_values, axes=(0, 1, 2), blur=self.blur)
             out[bad] = PENALTY
             return out
-        grey = np.stack([self.render_grey(u) for u in U])
+        grey = self.render_greys(U)
         ok = np.isfinite(grey).all(axis=(1, 2))
         out = amplitude_loss(np.where(ok[:, None, None], grey, 0.0), self.image.mean(axis=-1), blur=self.blur)
         out[~ok] = PENALTY
         return out
 
-    def render_grey(self, u) -> np.ndarray:
+    def render_greys(self, U) -> np.ndarray:
+        """The grey images of a batch of candidates (render_batch: one pipeline), NaN where one
+        cannot be rendered."""
         from . import render as R
+        from .render_batch import render_many
 
         try:
-            img = R.render(self.program, self.entry, self.space.values(u), self.render_opts, progress=False)
+            rgbs = render_many(self.program, self.entry, [self.space.values(u) for u in U], self.render_opts)
         except SdfError:
-            return np.full(self.image.shape[:2], np.nan)
-        return R.srgb8(img.rgb).astype(np.float64).mean(axis=-1) / 255.0
+            rgbs = [None] * len(U)
+        nan = np.full(self.image.shape[:2], np.nan)
+        return np.stack([nan if rgb is None else R.srgb8(rgb).astype(np.float64).mean(axis=-1) / 255.0
+                         for rgb in rgbs])
 
 
 def volume_problem(program: Program, entry: str, space: Space, vol: Volume, loss: str = "fourier",
