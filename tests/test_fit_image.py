@@ -149,3 +149,22 @@ def test_powell_image_line_search_moves_past_flat_components():
     last = min(seen, key=lambda u: abs(u[1] - 0.3))
     assert last[1] == pytest.approx(0.3, abs=1e-6)
     assert last[0] == 0.2 and last[2] == 0.4   # the flat components never moved
+
+
+def test_an_image_fit_is_reproducible(capsys, tmp_path):
+    """Two CMA-ES fits to Gyroid [3D]'s 32x32 image with the same seed and budget (120 renders, in
+    population batches through render_batch's pipeline) give the same params, loss and renders."""
+    sdf = DATASET / "gyroid_3d.sdf"
+    img = tmp_path / "t.png"
+    _run(capsys, "render", sdf, "-o", img, "--size", "32x32", BOX, *CAMERA, "--progress", "off")
+    reps = []
+    for run in range(2):
+        out = tmp_path / f"fit{run}.json"
+        _run(capsys, "fit", sdf, "--target", img, BOX, *CAMERA, "--method", "cmaes", "--seed", "3",
+             "--init", "eta=200", "--init", "a=6", "--init", "t=0", "--max-evals", "120", "--json", out,
+             "--progress", "off")
+        reps.append(json.loads(out.read_text()))
+    a, b = reps
+    assert a["stopped"] == "max-evals" and a["evaluations"] >= 120
+    assert a["params"] == b["params"] and a["best_loss"] == b["best_loss"] and a["evaluations"] == b["evaluations"]
+    assert [[e, x, s] for e, _, x, s in a["loss_curve"]] == [[e, x, s] for e, _, x, s in b["loss_curve"]]
