@@ -270,7 +270,7 @@ def test_rapid_saves_coalesce_and_a_slow_compile_is_cancelled(model, server):
     deadline = time.time() + 30
     while time.time() < deadline and server.state()["compiles"] == st["compiles"]:
         time.sleep(0.02)  # until the slow compile has started (saves are gathered for 50 ms)
-    H.write(model, HELLO)
+    H.replace(model, HELLO)  # (the slow compile has its bytes: the server reads the file when a change comes)
     deadline = time.time() + 60
     while time.time() < deadline and not (server.state()["entry"] == "shell" and server.state()["version"] > st["version"]):
         time.sleep(0.05)

@@ -41,12 +41,14 @@ def bound_at(program: Program, entry: str, values: dict) -> float | None:
     return L if math.isfinite(L) else None
 
 
-def compile_job(path: str, entry: str | None) -> dict:
+def compile_job(path: str, entry: str | None, data: bytes | None = None) -> dict:
     """The page's program: the GLSL of one entry (the named one, else the first), every entry's
     name, the param table, the bound at the defaults and the warnings; the pickled Program, for
-    the bounds at other params; the source bytes, for the explain and render jobs."""
+    the bounds at other params; the source bytes, for the explain and render jobs. ``data``: the
+    file's bytes as the server read them when the change came (else read here)."""
     t0 = time.perf_counter()
-    data = Path(path).read_bytes() if Path(path).is_file() else None
+    if data is None:
+        data = Path(path).read_bytes() if Path(path).is_file() else None
     src = decode_source(path, data) if data is not None else read_source(path)  # (the latter says why not)
     program = load_source(src)
     names = [e.name for e in program.entries]

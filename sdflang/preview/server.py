@@ -77,9 +77,10 @@ class Preview:
 
     async def _compile(self) -> None:
         self.counts["compiles"] += 1
+        data = _snapshot(self.path)  # the file as the change left it, not as the job's process finds it later
         try:
             await self.broadcast({"type": "compiling"})
-            out = await self.workers.run("compile", self.path, self.entry)
+            out = await self.workers.run("compile", self.path, self.entry, data)
         except asyncio.CancelledError:
             self.counts["cancelled"] += 1  # (the job's process, if started, was killed)
             raise
@@ -292,6 +293,14 @@ class Preview:
                         web.post("/api/explain", self.explain), web.post("/api/render", self.render),
                         web.post("/api/patch", self.patch)])
         return app
+
+
+def _snapshot(path: str) -> bytes | None:
+    """A file's bytes now (None where it cannot be read: the compile job then says why)."""
+    try:
+        return Path(path).read_bytes()
+    except OSError:
+        return None
 
 
 def strict_json(text: str):
