@@ -39,6 +39,7 @@ VOLUME_FORMAT = "sdflang-volume"
 
 GRADIENT_METHODS = ("basinhopping", "shgo", "lbfgs")   # local steps by L-BFGS-B (lbfgs: with exact gradients)
 VALIDATION_POINTS = 32768                      # held-out points drawn for the validation error
+MAX_IMAGE_PIXELS = 64 * 1024 * 1024             # image targets: at most sdfc render's image size
 VALIDATION_SEED = 20250101                     # fixed, so every fit of one target uses the same points
 LOG_EPS = 1e-30                                # the floor inside the logarithms of the losses
 BATCH_VALUES = 1 << 23                         # at most this many values per backend launch
@@ -67,9 +68,14 @@ def grid_points(origin, spacing, shape, step: int = 1) -> np.ndarray:
 
 
 def check_bounds(bounds, what: str) -> tuple[float, ...]:
-    b = tuple(float(x) for x in bounds)
+    try:
+        b = tuple(float(x) for x in bounds)
+    except OverflowError:  # a JSON integer beyond float64
+        b = (math.inf,)
     if len(b) != 6 or not all(math.isfinite(x) for x in b):
         raise error(f"{what}: expected 6 finite numbers x0,y0,z0,x1,y1,z1")
+    if max(abs(x) for x in b) > 1e30:  # (as the geometry commands: cell centres beyond overflow float64 sums)
+        raise error(f"{what}: coordinates must be within 1e30")
     if not all(b[i + 3] > b[i] for i in range(3)):
         raise error(f"{what}: each max must exceed its min")
     return b
@@ -169,9 +175,40 @@ def load_volume(path: str, what: str = "--target") -> Volume:
     if meta.get("layout", "zyx") != "zyx" or meta.get("points", "cell-centers") != "cell-centers":
         raise error(f"sidecar '{side}': only \"layout\": \"zyx\" and \"points\": \"cell-centers\" are supported")
     source = meta.get("source")
-    if source is not None and not isinstance(source, dict):
-        raise error(f"sidecar '{side}': \"source\" must be an object or null")
+    if source is not None:
+        _check_source(source, f"sidecar '{side}': \"source\"")
     return Volume(path, arr.astype(np.float64), bounds, source)
+
+
+def _check_source(source, what: str) -> None:
+    """A sidecar's "source" (the program a volume was sampled from, for the parameter error and
+    the target's render): {"file": str, "entry": str or null, "params": {name: number or nested
+    lists of numbers}}, each optional; checked before a fit, not after it."""
+    if not isinstance(source, dict):
+        raise error(f"{what} must be an object or null")
+    if source.get("file") is not None and not isinstance(source["file"], str):
+        raise error(f"{what}: \"file\" must be a path (a string)")
+    if source.get("entry") is not None and not isinstance(source["entry"], str):
+        raise error(f"{what}: \"entry\" must be an entry's name (a string) or null")
+    params = source.get("params")
+    if params is None:
+        return
+    if not isinstance(params, dict):
+        raise error(f"{what}: \"params\" must be an object of param names to values")
+
+    def number_tree(v) -> bool:
+        if isinstance(v, list):
+            return len(v) > 0 and all(number_tree(x) for x in v)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return False
+        try:
+            return math.isfinite(float(v))
+        except OverflowError:
+            return False
+
+    for name, v in params.items():
+        if not number_tree(v):
+            raise error(f"{what}: \"params\": '{name}' must be a finite number or a list of them, got {json.dumps(v)}")
 
 
 def load_image(path: str, what: str = "--target") -> np.ndarray:
@@ -184,11 +221,17 @@ def load_image(path: str, what: str = "--target") -> np.ndarray:
         raise BackendUnavailable("image targets need Pillow (pip install pillow)") from None
     try:
         with Image.open(path) as im:
+            w, h = im.size  # (from the header: nothing decoded yet)
+            if w * h > MAX_IMAGE_PIXELS:
+                raise error(f"{what} '{path}': the image is {w}x{h}; a fit renders every candidate at the "
+                            f"target's size, at most {MAX_IMAGE_PIXELS // (1024 * 1024)}M pixels (as sdfc render)")
             rgb = np.asarray(im.convert("RGB"), dtype=np.float64) / 255.0
     except FileNotFoundError:
         raise error(f"{what} '{path}': no such file") from None
     except IsADirectoryError:
         raise error(f"{what} '{path}': is a directory") from None
+    except Image.DecompressionBombError as exc:  # a header claiming billions of pixels
+        raise error(f"{what} '{path}': {exc}") from None
     except (UnidentifiedImageError, OSError, ValueError) as exc:
         raise error(f"{what} '{path}': not a readable image ({exc})") from None
     if rgb.shape[0] < 8 or rgb.shape[1] < 8:

@@ -68,8 +68,9 @@ def add_parsers(sub) -> None:
                     "scaled to the box)")
     ft.add_argument("--box", metavar="X0,Y0,Z0,X1,Y1,Z1",
                     help="the box rendered (default: the volume's bounds, or -1,-1,-1,1,1,1)")
-    ft.add_argument("--render-size", default="256x256", metavar="WxH",
-                    help="size of the renders compared by FLIP and SSIM for volume targets (default 256x256)")
+    ft.add_argument("--render-size", metavar="WxH",
+                    help="size of the renders compared by FLIP and SSIM for volume targets (default 256x256; "
+                    "at least 8x8); an image target's renders are the image's size")
     ft.add_argument("--progress", choices=["on", "off"], help="progress line (default: on when stderr is a terminal)")
     ft.set_defaults(func=cmd_fit)
 
@@ -201,10 +202,15 @@ def _fit_problem(args, program: Program, entry, space):
         vol = F.load_volume(args.target)
         box = box or vol.bounds
         problem = F.volume_problem(program, entry.name, space, vol, args.loss)
-        w, h = _size(args.render_size, "--render-size")
+        w, h = _size(args.render_size or "256x256", "--render-size")
+        if min(w, h) < 8:  # (as an image target: SSIM's window is 7 pixels)
+            raise error(f"--render-size '{args.render_size}': at least 8x8")
     else:
         if args.loss != "fourier":
             raise error("--loss l2: image targets are compared by their 2-D DFT amplitudes (--loss fourier)")
+        if args.render_size is not None:
+            raise error(f"--render-size: an image target's candidates are rendered at the image's own size; "
+                        f"leave it out with --target {args.target}")
         target_rgb = F.load_image(args.target)
         h, w = target_rgb.shape[:2]
         if args.validate:
@@ -212,6 +218,8 @@ def _fit_problem(args, program: Program, entry, space):
         box = box or (validation.bounds if validation is not None else R.RenderOptions().box)
     camera = camera or F.default_camera(box)
     ropts = R.RenderOptions(width=w, height=h, camera=camera, box=box)
+    R._check(ropts)  # the renders' options, as sdfc render checks them: before the fit, not after it
+    camera.basis(w / h)  # (the eye and the target apart, the up direction not along the view)
     if suffix == ".png":
         problem = F.image_problem(program, entry.name, space, target_rgb, ropts, validation)
     return problem, space, ropts, target_rgb, vol
