@@ -80,6 +80,10 @@ class Elaborator:
         self.entries: list[EntryInfo] = []
         self._constant_what: str | None = None  # set while elaborating a compile-time constant
         self.checked: set[str] = set()  # functions whose body has been elaborated at least once
+        # (function, constant context, argument types and ids) -> the inlined result in self.g: a
+        # call whose arguments are nodes already inlined with is the same nodes again (the graph
+        # interns every node but a reduction), so f(x) + f(x), nested, stays linear, not 2^depth
+        self._inlined: dict[tuple, Val] = {}
 
     # --- diagnostics -----------------------------------------------------------------------------
     def error(self, message: str, span: Span | None, notes: list[Diagnostic] | None = None) -> Val:
@@ -257,6 +261,7 @@ class Elaborator:
     def _check_function_alone(self, fn: ast.Function) -> None:
         """Check a function body with placeholder arguments, in a scratch graph."""
         saved_graph, self.g = self.g, Graph()
+        saved_inlined, self._inlined = self._inlined, {}
         args = []
         for i, prm in enumerate(fn.params):
             t = self._resolve_type(prm.type_name, prm.type_span, tuple(TYPE_NAMES.values()), "parameter type")
@@ -266,7 +271,7 @@ class Elaborator:
             ids = tuple(self.g.add(Op.PARAM, t.scalar, (), ("$arg", fn.name, i, k)) for k in range(t.size))
             args.append(Val(t, ids))
         self._inline(fn, args, [p.name_span for p in fn.params], fn.name_span)
-        self.g = saved_graph
+        self.g, self._inlined = saved_graph, saved_inlined
 
     def _inline(self, fn: ast.Function, args: list[Val], arg_spans: list[Span], call_span: Span) -> Val:
         if fn.name in self.stack:
@@ -283,6 +288,12 @@ class Elaborator:
                 self.error(f"parameter '{prm.name}' is defined twice", prm.name_span)
             t = self._resolve_type(prm.type_name, prm.type_span, tuple(TYPE_NAMES.values()), "parameter type")
             scope[prm.name] = self.coerce(arg, t, span, f"argument '{prm.name}' of '{fn.name}'") if t else ERR
+        key = None
+        if all(v.ok and v.cell is None for v in scope.values()):
+            key = (fn.name, self._constant_what, tuple((v.type, v.ids) for v in scope.values()))
+            if key in self._inlined:
+                return self._inlined[key]
+        rid = self.g._next_rid
         self.stack.append(fn.name)
         self.checked.add(fn.name)
         try:
@@ -293,7 +304,10 @@ class Elaborator:
             t = self._resolve_type(fn.ret_type, fn.ret_span)
             if t is None:
                 return ERR
-            return self.coerce(result, t, result_span(fn.body), f"the result of '{fn.name}'")
+            result = self.coerce(result, t, result_span(fn.body), f"the result of '{fn.name}'")
+        if key is not None and result.ok and result.cell is None and self.g._next_rid == rid:
+            # (a body with a reduction is inlined again: each reduction is a node of its own)
+            self._inlined[key] = result
         return result
 
     def _lower_entry(self, entry: ast.Entry) -> None:

@@ -61,3 +61,21 @@ def test_node_ids_are_topological():
     prog = sdflang.load(Path(__file__).parent.parent / "examples/dataset/porous_28d.sdf")
     for i, node in enumerate(prog.graph.nodes):
         assert all(a < i for a in node.args)
+
+
+def test_a_call_repeated_with_the_same_arguments_is_inlined_once(monkeypatch):
+    """f_i(x) = f_{i-1}(x) + f_{i-1}(x), 16 deep: the calls of each level share their argument
+    nodes, so the second inlines to the first's nodes without walking the body again (2^16 walks
+    otherwise); the entry is 2^15 (x + 1), with bound 2^15."""
+    from sdflang.checker import Elaborator
+
+    n = 16
+    src = "fn f0(x: float) -> float = x + 1.0;\n" + "".join(
+        f"fn f{i}(x: float) -> float = f{i - 1}(x) + f{i - 1}(x);\n" for i in range(1, n)) + f"sdf a(p) = f{n - 1}(p.x);\n"
+    walks = []
+    expr = Elaborator.expr
+    monkeypatch.setattr(Elaborator, "expr", lambda self, e, scope: walks.append(1) or expr(self, e, scope))
+    prog = sdflang.loads(src)
+    assert len(walks) < 40 * n, len(walks)
+    pts = np.array([[0.5, 0.0, 0.0], [-2.0, 1.0, 1.0]])
+    assert np.allclose(prog.evaluate(pts, double=True), 2.0 ** (n - 1) * (pts[:, 0] + 1.0), rtol=0, atol=0)
