@@ -2,8 +2,9 @@
 
 Usage errors (the argument parser's: an unknown command or option, a missing argument) exit 2
 with `sdfc COMMAND: error:`; every other user error ends in located diagnostics on stderr and
-exit status 1, never a traceback; output files are written whole or not at all. A reader that
-closes the pipe early (`sdfc check --json | head -1`) ends sdfc quietly with status 141.
+exit status 1, never a traceback; output files are written whole or not at all, and never over an
+input (sdflang/cli_paths.py). A reader that closes the pipe early (`sdfc check --json | head -1`)
+ends sdfc quietly with status 141; a stdout that cannot be written (full, closed) is an error.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .cli_paths import check_paths, shorten
 from .diagnostics import Diagnostic, SdfError, error
 from .fit import load_npy
 from .parser import decode_source, read_source
@@ -41,6 +43,8 @@ from .tables import (
 def _read(path: str):
     if path == "-":
         return decode_source("<stdin>", sys.stdin.buffer.read())
+    if path == "":
+        raise error("cannot read '': the path is empty")
     return read_source(path)
 
 
@@ -227,13 +231,19 @@ def write_atomically(path: str, data: bytes) -> None:
 
 
 def check_output_path(path: str, what: str) -> Path:
-    """An output path's directory, after refusing a directory as the path or a missing directory."""
+    """An output path's directory, after refusing a directory as the path or a missing directory,
+    and a path the OS cannot look up (a name too long, ...)."""
+    if path == "":
+        raise error(f"{what} '': the path is empty")
     target = Path(path)
-    if target.is_dir():
-        raise error(f"{what} '{path}': is a directory")
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        raise error(f"{what} '{path}': directory '{parent}' does not exist")
+    try:
+        if target.is_dir():
+            raise error(f"{what} '{path}': is a directory")
+        parent = target.parent if str(target.parent) else Path(".")
+        if not parent.is_dir():
+            raise error(f"{what} '{path}': directory '{parent}' does not exist")
+    except OSError as exc:  # is_dir raises for all but a missing path: ENAMETOOLONG, EACCES, ...
+        raise error(f"{what} '{shorten(path)}': cannot write there: {exc.strerror or exc}") from None
     return parent
 
 
@@ -286,6 +296,13 @@ def cmd_eval(args) -> int:
     pts = _load_points(args.points)
     if not args.double:
         _check_float32(program, params, "eval")
+    if args.function == "normalized":
+        from .bounds import build
+
+        L = build(program, entry.name)(program.param_values(params))  # the runtime bound f / L divides by
+        if not (math.isfinite(L) and (args.double or L <= float(np.finfo(np.float32).max))):
+            raise error(f"entry '{entry.name}' has no Lipschitz bound at these params, which --function normalized "
+                        "needs (sdfc check --explain says why)")
     with np.errstate(over="ignore"):  # float64 coordinates beyond float32 become infinite, as the backends take them
         cast = pts.astype(np.float64 if args.double else np.float32, copy=False)
     if args.backend == "opencl":
@@ -338,6 +355,8 @@ def cmd_compile(args) -> int:
         raise error(f"--bound-leaves {args.bound_leaves}: choose from 1 to 4096")
     if args.glsl_mode != GLSL_MODES[0] and args.target != "glsl":
         raise error(f"--glsl-mode {args.glsl_mode}: only for --target glsl")
+    if args.glsl_version != GLSL_VERSIONS[0] and args.target != "glsl":
+        raise error(f"--glsl-version {args.glsl_version}: only for --target glsl")
     if (args.glsl_set, args.glsl_binding, args.glsl_push_constants) != (0, 0, False) and args.target != "glsl":
         raise error("--glsl-set, --glsl-binding, --glsl-push-constants: only for --target glsl --glsl-mode vulkan")
     opts = Options(args.target, prefix=args.prefix, double=args.double, glsl_version=args.glsl_version,
@@ -414,14 +433,16 @@ def cmd_render(args) -> int:
         albedo=_floats(args.color, (3,), "--color") if args.color else R.RenderOptions().albedo,
         background=_floats(args.background, (3,), "--background") if args.background else R.RenderOptions().background,
     )
-    outputs = [p for p in (args.output, args.stats, args.heatmap, args.depth, args.normals) if p is not None]
-    resolved = [os.path.realpath(p) for p in outputs]
+    R._check(opts)  # before the OpenCL device: the float32 ranges, the box
+    named = {"-o": args.output, "--stats": args.stats, "--heatmap": args.heatmap, "--depth": args.depth,
+             "--normals": args.normals}
+    outputs = {option: p for option, p in named.items() if p is not None}
+    resolved = [os.path.realpath(p) for p in outputs.values()]
     for i, p in enumerate(resolved):
         if p in resolved[:i]:
-            raise error(f"'{outputs[i]}' is named as two outputs")
-    for path in outputs:
-        if Path(path).is_dir():
-            raise error(f"'{path}': is a directory")
+            raise error(f"'{list(outputs.values())[i]}' is named as two outputs")
+    for option, path in outputs.items():
+        check_output_path(path, option)
     require("sdfc render", "render", "pyopencl", "PIL")
     progress = None if args.progress is None else args.progress == "on"
     _warn_without_progress_bar(args.progress)
@@ -578,6 +599,7 @@ def _run(argv: list[str] | None) -> int:
 
         runners.VERBOSE = True
     try:
+        check_paths(args)  # empty paths, names the OS refuses, an output that is an input: before any work
         return args.func(args)
     except SdfError as exc:
         _print_diagnostics(exc.diagnostics)
@@ -615,17 +637,68 @@ def _quiet_broken_pipe() -> None:
         os.close(devnull)
 
 
+class StdoutError(Exception):
+    """Writing or flushing standard output failed (not an OSError: no handler of other OSErrors takes it)."""
+
+
+class _GuardedStdout:
+    """sys.stdout while a command runs. Writing to stdout can fail anywhere a command prints
+    (/dev/full: ENOSPC; a closed stdout: sys.stdout is None), and an OSError does not say which
+    file it came from: an ENOSPC from a command's output file is a different matter. So only
+    the OSErrors raised inside this object's write and flush (those of stdout itself) become
+    StdoutError, which main reports; BrokenPipeError stays itself (a reader that closed the pipe
+    early: exit 141, quietly). Everything else is the stream's own."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def _do(self, method: str, *args):
+        if self._stream is None:
+            if method == "flush":
+                return None
+            raise StdoutError("it is closed")
+        try:
+            return getattr(self._stream, method)(*args)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise StdoutError(exc.strerror or str(exc)) from None
+
+    def write(self, text):
+        return self._do("write", text)
+
+    def writelines(self, lines):
+        return self._do("writelines", lines)
+
+    def flush(self):
+        return self._do("flush")
+
+    def isatty(self) -> bool:
+        return self._stream is not None and self._stream.isatty()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv: list[str] | None = None) -> int:
     """`sdfc ARGV...`: the exit status; usage errors raise argparse's SystemExit(2)."""
+    real = sys.stdout
+    sys.stdout = _GuardedStdout(real)
     try:
         try:
             return _run(argv)
         finally:
-            if sys.stdout is not None:
-                sys.stdout.flush()
+            sys.stdout.flush()
     except BrokenPipeError:  # `sdfc check --json | head -1`: the reader has what it wanted
         _quiet_broken_pipe()
         return 141
+    except StdoutError as exc:
+        sys.stdout = real
+        _quiet_broken_pipe()  # what is still buffered would fail again at exit
+        _print_diagnostics(error(f"cannot write to standard output: {exc}").diagnostics)
+        return 1
+    finally:
+        sys.stdout = real
 
 
 if __name__ == "__main__":

@@ -208,16 +208,12 @@ class _Loader:
         return mod
 
     def _import(self, imp: ast.Import, importer: Source) -> None:
-        if imp.is_file:
-            base = Path(importer.path).parent if importer.path not in ("<input>", "-") else Path.cwd()
-            target = (base / imp.path)
-            if not target.exists():
-                raise error(f"cannot import '{imp.path}': no such file (looked for {target})", imp.span)
-            if not target.is_file():
-                raise error(f"cannot import '{imp.path}': not a regular file", imp.span)
-        else:
-            target = self._find_module(imp)
-        key = str(target.resolve())
+        try:
+            target = self._resolve(imp, importer)
+            key = str(target.resolve())
+        except OSError as exc:  # a name too long, no search permission, ...: exists() raises for all but ENOENT
+            shown = imp.path if len(imp.path) <= 100 else f"{imp.path[:50]}...{imp.path[-25:]}"
+            raise error(f"cannot import '{shown}': {exc.strerror or exc}", imp.span) from None
         if key in self.active:
             chain = self.active[self.active.index(key):] + [key]
             names = " -> ".join(Path(k).name for k in chain)
@@ -229,6 +225,18 @@ class _Loader:
         except SdfError as exc:
             raise error(f"cannot import '{imp.path}': {exc.diagnostics[0].message}", imp.span) from None
         self.load(src, key)
+
+    def _resolve(self, imp: ast.Import, importer: Source) -> Path:
+        """The file an import names."""
+        if not imp.is_file:
+            return self._find_module(imp)
+        base = Path(importer.path).parent if importer.path not in ("<input>", "-") else Path.cwd()
+        target = (base / imp.path)
+        if not target.exists():
+            raise error(f"cannot import '{imp.path}': no such file (looked for {target})", imp.span)
+        if not target.is_file():
+            raise error(f"cannot import '{imp.path}': not a regular file", imp.span)
+        return target
 
     def _find_module(self, imp: ast.Import) -> Path:
         rel = Path(*imp.path.split(".")).with_suffix(".sdf")

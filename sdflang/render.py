@@ -144,7 +144,24 @@ def _program_source(program, entry: str, math: str = "fast") -> str:
 
 
 def _check(opts: RenderOptions) -> None:
-    """The options' ranges (located errors)."""
+    """The options' ranges (located errors). The tracer computes in float32: every number must be
+    one that float32 holds (positive ones at least its smallest normal number; --t-max may be inf),
+    coordinates of the box and colours within +-1e9, as the camera's (`Camera.basis`)."""
+    tiny, huge = float(np.finfo(np.float32).tiny), float(np.finfo(np.float32).max)
+    for name in ("precision", "eps", "gain", "band", "gate_scale", "relax"):
+        x = getattr(opts, name)
+        if x is not None and not tiny <= x <= huge:  # NaN and inf too
+            raise error(f"--{name.replace('_', '-')} {x:g}: must be a positive number that float32 holds "
+                        f"({tiny:.4g} to {huge:.4g})")
+    if not tiny <= opts.delta_min <= 1:
+        raise error(f"--delta-min {opts.delta_min:g}: must lie in (0, 1], at least {tiny:.4g} (float32)")
+    if opts.t_min > huge:
+        raise error(f"--t-min {opts.t_min:g}: must be at most {huge:.4g} (float32)")
+    if opts.t_max > huge and opts.t_max != math.inf:
+        raise error(f"--t-max {opts.t_max:g}: must be at most {huge:.4g} (float32), or inf (no limit but the box)")
+    for name, values in (("--box", opts.box), ("--color", opts.albedo), ("--background", opts.background)):
+        if not all(abs(x) <= 1e9 for x in values):  # NaN too
+            raise error(f"{name}: {'coordinates' if name == '--box' else 'components'} must lie within +-1e9")
     if opts.width < 1 or opts.height < 1 or opts.width * opts.height > 64 * 1024 * 1024:
         raise error(f"--size {opts.width}x{opts.height}: width and height must be at least 1, at most 64M pixels")
     if not 1 <= opts.max_steps <= 10_000_000:
@@ -155,8 +172,8 @@ def _check(opts: RenderOptions) -> None:
         raise error(f"--gradient '{opts.gradient}': choose central or forward")
     if opts.math not in MATH_MODES:
         raise error(f"--math '{opts.math}': choose precise, fast or native")
-    if not np.all(np.array(opts.box[3:]) > np.array(opts.box[:3])):
-        raise error("--box: each max must exceed its min")
+    if not np.all(np.array(opts.box[3:], dtype=np.float32) > np.array(opts.box[:3], dtype=np.float32)):
+        raise error("--box: each max must exceed its min (in float32)")
     if opts.bricks is not None and not 0 <= opts.bricks <= MAX_BRICKS:
         raise error(f"--bricks: must be from 0 to {MAX_BRICKS}")
     if opts.packets and opts.strategy not in PACKET_STRATEGIES:
