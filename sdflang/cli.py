@@ -26,7 +26,7 @@ from . import __version__
 from .cli_paths import check_paths, shorten
 from .diagnostics import Diagnostic, SdfError, error
 from .fit import load_npy
-from .parser import decode_source, read_source
+from .parser import MAX_SOURCE_BYTES, decode_source, read_source
 from .program import Program, load_source, param_json
 from .tables import (
     DEFAULT_MATH,
@@ -42,7 +42,10 @@ from .tables import (
 
 def _read(path: str):
     if path == "-":
-        return decode_source("<stdin>", sys.stdin.buffer.read())
+        data = sys.stdin.buffer.read(MAX_SOURCE_BYTES + 1)
+        if len(data) > MAX_SOURCE_BYTES:
+            raise error(f"cannot read standard input: larger than {MAX_SOURCE_BYTES >> 20} MiB; .sdf programs are text")
+        return decode_source("<stdin>", data)
     if path == "":
         raise error("cannot read '': the path is empty")
     return read_source(path)

@@ -13,6 +13,7 @@ from . import ast
 from .diagnostics import SdfError, Source, Span, error
 
 _GRAMMAR = Path(__file__).with_name("grammar.lark")
+MAX_SOURCE_BYTES = 64 << 20  # a program (or an import) larger than this is refused unread
 _PARSER: Lark | None = None
 
 # How terminals read in "expected ..." messages.
@@ -70,11 +71,14 @@ def read_source(path: str | Path, shown: str | None = None) -> Source:
     """Read a file from disk as a Source; unreadable files are SdfErrors."""
     name = shown if shown is not None else str(path)
     try:
-        data = Path(path).read_bytes()
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_SOURCE_BYTES + 1)  # (a device such as /dev/zero never ends)
     except IsADirectoryError:
         raise error(f"cannot read '{name}': it is a directory") from None
     except OSError as exc:
         raise error(f"cannot read '{name}': {exc.strerror or exc}") from None
+    if len(data) > MAX_SOURCE_BYTES:
+        raise error(f"cannot read '{name}': larger than {MAX_SOURCE_BYTES >> 20} MiB; .sdf programs are text")
     return decode_source(name, data)
 
 

@@ -338,3 +338,20 @@ def test_glsl_version_for_glsl_is_taken(work, capsys):
     rc, out, err = sdfc(capsys, "compile", "hello.sdf", "--target", "glsl", "--glsl-version", "300es")
     assert rc == 0, err
     assert out.startswith("#version 300 es")
+
+
+def test_a_source_that_never_ends_is_refused(work, capsys, monkeypatch):
+    """/dev/zero (a device that never ends) and a standard input over 64 MiB: refused after reading
+    64 MiB and one byte, not read until memory runs out."""
+    from sdflang.parser import MAX_SOURCE_BYTES
+
+    assert MAX_SOURCE_BYTES == 64 << 20
+    rc, out, err = sdfc(capsys, "check", "/dev/zero")
+    assert_user_error(rc, out, err, "cannot read '/dev/zero': larger than 64 MiB")
+
+    class Stdin:
+        buffer = io.BytesIO(b" " * (MAX_SOURCE_BYTES + 1))
+
+    monkeypatch.setattr(sys, "stdin", Stdin)
+    rc, out, err = sdfc(capsys, "check", "-")
+    assert_user_error(rc, out, err, "cannot read standard input: larger than 64 MiB")
