@@ -198,14 +198,16 @@ def table_parts(program, entry: str | None) -> list[int] | None:
 def _f32_down(x: float) -> float:
     if not math.isfinite(x):
         return x
-    y = float(np.float32(x))
+    with np.errstate(over="ignore"):  # beyond float32: inf, and the bound below is its largest
+        y = float(np.float32(x))
     return y if y <= x else float(np.nextafter(np.float32(y), np.float32(-np.inf)))
 
 
 def _f32_up(x: float) -> float:
     if not math.isfinite(x):
         return x
-    y = float(np.float32(x))
+    with np.errstate(over="ignore"):  # beyond float32: inf, the bound above
+        y = float(np.float32(x))
     return y if y >= x else float(np.nextafter(np.float32(y), np.float32(np.inf)))
 
 
@@ -325,7 +327,8 @@ class _TableBuilder:
         self.budget, self.analysis = budget, analysis
         # the unranged params sit at their defaults: float64 and, where it differs, float32
         self.variants = [{n: [float(x) for x in v] for n, v in flat.items()}]
-        rounded = {n: [float(np.float32(x)) for x in v] for n, v in flat.items()}
+        with np.errstate(over="ignore"):  # (a default beyond float32 is inf there, as in float code)
+            rounded = {n: [float(np.float32(x)) for x in v] for n, v in flat.items()}
         if rounded != self.variants[0]:
             self.variants.append(rounded)
         self.spent = 0
@@ -717,6 +720,7 @@ def at_point(program, entry: str | None, values: dict) -> float:
     analyses (point params keep correlations such as r - r exact; a hull would not)."""
     out = 0.0
     for rounding in (float, lambda x: float(np.float32(x))):
-        ivs = {n: tuple(Interval.point(rounding(x)) for x in v) for n, v in values.items()}
+        with np.errstate(over="ignore"):  # (a value beyond float32 is inf there, as in float code)
+            ivs = {n: tuple(Interval.point(rounding(x)) for x in v) for n, v in values.items()}
         out = max(out, _value(analyze_box(program, entry, ivs)))
     return out

@@ -156,6 +156,18 @@ def _check_float32(program: Program, values: dict, what: str) -> None:
                             "computes" + (" (use --double)" if what == "eval" else ""))
 
 
+def check_float32_declarations(program: Program, what: str) -> None:
+    """Float code holds params as float32: a declared default or range beyond it is an error at
+    the declaration (the values would be infinite there, and the bounds over the range too)."""
+    limit = float(np.finfo(np.float32).max)
+    for p in program.params:
+        for label, vals in (("default", p.default), ("range", (p.lo or ()) + (p.hi or ()))):
+            big = [x for x in vals if abs(x) > limit]
+            if big:
+                raise error(f"param '{p.name}': its {label} reaches {_num(big[0])}, beyond float32 (|x| <= "
+                            f"{limit:.4g}), in which {what} holds params (use --double)", p.span)
+
+
 def _json_safe(x):
     """JSON without NaN or Infinity (not valid JSON): non-finite numbers become null."""
     if isinstance(x, float) and not math.isfinite(x):
@@ -356,6 +368,8 @@ def cmd_compile(args) -> int:
     _print_diagnostics(program.warnings)
     if not 1 <= args.bound_leaves <= 4096:
         raise error(f"--bound-leaves {args.bound_leaves}: choose from 1 to 4096")
+    if not args.double:
+        check_float32_declarations(program, "the generated code")
     if args.glsl_mode != GLSL_MODES[0] and args.target != "glsl":
         raise error(f"--glsl-mode {args.glsl_mode}: only for --target glsl")
     if args.glsl_version != GLSL_VERSIONS[0] and args.target != "glsl":

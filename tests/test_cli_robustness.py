@@ -355,3 +355,20 @@ def test_a_source_that_never_ends_is_refused(work, capsys, monkeypatch):
     monkeypatch.setattr(sys, "stdin", Stdin)
     rc, out, err = sdfc(capsys, "check", "-")
     assert_user_error(rc, out, err, "cannot read standard input: larger than 64 MiB")
+
+
+@pytest.mark.parametrize("decl,label,value", [("param r: float = 1e39 in [0.0, 1e40];", "default", "1e+39"),
+                                              ("param r: float = 1.0 in [0.0, 1e40];", "range", "1e+40")])
+def test_a_declaration_beyond_float32_is_refused_for_float_code(work, capsys, decl, label, value):
+    """Float code holds params as float32 (3.4e38 at most): the declaration is refused, located;
+    with --double the code holds it, and no numpy warning escapes."""
+    (work / "big.sdf").write_text(decl + "\nsdf a(p) = length(p) - r;\n")
+    rc, out, err = sdfc(capsys, "compile", "big.sdf", "--target", "c", "-o", "big.c")
+    assert rc == 1 and "Traceback" not in err and not (work / "big.c").exists()
+    assert err.splitlines()[0] == (f"big.sdf:1:1: error: param 'r': its {label} reaches {value}, beyond float32 "
+                                   "(|x| <= 3.403e+38), in which the generated code holds params (use --double)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rc, out, err = sdfc(capsys, "compile", "big.sdf", "--target", "c", "--double", "-o", "big.c")
+    assert rc == 0, err
+    assert "double" in (work / "big.c").read_text()
