@@ -86,13 +86,14 @@ def measure_program(program, entries=None, params=None, box=(-1.0, -1.0, -1.0, 1
                     progress=False, level=0.0) -> dict:
     """Volume fraction, surface area and their error estimates of each entry (default: every one)."""
     from .executor import cluster
-    from .lattice import check_box, voxel_edge
+    from .lattice import check_blocks, check_box, make_lattice, voxel_edge
     from .measure import measure
     from .mesh import BLOCK
     from .sampler import Sampler
 
     box = check_box(box)
     h = voxel_edge(box, voxel, resolution)
+    check_blocks([n - 1 for n in make_lattice(box, h, pad=1).shape], block or BLOCK)  # before any sampler
     names = [program.entry(n).name for n in (entries or [e.name for e in program.entries])]
     samplers = {n: Sampler(program, n, params or {}, backend, math, level, box=box, nodes=_nodes(box, h))
                 for n in names}

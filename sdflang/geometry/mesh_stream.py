@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .lattice import cell_blocks, make_lattice
+from .lattice import cell_blocks, check_blocks, make_lattice
 
 STL_RECORD = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 PLY_FACE = np.dtype([("n", "u1"), ("v", "<i4", (3,))])
@@ -224,6 +224,7 @@ def check_room(make_sampler, box, h: float, target: Path, fmt: str, block: int) 
     from .volume import check_space
 
     lat = make_lattice(box, h, pad=1)
+    check_blocks([n - 1 for n in lat.shape], block)  # before the coarse mesh: the job's blocks must be listable
     directory = target.parent if str(target.parent) else Path(".")
     free = shutil.disk_usage(directory).free
     if file_bytes(fmt, WORST * lat.count) <= free:

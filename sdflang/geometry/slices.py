@@ -27,7 +27,7 @@ import numpy as np
 
 from ..diagnostics import error
 from . import executor
-from .lattice import MAX_SAMPLES
+from .lattice import MAX_SAMPLES, step_count
 from .options import Job
 from .volume import SLAB_BYTES, UNITS, check_space, check_unit
 
@@ -71,12 +71,17 @@ def make_stack(box, layer: float, pixel: float) -> Stack:
         raise error(f"--layer {layer:g} is larger than the box's height ({sizes[2]:g})")
     if pixel > max(sizes[0], sizes[1]):
         raise error(f"--pixel {pixel:g} is larger than the box (longest side in x and y {max(sizes[:2]):g})")
-    width, height = (max(1, math.ceil(s / pixel - 1e-9)) for s in sizes[:2])
-    count = max(1, math.ceil(sizes[2] / layer - 1e-9))
-    if max(width, height) > MAX_SAMPLES:
-        raise error(f"--pixel {pixel:g} gives {max(width, height)} pixels along a side; at most {MAX_SAMPLES}")
-    if count > MAX_SAMPLES:
-        raise error(f"--layer {layer:g} gives {count} layers; at most {MAX_SAMPLES}")
+    width, height = (step_count(s, pixel, MAX_SAMPLES, f"--pixel {pixel:g} gives {{}} pixels along a side")
+                     for s in sizes[:2])
+    count = step_count(sizes[2], layer, MAX_SAMPLES, f"--layer {layer:g} gives {{}} layers")
+    # the pixels and layers are float32 coordinates (Sampler.grid_at): a step below their spacing repeats them
+    reach = max(abs(x) for x in box)
+    spacing = float(np.spacing(np.float32(reach)))
+    for value, option in ((layer, "--layer"), (pixel, "--pixel")):
+        if value < spacing:
+            raise error(f"{option} {value:g} is below the float32 spacing at the box's coordinates ({spacing:g} for "
+                        f"coordinates up to {reach:g}): the samples would repeat; give a larger {option[2:]} or a box "
+                        "nearer the origin")
     return Stack(tuple(box), float(layer), float(pixel), width, height, count)
 
 
@@ -169,6 +174,9 @@ def slice_stack(job: Job, out, layer: float, pixel: float, unit: str = "millimet
         raise error(f"--block {block}: must be from 1 to 1024")
     _check_dir(out, overwrite)
     dpi = INCH / (stack.pixel * UNITS[unit][1])
+    per_metre = dpi / INCH  # what pHYs holds, rounded, in 32 bits: no pHYs where that does not fit
+    if not (math.isfinite(per_metre) and 1 <= int(per_metre + 0.5) < 1 << 32):
+        dpi = None
     t0 = time.perf_counter()
     try:
         tmp = Path(tempfile.mkdtemp(prefix=".sdfc-slice-", dir=out.parent))

@@ -33,7 +33,7 @@ from ..tables import VOLUME_DTYPES as DTYPES
 from ..tables import VOLUME_FORMATS as FORMATS
 from ..tables import VOLUME_KINDS as KINDS
 from . import executor
-from .lattice import Lattice, check_box, make_lattice, node_blocks, voxel_edge
+from .lattice import Lattice, block_count, check_blocks, check_box, make_lattice, node_blocks, voxel_edge
 from .options import Job
 from .proofs import occupancy
 
@@ -480,14 +480,14 @@ def _write_zarr(plan: Plan, job: Job, store: Path, overwrite: bool, workers, sch
     from .. import __version__
 
     c = plan.chunk
-    blocks = node_blocks(plan.lat.shape, (c, c, c))
+    count = block_count(plan.lat.shape, c)  # by arithmetic: the lists of blocks come after the checks
     record = job_record(plan, job)
     state = store_state(store, record, overwrite)
-    done = read_done(store, len(blocks)) if state == "resume" else set()
-    todo = [i for i in range(len(blocks)) if i not in done]
+    done = read_done(store, count) if state == "resume" else set()
+    left = count - len(done)
     # a field's floats may not compress (Blosc), 0/1 values stay under a quarter (zstd; random voxels: 0.19)
-    share = plan.nbytes * len(todo) // max(1, len(blocks))
-    need = share // (4 if plan.kind == "occupancy" else 1) + 1024 * len(todo)
+    share = plan.nbytes * left // max(1, count)
+    need = share // (4 if plan.kind == "occupancy" else 1) + 1024 * left
     created = False
     if state == "new" and not store.exists():
         try:
@@ -497,10 +497,13 @@ def _write_zarr(plan: Plan, job: Job, store: Path, overwrite: bool, workers, sch
         created = True
     try:
         check_space(store.parent, need, store)
+        check_blocks(plan.lat.shape, c)
     except BaseException:
         if created:
             store.rmdir()
         raise
+    blocks = node_blocks(plan.lat.shape, (c, c, c))
+    todo = [i for i in range(len(blocks)) if i not in done]
     if state == "replace":  # only now that the new store fits
         shutil.rmtree(store)
         store.mkdir()
