@@ -316,8 +316,13 @@ def make_space(program: Program, free: list[str] | None, init: dict | None) -> S
             raise error(f"--free {name}: named twice")
         seen.add(name)
         if info.lo is None:
-            raise error(f"--free {name}: the param has no declared range (declare one with 'in [LO, HI]'); "
-                        "the fit searches within the ranges")
+            if free:
+                raise error(f"--free {name}: the param has no declared range (declare one with 'in [LO, HI]'); "
+                            "the fit searches within the ranges")
+            ranged = [p.name for p in program.params if p.lo is not None]
+            hint = f", or fit the ranged ones only: --free {' '.join(ranged)}" if ranged else ""
+            raise error(f"param '{name}' has no declared range, and every param is fitted without --free: declare "
+                        f"one with 'in [LO, HI]' (the fit searches within the ranges){hint}", info.span)
         for i in range(info.type.size):
             comps.append((name, i))
             lo.append(info.lo[i])

@@ -110,3 +110,20 @@ def test_sample_box_beyond_1e30(capsys, tmp_path):
     rc, _, err = sdfc(capsys, "sample", GYROID_3D, "-o", out, "--size", "4", "--box=-1e308,-1e308,-1e308,1e308,1e308,1e308")
     assert rc == 1 and error_lines(err) == ["sdfc: error: --box: coordinates must be within 1e30"], err
     assert not out.exists() and not out.with_suffix(".json").exists()
+
+
+def test_a_param_without_a_range_is_named_at_its_declaration(capsys, tmp_path):
+    """Without --free every param is fitted: one without a range is a located error naming the
+    ranged ones to fit instead; with --free naming it, the option's error."""
+    sdf = tmp_path / "typed.sdf"
+    sdf.write_text("param v: vec3 = vec3(1.0, 0.0, 0.0);\nparam r: float = 0.5 in [0.1, 1.0];\n"
+                   "sdf a(p) = length(p - v) - r;\n")
+    vol = tmp_path / "t.npy"
+    assert sdfc(capsys, "sample", sdf, "-o", vol, "--size", "8")[0] == 0
+    rc, _, err = sdfc(capsys, "fit", sdf, "--target", vol, "--max-evals", "4")
+    assert rc == 1 and err.splitlines()[0] == (
+        f"{sdf}:1:1: error: param 'v' has no declared range, and every param is fitted without --free: declare one "
+        "with 'in [LO, HI]' (the fit searches within the ranges), or fit the ranged ones only: --free r")
+    rc, _, err = sdfc(capsys, "fit", sdf, "--target", vol, "--max-evals", "4", "--free", "v")
+    assert rc == 1 and error_lines(err) == ["sdfc: error: --free v: the param has no declared range (declare one "
+                                            "with 'in [LO, HI]'); the fit searches within the ranges"]
