@@ -149,11 +149,15 @@ def load_entry(args):
 def _check_float32(program: Program, values: dict, what: str) -> None:
     """Float code holds params as float32: values beyond its range would become infinite."""
     limit = float(np.finfo(np.float32).max)
-    for name, vals in program.param_values(values).items():
-        for x in vals:
+    given = program.param_values(values)
+    for p in program.params:
+        for x in given[p.name]:
             if abs(x) > limit:
-                raise error(f"--set {name}: {_num(x)} is beyond float32 (|x| <= {limit:.4g}), in which {what} "
-                            "computes" + (" (use --double)" if what == "eval" else ""))
+                tail = f"is beyond float32 (|x| <= {limit:.4g}), in which {what} computes" + (
+                    " (use --double)" if what == "eval" else "")
+                if p.name in (values or {}):
+                    raise error(f"--set {p.name}: {_num(x)} {tail}")
+                raise error(f"param '{p.name}': its default {_num(x)} {tail}; give --set {p.name}=...", p.span)
 
 
 def check_float32_declarations(program: Program, what: str) -> None:

@@ -372,3 +372,24 @@ def test_a_declaration_beyond_float32_is_refused_for_float_code(work, capsys, de
         rc, out, err = sdfc(capsys, "compile", "big.sdf", "--target", "c", "--double", "-o", "big.c")
     assert rc == 0, err
     assert "double" in (work / "big.c").read_text()
+
+
+@pytest.mark.parametrize("argv", [["mesh", "big.sdf", "--resolution", "8", "-o", "m.stl"],
+                                  ["measure", "big.sdf", "--resolution", "8"],
+                                  ["voxelize", "big.sdf", "--resolution", "8", "-o", "v.npy"],
+                                  ["render", "big.sdf", "--size", "8x8", "-o", "r.png"]])
+def test_a_default_beyond_float32_is_refused_where_float_code_samples(work, capsys, argv):
+    """The geometry commands sample blocks with the float grid kernels (params in float32): a default
+    of 1e39 is a located error at the declaration, and --set a value within float32 works."""
+    (work / "big.sdf").write_text("param r: float = 1e39 in [0.0, 1e40];\nsdf a(p) = length(p) - r;\n")
+    before = listing(work)
+    rc, out, err = sdfc(capsys, *argv)
+    assert rc == 1 and "Traceback" not in err and listing(work) == before
+    what = "render" if argv[0] == "render" else f"sdfc {argv[0]}'s block sampling"
+    assert err.splitlines()[0] == ("big.sdf:1:1: error: param 'r': its default 1e+39 is beyond float32 (|x| <= "
+                                   f"3.403e+38), in which {what} computes; give --set r=...")
+    if argv[0] != "render":
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            rc, out, err = sdfc(capsys, *argv, "--set", "r=0.5")
+        assert rc == 0, err

@@ -71,7 +71,7 @@ class Job:
 
 def resolve(args, voxel: bool = True) -> Job:
     """Load FILE, check --set, --box and the voxel size; every problem a located diagnostic."""
-    from ..cli import _print_diagnostics, _read, resolve_params
+    from ..cli import _check_float32, _print_diagnostics, _read, resolve_params
     from ..program import load_source
 
     program = load_source(_read(args.file))
@@ -82,6 +82,7 @@ def resolve(args, voxel: bool = True) -> Job:
         entries = [program.entry(args.entry).name]
     entry = entries[0]
     params = resolve_params(program, args.set)
+    _check_float32(program, params, f"sdfc {getattr(args, 'command', 'mesh')}'s block sampling")
     box = parse_box(args.box)
     h = voxel_edge(box, args.voxel, args.resolution) if voxel else None
     if args.block is not None and not 4 <= args.block <= 1024:
