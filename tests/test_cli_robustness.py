@@ -176,7 +176,6 @@ def console_script() -> str:
     return found
 
 
-@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
 @pytest.mark.parametrize("argv", [["check", "hello.sdf"], ["compile", "hello.sdf", "--target", "c"]])
 def test_the_console_script_with_stdout_on_dev_full(work, argv):
     """The real thing: stdout (only stdout: never an -o) redirected to /dev/full, and nothing more

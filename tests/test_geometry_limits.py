@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from test_cli import sdfc  # in-process sdfc, argparse exits as statuses
 
 import sdflang
-from sdflang.cli import main
 from sdflang.geometry import lattice, mesh_program
 
 BALL_SRC = "sdf ball(p) = length(p) - 0.6;\n"
@@ -36,17 +36,6 @@ def ball_file(tmp_path) -> Path:
     path = tmp_path / "ball.sdf"
     path.write_text(BALL_SRC)
     return path
-
-
-def sdfc(capsys, *argv) -> tuple[int, str, str]:
-    capsys.readouterr()
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out, err = capsys.readouterr()
-    assert "Traceback" not in out + err
-    return rc, out, err
 
 
 def refused(capsys, tmp_path, *argv) -> str:

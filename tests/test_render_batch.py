@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_render import _opencl  # noqa: F401  (the module's OpenCL device, or a skip naming why)
 
 import sdflang
 from sdflang import render as R
-from sdflang.backends import runners
 from sdflang.diagnostics import SdfError
 from sdflang.render_batch import render_many
 
@@ -19,14 +19,6 @@ ROOT = Path(__file__).resolve().parent.parent
 GYROID_3D = ROOT / "examples" / "dataset" / "gyroid_3d.sdf"
 CANDIDATES = [{"eta": 100.0, "a": 7.0, "t": 1.2}, {"eta": 60.0, "a": 9.5, "t": 0.3},
               {"eta": 240.0, "a": 3.0, "t": -0.8}, {"eta": 100.0, "a": 7.0, "t": 5.0}]  # the last shows nothing
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _opencl():
-    try:
-        runners.opencl_context()
-    except runners.BackendUnavailable as exc:
-        pytest.skip(f"OpenCL unavailable: {exc.diagnostics[0].message}")
 
 
 def _opts(**kw):
